@@ -1,0 +1,59 @@
+"""Error types. Every user-facing failure is a NetdslError carrying where it happened."""
+
+from __future__ import annotations
+
+
+class NetdslError(Exception):
+    """Base of all errors netdsl reports to a user (the CLI prints them without a traceback)."""
+
+
+class ModelError(NetdslError):
+    """A problem in a `.net` model, located by file, line and column when known.
+
+    `source_line` is the text of the offending line; the message then shows it with a caret.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
+                 column: int | None = None, source_line: str | None = None,
+                 hint: str | None = None):
+        self.message, self.file, self.line, self.column = message, file, line, column
+        self.source_line, self.hint = source_line, hint
+        super().__init__(self._render())
+
+    def _render(self) -> str:
+        where = self.file or "<model>"
+        if self.line is not None:
+            where += f":{self.line}"
+            if self.column is not None:
+                where += f":{self.column}"
+        text = f"{where}: error: {self.message}"
+        if self.source_line is not None:
+            text += "\n    " + self.source_line.rstrip("\n")
+            if self.column is not None:
+                text += "\n    " + " " * (self.column - 1) + "^"
+        if self.hint:
+            text += f"\n  hint: {self.hint}"
+        return text
+
+
+class NetSyntaxError(ModelError):
+    """The text of a `.net` file does not follow the grammar."""
+
+
+class SceneError(NetdslError):
+    """A scene (TOML) problem; `key` is the dotted path of the offending entry."""
+
+    def __init__(self, message: str, *, file: str | None = None, key: str | None = None):
+        self.file, self.key = file, key
+        where = file or "<scene>"
+        if key:
+            where += f": [{key}]"
+        super().__init__(f"{where}: error: {message}")
+
+
+class SolverError(NetdslError):
+    """A numerical solve failed (no convergence, invalid state such as theta <= 0)."""
+
+
+class ModelWarning(UserWarning):
+    """Suspicious but legal model content (e.g. a species that is never produced or consumed)."""

@@ -1,0 +1,56 @@
+"""The symbolic ODE system a network converts to: the one source every printer reads.
+
+    dc/dt = rhs(c, x, p)
+
+- ``states``  (ns symbols): solved species, in the column order of ``c[N, ns]``.
+- ``inputs``  (nf symbols): per-point values the caller supplies, in the column order of
+  ``fields[N, nf]``: prescribed species, reference coordinates X, Y, Z (mm), time t (year) and
+  the mechanical inputs (tr_sigma in MPa, J, theta) that the network actually uses.
+- ``params``  (np symbols): scalar parameters, passed as ``p[np]`` so that overrides need no
+  recompilation; ``param_values`` holds their defaults (same order).
+- ``rhs``     (ns expressions): the rate of change of each state (concentration / year).
+- ``prescribed``: symbolic definition of each prescribed species (an input) in terms of the
+  other inputs and params; the driver evaluates it to fill that input's column.
+- ``mechanical_inputs``: the subset of inputs that come from the mechanics (tr_sigma, J, theta).
+  Non-empty means the network is two-way coupled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+COORDINATES = ("X", "Y", "Z")
+TIME = "t"
+MECHANICAL = ("tr_sigma", "J", "theta")
+RESERVED = COORDINATES + (TIME,) + MECHANICAL
+
+
+@dataclass(frozen=True)
+class OdeSystem:
+    states: tuple[sp.Symbol, ...]
+    inputs: tuple[sp.Symbol, ...]
+    params: tuple[sp.Symbol, ...]
+    param_values: tuple[float, ...]
+    rhs: tuple[sp.Expr, ...]
+    prescribed: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
+    diffusivity: tuple[float, ...] = ()   # D per state (mm^2/year); empty means all 0
+    initial: tuple[float, ...] = ()       # initial value per state; empty means all 0
+    name: str = "network"
+
+    @property
+    def mechanical_inputs(self) -> tuple[sp.Symbol, ...]:
+        return tuple(s for s in self.inputs if s.name in MECHANICAL)
+
+    @property
+    def two_way(self) -> bool:
+        """True when any rate (or prescribed input) reads a mechanical quantity."""
+        return bool(self.mechanical_inputs)
+
+    def index(self, name: str) -> int:
+        """Column of a state by name."""
+        for i, s in enumerate(self.states):
+            if s.name == name:
+                return i
+        raise KeyError(name)
