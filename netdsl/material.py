@@ -1,0 +1,178 @@
+"""Constitutive law of kinematic growth: symbolic source of truth and compiled kernels.
+
+Growth tensors (SPEC §1; θ = growth stretch, n = unit direction, reference configuration):
+  line    Fg = I + (θ−1) n⊗n           Jg = θ
+  area    Fg = √θ I + (1−√θ) n⊗n       Jg = θ
+  volume  Fg = θ I                      Jg = θ³   (all three stretches equal θ; not θ^(1/3))
+Elastic energy per unit intermediate volume (MPa), coupled compressible neo-Hookean on Ce = FeᵀFe:
+  W(Fe) = c1 (I1 − 3) − 2 c1 ln Je + (K/2)(ln Je)²,   Fe = F Fg⁻¹,   Je = det Fe.
+Energy per unit reference volume Ψ(F) = Jg W(F Fg⁻¹); first Piola–Kirchhoff P = ∂Ψ/∂F (MPa),
+tangent A = ∂P/∂F (MPa), Cauchy σ = P Fᵀ / J (MPa).
+
+`constitutive_expressions(growth)` returns the sympy expressions (for code generation and for a
+UFL backend). `compiled_law()` prints them with sympy's code printer after common-subexpression
+elimination into numba functions; nothing is differentiated by hand. The derivatives are taken by
+sympy with respect to the entries of Fe, then composed with ∂Fe/∂F (also by sympy), so the printed
+code stays small: P_iJ = Jg ∂W/∂Fe_iM G_JM, A_iJkL = Jg ∂²W/∂Fe_iM∂Fe_kN G_JM G_LN, G = Fg⁻¹.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import textwrap
+
+import numba
+import numpy as np
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+GROWTH_KINDS = ("line", "area", "volume")
+
+
+def growth_tensor(growth: str, theta: sp.Expr, n: sp.Matrix) -> tuple[sp.Matrix, sp.Expr]:
+    """Symbolic growth tensor Fg (3x3) and its determinant Jg for `growth` in GROWTH_KINDS."""
+    eye, nn = sp.eye(3), n * n.T
+    if growth == "line":
+        return eye + (theta - 1) * nn, theta
+    if growth == "area":
+        return sp.sqrt(theta) * eye + (1 - sp.sqrt(theta)) * nn, theta
+    if growth == "volume":
+        return theta * eye, theta**3
+    raise ValueError(f"unknown growth kind {growth!r}; expected one of {GROWTH_KINDS}")
+
+
+def growth_inverse(growth: str, theta: sp.Expr, n: sp.Matrix) -> sp.Matrix:
+    """Symbolic Fg⁻¹ for a unit n (closed form, checked against sympy's inverse in the tests)."""
+    eye, nn = sp.eye(3), n * n.T
+    if growth == "line":
+        return eye + (1 / theta - 1) * nn
+    if growth == "area":
+        return eye / sp.sqrt(theta) + (1 - 1 / sp.sqrt(theta)) * nn
+    if growth == "volume":
+        return eye / theta
+    raise ValueError(f"unknown growth kind {growth!r}; expected one of {GROWTH_KINDS}")
+
+
+def elastic_energy(Fe: sp.Matrix, c1: sp.Expr, K: sp.Expr) -> sp.Expr:
+    """Coupled neo-Hookean W(Fe) (MPa) of SPEC §1."""
+    I1 = (Fe.T * Fe).trace()
+    lnJe = sp.log(Fe.det())
+    return c1 * (I1 - 3) - 2 * c1 * lnJe + K / 2 * lnJe**2
+
+
+@functools.lru_cache(maxsize=None)
+def constitutive_expressions(growth: str = "line") -> dict:
+    """Sympy expressions of the law for one growth kind.
+
+    Keys: symbols "F" (3x3 Matrix), "theta", "n" (3x1), "c1", "K"; "Fg", "Jg", "Fg_inv",
+    "Fe" (= F Fg⁻¹), "W" (in terms of Fe), "Psi" (= Jg W, in terms of F, θ, n),
+    "P" (3x3 = ∂Psi/∂F), "sigma" (3x3 Cauchy). "A" is not expanded here (81 large entries);
+    use `sympy.derive_by_array(P, F)` if needed — the compiled tangent is built by `compiled_law`.
+    """
+    F = sp.Matrix(3, 3, sp.symbols("F0:3(0:3)", real=True))
+    theta = sp.Symbol("theta", positive=True)
+    n = sp.Matrix(sp.symbols("n0:3", real=True))
+    c1, K = sp.symbols("c1 K", positive=True)
+    Fg, Jg = growth_tensor(growth, theta, n)
+    Fg_inv = growth_inverse(growth, theta, n)
+    Fe = F * Fg_inv
+    W = elastic_energy(Fe, c1, K)
+    Psi = Jg * W
+    P = sp.Matrix(3, 3, lambda i, j: sp.diff(Psi, F[i, j]))
+    sigma = P * F.T / F.det()
+    return dict(F=F, theta=theta, n=n, c1=c1, K=K, Fg=Fg, Jg=Jg, Fg_inv=Fg_inv, Fe=Fe, W=W,
+                Psi=Psi, P=P, sigma=sigma)
+
+
+def _elastic_derivatives():
+    """∂W/∂Fe (3x3) and ∂²W/∂Fe∂Fe (9x9, row iM, column kN) in Fe symbols."""
+    Fe = sp.Matrix(3, 3, sp.symbols("E0:3(0:3)", real=True))
+    c1, K = sp.symbols("c1 K", positive=True)
+    W = elastic_energy(Fe, c1, K)
+    flat = list(Fe)
+    dW = [sp.diff(W, x) for x in flat]
+    d2W = [[sp.diff(d, x) for x in flat] for d in dW]
+    return Fe, c1, K, dW, d2W
+
+
+class _Printer(PythonCodePrinter):
+    """Prints `math.log` etc. without module prefixes' surprises (numba understands math.*)."""
+
+
+def _emit(name: str, args: list[str], inputs: list[tuple[str, sp.Symbol]], outputs: dict) -> str:
+    """Python source of `def name(*args)` computing `outputs` {target string: expr} after cse."""
+    printer = _Printer({"fully_qualified_modules": True})
+    targets, exprs = list(outputs), list(outputs.values())
+    subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"), optimizations="basic")
+    lines = [f"{sym} = {src}" for src, sym in inputs]
+    lines += [f"{s} = {printer.doprint(e)}" for s, e in subs]
+    lines += [f"{t} = {printer.doprint(e)}" for t, e in zip(targets, reduced)]
+    return f"def {name}({', '.join(args)}):\n" + textwrap.indent("\n".join(lines), "    ") + "\n"
+
+
+@functools.lru_cache(maxsize=None)
+def law_source() -> str:
+    """Generated Python source of the material kernels (see `compiled_law`)."""
+    Fe, c1, K, dW, d2W = _elastic_derivatives()
+    F = sp.Matrix(3, 3, sp.symbols("F0:3(0:3)", real=True))
+    G = sp.Matrix(3, 3, sp.symbols("G0:3(0:3)", real=True))
+    Jg = sp.Symbol("Jg", positive=True)
+    fe_of_f = F * G                      # Fe = F Fg⁻¹ ; ∂Fe_iM/∂F_kL = δ_ik G_LM
+    dfe = [[sp.diff(fe_of_f[m], F[l]) for l in range(9)] for m in range(9)]
+    inputs = [(f"F[{i}, {j}]", F[i, j]) for i in range(3) for j in range(3)]
+    inputs += [(f"G[{i}, {j}]", G[i, j]) for i in range(3) for j in range(3)]
+    fe_inputs = [(printer_src, Fe[m]) for m, printer_src in
+                 enumerate(PythonCodePrinter().doprint(e) for e in fe_of_f)]
+    P = {}
+    A = {}
+    for a in range(9):                   # a = iJ, b = kL (row-major flattening of F)
+        P[f"P[{a // 3}, {a % 3}]"] = Jg * sum(dW[m] * dfe[m][a] for m in range(9))
+    for a in range(9):
+        for b in range(9):
+            A[f"A[{a // 3}, {a % 3}, {b // 3}, {b % 3}]"] = Jg * sum(
+                d2W[m][q] * dfe[m][a] * dfe[q][b]
+                for m in range(9) for q in range(9) if dfe[m][a] != 0 and dfe[q][b] != 0)
+    args = ["F", "G", "Jg", "c1", "K", "P", "A"]
+    src = _emit("stress_tangent", args, inputs + fe_inputs, {**P, **A})
+    src += "\n" + _emit("stress", args[:-1], inputs + fe_inputs, P)
+    for kind in GROWTH_KINDS:
+        theta = sp.Symbol("theta", positive=True)
+        n = sp.Matrix(sp.symbols("n0:3", real=True))
+        Gk = growth_inverse(kind, theta, n)
+        _, Jgk = growth_tensor(kind, theta, n)
+        outs = {f"G[{i}, {j}]": Gk[i, j] for i in range(3) for j in range(3)}
+        outs["Jg"] = Jgk
+        body = _emit(f"growth_{kind}", ["theta", "n", "G"],
+                     [(f"n[{i}]", n[i]) for i in range(3)], outs)
+        src += "\n" + body.rstrip("\n") + "\n    return Jg\n"
+    return src
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_law() -> dict:
+    """Numba kernels printed from sympy (compiled lazily on first call). All arrays float64.
+
+    stress_tangent(F[3,3], G[3,3], Jg, c1, K, P[3,3] out, A[3,3,3,3] out): P = ∂Ψ/∂F, A = ∂P/∂F.
+    stress(F, G, Jg, c1, K, P out).
+    growth_<kind>(theta, n[3], G[3,3] out) -> Jg: fills G = Fg⁻¹, returns det Fg.
+    """
+    namespace = {"math": math}
+    exec(compile(law_source(), "<netdsl.material generated>", "exec"), namespace)
+    names = ["stress_tangent", "stress"] + [f"growth_{k}" for k in GROWTH_KINDS]
+    return {name: numba.njit(fastmath=False)(namespace[name]) for name in names}
+
+
+def first_piola(F: np.ndarray, theta: float, n, growth: str, c1: float, K: float):
+    """P (3x3, MPa) and A (3x3x3x3, MPa) at one point, for checks and small scripts."""
+    law = compiled_law()
+    G = np.empty((3, 3))
+    Jg = law[f"growth_{growth}"](float(theta), np.asarray(n, float), G)
+    P, A = np.empty((3, 3)), np.empty((3, 3, 3, 3))
+    law["stress_tangent"](np.asarray(F, float), G, Jg, float(c1), float(K), P, A)
+    return P, A
+
+
+def cauchy(F: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """σ = P Fᵀ / J (3x3, MPa) from F and P at one point."""
+    return P @ F.T / np.linalg.det(F)

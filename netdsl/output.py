@@ -1,0 +1,290 @@
+"""Result files: XDMF/HDF5 time series, CSV summary, tube measures.
+
+Every text file is replaced atomically (:func:`atomic_write_text`), and every writer flushes
+after each output time, so a run killed at any moment leaves readable files holding only
+complete output times. Units follow the mesh (mm) and the caller's fields.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import h5py
+import numpy as np
+
+from netdsl.meshes import TetMesh
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a fsynced temporary file and ``os.replace``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# ----------------------------------------------------------------------------- XDMF time series
+
+def _as_attribute(name: str, value, nv: int) -> tuple[str, np.ndarray]:
+    """Map a vertex field to (XDMF AttributeType, float64 array).
+
+    [nv] or [nv,1] -> Scalar; [nv,3] -> Vector; [nv,9] or [nv,3,3] -> Tensor (row-major);
+    [nv,6] symmetric in Voigt order (xx, yy, zz, yz, xz, xy) -> expanded to a 9-component
+    Tensor, which every ParaView XDMF reader accepts (Tensor6 support and its component
+    order differ between readers).
+    """
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape[0] != nv:
+        raise ValueError(f"field {name!r}: first dimension {a.shape[0]} != {nv} vertices")
+    shape = a.shape[1:]
+    if shape in ((), (1,)):
+        return "Scalar", a.reshape(nv)
+    if shape == (3,):
+        return "Vector", a
+    if shape in ((9,), (3, 3)):
+        return "Tensor", a.reshape(nv, 9)
+    if shape == (6,):
+        xx, yy, zz, yz, xz, xy = a.T
+        return "Tensor", np.column_stack([xx, xy, xz, xy, yy, yz, xz, yz, zz])
+    raise ValueError(f"field {name!r}: unsupported shape {a.shape}")
+
+
+def _data_item(h5name: str, dataset: str, shape, number_type: str) -> str:
+    dims = " ".join(str(d) for d in shape)
+    return (f'<DataItem Dimensions="{dims}" NumberType="{number_type}" Precision="8" '
+            f'Format="HDF">{escape(h5name)}:{dataset}</DataItem>')
+
+
+class TimeSeriesWriter:
+    """XDMF 3 + HDF5 time series of vertex fields on a fixed (reference) mesh.
+
+    Files: ``folder/name.xdmf`` and ``folder/name.h5``. The HDF5 file holds ``/mesh/geometry``
+    [nv,3] (mm), ``/mesh/topology`` [ne,4] and ``/step_00000/<field>`` per output time.
+    After each :meth:`write` the HDF5 file is flushed and the XDMF text rewritten atomically
+    listing the complete steps only. HDF5 file locking is off so ParaView can open a running
+    series. Use as a context manager or call :meth:`close`.
+    """
+
+    def __init__(self, folder: str | Path, mesh: TetMesh, name: str = "fields"):
+        if any(c in name for c in "/:\\"):
+            raise ValueError(f"invalid series name {name!r}")
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.name = name
+        self.xdmf_path = self.folder / f"{name}.xdmf"
+        self.h5_path = self.folder / f"{name}.h5"
+        self.mesh = mesh
+        self._steps: list[tuple[float, list[tuple[str, str, tuple]]]] = []
+        self._h5 = h5py.File(self.h5_path, "w", locking=False)
+        self._h5["mesh/geometry"] = mesh.points
+        self._h5["mesh/topology"] = mesh.tets
+        self._h5.flush()
+        self._write_xdmf()
+
+    @property
+    def times(self) -> list[float]:
+        """Output times written so far."""
+        return [t for t, _ in self._steps]
+
+    def write(self, t: float, fields: dict[str, np.ndarray]) -> None:
+        """Append output time ``t`` with vertex ``fields`` (name -> [nv], [nv,3], [nv,6], [nv,9])."""
+        if self._h5 is None:
+            raise RuntimeError("TimeSeriesWriter is closed")
+        t = float(t)
+        if self._steps and t <= self._steps[-1][0]:
+            raise ValueError(f"time {t} not after previous output time {self._steps[-1][0]}")
+        nv = self.mesh.num_vertices
+        converted = []
+        for fname, value in fields.items():
+            if not fname or any(c in fname for c in "/:"):
+                raise ValueError(f"invalid field name {fname!r}")
+            converted.append((fname, *_as_attribute(fname, value, nv)))
+        group = f"step_{len(self._steps):05d}"
+        if group in self._h5:  # left over from an earlier failed write
+            del self._h5[group]
+        entries = []
+        for fname, kind, data in converted:
+            self._h5[f"{group}/{fname}"] = data
+            entries.append((fname, kind, data.shape))
+        self._h5.flush()
+        self._steps.append((t, entries))
+        self._write_xdmf()
+
+    def close(self) -> None:
+        """Flush and close the HDF5 file; the XDMF file is already complete."""
+        if self._h5 is not None:
+            self._h5.close()
+            self._h5 = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _write_xdmf(self) -> None:
+        h5 = self.h5_path.name
+        nv, ne = self.mesh.num_vertices, self.mesh.num_tets
+        mesh_xml = (
+            f'<Topology TopologyType="Tetrahedron" NumberOfElements="{ne}" NodesPerElement="4">'
+            f'{_data_item(h5, "/mesh/topology", (ne, 4), "Int")}</Topology>\n'
+            f'<Geometry GeometryType="XYZ">{_data_item(h5, "/mesh/geometry", (nv, 3), "Float")}'
+            f'</Geometry>\n')
+        out = io.StringIO()
+        out.write('<?xml version="1.0"?>\n<Xdmf Version="3.0">\n<Domain>\n'
+                  f'<Grid Name={quoteattr(self.name)} GridType="Collection" '
+                  'CollectionType="Temporal">\n')
+        for k, (t, entries) in enumerate(self._steps):
+            out.write(f'<Grid Name="step_{k:05d}" GridType="Uniform">\n{mesh_xml}'
+                      f'<Time Value="{t!r}"/>\n')
+            for fname, kind, shape in entries:
+                item = _data_item(h5, f"/step_{k:05d}/{fname}", shape, "Float")
+                out.write(f'<Attribute Name={quoteattr(fname)} AttributeType="{kind}" '
+                          f'Center="Node">{item}</Attribute>\n')
+            out.write('</Grid>\n')
+        out.write('</Grid>\n</Domain>\n</Xdmf>\n')
+        atomic_write_text(self.xdmf_path, out.getvalue())
+
+
+# ----------------------------------------------------------------------------- CSV summary
+
+class SummaryWriter:
+    """CSV file with a fixed header, one row per output time, flushed and fsynced per row."""
+
+    def __init__(self, path: str | Path, columns: list[str]):
+        if len(set(columns)) != len(columns):
+            raise ValueError("duplicate column names")
+        self.path = Path(path)
+        self.columns = list(columns)
+        self._file = open(self.path, "w", newline="", encoding="utf-8")
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(self.columns)
+        self._sync()
+
+    def write(self, row: dict[str, float]) -> None:
+        """Append one row; its keys must be exactly the columns."""
+        if self._file is None:
+            raise RuntimeError("SummaryWriter is closed")
+        if set(row) != set(self.columns):
+            missing = sorted(set(self.columns) - set(row))
+            unknown = sorted(set(row) - set(self.columns))
+            raise ValueError(f"row columns mismatch: missing {missing}, unknown {unknown}")
+        self._csv.writerow([repr(float(row[c])) for c in self.columns])
+        self._sync()
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _sync(self):
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+
+def summary_columns(species_names: list[str], extra: list[str] = ()) -> list[str]:
+    """Column names produced by :func:`summary_row` for these species and extra columns."""
+    cols = ["t", "J_min", "J_max", "J_mean", "volume", "theta_min", "theta_max",
+            "trsig_min", "trsig_max"]
+    for s in species_names:
+        cols += [f"{s}_min", f"{s}_max", f"{s}_mean"]
+    return cols + list(extra)
+
+
+def summary_row(t: float, fields: dict[str, np.ndarray], volume: float,
+                species_names: list[str], extra: dict[str, float] | None = None,
+                weights: np.ndarray | None = None) -> dict[str, float]:
+    """One summary row from vertex fields.
+
+    ``fields`` must hold "J", "theta", "trsig" (trace of Cauchy stress, MPa) and each species,
+    all [nv]. ``volume`` is the deformed volume (mm^3). Means are weighted by ``weights`` [nv]
+    (e.g. :meth:`TetMesh.lumped_vertex_volumes`) when given, plain means otherwise.
+    """
+    w = None if weights is None else np.asarray(weights, dtype=np.float64)
+
+    def mean(a):
+        return float(np.mean(a)) if w is None else float(np.dot(w, a) / w.sum())
+
+    def get(name):
+        if name not in fields:
+            raise KeyError(f"summary needs field {name!r}")
+        return np.asarray(fields[name], dtype=np.float64).ravel()
+
+    J, theta, trsig = get("J"), get("theta"), get("trsig")
+    row = {"t": float(t), "J_min": J.min(), "J_max": J.max(), "J_mean": mean(J),
+           "volume": float(volume), "theta_min": theta.min(), "theta_max": theta.max(),
+           "trsig_min": trsig.min(), "trsig_max": trsig.max()}
+    for s in species_names:
+        c = get(s)
+        row.update({f"{s}_min": c.min(), f"{s}_max": c.max(), f"{s}_mean": mean(c)})
+    row.update(extra or {})
+    return {k: float(v) for k, v in row.items()}
+
+
+# ----------------------------------------------------------------------------- tube measures
+
+def _deformed_radius(mesh: TetMesh, u: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    x = mesh.points[ids] + np.asarray(u, dtype=np.float64)[ids]
+    return np.hypot(x[:, 0], x[:, 1])
+
+
+def inner_radius_at_z0(mesh: TetMesh, u: np.ndarray) -> float:
+    """Mean deformed radius (mm) of the inner-wall vertices at the lowest reference z."""
+    inner = mesh.boundary_vertices("inner")
+    z = mesh.points[inner, 2]
+    bottom = inner[np.abs(z - z.min()) <= 1e-9 * max(np.ptp(mesh.points[:, 2]), 1.0)]
+    return float(_deformed_radius(mesh, u, bottom).mean())
+
+
+def thickness_vs_z(mesh: TetMesh, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Deformed wall thickness along the tube axis.
+
+    Vertices are grouped into axial stations by reference z. Per station, thickness (mm) =
+    mean deformed outer radius - mean deformed inner radius (equal to the mean over
+    circumferential positions of outer - inner, as both walls carry the same angles); the
+    station's z (mm) is the mean deformed z of its vertices. Returns (z[nz], thickness[nz]).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    scale = max(np.ptp(mesh.points[:, 2]), 1.0)
+    key = np.round(mesh.points[:, 2] / (1e-9 * scale)).astype(np.int64)
+    stations, station_of = np.unique(key, return_inverse=True)
+    inner, outer = mesh.boundary_vertices("inner"), mesh.boundary_vertices("outer")
+    nz = len(stations)
+
+    def station_mean(values, ids):
+        sums = np.bincount(station_of[ids], weights=values, minlength=nz)
+        counts = np.bincount(station_of[ids], minlength=nz)
+        if np.any(counts == 0):
+            raise ValueError("some axial station has no inner or outer wall vertex")
+        return sums / counts
+
+    r_in = station_mean(_deformed_radius(mesh, u, inner), inner)
+    r_out = station_mean(_deformed_radius(mesh, u, outer), outer)
+    every = np.arange(mesh.num_vertices)
+    z = station_mean(mesh.points[:, 2] + u[:, 2], every)
+    return z, r_out - r_in
+
+
+def write_thickness_csv(path: str | Path, z: np.ndarray, thickness: np.ndarray) -> None:
+    """Write columns ``z, thickness`` (mm) atomically."""
+    lines = ["z,thickness"] + [f"{a!r},{b!r}" for a, b in zip(map(float, z), map(float, thickness))]
+    atomic_write_text(path, "\n".join(lines) + "\n")
