@@ -82,27 +82,33 @@ def derive(system: OdeSystem) -> Derivatives:
     global DERIVATIONS
     _check_symbols(system)
     DERIVATIONS += 1
-    f = sp.Matrix(system.rhs)
-    resolved = resolve_prescribed(system)
-    prescribed = [s for s in system.inputs if s in resolved]
-    free_inputs = [s for s in system.inputs if s not in resolved]
+    # differentiate with real-valued symbols (d|x|/dx = sign(x), not re/im), then map back
+    symbols = system.states + system.inputs + system.params
+    real = {s: sp.Symbol(s.name, real=True) for s in symbols if not s.is_real}
+    back = {r: s for s, r in real.items()}
+    f = sp.Matrix(system.rhs).xreplace(real)
+    states, inputs, params = ([real.get(s, s) for s in group]
+                              for group in (system.states, system.inputs, system.params))
+    resolved = {real.get(s, s): e.xreplace(real)
+                for s, e in resolve_prescribed(system).items()}
+    prescribed = [s for s in inputs if s in resolved]
     g = sp.Matrix([resolved[s] for s in prescribed])
 
-    df_dx = f.jacobian(system.inputs) if system.inputs else sp.zeros(len(f), 0)
-    df_dp = f.jacobian(system.params) if system.params else sp.zeros(len(f), 0)
+    df_dx = f.jacobian(inputs) if inputs else sp.zeros(len(f), 0)
+    df_dp = f.jacobian(params) if params else sp.zeros(len(f), 0)
     if prescribed:
         df_dq = f.jacobian(prescribed)
-        for j, x in enumerate(system.inputs):
-            if x in free_inputs:
+        for j, x in enumerate(inputs):
+            if x not in resolved:
                 df_dx[:, j] += df_dq * g.diff(x)
-        if system.params:
-            df_dp += df_dq * g.jacobian(system.params)
+        if params:
+            df_dp += df_dq * g.jacobian(params)
 
-    columns = {system.inputs.index(s): resolved[s] for s in prescribed}
+    columns = {inputs.index(s): resolved[s].xreplace(back) for s in prescribed}
     return Derivatives(
-        rates=tuple(f),
-        jacobian=f.jacobian(system.states),
-        d_inputs=df_dx,
-        d_params=df_dp,
+        rates=tuple(f.xreplace(back)),
+        jacobian=f.jacobian(states).xreplace(back),
+        d_inputs=df_dx.xreplace(back),
+        d_params=df_dp.xreplace(back),
         prescribe=columns,
     )

@@ -1,0 +1,132 @@
+"""Compile an OdeSystem into cached numba kernels: ``compile_system(system) -> CompiledSystem``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import sympy as sp
+
+from netdsl.codegen import cache
+from netdsl.codegen.derive import derive
+from netdsl.codegen.numba_printer import PRINTER_VERSION, module_source
+from netdsl.errors import NetdslError
+from netdsl.functions import Hill, check_hill_parameters
+from netdsl.odesystem import OdeSystem
+
+__all__ = ["CompiledSystem", "compile_system"]
+
+
+class CompiledSystem:
+    """Kernels of one system plus allocating wrappers.
+
+    Raw kernels (write into ``out``): ``.kernels.rates/jacobian/d_inputs/d_params/prescribe``.
+    Wrappers (allocate and return): ``.rates(c, fields, p=None)`` etc.; ``p=None`` means the
+    default parameter values. c is [N, ns], fields [N, nf], p [np]; all float64.
+    """
+
+    def __init__(self, system: OdeSystem, module: ModuleType, path: Path, key: str):
+        self.system, self.kernels, self.path, self.key = system, module, path, key
+        self.state_names: tuple[str, ...] = module.STATES
+        self.input_names: tuple[str, ...] = module.INPUTS
+        self.param_names: tuple[str, ...] = module.PARAMS
+        self.prescribed_columns: tuple[int, ...] = module.PRESCRIBED_COLUMNS
+        self.sparsity = np.array(module.SPARSITY, dtype=bool).reshape(self.ns, self.ns)
+        self.p_default = np.array(module.PARAM_VALUES, dtype=np.float64)
+
+    ns = property(lambda self: len(self.state_names))
+    nf = property(lambda self: len(self.input_names))
+    np_ = property(lambda self: len(self.param_names))
+
+    @property
+    def module_name(self) -> str:
+        return self.kernels.__name__
+
+    @property
+    def source(self) -> str:
+        """Text of the generated module (standalone: imports only math, numpy, numba)."""
+        return self.path.read_text()
+
+    def input_index(self, name: str) -> int:
+        return self.input_names.index(name)
+
+    def param_index(self, name: str) -> int:
+        return self.param_names.index(name)
+
+    def params(self, p=None) -> np.ndarray:
+        """Parameter vector [np] (defaults when None), checked for valid Hill parameters."""
+        p = self.p_default.copy() if p is None else np.ascontiguousarray(p, dtype=np.float64)
+        if p.shape != (self.np_,):
+            raise NetdslError(f"expected {self.np_} parameters {self.param_names}, got {p.shape}")
+        self.check_params(p)
+        return p
+
+    def check_params(self, p: np.ndarray) -> None:
+        """Raise NetdslError if some Hill term has an invalid (n, EC50) for these params."""
+        values = dict(zip(self.system.params, p))
+        for h in set().union(*(e.atoms(Hill) for e in self.system.rhs)):
+            n, ec50 = (sp.sympify(a).xreplace(values) for a in h.args[1:])
+            if n.is_Number and ec50.is_Number:
+                why = check_hill_parameters(float(n), float(ec50))
+                if why:
+                    raise NetdslError(f"invalid Hill term {h}: {why}")
+
+    def _arrays(self, c, fields, p):
+        c = np.ascontiguousarray(np.atleast_2d(c), dtype=np.float64)
+        fields = np.ascontiguousarray(fields, dtype=np.float64).reshape(c.shape[0], self.nf)
+        p = self.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
+        return c, fields, p
+
+    def rates(self, c, fields, p=None) -> np.ndarray:
+        """dc/dt [N, ns]."""
+        c, fields, p = self._arrays(c, fields, p)
+        out = np.empty((c.shape[0], self.ns))
+        self.kernels.rates(c, fields, p, out)
+        return out
+
+    def jacobian(self, c, fields, p=None) -> np.ndarray:
+        """d rates / d c [N, ns, ns]."""
+        c, fields, p = self._arrays(c, fields, p)
+        out = np.empty((c.shape[0], self.ns, self.ns))
+        self.kernels.jacobian(c, fields, p, out)
+        return out
+
+    def d_inputs(self, c, fields, p=None) -> np.ndarray:
+        """d rates / d fields [N, ns, nf] (total through prescribed columns)."""
+        c, fields, p = self._arrays(c, fields, p)
+        out = np.empty((c.shape[0], self.ns, self.nf))
+        self.kernels.d_inputs(c, fields, p, out)
+        return out
+
+    def d_params(self, c, fields, p=None) -> np.ndarray:
+        """d rates / d p [N, ns, np]."""
+        c, fields, p = self._arrays(c, fields, p)
+        out = np.empty((c.shape[0], self.ns, self.np_))
+        self.kernels.d_params(c, fields, p, out)
+        return out
+
+    def prescribe(self, fields, p=None) -> np.ndarray:
+        """Copy of fields [N, nf] with the prescribed columns filled."""
+        fields = np.array(np.atleast_2d(fields), dtype=np.float64, order="C")
+        p = self.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
+        self.kernels.prescribe(fields, p)
+        return fields
+
+    def warmup(self) -> None:
+        """Call every kernel once on one point, forcing numba compilation (or cache load)."""
+        c, f = np.zeros((1, self.ns)), np.zeros((1, self.nf))
+        self.prescribe(f)
+        self.rates(c, f), self.jacobian(c, f), self.d_inputs(c, f), self.d_params(c, f)
+
+
+def compile_system(system: OdeSystem, cache_dir: str | Path | None = None) -> CompiledSystem:
+    """Derive, print and import the kernels of ``system``, reusing the on-disk cache."""
+    directory = cache.cache_dir(cache_dir)
+    key = cache.system_key(system, PRINTER_VERSION)
+    name = f"netdsl_kernels_{key[:24]}"
+    path = cache.module_path(name, directory)
+    if not path.exists():
+        cache.write_module(name, module_source(system, derive(system)), directory)
+    module = cache.import_module(name, directory)
+    return CompiledSystem(system, module, Path(module.__file__), key)
