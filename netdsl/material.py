@@ -104,7 +104,7 @@ def _emit(name: str, args: list[str], inputs: list[tuple[str, sp.Symbol]], outpu
     """Python source of `def name(*args)` computing `outputs` {target string: expr} after cse."""
     printer = _Printer({"fully_qualified_modules": True})
     targets, exprs = list(outputs), list(outputs.values())
-    subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"), optimizations="basic")
+    subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"))
     lines = [f"{sym} = {src}" for src, sym in inputs]
     lines += [f"{s} = {printer.doprint(e)}" for s, e in subs]
     lines += [f"{t} = {printer.doprint(e)}" for t, e in zip(targets, reduced)]

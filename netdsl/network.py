@@ -389,7 +389,7 @@ def _fold_mechanics(exprs: list[sp.Expr], values: dict[str, float]) -> list[sp.E
         if not any(m in e.free_symbols for e in exprs):
             continue
         influence = [sp.simplify(sp.diff(e, m).xreplace(numeric)) for e in exprs]
-        if all(d == 0 for d in influence):
+        if all(d.is_zero for d in influence):
             exprs = [e.xreplace({m: sp.Float(neutral)}) for e in exprs]
     return exprs
 

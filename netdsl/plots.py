@@ -1,0 +1,49 @@
+"""PNG plots people look at instead of numbers (matplotlib, no display needed)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _figure():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save(fig, target: str | Path) -> None:
+    """Save a figure atomically (a partly written PNG never appears under the target name)."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    _figure().close(fig)
+
+
+def plot_lines(target: str | Path, x: np.ndarray, curves: dict[str, np.ndarray], xlabel: str,
+               ylabel: str, title: str, bands: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+    """One line per curve against x; optional shaded (low, high) bands, e.g. min/max over a mesh."""
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for name, y in curves.items():
+        line, = ax.plot(x, y, label=name)
+        if bands and name in bands:
+            low, high = bands[name]
+            ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save(fig, target)

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Set up netdsl in ./.venv on a Debian machine.
+#   bash scripts/setup.sh          runtime (default scikit-fem backend)
+#   bash scripts/setup.sh --test   plus the test tools
+# Uses $PYTHON (default python3, >= 3.10). As root, missing Debian pieces (venv) are installed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+extras=""
+for arg in "$@"; do
+  case "$arg" in
+    --test) extras="[test]" ;;
+    *) echo "setup.sh: unknown option $arg" >&2; exit 2 ;;
+  esac
+done
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  if ! "$PY" -m venv .venv 2>/dev/null; then
+    rm -rf .venv
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+      apt-get update -qq && apt-get install -y -qq --no-install-recommends python3-venv python3-pip >/dev/null
+      "$PY" -m venv .venv
+    else
+      echo "setup.sh: '$PY -m venv' failed; install python3-venv (apt-get install python3-venv)" >&2
+      exit 1
+    fi
+  fi
+fi
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".$extras"
