@@ -10,10 +10,6 @@ from sympy.printing.str import StrPrinter
 from netdsl.odesystem import OdeSystem
 
 
-class _Text(StrPrinter):
-    """sympy's str form; special functions keep their names (Hill(c, n, EC50), Pos(x))."""
-
-
 class _Latex(LatexPrinter):
     """LaTeX with Hill, HillDc, Pos and Step as named functions."""
 
@@ -36,7 +32,7 @@ class _Latex(LatexPrinter):
 
 def equations_text(system: OdeSystem) -> str:
     """One line per state, ``d<state>/dt = <rhs>``, then ``<input> = <expr>`` per prescribed."""
-    p = _Text()
+    p = StrPrinter()  # special functions print by name: Hill(c, n, EC50), Pos(x)
     lines = [f"d{s.name}/dt = {p.doprint(e)}" for s, e in zip(system.states, system.rhs)]
     lines += [f"{s.name} = {p.doprint(e)}" for s, e in system.prescribed.items()]
     return "\n".join(lines)
