@@ -28,17 +28,22 @@ tube_levels = ((1, 5, 15), (2, 10, 16), (3, 15, 20), (3, 18, 25), (4, 25, 40), (
 REFERENCE_LEVEL = 5  # 1-based index of the SPEC reference meshes in the level tables
 DEFAULT_BIAS_RATIO = 3.0  # largest / smallest cell size of a graded direction
 
-# The 6 Kuhn tetrahedra of the unit cube: one per axis permutation, all along the
-# (0,0,0)-(1,1,1) diagonal. Identical in every hex, hence conforming between neighbours.
-_KUHN = []
-for _perm in permutations(range(3)):
-    _corner, _path = np.zeros(3, dtype=int), [(0, 0, 0)]
-    for _axis in _perm:
-        _corner[_axis] = 1
-        _path.append(tuple(_corner))
-    _KUHN.append(_path)
-_KUHN = np.array(_KUHN)  # [6 tets, 4 vertices, 3 offsets (i, j, k)]
 
+def _kuhn_offsets() -> np.ndarray:
+    """The 6 Kuhn tetrahedra of the unit cube as vertex offsets [6, 4, 3]: one per axis
+    permutation, all along the (0,0,0)-(1,1,1) diagonal. The same split in every hex makes the
+    mesh conforming between neighbours."""
+    tets = []
+    for perm in permutations(range(3)):
+        corner, path = np.zeros(3, dtype=int), [np.zeros(3, dtype=int)]
+        for axis in perm:
+            corner[axis] = 1
+            path.append(corner.copy())
+        tets.append(path)
+    return np.array(tets)
+
+
+_KUHN = _kuhn_offsets()
 _TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])  # face opposite vertex 0..3
 
 
@@ -172,7 +177,7 @@ def builtin_mesh(kind: str, resolution: str | int = "reference", bias: str | Non
                  ratio: float = DEFAULT_BIAS_RATIO) -> TetMesh:
     """Built-in mesh ``kind`` ("graft" | "tube") at ``resolution``.
 
-    ``resolution``: "coarse" (level 1 for graft, level 1 for tube; fast tests), "reference"
+    ``resolution``: "coarse" (level 1: 120 / 450 tets, for fast tests), "reference"
     (the SPEC meshes, level 5), "fine" (level 6), or a level 1..6 of ``graft_levels`` /
     ``tube_levels``.
     """
