@@ -1,0 +1,157 @@
+"""Numba element kernels for P2 growth mechanics and their scatter into a fixed CSR pattern.
+
+Local element dof order: 3·a + i (node a = 0..9 in scikit-fem's ElementTetP2 order, component
+i = 0..2). Global vector dof: 3·s + i with s the scalar P2 dof of scikit-fem's basis.
+Units: lengths mm, stresses MPa, residual entries N (MPa·mm²).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numba
+import numpy as np
+import scipy.sparse as sps
+
+from netdsl.material import compiled_law
+
+
+@functools.lru_cache(maxsize=None)
+def growth_kernel(growth: str):
+    """njit (theta_q[M], n[3], G[M,3,3] out, Jg[M] out): Fg⁻¹ and Jg at M points."""
+    grow = compiled_law()[f"growth_{growth}"]
+
+    @numba.njit(cache=False)
+    def fill(theta_q, n, G, Jg):
+        for m in range(theta_q.shape[0]):
+            Jg[m] = grow(theta_q[m], n, G[m])
+
+    return fill
+
+
+@functools.lru_cache(maxsize=None)
+def element_kernel():
+    """njit kernel(dN[ne,nq,10,3], wdx[ne,nq], ue[ne,10,3], G[ne,nq,3,3], Jg[ne,nq], c1, K,
+    tangent: bool, re[ne,30] out, ke[ne,30,30] out, jmin[ne] out).
+
+    re = ∫ P : ∇δu dV per element; ke = ∫ ∇δu : A : ∇du dV (only if `tangent`); jmin = smallest
+    det F at the element's quadrature points (the law is skipped where det F ≤ 0).
+    """
+    st = compiled_law()["stress_tangent"]
+    stress = compiled_law()["stress"]
+
+    @numba.njit(parallel=True, fastmath=False)
+    def kernel(dN, wdx, ue, G, Jg, c1, K, tangent, re, ke, jmin):
+        ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
+        for e in numba.prange(ne):
+            F = np.empty((3, 3))
+            P = np.empty((3, 3))
+            A = np.empty((3, 3, 3, 3))
+            B = np.empty((nn, 3, 3, 3))
+            for r in range(3 * nn):
+                re[e, r] = 0.0
+            if tangent:
+                for r in range(3 * nn):
+                    for c in range(3 * nn):
+                        ke[e, r, c] = 0.0
+            jm = np.inf
+            for q in range(nq):
+                for i in range(3):
+                    for j in range(3):
+                        s = 1.0 if i == j else 0.0
+                        for a in range(nn):
+                            s += ue[e, a, i] * dN[e, q, a, j]
+                        F[i, j] = s
+                det = (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
+                       - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
+                       + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
+                jm = min(jm, det)
+                if det <= 0.0:
+                    continue
+                w = wdx[e, q]
+                if tangent:
+                    st(F, G[e, q], Jg[e, q], c1, K, P, A)
+                else:
+                    stress(F, G[e, q], Jg[e, q], c1, K, P)
+                for a in range(nn):
+                    for i in range(3):
+                        s = 0.0
+                        for j in range(3):
+                            s += P[i, j] * dN[e, q, a, j]
+                        re[e, 3 * a + i] += w * s
+                if tangent:
+                    # B[b, i, J, k] = Σ_L A[i, J, k, L] dN_b,L
+                    for b in range(nn):
+                        for i in range(3):
+                            for j in range(3):
+                                for k in range(3):
+                                    s = 0.0
+                                    for l in range(3):
+                                        s += A[i, j, k, l] * dN[e, q, b, l]
+                                    B[b, i, j, k] = s
+                    for a in range(nn):
+                        for i in range(3):
+                            for b in range(nn):
+                                for k in range(3):
+                                    s = 0.0
+                                    for j in range(3):
+                                        s += dN[e, q, a, j] * B[b, i, j, k]
+                                    ke[e, 3 * a + i, 3 * b + k] += w * s
+            jmin[e] = jm
+
+    return kernel
+
+
+@functools.lru_cache(maxsize=None)
+def stress_kernel():
+    """njit (F[M,3,3], G[M,3,3], Jg[M], c1, K, P[M,3,3] out): first Piola–Kirchhoff at M points."""
+    stress = compiled_law()["stress"]
+
+    @numba.njit(parallel=True)
+    def fill(F, G, Jg, c1, K, P):
+        for m in numba.prange(F.shape[0]):
+            stress(F[m], G[m], Jg[m], c1, K, P[m])
+
+    return fill
+
+
+class CsrPattern:
+    """Fixed CSR pattern of an ndof x ndof matrix fed by dense blocks at known dof lists.
+
+    `blocks` is a list of int arrays [nb, m] of global dofs (one row per block). Rows/columns of
+    `constrained` dofs keep only a unit diagonal (homogeneous Dirichlet by row-and-column
+    elimination, which keeps the matrix symmetric and its 3x3 nodal block structure).
+    """
+
+    def __init__(self, ndof: int, blocks: list[np.ndarray], constrained: np.ndarray):
+        self.ndof = ndof
+        free = np.ones(ndof, bool)
+        free[constrained] = False
+        keys = []
+        for dofs in blocks:
+            r = np.repeat(dofs, dofs.shape[1], axis=1).ravel()
+            c = np.tile(dofs, (1, dofs.shape[1])).ravel()
+            k = r.astype(np.int64) * ndof + c
+            keys.append(np.where(free[r] & free[c], k, -1))
+        cons = np.asarray(constrained, np.int64)
+        uniq = np.unique(np.concatenate([k[k >= 0] for k in keys] + [cons * ndof + cons]))
+        self.nnz = uniq.size
+        self.indices = (uniq % ndof).astype(np.int32)
+        rows = (uniq // ndof).astype(np.int64)
+        self.indptr = np.zeros(ndof + 1, np.int32)
+        np.cumsum(np.bincount(rows, minlength=ndof), out=self.indptr[1:])
+        self.positions = []
+        for k in keys:
+            pos = np.searchsorted(uniq, k)
+            pos[k < 0] = self.nnz            # dropped entries land in a trash slot
+            self.positions.append(pos)
+        self.diag_constrained = np.searchsorted(uniq, cons * ndof + cons)
+
+    def matrix(self, values: list[np.ndarray]) -> sps.csr_matrix:
+        """CSR matrix from block values (same order/shape as `blocks`, flattened row-major)."""
+        data = np.zeros(self.nnz + 1)
+        for pos, val in zip(self.positions, values):
+            data += np.bincount(pos, weights=val.ravel(), minlength=self.nnz + 1)
+        data = data[:self.nnz]
+        data[self.diag_constrained] = 1.0
+        return sps.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))

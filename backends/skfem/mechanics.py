@@ -1,0 +1,220 @@
+"""Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean) with P2 tetrahedra.
+
+Units: mm, MPa, N. θ is a P1 field given at the mesh vertices.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from skfem import Basis, ElementTetP2
+
+from netdsl.errors import SolverError
+
+from .assembly import CsrPattern, element_kernel, growth_kernel, stress_kernel
+from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
+from .pressure import pressure_kernel, triangle_rule
+from .space import P2Space
+
+
+class GrowthMechanics:
+    """Growth-driven finite-strain equilibrium on a tetrahedral mesh.
+
+    points[nv,3] (mm), tets[ne,4] vertex ids, boundary_facets {name: int[nf,3] vertex ids}.
+    growth "line" | "area" | "volume" along unit `direction`; c1, K in MPa (SPEC §1).
+    rollers {facet set: component} sets that displacement component to 0; `fixed` facet sets
+    have u = 0; `pressure_surface` names the facet set carrying a follower pressure (pushing
+    against the outward normal of the body, e.g. a tube's inner wall outward).
+    linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
+    reuse_factorization: keep one factorization across Newton iterations and solves (modified
+    Newton), refactoring when the residual contracts by less than `refactor_ratio` per iteration.
+    """
+
+    def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
+                 c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
+                 quadrature_degree=2, linear_solver=None, reuse_factorization=False,
+                 refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
+                 max_line_search=8):
+        n = np.asarray(direction, float)
+        self.direction = n / np.linalg.norm(n)
+        self.growth, self.c1, self.K = growth, float(c1), float(K)
+        self.rtol, self.itol, self.max_iterations = rtol, itol, max_iterations
+        self.max_line_search = max_line_search
+        self.space = sp_ = P2Space(points, tets, quadrature_degree)
+        extent = np.ptp(np.asarray(points, float), axis=0).max()
+        self.atol = 1e-12 * 2 * self.c1 * extent**2 if atol is None else atol
+        self._constrained = self._dirichlet_dofs(boundary_facets, rollers or {}, fixed)
+        self._free = np.ones(sp_.ndof, bool)
+        self._free[self._constrained] = False
+        blocks = [sp_.edofs]
+        self._pdofs = None
+        if pressure_surface is not None:
+            tris = np.asarray(boundary_facets[pressure_surface], np.int64)
+            sd = sp_.facet_scalar_dofs(tris)
+            self._pdofs = (3 * sd[:, :, None] + np.arange(3)).reshape(-1, 18)
+            self._pX = sp_.coords[sd]                                  # [nf,6,3]
+            self._psign = sp_.outward_sign(tris).astype(float)
+            self._prule = triangle_rule(4)
+            blocks.append(self._pdofs)
+        self._pattern = CsrPattern(sp_.ndof, blocks, self._constrained)
+        self._solver_name = linear_solver or default_solver_name()
+        B = rigid_body_modes(sp_.coords, self._free) if "amg" in self._solver_name else None
+        self._solver = make_linear_solver(self._solver_name, near_null_space=B)
+        self._reuse, self._refactor_ratio = reuse_factorization, refactor_ratio
+        self._factored = False
+        ne, nq = sp_.wdx.shape
+        self._re, self._ke = np.empty((ne, 30)), np.empty((ne, 30, 30))
+        self._jmin = np.empty(ne)
+        self._G, self._Jg = np.empty((ne, nq, 3, 3)), np.ones((ne, nq))
+        growth_kernel(growth)(np.ones(ne * nq), self.direction, self._G.reshape(-1, 3, 3),
+                              self._Jg.reshape(-1))
+        self.u = np.zeros(sp_.ndof)
+        self._u_converged = self.u.copy()
+        self.theta_vertices = np.ones(sp_.mesh.p.shape[1])
+        self.pressure = 0.0
+        self._volume_basis = None
+
+    def _dirichlet_dofs(self, facets, rollers, fixed):
+        dofs = []
+        for name, comp in rollers.items():
+            s = np.unique(self.space.facet_scalar_dofs(facets[name]))
+            dofs.append(3 * s + int(comp))
+        for name in fixed:
+            s = np.unique(self.space.facet_scalar_dofs(facets[name]))
+            dofs.append((3 * s[:, None] + np.arange(3)).ravel())
+        return np.unique(np.concatenate(dofs)) if dofs else np.zeros(0, np.int64)
+
+    # -- assembly ---------------------------------------------------------------------------
+    def assemble(self, u: np.ndarray, tangent: bool = True):
+        """Residual R[3N] (N, zero on constrained dofs), tangent CSR (or None), min det F."""
+        sp_ = self.space
+        ue = np.ascontiguousarray(u.reshape(-1, 3)[sp_.sdofs])
+        element_kernel()(sp_.dN, sp_.wdx, ue, self._G, self._Jg, self.c1, self.K, tangent,
+                         self._re, self._ke, self._jmin)
+        R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
+        blocks = [self._ke]
+        if self._pdofs is not None and self.pressure != 0.0:
+            x = self._pX + u[self._pdofs].reshape(-1, 6, 3)
+            nf = x.shape[0]
+            rf, kf = np.empty((nf, 18)), np.empty((nf, 18, 18))
+            phi, dphi, w = self._prule
+            pressure_kernel(x, self._psign, phi, dphi, w, self.pressure, tangent, rf, kf)
+            R += np.bincount(self._pdofs.ravel(), rf.ravel(), minlength=sp_.ndof)
+            blocks.append(kf)
+        R[self._constrained] = 0.0
+        Kmat = self._pattern.matrix(blocks) if tangent else None
+        return R, Kmat, float(self._jmin.min())
+
+    def set_growth(self, theta_vertices: np.ndarray) -> None:
+        """Interpolate vertex θ[nv] to the quadrature points and update Fg⁻¹, Jg there."""
+        theta = np.asarray(theta_vertices, float)
+        if theta.shape != self.theta_vertices.shape:
+            raise ValueError(f"theta has shape {theta.shape}, expected {self.theta_vertices.shape}")
+        if not np.all(np.isfinite(theta)) or theta.min() <= 0.0:
+            raise SolverError(f"growth stretch theta must be finite and > 0 (min {theta.min():g})")
+        sp_ = self.space
+        tq = np.einsum("eqk,ek->eq", sp_.phi1, theta[sp_.tets])
+        growth_kernel(self.growth)(tq.ravel(), self.direction, self._G.reshape(-1, 3, 3),
+                                   self._Jg.reshape(-1))
+        self.theta_vertices = theta.copy()
+
+    # -- Newton -----------------------------------------------------------------------------
+    def solve(self, theta_vertices, pressure: float = 0.0) -> dict:
+        """Equilibrium for vertex θ[nv] and pressure (MPa), Newton from the current state.
+
+        Returns {"iterations", "residuals" (‖R‖ history, N), "converged", "factorizations",
+        "time_assembly", "time_solve" (s)}. Raises SolverError (state restored to the last
+        converged one) on non-convergence, NaN, or det F ≤ 0 in every line-search trial.
+        """
+        old = (self.theta_vertices.copy(), self.pressure)
+        try:
+            self.set_growth(theta_vertices)
+            self.pressure = float(pressure)
+            info = self._newton()
+        except SolverError:
+            self.u = self._u_converged.copy()
+            self.pressure = old[1]
+            self.set_growth(old[0])
+            raise
+        self._u_converged = self.u.copy()
+        return info
+
+    def _newton(self) -> dict:
+        t0 = time.perf_counter()
+        R, K, jmin = self.assemble(self.u)
+        t_asm, t_sol, nfact = time.perf_counter() - t0, 0.0, 0
+        res0 = res = np.linalg.norm(R)
+        if not np.isfinite(res) or jmin <= 0:
+            raise SolverError(f"invalid starting state (|R| = {res:g}, min det F = {jmin:g})")
+        history = [res]
+        tol = max(self.rtol * res0, self.atol)
+        it, converged = 0, res <= tol
+        while not converged:
+            if it == self.max_iterations:
+                raise SolverError(f"Newton did not converge in {it} iterations "
+                                  f"(|R| {res0:.3e} -> {res:.3e}, tolerance {tol:.3e})")
+            it += 1
+            t0 = time.perf_counter()
+            fresh = not (self._reuse and self._factored)
+            if fresh:
+                self._solver.factor(K)
+                self._factored, nfact = True, nfact + 1
+            else:
+                self._solver.update(K)
+            du = -self._solver.solve(R)
+            t_sol += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            alpha, accepted = 1.0, False
+            for _ in range(self.max_line_search + 1):
+                R_t, K_t, jmin = self.assemble(self.u + alpha * du)
+                res_t = np.linalg.norm(R_t)
+                if np.isfinite(res_t) and jmin > 0 and res_t < (1 - 1e-4 * alpha) * res:
+                    accepted = True
+                    break
+                alpha *= 0.5
+            t_asm += time.perf_counter() - t0
+            if not accepted:
+                if not fresh:
+                    self._factored = False                       # stale factor: refactor
+                    continue
+                raise SolverError(f"line search failed at Newton iteration {it} "
+                                  f"(|R| = {res:.3e}, last trial min det F = {jmin:.3g})")
+            ratio = res_t / res
+            self.u = self.u + alpha * du
+            R, K, res = R_t, K_t, res_t
+            history.append(res)
+            if self._reuse and ratio > self._refactor_ratio:
+                self._factored = False
+            inc = alpha * np.linalg.norm(du)
+            converged = res <= tol or inc <= self.itol * np.linalg.norm(self.u)
+        return dict(iterations=it, residuals=history, converged=True, factorizations=nfact,
+                    time_assembly=t_asm, time_solve=t_sol)
+
+    # -- output -----------------------------------------------------------------------------
+    def vertex_fields(self) -> dict:
+        """Vertex fields: "u"[nv,3] (mm, nodal values), and by lumped-mass L2 projection onto P1
+        of quadrature values: "J", "Je", "Jg", "tr_sigma" [nv] and "sigma" [nv,6] (MPa; Voigt
+        order xx, yy, zz, yz, xz, xy)."""
+        sp_ = self.space
+        F = sp_.gradient_at(sp_.basis, self.u)                       # [ne,nq,3,3]
+        ne, nq = F.shape[:2]
+        P = np.empty_like(F)
+        stress_kernel()(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3), self._Jg.reshape(-1),
+                        self.c1, self.K, P.reshape(-1, 3, 3))
+        J = np.linalg.det(F)
+        sig = np.einsum("eqij,eqkj->eqik", P, F) / J[:, :, None, None]
+        voigt = np.stack([sig[..., 0, 0], sig[..., 1, 1], sig[..., 2, 2],
+                          sig[..., 1, 2], sig[..., 0, 2], sig[..., 0, 1]], axis=-1)
+        q = np.concatenate([np.stack([J, J / self._Jg, self._Jg,
+                                      voigt[..., :3].sum(axis=-1)], axis=-1), voigt], axis=-1)
+        v = sp_.lumped_projection(q)
+        return {"u": self.u.reshape(-1, 3)[sp_.vertex_dofs].copy(), "J": v[:, 0], "Je": v[:, 1],
+                "Jg": v[:, 2], "tr_sigma": v[:, 3], "sigma": v[:, 4:]}
+
+    def volume(self) -> float:
+        """Deformed volume ∫ det F dV (mm³), exact for P2 displacements (degree-3 rule)."""
+        if self._volume_basis is None:
+            self._volume_basis = Basis(self.space.mesh, ElementTetP2(), intorder=3)
+        b = self._volume_basis
+        return float((np.linalg.det(self.space.gradient_at(b, self.u)) * b.dx).sum())

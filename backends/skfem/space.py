@@ -1,0 +1,104 @@
+"""P2 vector displacement space on a linear tetrahedral mesh, built on scikit-fem's public API.
+
+Arrays use mm. Vector dof 3·s + i for scalar P2 dof s (vertices first, then edges, as numbered by
+scikit-fem) and component i.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from skfem import Basis, ElementTetP1, ElementTetP2, MeshTet
+
+
+class P2Space:
+    """Mesh, quadrature data and dof maps for vector P2 on `points[nv,3]`, `tets[ne,4]`.
+
+    Attributes: mesh, basis (scalar P2), dN[ne,nq,10,3] reference-configuration gradients,
+    wdx[ne,nq] quadrature weights × volume (mm³), phi1[ne,nq,4] P1 values at the quadrature
+    points, sdofs[ne,10] scalar and edofs[ne,30] vector dofs, coords[N,3] scalar dof locations, vertex_dofs[nv].
+    """
+
+    def __init__(self, points: np.ndarray, tets: np.ndarray, quadrature_degree: int = 2):
+        points = np.asarray(points, float)
+        self.mesh = MeshTet(points.T.copy(), np.asarray(tets, np.int64).T.copy())
+        self.basis = Basis(self.mesh, ElementTetP2(), intorder=quadrature_degree)
+        self.dN = self._gradients(self.basis)
+        self.wdx = np.ascontiguousarray(self.basis.dx)
+        p1 = Basis(self.mesh, ElementTetP1(), quadrature=(self.basis.X, self.basis.W))
+        self.phi1 = np.ascontiguousarray(
+            np.stack([p1.basis[k][0].value for k in range(4)], axis=-1))
+        self.tets = self.mesh.t.T.copy()                      # P1 dof k of element e
+        self.sdofs = np.ascontiguousarray(self.basis.element_dofs.T)   # [ne, 10] scalar dofs
+        self.edofs = (3 * self.sdofs[:, :, None] + np.arange(3)).reshape(-1, 30)
+        self.nscalar = self.basis.N
+        self.ndof = 3 * self.nscalar
+        self.coords = self.basis.doflocs.T.copy()
+        self.vertex_dofs = self.basis.nodal_dofs[0].copy()
+        self._edge_keys = None
+
+    @staticmethod
+    def _gradients(basis: Basis) -> np.ndarray:
+        g = np.stack([basis.basis[a][0].grad for a in range(len(basis.basis))])  # [10,3,ne,nq]
+        return np.ascontiguousarray(g.transpose(2, 3, 0, 1))
+
+    def gradient_at(self, basis: Basis, u: np.ndarray) -> np.ndarray:
+        """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]."""
+        ue = u.reshape(-1, 3)[basis.element_dofs.T]           # [ne,10,3]
+        grad = np.einsum("eai,eqaj->eqij", ue, self._gradients(basis))
+        return grad + np.eye(3)
+
+    def facet_ids(self, tris: np.ndarray) -> np.ndarray:
+        """scikit-fem facet index of each vertex triple tris[nf,3]; raises ValueError if absent."""
+        nv = self.mesh.p.shape[1]
+        key = lambda f: (f[0].astype(np.int64) * nv + f[1]) * nv + f[2]  # noqa: E731
+        fk = key(np.sort(self.mesh.facets, axis=0))
+        order = np.argsort(fk)
+        q = key(np.sort(np.asarray(tris, np.int64), axis=1).T)
+        pos = np.searchsorted(fk[order], q).clip(0, fk.size - 1)
+        found = fk[order][pos] == q
+        if not found.all():
+            raise ValueError(f"{(~found).sum()} boundary triangles are not facets of the mesh")
+        return order[pos]
+
+    def facet_scalar_dofs(self, tris: np.ndarray) -> np.ndarray:
+        """Scalar P2 dofs [nf,6] per triangle: its vertices in given order, then the midpoints of
+        edges (0,1), (1,2), (0,2) (ElementTriP2 node order)."""
+        tris = np.asarray(tris, np.int64)
+        nv = self.mesh.p.shape[1]
+        if self._edge_keys is None:
+            e = np.sort(self.mesh.edges, axis=0)
+            k = e[0].astype(np.int64) * nv + e[1]
+            self._edge_keys = (k, np.argsort(k))
+        k, order = self._edge_keys
+
+        def edge_dof(a, b):
+            q = np.minimum(a, b) * nv + np.maximum(a, b)
+            idx = order[np.searchsorted(k[order], q)]
+            return self.basis.edge_dofs[0][idx]
+
+        verts = self.vertex_dofs[tris]
+        mids = [edge_dof(tris[:, 0], tris[:, 1]), edge_dof(tris[:, 1], tris[:, 2]),
+                edge_dof(tris[:, 0], tris[:, 2])]
+        return np.column_stack([verts] + mids)
+
+    def outward_sign(self, tris: np.ndarray) -> np.ndarray:
+        """±1 per triangle so that sign·(x1−x0)×(x2−x0) points out of its (boundary) element."""
+        tris = np.asarray(tris, np.int64)
+        elem = self.mesh.f2t[0, self.facet_ids(tris)]
+        p = self.mesh.p.T
+        x0, x1, x2 = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
+        nrm = np.cross(x1 - x0, x2 - x0)
+        centroid = p[self.mesh.t[:, elem].T].mean(axis=1)
+        return np.sign(np.einsum("fi,fi->f", nrm, (x0 + x1 + x2) / 3 - centroid))
+
+    def lumped_projection(self, values_q: np.ndarray) -> np.ndarray:
+        """Vertex values [nv, ...] of quadrature values [ne,nq,...] by lumped-mass L2 projection
+        onto P1: v_i = ∫ φ_i f dV / ∫ φ_i dV."""
+        nv = self.mesh.p.shape[1]
+        w = self.phi1 * self.wdx[:, :, None]                  # [ne,nq,4]
+        mass = np.bincount(self.tets.ravel(), w.sum(axis=1).ravel(), minlength=nv)
+        flat = values_q.reshape(values_q.shape[0], values_q.shape[1], -1)
+        contrib = np.einsum("eqk,eqc->ekc", w, flat)          # [ne,4,C]
+        out = np.stack([np.bincount(self.tets.ravel(), contrib[:, :, c].ravel(), minlength=nv)
+                        for c in range(flat.shape[2])], axis=1) / mass[:, None]
+        return out.reshape((nv,) + values_q.shape[2:])
