@@ -145,10 +145,16 @@ def sweep(compiled: CompiledSystem, input_name: str, values, fields_row, p,
     for i, u in enumerate(values):
         row, pp = at(u)
         if guess is None:
-            guess = relax(compiled, init, row, pp)
+            try:
+                guess = relax(compiled, init, row, pp)
+            except SolverError:
+                guess = init
         c, ok = newton(compiled, guess, row, pp)
         if not ok:
-            c, ok = newton(compiled, relax(compiled, guess, row, pp), row, pp)
+            try:
+                c, ok = newton(compiled, relax(compiled, guess, row, pp), row, pp)
+            except SolverError:
+                ok = False
         if not ok:
             res = np.linalg.norm(compiled.rates(c[None], row, pp))
             raise SolverError(f"no steady state found for {input_name} = {u:g}: Newton did not "

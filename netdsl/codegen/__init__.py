@@ -64,9 +64,9 @@ class CompiledSystem:
 
     def check_params(self, p: np.ndarray) -> None:
         """Raise NetdslError if some Hill term has an invalid (n, EC50) for these params."""
-        values = dict(zip(self.system.params, p))
+        values = {s: sp.Float(float(v)) for s, v in zip(self.system.params, p)}
         for h in set().union(*(e.atoms(Hill) for e in self.system.rhs)):
-            n, ec50 = (sp.sympify(a).xreplace(values) for a in h.args[1:])
+            n, ec50 = (a.xreplace(values) for a in h.args[1:])
             if n.is_Number and ec50.is_Number:
                 why = check_hill_parameters(float(n), float(ec50))
                 if why:
