@@ -1,0 +1,180 @@
+"""The plan: which effects a scene calls for, derived from model + scene before any work.
+
+- species with D = 0 are nodal ODEs (vectorised kernels, no matrix assembly);
+- species with D > 0 are reaction-diffusion PDEs (one diffusion operator for them only);
+- prescribed species are evaluated, not solved;
+- mechanics only when the scene has growth or a pressure load;
+- coupling is two-way only when the compiled network reads a mechanical input (tr_sigma, J,
+  theta): then mechanics is solved every step; one-way chemistry and theta are integrated
+  without mechanics, which is solved at output times only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .backend import MechanicsSettings
+from .errors import SceneError
+from .growth import GrowthLaw
+from .meshes import TetMesh, builtin_mesh, graft_levels, graft_mesh, tube_mesh
+from .odesystem import OdeSystem
+from .parser import load_network
+from .scene import Scene
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass
+class Plan:
+    scene: Scene
+    system: OdeSystem
+    mesh: TetMesh
+    nodal: list[str]                 # solved species with D = 0
+    diffusing: list[str]             # solved species with D > 0
+    prescribed: list[str]
+    mechanics: MechanicsSettings | None
+    growth: GrowthLaw | None
+    pressure: float
+    ramp_steps: int
+    coupling: str                    # "none" (no mechanics) | "one-way" | "two-way"
+    times: np.ndarray                # every step time, including 0
+    output_steps: list[int]          # indices into `times` where output is written
+
+    @property
+    def mechanics_every_step(self) -> bool:
+        return self.coupling == "two-way" or (
+            self.mechanics is not None and self.scene["coupling.mechanics_every_step"])
+
+    def describe(self) -> str:
+        s = self.system
+        D = dict(zip((x.name for x in s.states), s.diffusivity))
+        lines = [
+            f"plan for {self.scene.path}",
+            f"  model     {self.scene.model_path.name}: {len(s.states)} solved species",
+            f"  mesh      {self.mesh.kind}: {self.mesh.num_tets} tets, "
+            f"{self.mesh.num_vertices} vertices",
+            f"  nodal ODE species (D = 0, no assembly): {', '.join(self.nodal) or 'none'}",
+            "  reaction-diffusion species: " + (", ".join(f"{n} (D = {D[n]:g})"
+                                                       for n in self.diffusing) or "none"),
+            f"  prescribed inputs: {', '.join(self.prescribed) or 'none'}",
+        ]
+        if self.mechanics is None:
+            lines.append("  mechanics: off (no growth, no load)")
+        else:
+            m = self.mechanics
+            g = self.growth
+            lines.append(f"  mechanics: P2 neo-Hookean, c1 = {m.c1:g} MPa, K = {m.K:g} MPa; "
+                         + (f"{m.growth} growth along {m.direction} driven by {g.species} "
+                            f"(gain {g.gain:g}, {g.update} update)" if g else "no growth"))
+            if m.pressure_surface:
+                lines.append(f"  follower pressure {self.pressure:g} MPa on "
+                             f"'{m.pressure_surface}', ramped in {self.ramp_steps} steps")
+        reads = ", ".join(x.name for x in s.mechanical_inputs)
+        lines.append({"none": "  coupling: none",
+                      "one-way": "  coupling: one-way (chemistry and theta first; mechanics at "
+                                 "output times only)"
+                                 if not self.mechanics_every_step else
+                                 "  coupling: one-way, mechanics every step (forced)",
+                      "two-way": f"  coupling: two-way (network reads {reads}; mechanics every "
+                                 f"step, up to {self.scene['coupling.iterations']} "
+                                 "fixed-point iteration(s))"}[self.coupling])
+        dt = self.times[1] - self.times[0]
+        lines.append(f"  time: {len(self.times) - 1} steps of {dt:g} year to "
+                     f"{self.times[-1]:g}; {len(self.output_steps)} outputs")
+        return "\n".join(lines)
+
+
+def _mesh(scene: Scene) -> TetMesh:
+    m = scene["mesh"]
+    bias = None if m["bias"] == "none" else m["bias"]
+    ratio = {} if m["bias_ratio"] is None else {"ratio": float(m["bias_ratio"])}
+    if m["file"] is not None:
+        path = scene.path.parent / m["file"]
+        try:
+            return TetMesh.from_file(path)
+        except Exception as err:  # noqa: BLE001 - any reader failure is a scene problem
+            raise SceneError(f"cannot read mesh {path}: {err}", file=str(scene.path),
+                             key="mesh.file") from None
+    if m["divisions"] is not None:
+        make = graft_mesh if m["builtin"] == "graft" else tube_mesh
+        return make(*m["divisions"], bias=bias, **ratio)
+    resolution = m["resolution"]
+    valid = ("coarse", "reference", "fine") + tuple(range(1, len(graft_levels) + 1))
+    if resolution not in valid and str(resolution) not in map(str, valid):
+        raise SceneError(f"unknown resolution {resolution!r} (coarse, reference, fine, 1..6)",
+                         file=str(scene.path), key="mesh.resolution")
+    if isinstance(resolution, str) and resolution.isdigit():
+        resolution = int(resolution)
+    return builtin_mesh(m["builtin"], resolution, bias=bias, **ratio)
+
+
+def _check_surface(scene: Scene, mesh: TetMesh, name: str, key: str) -> None:
+    if name not in mesh.boundaries:
+        raise SceneError(f"no boundary named {name!r} on this mesh (it has: "
+                         f"{', '.join(mesh.boundary_names())})", file=str(scene.path), key=key)
+
+
+def _times(scene: Scene) -> tuple[np.ndarray, list[int]]:
+    end, dt, every = scene["time.end"], scene["time.dt"], scene["time.output_every"]
+    nsteps = int(round(end / dt))
+    if abs(nsteps * dt - end) > 1e-9 * end:
+        raise SceneError("time.end must be a whole multiple of time.dt", file=str(scene.path),
+                         key="time.end")
+    stride = int(round(every / dt))
+    outputs = sorted(set(range(0, nsteps + 1, stride)) | {nsteps})
+    return np.linspace(0.0, end, nsteps + 1), outputs
+
+
+def make_plan(scene: Scene) -> Plan:
+    """Load the model, apply the scene's overrides, and decide what to build."""
+    network = load_network(scene.model_path)
+    system = network.to_ode_system(scene["parameters"])
+    names = [s.name for s in system.states]
+    mesh = _mesh(scene)
+    growth = None
+    if scene.has_growth:
+        g = scene["growth"]
+        if g["species"] not in names:
+            raise SceneError(f"species {g['species']!r} is not a solved species of "
+                             f"{scene.model_path.name} ({', '.join(names)})",
+                             file=str(scene.path), key="growth.species")
+        growth = GrowthLaw(g["species"], g["gain"], g["k_min"], g["k_max"], g["theta_a"],
+                           g["gamma"], g["update"])
+    b = scene["boundary"]
+    for surface in b["rollers"]:
+        _check_surface(scene, mesh, surface, f"boundary.rollers.{surface}")
+    for surface in b["fixed"]:
+        _check_surface(scene, mesh, surface, "boundary.fixed")
+    pressure = b["pressure"]
+    if pressure is not None:
+        _check_surface(scene, mesh, pressure["surface"], "boundary.pressure.surface")
+    mechanics = None
+    if growth is not None or pressure is not None:
+        direction = np.asarray(scene["growth.direction"] if growth else (0, 0, 1), float)
+        solver = scene["solver"]
+        mechanics = MechanicsSettings(
+            growth=scene["growth.type"] if growth else "volume",
+            direction=tuple(direction / np.linalg.norm(direction)),
+            c1=float(scene["material.c1"]), K=float(scene["material.K"]),
+            rollers={s: AXES[a] for s, a in b["rollers"].items()},
+            fixed=tuple(b["fixed"]),
+            pressure_surface=pressure["surface"] if pressure else None,
+            newton_rtol=solver["newton_rtol"],
+            newton_max_iterations=solver["newton_max_iterations"])
+    coupling = "none" if mechanics is None else ("two-way" if system.two_way else "one-way")
+    if system.two_way and mechanics is None:
+        raise SceneError("the network reads " + ", ".join(m.name for m in system.mechanical_inputs)
+                         + " but the scene has no mechanics (no [growth], no pressure)",
+                         file=str(scene.path), key="growth")
+    times, outputs = _times(scene)
+    D = dict(zip(names, system.diffusivity))
+    return Plan(scene, system, mesh,
+                nodal=[n for n in names if D[n] == 0],
+                diffusing=[n for n in names if D[n] > 0],
+                prescribed=[s.name for s in system.prescribed],
+                mechanics=mechanics, growth=growth,
+                pressure=float(pressure["value"]) if pressure else 0.0,
+                ramp_steps=int(pressure["ramp_steps"]) if pressure else 0,
+                coupling=coupling, times=times, output_steps=outputs)

@@ -1,0 +1,251 @@
+"""Scenes: TOML files describing one simulation, validated on load.
+
+A scene names the `.net` model (path relative to the scene file), the mesh, the material, the
+growth law, boundary conditions, time stepping, outputs, backend and parameter overrides.
+Every key is checked against `SCHEMA`: an unknown key, a wrong type or an impossible value is a
+SceneError naming the dotted key, before any work starts. Units: mm, MPa, year.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .errors import SceneError
+
+NUMBER = (int, float)
+# key -> (type(s), default); nested dicts are sections. Default REQUIRED means it must be given.
+REQUIRED = object()
+SCHEMA: dict[str, Any] = {
+    "model": (str, REQUIRED),
+    "backend": (str, "skfem"),
+    "output": (str, "runs/out"),
+    "title": (str, ""),
+    "parameters": {"*": (NUMBER, None)},
+    "mesh": {
+        "builtin": (str, None),            # "graft" | "tube"
+        "file": (str, None),               # any meshio-readable tetrahedral mesh
+        "resolution": ((str, int), "reference"),
+        "divisions": (list, None),         # explicit [n1, n2, n3] for a built-in mesh
+        "bias": (str, "none"),             # "none" | "center"
+        "bias_ratio": (NUMBER, None),
+    },
+    "material": {"c1": (NUMBER, 1.6667), "K": (NUMBER, 1.0)},
+    "growth": {
+        "type": (str, REQUIRED),           # line | area | volume
+        "direction": (list, [0.0, 0.0, 1.0]),
+        "species": (str, REQUIRED),
+        "gain": (NUMBER, 1.0),
+        "k_min": (NUMBER, 0.0),
+        "k_max": (NUMBER, 1.0),
+        "theta_a": (NUMBER, -3.0),
+        "gamma": (NUMBER, 0.3),
+        "update": (str, "explicit"),       # explicit | implicit
+    },
+    "boundary": {
+        "rollers": {"*": (str, None)},     # surface -> "x" | "y" | "z"
+        "fixed": (list, []),
+        "pressure": {
+            "surface": (str, REQUIRED),
+            "value": (NUMBER, REQUIRED),   # MPa
+            "ramp_steps": (int, 10),
+        },
+    },
+    "time": {
+        "end": (NUMBER, REQUIRED),
+        "dt": (NUMBER, REQUIRED),
+        "output_every": (NUMBER, None),
+    },
+    "coupling": {
+        "iterations": (int, 1),            # staggered fixed-point iterations per step (two-way)
+        "tolerance": (NUMBER, 1e-6),
+        "mechanics_every_step": (bool, False),
+    },
+    "solver": {
+        "max_cuts": (int, 6),
+        "newton_rtol": (NUMBER, 1e-10),
+        "newton_max_iterations": (int, 25),
+    },
+}
+OPTIONAL_SECTIONS = {"growth", "boundary.pressure"}
+
+
+@dataclass
+class Scene:
+    """A validated scene: `data` holds every key with defaults filled in."""
+
+    path: Path
+    data: dict[str, Any]
+
+    def __getitem__(self, key: str) -> Any:
+        value: Any = self.data
+        for part in key.split("."):
+            value = value[part]
+        return value
+
+    def get(self, key: str, default=None):
+        try:
+            return self[key]
+        except (KeyError, TypeError):
+            return default
+
+    @property
+    def model_path(self) -> Path:
+        return (self.path.parent / self["model"]).resolve()
+
+    @property
+    def has_growth(self) -> bool:
+        return self.data.get("growth") is not None
+
+    @property
+    def has_pressure(self) -> bool:
+        return self.data["boundary"].get("pressure") is not None
+
+
+def _check_type(value, types, key: str, file: str):
+    types = types if isinstance(types, tuple) else (types,)
+    if isinstance(value, bool) and bool not in types:
+        ok = False
+    else:
+        ok = isinstance(value, types)
+    if not ok:
+        names = " or ".join(t.__name__ for t in types)
+        raise SceneError(f"expected {names}, got {type(value).__name__} {value!r}", file=file,
+                         key=key)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SceneError(f"value must be finite, got {value}", file=file, key=key)
+
+
+def _fill(schema: dict, data: dict, prefix: str, file: str) -> dict:
+    if not isinstance(data, dict):
+        raise SceneError("expected a table", file=file, key=prefix.rstrip("."))
+    out: dict[str, Any] = {}
+    wildcard = schema.get("*")
+    for key, value in data.items():
+        if key not in schema and wildcard is None:
+            known = ", ".join(k for k in schema if k != "*")
+            raise SceneError(f"unknown key (known here: {known})", file=file, key=prefix + key)
+        spec = schema.get(key, wildcard)
+        if isinstance(spec, dict):
+            out[key] = _fill(spec, value, f"{prefix}{key}.", file)
+        else:
+            _check_type(value, spec[0], prefix + key, file)
+            out[key] = value
+    for key, spec in schema.items():
+        if key == "*" or key in out:
+            continue
+        if isinstance(spec, dict):
+            if f"{prefix}{key}" in OPTIONAL_SECTIONS:
+                out[key] = None
+            else:
+                out[key] = _fill(spec, {}, f"{prefix}{key}.", file)
+        elif spec[1] is REQUIRED:
+            raise SceneError("required key is missing", file=file, key=prefix + key)
+        else:
+            out[key] = copy.deepcopy(spec[1])
+    return out
+
+
+def _check_values(d: dict, file: str) -> None:
+    def fail(key, message):
+        raise SceneError(message, file=file, key=key)
+
+    mesh = d["mesh"]
+    if (mesh["builtin"] is None) == (mesh["file"] is None):
+        fail("mesh", "give exactly one of mesh.builtin or mesh.file")
+    if mesh["builtin"] not in (None, "graft", "tube"):
+        fail("mesh.builtin", f"unknown built-in mesh {mesh['builtin']!r} (graft, tube)")
+    if mesh["bias"] not in ("none", "center"):
+        fail("mesh.bias", f"unknown bias {mesh['bias']!r} (none, center)")
+    if mesh["divisions"] is not None and not (
+            len(mesh["divisions"]) == 3 and all(isinstance(n, int) and n > 0
+                                                for n in mesh["divisions"])):
+        fail("mesh.divisions", "expected three positive integers")
+    for key in ("c1", "K"):
+        if not d["material"][key] > 0:
+            fail(f"material.{key}", "must be > 0")
+    g = d["growth"]
+    if g is not None:
+        if g["type"] not in ("line", "area", "volume"):
+            fail("growth.type", f"unknown growth type {g['type']!r} (line, area, volume)")
+        direction = g["direction"]
+        if len(direction) != 3 or not all(isinstance(x, NUMBER) for x in direction) or \
+                math.hypot(*direction) == 0:
+            fail("growth.direction", "expected a non-zero vector of three numbers")
+        if not g["gamma"] > 0:
+            fail("growth.gamma", "must be > 0")
+        if g["update"] not in ("explicit", "implicit"):
+            fail("growth.update", "expected 'explicit' or 'implicit'")
+    for surface, axis in d["boundary"]["rollers"].items():
+        if axis not in ("x", "y", "z"):
+            fail(f"boundary.rollers.{surface}", f"expected 'x', 'y' or 'z', got {axis!r}")
+    p = d["boundary"]["pressure"]
+    if p is not None and not p["ramp_steps"] >= 1:
+        fail("boundary.pressure.ramp_steps", "must be >= 1")
+    t = d["time"]
+    if not t["end"] > 0:
+        fail("time.end", "must be > 0")
+    if not 0 < t["dt"] <= t["end"]:
+        fail("time.dt", "must be > 0 and <= time.end")
+    if t["output_every"] is None:
+        t["output_every"] = t["end"]
+    if not t["dt"] <= t["output_every"] <= t["end"] + 1e-12:
+        fail("time.output_every", "must lie between time.dt and time.end")
+    ratio = t["output_every"] / t["dt"]
+    if abs(ratio - round(ratio)) > 1e-9:
+        fail("time.output_every", "must be a whole multiple of time.dt")
+    if d["coupling"]["iterations"] < 1:
+        fail("coupling.iterations", "must be >= 1")
+
+
+def _parse_value(text: str):
+    """A --set value: TOML syntax where possible (numbers, booleans, strings, lists)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_settings(raw: dict, settings: dict[str, str], file: str) -> dict:
+    """Apply `--set KEY=VALUE`: a dotted scene key (e.g. time.dt), else a model parameter."""
+    raw = copy.deepcopy(raw)
+    for key, text in settings.items():
+        value = _parse_value(text)
+        parts = key.split(".")
+        if parts[0] not in SCHEMA:
+            raw.setdefault("parameters", {})[key] = value
+            continue
+        target = raw
+        for part in parts[:-1]:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise SceneError("cannot set a key inside a value", file=file, key=key)
+        target[parts[-1]] = value
+    return raw
+
+
+def load_scene(path: str | Path, settings: dict[str, str] | None = None) -> Scene:
+    """Read, override (`--set`), validate and default-fill a scene file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except OSError as err:
+        raise SceneError(f"cannot read scene file: {err.strerror}", file=str(path)) from None
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"invalid TOML: {err}", file=str(path)) from None
+    raw = apply_settings(raw, settings or {}, str(path))
+    data = _fill(SCHEMA, raw, "", str(path))
+    _check_values(data, str(path))
+    scene = Scene(path, data)
+    if not scene.model_path.is_file():
+        raise SceneError(f"model file not found: {scene.model_path}", file=str(path), key="model")
+    return scene
