@@ -1,0 +1,91 @@
+"""Scene loading: validation errors name the key; overrides; the plan says what is on."""
+
+import pytest
+
+from netdsl.errors import SceneError
+from netdsl.plan import make_plan
+from netdsl.scene import load_scene
+
+GRAFT = """
+model = "{model}"
+[mesh]
+builtin = "graft"
+resolution = "coarse"
+[growth]
+type = "line"
+species = "C"
+[boundary.rollers]
+x0 = "x"
+y0 = "y"
+z0 = "z"
+[time]
+end = 1.0
+dt = 0.1
+output_every = 0.5
+"""
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    def write(text=GRAFT, **fmt):
+        path = tmp_path / "scene.toml"
+        path.write_text(text.format(model=str(__import__("pathlib").Path("models/graft.net")
+                                              .resolve()), **fmt))
+        return path
+    return write
+
+
+def test_valid_scene_and_plan(scene_file):
+    plan = make_plan(load_scene(scene_file()))
+    assert plan.coupling == "one-way" and not plan.mechanics_every_step
+    assert plan.nodal == ["A", "B", "C"] and plan.diffusing == []
+    assert plan.output_steps == [0, 5, 10]
+    assert "nodal ODE species (D = 0, no assembly): A, B, C" in plan.describe()
+
+
+def test_overrides_switch_effects(scene_file):
+    plan = make_plan(load_scene(scene_file(), {"Dc": "1e-8", "a_amp": "10"}))
+    assert plan.diffusing == ["A", "B", "C"] and plan.coupling == "two-way"
+    assert plan.mechanics_every_step
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda s: s + "\n[extra]\nx = 1\n", "extra"),
+    (lambda s: s.replace('type = "line"', 'type = "sideways"'), "growth.type"),
+    (lambda s: s.replace('type = "line"', "type = 3"), "growth.type"),
+    (lambda s: s.replace('species = "C"', 'species = "Q"'), "growth.species"),
+    (lambda s: s.replace('x0 = "x"', 'top = "x"'), "boundary.rollers.top"),
+    (lambda s: s.replace('x0 = "x"', 'x0 = "w"'), "boundary.rollers.x0"),
+    (lambda s: s.replace("dt = 0.1", "dt = -1"), "time.dt"),
+    (lambda s: s.replace("output_every = 0.5", "output_every = 0.25"), "time.output_every"),
+    (lambda s: s.replace('resolution = "coarse"', 'resolution = "huge"'), "mesh.resolution"),
+    (lambda s: s.replace('[mesh]\nbuiltin = "graft"', '[mesh]'), "mesh"),
+    (lambda s: s.replace("end = 1.0\n", ""), "time.end"),
+    (lambda s: s.replace('model = "', 'model = "nope/'), "model"),
+    (lambda s: s + '\n[parameters]\nbogus = 1\n', None),
+])
+def test_bad_scenes_name_the_key(scene_file, edit, key):
+    from netdsl.errors import NetdslError
+    path = scene_file(edit(GRAFT))
+    with pytest.raises(NetdslError) as info:
+        make_plan(load_scene(path))
+    if key is not None:
+        assert isinstance(info.value, SceneError) and info.value.key == key
+        assert f"[{key}]" in str(info.value)
+    else:
+        assert "bogus" in str(info.value)
+
+
+def test_broken_toml_is_reported(scene_file):
+    path = scene_file("model = \n")
+    with pytest.raises(SceneError, match="invalid TOML"):
+        load_scene(path)
+
+
+def test_paper_scenes_load():
+    import glob
+    for path in sorted(glob.glob("models/*_case*.toml")):
+        scene = load_scene(path, {"mesh.resolution": '"coarse"'})
+        plan = make_plan(scene)
+        two_way = "case2" in path or "graft_case4" in path
+        assert plan.coupling == ("two-way" if two_way else "one-way"), path
