@@ -9,7 +9,7 @@ import numpy as np
 import sympy as sp
 
 from netdsl.codegen import cache
-from netdsl.codegen.derive import derive
+from netdsl.codegen import derive as derivation
 from netdsl.codegen.numba_printer import PRINTER_VERSION, module_source
 from netdsl.errors import NetdslError
 from netdsl.functions import Hill, check_hill_parameters
@@ -127,6 +127,6 @@ def compile_system(system: OdeSystem, cache_dir: str | Path | None = None) -> Co
     name = f"netdsl_kernels_{key[:24]}"
     path = cache.module_path(name, directory)
     if not path.exists():
-        cache.write_module(name, module_source(system, derive(system)), directory)
+        cache.write_module(name, module_source(system, derivation.derive(system)), directory)
     module = cache.import_module(name, directory)
     return CompiledSystem(system, module, Path(module.__file__), key)

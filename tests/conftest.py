@@ -1,7 +1,8 @@
-"""Hand-built OdeSystems shared by the codegen, ODE backend and equilibrium tests."""
+"""Shared fixtures: hand-built OdeSystems compiled once per session into a temporary cache."""
 
 from __future__ import annotations
 
+import pytest
 import sympy as sp
 
 from netdsl.functions import Hill, Pos
@@ -53,3 +54,45 @@ def stiff() -> OdeSystem:
     return OdeSystem(states=(A, B, C), inputs=(), params=(), param_values=(),
                      rhs=(1 - 1e6 * A, 1e6 * A - 2 * 100 * B**2, 100 * B**2 - 1e-3 * C),
                      name="stiff")
+
+
+def hill_probe() -> OdeSystem:
+    """One state per Hill use: x' = Hill(u, n, EC50) - x, y' = Hill(x, n, EC50) * Pos(u - y)."""
+    x, y, u = sp.symbols("x y u")
+    N, E = sp.symbols("n EC50")
+    return OdeSystem(states=(x, y), inputs=(u,), params=(N, E), param_values=(1.2, 0.5),
+                     rhs=(Hill(u, N, E) - x, Hill(x, N, E) * Pos(u - y) - y**2),
+                     name="hill_probe")
+
+
+def chain() -> OdeSystem:
+    """A -> B (k1), B -> (nothing) (k2)."""
+    A, B = sp.symbols("A B")
+    k1, k2 = sp.symbols("k1 k2")
+    return OdeSystem(states=(A, B), inputs=(), params=(k1, k2), param_values=(3.0, 0.7),
+                     rhs=(-k1 * A, k1 * A - k2 * B), initial=(1.0, 0.0), name="chain")
+
+
+SYSTEMS = {f.__name__: f for f in (aneurysm, aneurysm_prescribed, graft, stiff, hill_probe,
+                                   chain)}
+
+
+@pytest.fixture(scope="session")
+def kernel_cache(tmp_path_factory):
+    """A fresh netdsl cache directory shared by this test session."""
+    return tmp_path_factory.mktemp("netdsl_cache")
+
+
+@pytest.fixture(scope="session")
+def compiled(kernel_cache):
+    """compiled(name) -> CompiledSystem of SYSTEMS[name], compiled once per session."""
+    from netdsl.codegen import compile_system
+
+    done = {}
+
+    def get(name):
+        if name not in done:
+            done[name] = compile_system(SYSTEMS[name](), kernel_cache)
+        return done[name]
+
+    return get
