@@ -1,0 +1,88 @@
+"""Every DOLFINx version difference used by this backend, in one place.
+
+Tested on DOLFINx 0.5.2 (Debian 12). The branches for 0.7-0.10 follow those releases' documented
+APIs and are not exercised by this project's tests. The old Newton solver
+(`dolfinx.nls.petsc.NewtonSolver`) exists up to 0.10; later releases would need the SNES-based
+`dolfinx.fem.petsc.NonlinearProblem`, which this module does not wrap yet.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import dolfinx
+import dolfinx.fem.petsc  # noqa: F401  (not imported by `import dolfinx` in 0.5)
+import dolfinx.nls.petsc  # noqa: F401
+import numpy as np
+import ufl
+from petsc4py import PETSc
+
+VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
+
+
+def create_tet_mesh(comm, points: np.ndarray, tets: np.ndarray):
+    """Distributed linear tetrahedral mesh from the full arrays held by rank 0 (mm)."""
+    if comm.rank != 0:
+        points, tets = np.zeros((0, 3)), np.zeros((0, 4), np.int64)
+    if VERSION < (0, 7):
+        element = ufl.VectorElement("Lagrange", ufl.tetrahedron, 1)
+    else:
+        import basix.ufl
+        element = basix.ufl.element("Lagrange", "tetrahedron", 1, shape=(3,))
+    params = inspect.signature(dolfinx.mesh.create_mesh).parameters
+    key = "domain" if "domain" in params else "e"
+    return dolfinx.mesh.create_mesh(comm, cells=np.asarray(tets, np.int64),
+                                    x=np.asarray(points, np.float64), **{key: ufl.Mesh(element)})
+
+
+def function_space(mesh, degree: int, shape: tuple[int, ...] = ()):
+    """Lagrange space of `degree` with value shape () or (n,)."""
+    if VERSION < (0, 7):
+        if shape:
+            return dolfinx.fem.VectorFunctionSpace(mesh, ("Lagrange", degree), dim=shape[0])
+        return dolfinx.fem.FunctionSpace(mesh, ("Lagrange", degree))
+    return dolfinx.fem.functionspace(mesh, ("Lagrange", degree, shape))
+
+
+def cell_table(adjacency, width: int) -> np.ndarray:
+    """An AdjacencyList (0.5) or 2-D array (>= 0.7) of fixed `width` as an int array [n, width]."""
+    array = getattr(adjacency, "array", adjacency)
+    return np.asarray(array).reshape(-1, width)
+
+
+def geometry_dofmap(mesh) -> np.ndarray:
+    """Geometry node ids of each local cell [ncells, 4]."""
+    return cell_table(mesh.geometry.dofmap, 4)
+
+
+def newton_problem_class():
+    """The residual/Jacobian container for `newton_solver` (renamed in 0.10)."""
+    if VERSION < (0, 10):
+        return dolfinx.fem.petsc.NonlinearProblem
+    if hasattr(dolfinx.fem.petsc, "NewtonSolverNonlinearProblem"):
+        return dolfinx.fem.petsc.NewtonSolverNonlinearProblem
+    raise NotImplementedError(f"DOLFINx {dolfinx.__version__} has no NewtonSolver; "
+                              "netdsl's DOLFINx backend supports 0.5 to 0.10")
+
+
+def newton_solver(comm, problem, *, atol: float, rtol: float, max_it: int):
+    """dolfinx NewtonSolver on the residual norm with a MUMPS LU for each linear solve."""
+    solver = dolfinx.nls.petsc.NewtonSolver(comm, problem)
+    solver.convergence_criterion = "residual"
+    solver.atol, solver.rtol, solver.max_it = atol, rtol, max_it
+    solver.error_on_nonconvergence = False
+    solver.report = False
+    configure_lu(solver.krylov_solver)
+    return solver
+
+
+def configure_lu(ksp, prefix: str | None = None) -> None:
+    """Make a KSP a direct MUMPS LU solve (through its options prefix)."""
+    if prefix is not None:
+        ksp.setOptionsPrefix(prefix)
+    prefix = ksp.getOptionsPrefix() or ""
+    opts = PETSc.Options()
+    opts[f"{prefix}ksp_type"] = "preonly"
+    opts[f"{prefix}pc_type"] = "lu"
+    opts[f"{prefix}pc_factor_mat_solver_type"] = "mumps"
+    ksp.setFromOptions()

@@ -1,0 +1,75 @@
+"""Isotropic diffusion of nd species on P1 tetrahedra (reference configuration) with DOLFINx.
+
+Backward Euler with zero-flux boundaries and a lumped P1 mass M_L:
+    (M_L + dt D_i K) c_i^{n+1} = M_L c_i^n      for each species i with D_i > 0,
+species with D_i = 0 are left unchanged. 1ᵀ M_L c is conserved (K has zero row sums).
+One MUMPS LU per (D_i, dt), reused. Units: mm, year, mm²/year.
+"""
+
+from __future__ import annotations
+
+import dolfinx
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from . import compat
+from .vertices import VertexMap
+
+
+class Diffusion:
+    """Diffusion operator on points[nv,3] (mm), tets[ne,4] for D[nd] (mm²/year).
+
+    Concentrations are [nv, nd] arrays in input vertex order, complete on every rank.
+    """
+
+    def __init__(self, points, tets, D, *, comm=MPI.COMM_WORLD):
+        self.D = np.atleast_1d(np.asarray(D, np.float64))
+        self.comm, self.nv = comm, len(points)
+        mesh = compat.create_tet_mesh(comm, np.asarray(points, np.float64), tets)
+        self.vmap = VertexMap(mesh, self.nv)
+        self.V = V = compat.function_space(mesh, 1)
+        c, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 2})
+        self.K = dolfinx.fem.petsc.assemble_matrix(
+            dolfinx.fem.form(ufl.inner(ufl.grad(c), ufl.grad(v)) * dx))
+        self.K.assemble()
+        ml = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(v * dx))
+        ml.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self.n_owned = V.dofmap.index_map.size_local
+        self._ids = self.vmap.p1_input_ids(V)[:self.n_owned]
+        self.mass_owned = ml.array.copy()
+        self.mass = self.vmap.to_input(V, self.mass_owned)       # [nv], mm³
+        self._rhs, self._sol = self.K.createVecs()
+        self._ksp: dict[tuple[float, float], PETSc.KSP] = {}
+
+    def _solver(self, D: float, dt: float) -> PETSc.KSP:
+        key = (D, dt)
+        if key not in self._ksp:
+            A = self.K.copy()
+            A.scale(dt * D)
+            diag = A.createVecLeft()
+            diag.array[:] = self.mass_owned
+            A.setDiagonal(diag, addv=PETSc.InsertMode.ADD_VALUES)
+            ksp = PETSc.KSP().create(self.comm)
+            ksp.setOperators(A)
+            compat.configure_lu(ksp, prefix=f"netdsl_diffusion_{len(self._ksp)}_")
+            self._ksp[key] = ksp
+        return self._ksp[key]
+
+    def step(self, c: np.ndarray, dt: float) -> np.ndarray:
+        """One backward-Euler step of length dt (year) of c[nv, nd]; returns c_new[nv, nd]."""
+        c = np.asarray(c, np.float64)
+        out = c.copy()
+        for i, D in enumerate(self.D):
+            if D == 0.0:
+                continue
+            self._rhs.array[:] = self.mass_owned * c[self._ids, i]
+            self._solver(float(D), float(dt)).solve(self._rhs, self._sol)
+            out[:, i] = self.vmap.to_input(self.V, self._sol.array)
+        return out
+
+    def total(self, c: np.ndarray) -> np.ndarray:
+        """1ᵀ M_L c: integral of each species over the reference domain, [nd]."""
+        return self.mass @ np.asarray(c, np.float64)

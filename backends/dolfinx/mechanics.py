@@ -1,0 +1,216 @@
+"""Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean, SPEC §1) with DOLFINx.
+
+P2 vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL, tangent by
+`ufl.derivative`, Newton by dolfinx's NewtonSolver with a MUMPS LU.
+Units: mm, MPa, N. Same API as the scikit-fem backend (`netdsl.backends.skfem`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import dolfinx
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from netdsl.errors import SolverError
+
+from . import compat
+from .vertices import VertexMap
+
+GROWTH_KINDS = ("line", "area", "volume")
+
+
+def growth_law(growth: str, theta, n):
+    """UFL Fg⁻¹ and Jg for growth stretch θ along unit n (SPEC §1; volume: Jg = θ³)."""
+    eye, nn = ufl.Identity(3), ufl.outer(n, n)
+    if growth == "line":
+        return eye + (1 / theta - 1) * nn, theta
+    if growth == "area":
+        return eye / ufl.sqrt(theta) + (1 - 1 / ufl.sqrt(theta)) * nn, theta
+    if growth == "volume":
+        return eye / theta, theta**3
+    raise ValueError(f"unknown growth kind {growth!r}; expected one of {GROWTH_KINDS}")
+
+
+def kinematics(u, theta, n, growth: str, c1: float, K: float) -> dict:
+    """UFL expressions: F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa)."""
+    F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
+    G, Jg = growth_law(growth, theta, n)
+    Fe = F * G
+    Je = ufl.det(Fe)
+    W = c1 * (ufl.tr(Fe.T * Fe) - 3) - 2 * c1 * ufl.ln(Je) + K / 2 * ufl.ln(Je) ** 2
+    P = ufl.diff(Jg * W, F)
+    J = ufl.det(F)
+    return dict(F=F, J=J, Je=Je, Jg=Jg, P=P, sigma=P * F.T / J)
+
+
+def _recording(base):
+    """A NonlinearProblem that records ‖R‖ and assembly time and stops on a non-finite ‖R‖."""
+
+    class RecordingProblem(base):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.residuals, self.time_assembly = [], 0.0
+
+        def F(self, x, b):
+            t0 = time.perf_counter()
+            super().F(x, b)
+            self.time_assembly += time.perf_counter() - t0
+            r = b.norm()
+            self.residuals.append(r)
+            if not np.isfinite(r):
+                raise SolverError("Newton residual is not finite (det F <= 0 somewhere?)")
+
+        def J(self, x, A):
+            t0 = time.perf_counter()
+            super().J(x, A)
+            self.time_assembly += time.perf_counter() - t0
+
+    return RecordingProblem
+
+
+class GrowthMechanics:
+    """Growth-driven finite-strain equilibrium on a tetrahedral mesh (DOLFINx).
+
+    points[nv,3] (mm), tets[ne,4] vertex ids, boundary_facets {name: int[nf,3] vertex ids}, all
+    in the caller's numbering and complete on every rank (rank 0's copy builds the mesh).
+    growth "line" | "area" | "volume" along unit `direction`; c1, K in MPa. rollers
+    {facet set: component} sets that displacement component to 0; `fixed` facet sets have u = 0;
+    `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against the outward
+    normal, e.g. a tube's inner wall outward). Newton stops when ‖R‖ ≤ atol (N; default
+    1e-12·2c1·extent²) or ‖R‖ ≤ rtol·‖R₀‖.
+    """
+
+    def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
+                 c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
+                 quadrature_degree=4, rtol=1e-10, atol=None, max_iterations=25,
+                 comm=MPI.COMM_WORLD):
+        points = np.asarray(points, np.float64)
+        self.comm, self.nv = comm, len(points)
+        self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
+        self.vmap = vmap = VertexMap(mesh, self.nv)
+        n = np.asarray(direction, np.float64)
+        self.n = dolfinx.fem.Constant(mesh, PETSc.ScalarType(n / np.linalg.norm(n)))
+        self.p = dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.0))
+        self.V = compat.function_space(mesh, 2, (3,))
+        self.V1 = compat.function_space(mesh, 1)
+        self.u = dolfinx.fem.Function(self.V)
+        self.theta = dolfinx.fem.Function(self.V1)
+        self.theta.x.array[:] = 1.0
+        self._u_converged = self.u.x.array.copy()
+        self._theta_converged = self.theta.x.array.copy()
+        self._pressure_converged = 0.0
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
+        k = kinematics(self.u, self.theta, self.n, growth, float(c1), float(K))
+        v = ufl.TestFunction(self.V)
+        R = ufl.inner(k["P"], ufl.grad(v)) * dx
+        self.has_pressure = pressure_surface is not None
+        if self.has_pressure:
+            facets = vmap.facets(boundary_facets[pressure_surface], owned_only=True)
+            tags = dolfinx.mesh.meshtags(mesh, 2, facets, np.full(len(facets), 1, np.int32))
+            ds = ufl.Measure("ds", domain=mesh, subdomain_data=tags,
+                             metadata={"quadrature_degree": quadrature_degree})
+            N = ufl.FacetNormal(mesh)
+            R += self.p * k["J"] * ufl.inner(ufl.inv(k["F"]).T * N, v) * ds(1)
+        dR = ufl.derivative(R, self.u, ufl.TrialFunction(self.V))
+        bcs = self._dirichlet(boundary_facets, rollers or {}, fixed)
+        self.problem = _recording(compat.newton_problem_class())(R, self.u, bcs=bcs, J=dR)
+        extent = np.ptp(points, axis=0).max()
+        atol = 1e-12 * 2 * float(c1) * extent**2 if atol is None else atol
+        self.solver = compat.newton_solver(comm, self.problem, atol=atol, rtol=rtol,
+                                           max_it=max_iterations)
+        self._setup_output(k, dx)
+
+    def _dirichlet(self, boundary_facets, rollers, fixed):
+        bcs = []
+        for name, comp in rollers.items():
+            Vi = self.V.sub(int(comp))
+            dofs = dolfinx.fem.locate_dofs_topological(
+                Vi, 2, self.vmap.facets(boundary_facets[name]))
+            bcs.append(dolfinx.fem.dirichletbc(PETSc.ScalarType(0.0), dofs, Vi))
+        for name in fixed:
+            dofs = dolfinx.fem.locate_dofs_topological(
+                self.V, 2, self.vmap.facets(boundary_facets[name]))
+            bcs.append(dolfinx.fem.dirichletbc(np.zeros(3, PETSc.ScalarType), dofs, self.V))
+        return bcs
+
+    def _setup_output(self, k, dx):
+        s = k["sigma"]
+        q = ufl.as_vector([k["J"], k["Je"], k["Jg"], ufl.tr(s), s[0, 0], s[1, 1], s[2, 2],
+                           s[1, 2], s[0, 2], s[0, 1]])
+        self.Q = compat.function_space(self.mesh, 1, (10,))
+        w = ufl.TestFunction(self.Q)
+        self._project = dolfinx.fem.form(ufl.inner(q, w) * dx)
+        self._lumped = self._assemble_owned(
+            dolfinx.fem.form(ufl.inner(ufl.as_vector([1.0] * 10), w) * dx))
+        self._volume = dolfinx.fem.form(k["J"] * dx)
+        self.U1 = compat.function_space(self.mesh, 1, (3,))
+        self._u1 = dolfinx.fem.Function(self.U1)
+
+    @staticmethod
+    def _assemble_owned(form) -> np.ndarray:
+        b = dolfinx.fem.petsc.assemble_vector(form)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return b.array.copy()
+
+    # -- Newton -----------------------------------------------------------------------------
+    def solve(self, theta_vertices, pressure: float = 0.0) -> dict:
+        """Equilibrium for vertex θ[nv] and pressure (MPa), Newton from the current state.
+
+        Returns {"iterations", "residuals" (‖R‖ history, N), "converged", "time_assembly",
+        "time_solve" (s, this rank)}. Raises SolverError, with u and θ restored to the last
+        converged state, on θ ≤ 0, non-convergence or a non-finite residual.
+        """
+        theta = np.asarray(theta_vertices, np.float64)
+        if theta.shape != (self.nv,):
+            raise ValueError(f"theta has shape {theta.shape}, expected ({self.nv},)")
+        if not np.all(np.isfinite(theta)) or theta.min() <= 0.0:
+            raise SolverError(f"growth stretch theta must be finite and > 0 (min {theta.min():g})")
+        if pressure != 0.0 and not self.has_pressure:
+            raise ValueError("a pressure needs a pressure_surface")
+        self.theta.x.array[:] = self.vmap.to_local(self.V1, theta)
+        self.p.value = pressure
+        self.problem.residuals, self.problem.time_assembly = [], 0.0
+        t0 = time.perf_counter()
+        try:
+            iterations, converged = self.solver.solve(self.u)
+        except (SolverError, RuntimeError) as err:
+            self._restore()
+            raise SolverError(f"Newton failed: {err}") from None
+        res = self.problem.residuals
+        if not converged:
+            self._restore()
+            raise SolverError(f"Newton did not converge in {iterations} iterations "
+                              f"(|R| {res[0]:.3e} -> {res[-1]:.3e})")
+        total = time.perf_counter() - t0
+        self._u_converged = self.u.x.array.copy()
+        self._theta_converged = self.theta.x.array.copy()
+        self._pressure_converged = pressure
+        return dict(iterations=int(iterations), residuals=list(res), converged=True,
+                    time_assembly=self.problem.time_assembly,
+                    time_solve=total - self.problem.time_assembly)
+
+    def _restore(self):
+        self.u.x.array[:] = self._u_converged
+        self.theta.x.array[:] = self._theta_converged
+        self.p.value = self._pressure_converged
+
+    # -- output -----------------------------------------------------------------------------
+    def vertex_fields(self) -> dict:
+        """Vertex fields in input order on every rank: "u"[nv,3] (mm, nodal values) and, by
+        lumped-mass L2 projection onto P1 (∫fφᵢ / ∫φᵢ), "J", "Je", "Jg", "tr_sigma" [nv] and
+        "sigma" [nv,6] (MPa; Voigt order xx, yy, zz, yz, xz, xy)."""
+        q = self.vmap.to_input(self.Q, self._assemble_owned(self._project) / self._lumped)
+        self._u1.interpolate(self.u)
+        n_owned = self.U1.dofmap.index_map.size_local
+        u = self.vmap.to_input(self.U1, self._u1.x.array[:3 * n_owned])
+        return {"u": u, "J": q[:, 0], "Je": q[:, 1], "Jg": q[:, 2], "tr_sigma": q[:, 3],
+                "sigma": q[:, 4:]}
+
+    def volume(self) -> float:
+        """Deformed volume ∫ det F dX (mm³)."""
+        local = dolfinx.fem.assemble_scalar(self._volume)
+        return float(self.comm.allreduce(local, op=MPI.SUM))
