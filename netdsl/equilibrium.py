@@ -51,7 +51,8 @@ class EquilibriumSweep:
 
 def newton(compiled: CompiledSystem, c, row, p, *, tol: float = 1e-12,
            max_iter: int = 50) -> tuple[np.ndarray, bool]:
-    """Damped Newton on rates(c) = 0 from c [ns]; iterates clipped at 0 where c >= 0.
+    """Damped Newton on rates(c) = 0 from c [ns]; species starting >= 0 stay >= 0 (an update
+    that would make one negative moves it to a tenth of its value, as in the BE stepper).
 
     Returns (c, converged); converged when the update is below tol (1 + |c|) everywhere.
     """
@@ -67,7 +68,8 @@ def newton(compiled: CompiledSystem, c, row, p, *, tol: float = 1e-12,
         lam, norm = 1.0, np.linalg.norm(f)
         while True:
             trial = x + lam * d
-            trial[nonneg & (trial < 0)] = 0.0
+            below = nonneg & (trial < 0)
+            trial[below] = 0.1 * x[below]
             ft = compiled.rates(trial[None], row, p)[0]
             small = np.all(np.abs(trial - x) <= tol * (1 + np.abs(x)))
             if small or np.linalg.norm(ft) <= (1 - 1e-4 * lam) * norm or lam < 1e-6:

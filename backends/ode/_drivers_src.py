@@ -17,10 +17,12 @@ _JIT = dict(cache=True, error_model="numpy")
 def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
     """Backward Euler c_new = c_old + dt rates(c_new) per point by damped projected Newton.
 
-    c_old, c_new [N, ns]; fields [N, nf]. Species with c_old >= 0 are clipped at 0 in every
-    iterate (the projection never moves an iterate away from a non-negative solution); a step
-    whose residual does not fall is halved up to 20 times. Converged when the Newton update is
-    below atol + rtol |c| in every species. Returns -1, or the first point that failed.
+    c_old, c_new [N, ns]; fields [N, nf]. Positivity: an update that would take a species with
+    c_old >= 0 below zero moves it to a tenth of its current value instead (fraction to the
+    boundary), so every iterate stays >= 0 and a zero solution is approached geometrically.
+    Damping: a step whose weighted residual does not fall is halved, up to 20 times.
+    Converged when a full Newton update is below atol + rtol |c| in every species.
+    Returns -1, or the first point that failed.
     """
     n, ns = c_old.shape
     x = np.empty((1, ns))
@@ -57,7 +59,7 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
                 for k in range(ns):
                     v = x[0, k] + lam * d[k]
                     if v < 0.0 and c_old[i, k] >= 0.0:
-                        v = 0.0
+                        v = 0.1 * x[0, k]
                     trial[0, k] = v
                     step = max(step, abs(v - x[0, k]) / (atol + rtol * abs(v)))
                 rates(trial, f1, p, r)
