@@ -1,0 +1,49 @@
+"""Cases run both serially (by the test) and under `mpirun -n 2 python mpi_case.py OUT.npz`.
+
+Rank 0 writes the results (volumes, vertex fields, diffused concentrations, all in input
+vertex order) to OUT.npz.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import h5py  # noqa: F401  (before dolfinx)
+import numpy as np
+from mpi4py import MPI
+
+from netdsl.backends.dolfinx import Diffusion, GrowthMechanics
+from netdsl.meshes import graft_mesh, tube_mesh
+
+
+def run_cases() -> dict[str, np.ndarray]:
+    out = {}
+    graft = graft_mesh(3, 3, 5)
+    x = graft.points
+    theta = 1 + 0.3 * np.exp(-(10 / 3) * (x[:, 0] + x[:, 1]) ** 2) * x[:, 2]
+    mech = GrowthMechanics(graft.points, graft.tets, graft.boundaries, growth="line",
+                           rollers={"x0": 0, "y0": 1, "z0": 2})
+    mech.solve(theta)
+    out["graft_volume"] = np.array(mech.volume())
+    out.update({f"graft_{k}": v for k, v in mech.vertex_fields().items()})
+
+    tube = tube_mesh(2, 6, 4)
+    mech = GrowthMechanics(tube.points, tube.tets, tube.boundaries, growth="area",
+                           rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
+                           pressure_surface="inner")
+    mech.solve(1 + 0.2 * np.exp(-tube.points[:, 2] ** 2), pressure=0.016)
+    out["tube_volume"] = np.array(mech.volume())
+    out.update({f"tube_{k}": v for k, v in mech.vertex_fields().items()})
+
+    op = Diffusion(graft.points, graft.tets, [1e-2, 0.0, 1e-1])
+    c = np.stack([theta, x[:, 0], x[:, 2] ** 2], axis=1)
+    for _ in range(3):
+        c = op.step(c, 0.5)
+    out["diffusion_c"], out["diffusion_total"] = c, op.total(c)
+    return out
+
+
+if __name__ == "__main__":
+    results = run_cases()
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(sys.argv[1], **results)

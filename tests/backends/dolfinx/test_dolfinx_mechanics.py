@@ -1,0 +1,170 @@
+"""DOLFINx backend: vertex mapping, growth mechanics against analytic solutions, diffusion,
+and serial = 2-rank MPI results."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+pytest.importorskip("dolfinx")
+
+from netdsl.backends.dolfinx import Diffusion, GrowthMechanics  # noqa: E402
+from netdsl.errors import SolverError  # noqa: E402
+from netdsl.meshes import graft_mesh, tube_mesh  # noqa: E402
+
+C1, K = 1.6667, 1.0
+ROLLERS = {"x0": 0, "y0": 1, "z0": 2}
+HERE = Path(__file__).parent
+
+
+def growth_tensor(growth, theta, n):
+    n = np.asarray(n, float)
+    nn = np.outer(n, n)
+    if growth == "line":
+        return np.eye(3) + (theta - 1) * nn
+    if growth == "area":
+        return np.sqrt(theta) * np.eye(3) + (1 - np.sqrt(theta)) * nn
+    return theta * np.eye(3)
+
+
+def test_linear_theta_and_facets_round_trip_through_the_vertex_map():
+    mesh = graft_mesh(3, 2, 4)
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
+    theta = 1 + 0.1 * mesh.points[:, 0] + 0.2 * mesh.points[:, 1] + 0.3 * mesh.points[:, 2]
+    V1, vmap = mech.V1, mech.vmap
+    local = vmap.to_local(V1, theta)
+    ids = vmap.p1_input_ids(V1)
+    assert np.allclose(V1.tabulate_dof_coordinates()[:, :3], mesh.points[ids], atol=1e-14)
+    n_owned = V1.dofmap.index_map.size_local
+    assert np.array_equal(vmap.to_input(V1, local[:n_owned]), theta)
+    # the P1 field equals the linear function at the dof coordinates
+    x = V1.tabulate_dof_coordinates()
+    assert np.allclose(local, 1 + 0.1 * x[:, 0] + 0.2 * x[:, 1] + 0.3 * x[:, 2], atol=1e-14)
+    assert len(vmap.facets(mesh.boundaries["z1"])) == len(mesh.boundaries["z1"])
+    with pytest.raises(ValueError, match="not facets"):
+        vmap.facets(np.array([[0, 1, mesh.num_vertices - 1]]))
+
+
+@pytest.mark.parametrize("growth,direction", [("line", (0, 0, 1)), ("line", (1, 0, 0)),
+                                              ("area", (0, 0, 1)), ("area", (0, 1, 0)),
+                                              ("volume", (0, 0, 1))])
+def test_free_homogeneous_growth_is_stress_free_with_u_from_Fg(growth, direction):
+    mesh = graft_mesh(2, 2, 3)
+    theta = 1.3
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth=growth,
+                           direction=direction, c1=C1, K=K, rollers=ROLLERS, rtol=1e-13,
+                           atol=1e-14)
+    info = mech.solve(np.full(mesh.num_vertices, theta))
+    assert info["converged"] and info["residuals"][-1] < 1e-10
+    f = mech.vertex_fields()
+    Fg = growth_tensor(growth, theta, direction)
+    Jg = np.linalg.det(Fg)
+    assert np.abs(f["u"] - mesh.points @ (Fg - np.eye(3)).T).max() < 1e-10
+    assert np.abs(f["sigma"]).max() < 1e-10 and np.abs(f["tr_sigma"]).max() < 1e-10
+    assert np.allclose(f["Jg"], Jg, atol=1e-12) and np.allclose(f["J"], Jg, atol=1e-10)
+    assert np.allclose(f["Je"], 1.0, atol=1e-10)
+    assert mech.volume() == pytest.approx(Jg * mesh.volume(), rel=1e-10)
+
+
+def test_axially_constrained_bar_under_line_growth_matches_the_analytic_stress():
+    """F = diag(a, a, 1), Fe = diag(a, a, 1/θ): σ_xx = 0 fixes a, σ_zz follows from W."""
+    mesh = graft_mesh(2, 2, 4)
+    theta = 1.2
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="line",
+                           rollers={**ROLLERS, "z1": 2}, rtol=1e-13, atol=1e-14)
+    mech.solve(np.full(mesh.num_vertices, theta))
+    f = mech.vertex_fields()
+    # tau_e = 2 c1 (Be - I) + K ln Je I, sigma = tau_e / Je, Je = a^2 / theta
+    a = brentq(lambda s: 2 * C1 * (s**2 - 1) + K * np.log(s**2 / theta), 0.5, 2.0, xtol=1e-15)
+    Je = a**2 / theta
+    szz = (2 * C1 * (1 / theta**2 - 1) + K * np.log(Je)) / Je
+    assert szz < -0.5  # compressive, MPa
+    assert np.abs(f["u"][:, :2] - (a - 1) * mesh.points[:, :2]).max() < 1e-10
+    assert np.abs(f["u"][:, 2]).max() < 1e-12
+    assert np.abs(f["sigma"][:, [0, 1, 3, 4, 5]]).max() < 1e-10
+    assert np.abs(f["sigma"][:, 2] - szz).max() < 1e-10 * abs(szz)
+    assert np.allclose(f["Je"], Je, atol=1e-10)
+
+
+def lame_cylinder_error(nr, nc, p=1e-4):
+    """Max relative error of u_r against plane-strain Lamé (λ = K, μ = 2 c1), and tr σ."""
+    mesh = tube_mesh(nr, nc, 2)
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="area",
+                           rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
+                           pressure_surface="inner")
+    mech.solve(np.ones(mesh.num_vertices), pressure=p)
+    f = mech.vertex_fields()
+    lam, mu, a, b = K, 2 * C1, 0.5, 0.65
+    B = p * a**2 * b**2 / (2 * mu * (b**2 - a**2))
+    A = p * a**2 / (2 * (lam + mu) * (b**2 - a**2))
+    r = np.linalg.norm(mesh.points[:, :2], axis=1)
+    ur = np.einsum("ij,ij->i", f["u"][:, :2], mesh.points[:, :2]) / r
+    exact = A * r + B / r
+    return np.abs(ur - exact).max() / exact.max(), f["tr_sigma"] / ((6 * lam + 4 * mu) * A)
+
+
+def test_pressurized_thick_cylinder_matches_lame_and_converges():
+    err_coarse, _ = lame_cylinder_error(2, 12)
+    err_fine, tr_ratio = lame_cylinder_error(3, 20)
+    assert err_fine < 2e-3 and err_fine < err_coarse / 2   # faceted circle: O(h^2)
+    assert np.abs(tr_ratio - 1).max() < 0.05
+
+
+def test_failed_newton_raises_and_restores_the_last_converged_state():
+    mesh = graft_mesh(2, 2, 3)
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers={**ROLLERS, "z1": 2})
+    mech.solve(np.full(mesh.num_vertices, 1.1))
+    before = mech.vertex_fields()
+    mech.solver.max_it = 1
+    with pytest.raises(SolverError, match="did not converge"):
+        mech.solve(np.full(mesh.num_vertices, 1.5))
+    after = mech.vertex_fields()
+    for key in before:
+        assert np.array_equal(before[key], after[key])
+    with pytest.raises(SolverError, match="theta"):
+        mech.solve(np.zeros(mesh.num_vertices))
+
+
+def test_diffusion_conserves_mass_and_spreads_with_variance_2Dt():
+    """A Gaussian centred at the corner (0,0,0): the zero-flux planes x, y, z = 0 act as
+    mirrors, so the second moment about the corner grows by 2 D t per direction."""
+    mesh = graft_mesh(12, 12, 24)
+    D, dt, steps, s0 = np.array([1e-3, 0.0]), 0.1, 10, 0.08
+    op = Diffusion(mesh.points, mesh.tets, D)
+    x = mesh.points
+    c = np.repeat(np.exp(-(x**2).sum(1) / (2 * s0**2))[:, None], 2, axis=1)
+    m0 = op.total(c)
+
+    def variance(c):
+        return (op.mass[:, None] * c[:, :1] * x**2).sum(0) / (op.mass @ c[:, 0])
+
+    v0 = variance(c)
+    for _ in range(steps):
+        c = op.step(c, dt)
+    assert np.allclose(op.total(c), m0, rtol=1e-12, atol=0)
+    assert np.array_equal(c[:, 1], np.exp(-(x**2).sum(1) / (2 * s0**2)))  # D = 0: unchanged
+    growth = variance(c) - v0
+    assert np.allclose(growth, 2 * D[0] * dt * steps, rtol=0.03)
+
+
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not found")
+def test_two_ranks_give_the_serial_volume_and_vertex_fields(tmp_path):
+    from mpi_case import run_cases
+
+    out = tmp_path / "mpi.npz"
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+    subprocess.run(["mpirun", "-n", "2", sys.executable, str(HERE / "mpi_case.py"), str(out)],
+                   check=True, env=env, timeout=600, capture_output=True)
+    parallel = np.load(out)
+    serial = run_cases()
+    assert set(parallel.files) == set(serial)
+    for key, value in serial.items():
+        assert np.allclose(parallel[key], value, rtol=1e-8, atol=1e-12), key
