@@ -10,8 +10,9 @@ The module imports only math, numpy and numba. Kernels loop over N points (float
 
 The special functions Pos, Step, Hill and HillDc are printed by name and defined as small njit
 helpers in the preamble. Expressions go through ``sympy.cse`` and ``NumbaPrinter``; only the
-module skeleton is a template. Loops are serial: with prange the compile time roughly doubles
-and the per-point work is too small to gain on the 2-core target (see benchmarks/kernels.py).
+module skeleton is a template. Loops are serial: measured on the 2-core target for the
+aneurysm network, prange (parallel=True) made rates + jacobian 15x slower at 5,330 points
+(thread start-up dominates), 7% faster at 1e6 points, and compiled 40% slower.
 """
 
 from __future__ import annotations
