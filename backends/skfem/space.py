@@ -26,7 +26,7 @@ class P2Space:
         self.wdx = np.ascontiguousarray(self.basis.dx)
         p1 = Basis(self.mesh, ElementTetP1(), quadrature=(self.basis.X, self.basis.W))
         self.phi1 = np.ascontiguousarray(
-            np.stack([p1.basis[k][0].value for k in range(4)], axis=-1))
+            np.stack([np.asarray(p1.basis[k][0]) for k in range(4)], axis=-1))
         self.tets = self.mesh.t.T.copy()                      # P1 dof k of element e
         self.sdofs = np.ascontiguousarray(self.basis.element_dofs.T)   # [ne, 10] scalar dofs
         self.edofs = (3 * self.sdofs[:, :, None] + np.arange(3)).reshape(-1, 30)
