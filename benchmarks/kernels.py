@@ -13,6 +13,7 @@ and adaptive integration (compilation when cold, numba cache loads when cached).
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -22,25 +23,32 @@ from pathlib import Path
 
 import numpy as np
 
-TESTS = Path(__file__).resolve().parents[1] / "tests"
-sys.path.insert(0, str(TESTS))
+from netdsl.backends.ode import OdeBackend, step_points
+from netdsl.codegen import compile_system
+from netdsl.equilibrium import sweep
 
-from conftest import aneurysm, graft  # noqa: E402
+SYSTEMS_FILE = Path(__file__).resolve().parents[1] / "tests" / "conftest.py"
 
-from netdsl.backends.ode import OdeBackend, step_points  # noqa: E402
-from netdsl.codegen import compile_system  # noqa: E402
-from netdsl.equilibrium import sweep  # noqa: E402
+
+def load_systems():
+    """The hand-built OdeSystems of the test suite (tests/conftest.py, loaded by path)."""
+    spec = importlib.util.spec_from_file_location("netdsl_test_systems", SYSTEMS_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 COMPILE_PROBE = """
-import json, sys, time
-sys.path.insert(0, {tests!r})
-from conftest import aneurysm
+import importlib.util, json, sys, time
 import numpy as np
+spec = importlib.util.spec_from_file_location("netdsl_test_systems", {path!r})
+systems = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(systems)
 t0 = time.perf_counter()
 from netdsl.codegen import compile_system
 from netdsl.backends.ode import OdeBackend, step_points
 t1 = time.perf_counter()
-cs = compile_system(aneurysm(), {cache!r})
+cs = compile_system(systems.aneurysm(), {cache!r})
 t2 = time.perf_counter()
 cs.warmup()
 t3 = time.perf_counter()
@@ -62,12 +70,13 @@ def best(fn, repeat: int = 7) -> float:
 
 
 def compile_times(cache: str) -> dict:
-    code = COMPILE_PROBE.format(tests=str(TESTS), cache=cache)
+    code = COMPILE_PROBE.format(path=str(SYSTEMS_FILE), cache=cache)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
+    systems = load_systems()
     rows = []
     with tempfile.TemporaryDirectory() as cache:
         for label in ("cold (empty cache)", "cached (new process)"):
@@ -76,7 +85,7 @@ def main() -> None:
             rows.append((f"compile aneurysm, {label}", f"{sum(t.values()) - t['import']:.2f} s",
                          detail))
 
-        cs = compile_system(aneurysm(), cache)
+        cs = compile_system(systems.aneurysm(), cache)
         cs.warmup()
         n = 10**6
         rng = np.random.default_rng(0)
@@ -102,7 +111,7 @@ def main() -> None:
                                                           dt_out))
             rows.append((f"well-mixed aneurysm, 10 y, dt_out {dt_out}", f"{tw * 1e3:.2f} ms",
                          "TGFb = 0.5, rtol 1e-6, atol 1e-9 (target < 10 ms)"))
-        cg = compile_system(graft(), cache)
+        cg = compile_system(systems.graft(), cache)
         backend.simulate_well_mixed(cg, np.zeros(3), [], None, 10.0, 0.5)
         tg = best(lambda: backend.simulate_well_mixed(cg, np.zeros(3), [], None, 10.0, 0.5))
         rows.append(("well-mixed graft, 10 y, dt_out 0.5", f"{tg * 1e3:.2f} ms",

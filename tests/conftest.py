@@ -78,6 +78,12 @@ SYSTEMS = {f.__name__: f for f in (aneurysm, aneurysm_prescribed, graft, stiff, 
 
 
 @pytest.fixture(scope="session")
+def systems():
+    """The builders above by name (other processes load this file by path, not as conftest)."""
+    return SYSTEMS
+
+
+@pytest.fixture(scope="session")
 def kernel_cache(tmp_path_factory):
     """A fresh netdsl cache directory shared by this test session."""
     return tmp_path_factory.mktemp("netdsl_cache")

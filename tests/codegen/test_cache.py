@@ -11,17 +11,16 @@ import numpy as np
 
 from netdsl.codegen import cache, compile_system, derive
 
-from conftest import aneurysm
-
 PROBE = """
-import json, sys, time
-sys.path.insert(0, {tests!r})
+import importlib.util, json, sys, time
 t0 = time.perf_counter()
+spec = importlib.util.spec_from_file_location("netdsl_test_systems", {conftest!r})
+systems = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(systems)
 import numpy as np
-from conftest import aneurysm
 from netdsl.codegen import compile_system, derive
 from netdsl.backends.ode import step_points, OdeBackend
-cs = compile_system(aneurysm(), {cache!r})
+cs = compile_system(systems.aneurysm(), {cache!r})
 cs.warmup()
 step_points(cs, np.zeros((2, 4)), np.full((2, 1), 0.5), None, 0.05)
 OdeBackend().simulate_well_mixed(cs, np.zeros(4), [0.5], None, 1.0, 0.5)
@@ -35,13 +34,15 @@ print(json.dumps({{"derivations": derive.DERIVATIONS, "seconds": time.perf_count
 
 
 def run_probe(directory: Path) -> dict:
-    code = PROBE.format(tests=str(Path(__file__).parents[1]), cache=str(directory))
+    code = PROBE.format(conftest=str(Path(__file__).parents[1] / "conftest.py"),
+                        cache=str(directory))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_second_compile_in_process_does_not_rederive(tmp_path):
+def test_second_compile_in_process_does_not_rederive(systems, tmp_path):
+    aneurysm = systems["aneurysm"]
     before = derive.DERIVATIONS
     first = compile_system(aneurysm(n=1.3), tmp_path)
     second = compile_system(aneurysm(n=1.3), tmp_path)
@@ -49,7 +50,8 @@ def test_second_compile_in_process_does_not_rederive(tmp_path):
     assert second.path == first.path and second.key == first.key
 
 
-def test_key_depends_on_content(tmp_path):
+def test_key_depends_on_content(systems):
+    aneurysm = systems["aneurysm"]
     a = cache.system_key(aneurysm(), "1")
     assert a == cache.system_key(aneurysm(), "1")
     assert a != cache.system_key(aneurysm(n=1.3), "1")
