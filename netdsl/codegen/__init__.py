@@ -35,9 +35,20 @@ class CompiledSystem:
         self.sparsity = np.array(module.SPARSITY, dtype=bool).reshape(self.ns, self.ns)
         self.p_default = np.array(module.PARAM_VALUES, dtype=np.float64)
 
-    ns = property(lambda self: len(self.state_names))
-    nf = property(lambda self: len(self.input_names))
-    np_ = property(lambda self: len(self.param_names))
+    @property
+    def ns(self) -> int:
+        """Number of states (columns of c)."""
+        return len(self.state_names)
+
+    @property
+    def nf(self) -> int:
+        """Number of input columns (columns of fields)."""
+        return len(self.input_names)
+
+    @property
+    def np_(self) -> int:
+        """Number of parameters (length of p)."""
+        return len(self.param_names)
 
     @property
     def module_name(self) -> str:
@@ -65,7 +76,8 @@ class CompiledSystem:
     def check_params(self, p: np.ndarray) -> None:
         """Raise NetdslError if some Hill term has an invalid (n, EC50) for these params."""
         values = {s: sp.Float(float(v)) for s, v in zip(self.system.params, p)}
-        for h in set().union(*(e.atoms(Hill) for e in self.system.rhs)):
+        exprs = (*self.system.rhs, *self.system.prescribed.values())
+        for h in set().union(*(e.atoms(Hill) for e in exprs)):
             n, ec50 = (a.xreplace(values) for a in h.args[1:])
             if n.is_Number and ec50.is_Number:
                 why = check_hill_parameters(float(n), float(ec50))
