@@ -160,8 +160,9 @@ def extrapolate(c0, fields_row, p, t_out, rtol, atol, order, t_col, max_steps, c
                     ok = False
             err = np.sqrt(err / ns)
             ok = ok and err == err and err <= 1.0
-        fac = 0.25 if not err == err else min(4.0, max(0.2, 0.9 * (1.0 / max(err, 1e-10))
-                                                        ** (1.0 / order)))
+        fac = 0.25  # step-size factor: standard controller, limited to [0.2, 4]
+        if err == err:
+            fac = min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order)))
         if not ok:
             h = H * min(fac, 0.5)
             if h <= 1e-14 * max(abs(t), span):
