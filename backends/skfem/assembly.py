@@ -115,43 +115,64 @@ def stress_kernel():
     return fill
 
 
-class CsrPattern:
-    """Fixed CSR pattern of an ndof x ndof matrix fed by dense blocks at known dof lists.
+@numba.njit
+def _scatter(pos, values, data):
+    for m in range(pos.size):
+        data[pos[m]] += values[m]
 
-    `blocks` is a list of int arrays [nb, m] of global dofs (one row per block). Rows/columns of
-    `constrained` dofs keep only a unit diagonal (homogeneous Dirichlet by row-and-column
-    elimination, which keeps the matrix symmetric and its 3x3 nodal block structure).
+
+class CsrPattern:
+    """Fixed CSR pattern of the 3N x 3N vector matrix, built from the scalar-node pattern.
+
+    `blocks` is a list of int arrays [nb, m] of scalar nodes; block values are [nb, 3m, 3m] with
+    local dof 3·a + i. The first block list (elements) must contain every node pair of the
+    others. Rows/columns of `constrained` dofs keep only a unit diagonal (homogeneous Dirichlet by
+    row-and-column elimination; keeps the matrix symmetric and its 3x3 nodal block structure).
+    Within a node row, dof row 3s+i lists the columns 3t+k of its neighbours t in order.
     """
 
-    def __init__(self, ndof: int, blocks: list[np.ndarray], constrained: np.ndarray):
-        self.ndof = ndof
-        free = np.ones(ndof, bool)
-        free[constrained] = False
-        keys = []
-        for dofs in blocks:
-            r = np.repeat(dofs, dofs.shape[1], axis=1).ravel()
-            c = np.tile(dofs, (1, dofs.shape[1])).ravel()
-            k = r.astype(np.int64) * ndof + c
-            keys.append(np.where(free[r] & free[c], k, -1))
+    def __init__(self, nnodes: int, blocks: list[np.ndarray], constrained: np.ndarray):
+        self.ndof = ndof = 3 * nnodes
+        e = blocks[0].astype(np.int64)
+        keys = np.sort((e[:, :, None] * nnodes + e[:, None, :]).ravel())
+        self._keys = keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+        rows = keys // nnodes
+        self._nptr = np.zeros(nnodes + 1, np.int64)
+        np.cumsum(np.bincount(rows, minlength=nnodes), out=self._nptr[1:])
+        self._m = np.diff(self._nptr)
+        self.nnz = 9 * keys.size
+        start = 9 * self._nptr[:-1, None] + 3 * self._m[:, None] * np.arange(3)    # [N, 3]
+        self.indptr = np.append(start.ravel(), self.nnz).astype(np.int32)
+        j = np.arange(keys.size) - self._nptr[rows]
+        pos = (start[rows][:, :, None] + 3 * j[:, None, None] + np.arange(3)).ravel()
+        self.indices = np.empty(self.nnz, np.int32)
+        cols = 3 * (keys % nnodes)[:, None, None] + np.arange(3)[None, None, :]
+        self.indices[pos] = np.broadcast_to(cols, (keys.size, 3, 3)).ravel()
+        self._free = np.ones(ndof, bool)
+        self._free[constrained] = False
+        self.positions = [self._block_positions(b.astype(np.int64), nnodes) for b in blocks]
         cons = np.asarray(constrained, np.int64)
-        uniq = np.unique(np.concatenate([k[k >= 0] for k in keys] + [cons * ndof + cons]))
-        self.nnz = uniq.size
-        self.indices = (uniq % ndof).astype(np.int32)
-        rows = (uniq // ndof).astype(np.int64)
-        self.indptr = np.zeros(ndof + 1, np.int32)
-        np.cumsum(np.bincount(rows, minlength=ndof), out=self.indptr[1:])
-        self.positions = []
-        for k in keys:
-            pos = np.searchsorted(uniq, k)
-            pos[k < 0] = self.nnz            # dropped entries land in a trash slot
-            self.positions.append(pos)
-        self.diag_constrained = np.searchsorted(uniq, cons * ndof + cons)
+        self.diag_constrained = self._positions(cons // 3, cons % 3, cons // 3, cons % 3, nnodes)
+
+    def _positions(self, s, i, t, k, nnodes):
+        q = np.searchsorted(self._keys, s * nnodes + t)
+        return 9 * self._nptr[s] + 3 * self._m[s] * i + 3 * (q - self._nptr[s]) + k
+
+    def _block_positions(self, b, nnodes):
+        nb, m = b.shape
+        s = b[:, :, None, None, None]
+        t = b[:, None, None, :, None]
+        i = np.arange(3)[None, None, :, None, None]
+        k = np.arange(3)[None, None, None, None, :]
+        pos = self._positions(s, i, t, k, nnodes)
+        keep = self._free[3 * s + i] & self._free[3 * t + k]
+        return np.where(keep, pos, self.nnz).ravel()
 
     def matrix(self, values: list[np.ndarray]) -> sps.csr_matrix:
-        """CSR matrix from block values (same order/shape as `blocks`, flattened row-major)."""
+        """CSR matrix from block values (same order as `blocks`, each [nb, 3m, 3m])."""
         data = np.zeros(self.nnz + 1)
         for pos, val in zip(self.positions, values):
-            data += np.bincount(pos, weights=val.ravel(), minlength=self.nnz + 1)
+            _scatter(pos, val.ravel(), data)
         data = data[:self.nnz]
         data[self.diag_constrained] = 1.0
         return sps.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))

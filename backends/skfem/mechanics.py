@@ -47,7 +47,7 @@ class GrowthMechanics:
         self._constrained = self._dirichlet_dofs(boundary_facets, rollers or {}, fixed)
         self._free = np.ones(sp_.ndof, bool)
         self._free[self._constrained] = False
-        blocks = [sp_.edofs]
+        blocks = [sp_.sdofs]
         self._pdofs = None
         if pressure_surface is not None:
             tris = np.asarray(boundary_facets[pressure_surface], np.int64)
@@ -56,8 +56,8 @@ class GrowthMechanics:
             self._pX = sp_.coords[sd]                                  # [nf,6,3]
             self._psign = sp_.outward_sign(tris).astype(float)
             self._prule = triangle_rule(4)
-            blocks.append(self._pdofs)
-        self._pattern = CsrPattern(sp_.ndof, blocks, self._constrained)
+            blocks.append(sd)
+        self._pattern = CsrPattern(sp_.nscalar, blocks, self._constrained)
         self._solver_name = linear_solver or default_solver_name()
         B = rigid_body_modes(sp_.coords, self._free) if "amg" in self._solver_name else None
         self._solver = make_linear_solver(self._solver_name, near_null_space=B)
