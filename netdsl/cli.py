@@ -127,7 +127,7 @@ def _cmd_compile(args) -> None:
     print("\nequations:")
     print(equations_latex(system) if args.latex else equations_text(system))
     print("\nJacobian sparsity (row: d/dt of species, column: species):")
-    print(sparsity_text(compiled))
+    print(sparsity_text(compiled.sparsity, [x.name for x in system.states]))
     if args.emit:
         kind, target = args.emit
         if kind != "py":
@@ -135,6 +135,13 @@ def _cmd_compile(args) -> None:
         from .output import atomic_write_text
         atomic_write_text(target, compiled.source)
         print(f"\nwrote {target}")
+
+
+def _fix_inputs(system, inputs: dict[str, float]):
+    """The system with prescribed species given by --set held at that value instead."""
+    from dataclasses import replace
+    return replace(system, prescribed={s: e for s, e in system.prescribed.items()
+                                       if s.name not in inputs})
 
 
 def _input_row(system, inputs: dict[str, float]) -> np.ndarray:
@@ -159,13 +166,11 @@ def _cmd_simulate(args) -> None:
         raise NetdslError("--t-end and --dt must be positive")
     network = load_network(args.model)
     params, inputs = split_settings(network, parse_assignments(args.set))
-    system = network.to_ode_system(params)
+    system = _fix_inputs(network.to_ode_system(params), inputs)
     compiled = compile_system(system)
-    fields = _input_row(system, inputs)
-    given = [i for i, s in enumerate(system.inputs) if s.name in inputs]
-    t, c = OdeBackend().simulate_well_mixed(
-        compiled, np.array(system.initial, float), fields, np.array(system.param_values),
-        args.t_end, args.dt, rtol=args.rtol, keep_inputs=given)
+    t, c = OdeBackend(rtol=args.rtol, atol=args.rtol * 1e-3).simulate_well_mixed(
+        compiled, np.array(system.initial, float), _input_row(system, inputs),
+        np.array(system.param_values), args.t_end, args.dt)
     names = [s.name for s in system.states]
     _write_table(args.out, ["t"] + names, np.column_stack([t, c]))
     if args.plot:
@@ -213,7 +218,7 @@ def _cmd_equilibrium(args) -> None:
     network = load_network(args.model)
     params, inputs = split_settings(network, parse_assignments(args.set))
     name, values = parse_range(args.input)
-    system = network.to_ode_system(params)
+    system = _fix_inputs(network.to_ode_system(params), {**inputs, name: 0.0})
     known = [s.name for s in system.inputs] + [p.name for p in system.params]
     if name not in known:
         raise NetdslError(f"--input {name}: not an input or parameter of {network.file} "
