@@ -1,0 +1,46 @@
+"""Scenes end to end on coarse meshes: outputs, the growth relation, effects switched off."""
+
+import csv
+
+import meshio
+import numpy as np
+
+from netdsl.cli import main
+from netdsl.plan import make_plan
+from netdsl.scene import load_scene
+
+
+def summary(folder):
+    with open(folder / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def test_graft_case1_coarse_follows_theta_equals_one_plus_c(tmp_path):
+    out = tmp_path / "g1"
+    assert main(["simulate", "models/graft_case1.toml", "--resolution", "coarse", "--out",
+                 str(out), "--set", "time.end=2.0", "--set", "time.output_every=0.5"]) == 0
+    s = summary(out)
+    assert np.allclose(s["t"], [0, 0.5, 1, 1.5, 2])
+    # k(theta) is within 0.2% of 1 here, so theta ~ 1 + C at every vertex (SPEC §2)
+    with meshio.xdmf.TimeSeriesReader(str(out / "fields.xdmf")) as reader:
+        reader.read_points_cells()
+        for k in range(reader.num_steps):
+            t, data, _ = reader.read_data(k)
+            assert np.allclose(data["theta"], 1 + data["C"], rtol=0, atol=2e-3 * data["C"].max()
+                               + 1e-12)
+    assert np.all(np.diff(s["theta_max"]) > 0) and np.all(np.diff(s["volume"]) > 0)
+    assert s["J_max"][-1] > 1.1 and abs(s["trsig_max"][0]) < 1e-12
+
+
+def test_a_scene_without_growth_builds_no_mechanics(tmp_path):
+    scene = tmp_path / "chem.toml"
+    scene.write_text(f'model = "{(__import__("pathlib").Path("models/graft.net")).resolve()}"\n'
+                     '[mesh]\nbuiltin = "graft"\nresolution = "coarse"\n'
+                     '[time]\nend = 1.0\ndt = 0.1\n[parameters]\nDc = 1e-3\n')
+    plan = make_plan(load_scene(scene))
+    assert plan.mechanics is None and plan.coupling == "none"
+    assert "mechanics: off" in plan.describe()
+    assert main(["simulate", str(scene), "--out", str(tmp_path / "o")]) == 0
+    s = summary(tmp_path / "o")
+    assert s["J_max"][-1] == 1.0 and s["C_max"][-1] > 0
