@@ -122,7 +122,7 @@ class GrowthRun:
             elif name in ("tr_sigma", "J") and self.mech_fields is not None:
                 self.fields[:, j] = self.mech_fields[name]
         if self.plan.prescribed:
-            self.kernels.prescribe(self.fields, self.p)
+            self.fields = self.kernels.prescribe(self.fields, self.p)
 
     def _chemistry(self, c0: np.ndarray, t1: float, dt: float) -> np.ndarray:
         with self.timer("chemistry"):
