@@ -44,3 +44,32 @@ def test_a_scene_without_growth_builds_no_mechanics(tmp_path):
     assert main(["simulate", str(scene), "--out", str(tmp_path / "o")]) == 0
     s = summary(tmp_path / "o")
     assert s["J_max"][-1] == 1.0 and s["C_max"][-1] > 0
+
+
+def thickness(folder):
+    data = np.loadtxt(folder / "thickness_vs_z.csv", delimiter=",", skiprows=1)
+    return data[:, 0], data[:, 1]
+
+
+def test_aneurysm_case1_coarse_forms_at_z0(tmp_path):
+    out = tmp_path / "a1"
+    assert main(["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse",
+                 "--out", str(out), "--set", "time.output_every=2.0", "--plot"]) == 0
+    s = summary(out)
+    # theta ~ 1 + 6.5 MMP with MMP* = 0.25 at Z = 0: J reaches ~2.5-3 by year 8
+    assert 2.4 < s["J_max"][-1] < 3.0 and 2.4 < s["theta_max"][-1] < 2.7
+    assert s["volume"][-1] > 1.6 * s["volume"][0]
+    assert s["inner_radius_z0"][-1] > 1.3 * 0.5
+    z, h = thickness(out)
+    assert h[0] > 0.99 * h.max() and h[0] > 1.4 * h[-1]   # plateau: TGFb is flat near Z = 0
+    assert (out / "thickness_vs_z.png").exists()
+
+
+def test_aneurysm_case3_coarse_has_two_maxima_off_center(tmp_path):
+    out = tmp_path / "a3"
+    assert main(["simulate", "models/aneurysm_case3.toml", "--resolution", "coarse",
+                 "--out", str(out), "--set", "time.output_every=4.0"]) == 0
+    z, h = thickness(out)
+    peak = z[np.argmax(h)]
+    # TGFb = exp(-|Z|^3/3) = 0.5 at |Z| = (3 ln 2)^(1/3) = 1.277 (deformed Z a little larger)
+    assert 1.0 < peak < 1.6 and h[np.argmax(h)] > h[0] * 1.05
