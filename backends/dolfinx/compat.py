@@ -65,24 +65,25 @@ def newton_problem_class():
                               "netdsl's DOLFINx backend supports 0.5 to 0.10")
 
 
-def newton_solver(comm, problem, *, atol: float, rtol: float, max_it: int):
-    """dolfinx NewtonSolver on the residual norm with a MUMPS LU for each linear solve."""
+def newton_solver(comm, problem, *, atol: float, rtol: float, max_it: int, prefix: str,
+                  symmetric: bool):
+    """dolfinx NewtonSolver on the residual norm with a MUMPS factorization per linear solve
+    (Cholesky/LDLᵀ if `symmetric`, else LU), options under `prefix`."""
     solver = dolfinx.nls.petsc.NewtonSolver(comm, problem)
     solver.convergence_criterion = "residual"
     solver.atol, solver.rtol, solver.max_it = atol, rtol, max_it
     solver.error_on_nonconvergence = False
     solver.report = False
-    configure_lu(solver.krylov_solver)
+    configure_direct(solver.krylov_solver, prefix, symmetric)
     return solver
 
 
-def configure_lu(ksp, prefix: str | None = None) -> None:
-    """Make a KSP a direct MUMPS LU solve (through its options prefix)."""
-    if prefix is not None:
-        ksp.setOptionsPrefix(prefix)
-    prefix = ksp.getOptionsPrefix() or ""
+def configure_direct(ksp, prefix: str, symmetric: bool) -> None:
+    """Make a KSP a direct MUMPS solve, Cholesky (LDLᵀ) for symmetric matrices else LU, set
+    through the PETSc options under the KSP's own `prefix`."""
+    ksp.setOptionsPrefix(prefix)
     opts = PETSc.Options()
     opts[f"{prefix}ksp_type"] = "preonly"
-    opts[f"{prefix}pc_type"] = "lu"
+    opts[f"{prefix}pc_type"] = "cholesky" if symmetric else "lu"
     opts[f"{prefix}pc_factor_mat_solver_type"] = "mumps"
     ksp.setFromOptions()

@@ -3,10 +3,12 @@
 Backward Euler with zero-flux boundaries and a lumped P1 mass M_L:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^n      for each species i with D_i > 0,
 species with D_i = 0 are left unchanged. 1ᵀ M_L c is conserved (K has zero row sums).
-One MUMPS LU per (D_i, dt), reused. Units: mm, year, mm²/year.
+One MUMPS Cholesky factorization per (D_i, dt), reused. Units: mm, year, mm²/year.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import dolfinx
 import numpy as np
@@ -16,6 +18,8 @@ from petsc4py import PETSc
 
 from . import compat
 from .vertices import VertexMap
+
+_instances = itertools.count()
 
 
 class Diffusion:
@@ -54,7 +58,7 @@ class Diffusion:
             A.setDiagonal(diag, addv=PETSc.InsertMode.ADD_VALUES)
             ksp = PETSc.KSP().create(self.comm)
             ksp.setOperators(A)
-            compat.configure_lu(ksp, prefix=f"netdsl_diffusion_{len(self._ksp)}_")
+            compat.configure_direct(ksp, f"netdsl_diffusion_{next(_instances)}_", symmetric=True)
             self._ksp[key] = ksp
         return self._ksp[key]
 

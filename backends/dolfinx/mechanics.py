@@ -1,12 +1,14 @@
 """Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean, SPEC §1) with DOLFINx.
 
 P2 vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL, tangent by
-`ufl.derivative`, Newton by dolfinx's NewtonSolver with a MUMPS LU.
+`ufl.derivative`, Newton by dolfinx's NewtonSolver with a MUMPS factorization (Cholesky for
+the symmetric tangent, LU when a follower pressure makes it nonsymmetric).
 Units: mm, MPa, N. Same API as the scikit-fem backend (`netdsl.backends.skfem`).
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import dolfinx
@@ -21,6 +23,7 @@ from . import compat
 from .vertices import VertexMap
 
 GROWTH_KINDS = ("line", "area", "volume")
+_instances = itertools.count()
 
 
 def growth_law(growth: str, theta, n):
@@ -120,8 +123,9 @@ class GrowthMechanics:
         self.problem = _recording(compat.newton_problem_class())(R, self.u, bcs=bcs, J=dR)
         extent = np.ptp(points, axis=0).max()
         atol = 1e-12 * 2 * float(c1) * extent**2 if atol is None else atol
-        self.solver = compat.newton_solver(comm, self.problem, atol=atol, rtol=rtol,
-                                           max_it=max_iterations)
+        self.solver = compat.newton_solver(
+            comm, self.problem, atol=atol, rtol=rtol, max_it=max_iterations,
+            prefix=f"netdsl_mechanics_{next(_instances)}_", symmetric=not self.has_pressure)
         self._setup_output(k, dx)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):
