@@ -1,0 +1,89 @@
+"""The paper's seven cases on the default backend: wall time, memory, Newton iterations, where
+time goes, and the headline results. Each case runs in its own process (peak RSS is its own).
+
+    .venv/bin/python benchmarks/paper_cases.py [--resolution reference] [--cases graft_case1 ...]
+        [--backend skfem] [--out runs/bench]
+
+Also measures the plan's saving for one-way coupling: graft case 1 solved the per-step way
+(`coupling.mechanics_every_step = true`) against the planned way (mechanics at outputs only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+CASES = ["graft_case1", "graft_case2", "graft_case3", "graft_case4",
+         "aneurysm_case1", "aneurysm_case2", "aneurysm_case3"]
+
+
+def run_case(scene: str, out: Path, resolution: str, backend: str, extra: list[str]) -> dict:
+    cmd = [sys.executable, "-m", "netdsl.cli", "simulate", f"models/{scene}.toml", "--out",
+           str(out), "--resolution", resolution, "--backend", backend, *extra]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        return {"case": scene, "error": proc.stderr.strip().splitlines()[-1]}
+    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    report = json.loads((out / "run.json").read_text())
+    with open(out / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    first, last = rows[0], rows[-1]
+    t = report["timings_s"]
+    return {"case": scene, "tets": report["tets"], "wall_s": wall, "run_s": t["total"],
+            "mechanics_s": t.get("mechanics", 0.0), "chemistry_s": t.get("chemistry", 0.0),
+            "diffusion_s": t.get("diffusion", 0.0), "output_s": t.get("output", 0.0),
+            "setup_s": t.get("setup", 0.0), "newton": report["newton_iterations"],
+            "peak_rss_MB": rss, "J_max": float(last["J_max"]),
+            "theta_max": float(last["theta_max"]),
+            "volume_ratio": float(last["volume"]) / float(first["volume"]),
+            "trsig_max_abs": max(abs(float(last["trsig_min"])), abs(float(last["trsig_max"])))}
+
+
+def table(rows: list[dict]) -> str:
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        cells = [f"{r[k]:.4g}" if isinstance(r.get(k), float) else str(r.get(k, "")) for k in keys]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", default="reference")
+    ap.add_argument("--cases", nargs="*", default=CASES)
+    ap.add_argument("--backend", default="skfem")
+    ap.add_argument("--out", default="runs/bench")
+    ap.add_argument("--no-plan-saving", action="store_true",
+                    help="skip the one-way per-step vs planned comparison")
+    args = ap.parse_args()
+    rows = []
+    for case in args.cases:
+        rows.append(run_case(case, Path(args.out) / case, args.resolution, args.backend, []))
+        print(json.dumps(rows[-1]), file=sys.stderr)
+    print(table(rows))
+    if not args.no_plan_saving:
+        planned = next((r for r in rows if r["case"] == "graft_case1"), None) or \
+            run_case("graft_case1", Path(args.out) / "graft_case1", args.resolution,
+                     args.backend, [])
+        per_step = run_case("graft_case1", Path(args.out) / "graft_case1_per_step",
+                            args.resolution, args.backend,
+                            ["--set", "coupling.mechanics_every_step=true"])
+        print("\none-way graft case 1: planned (mechanics at outputs) vs per-step mechanics")
+        print(table([dict(planned, case="planned"), dict(per_step, case="per step")]))
+        if "error" not in per_step and "error" not in planned:
+            print(f"time ratio per-step / planned: {per_step['run_s'] / planned['run_s']:.1f}; "
+                  f"J_max {per_step['J_max']:.6g} vs {planned['J_max']:.6g}, "
+                  f"theta_max {per_step['theta_max']:.6g} vs {planned['theta_max']:.6g}")
+
+
+if __name__ == "__main__":
+    main()
