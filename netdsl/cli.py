@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import NetdslError
+from .errors import Interrupted, NetdslError
 
 EXAMPLES = {
     "compile": "netdsl compile models/aneurysm.net --latex",
@@ -56,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--resolution", help="built-in mesh level: coarse, reference, fine or 1..6")
     s.add_argument("--backend", help="finite-element backend for scenes (default: the scene's)")
     s.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance (well-mixed)")
+    s.add_argument("--resume", action="store_true",
+                   help="scenes: continue from the checkpoint in the output folder")
 
     e = command("equilibrium", "Steady states along an input, with stability and sensitivity.")
     e.add_argument("model", help="the .net file")
@@ -259,6 +261,10 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("always")
             warnings.showwarning = _show_warning
             COMMANDS[args.command](args)
+    except Interrupted as err:
+        print(f"{err}; completed outputs are readable; continue with --resume",
+              file=sys.stderr)
+        return 143
     except NetdslError as err:
         print(str(err), file=sys.stderr)
         return 2

@@ -14,7 +14,10 @@ Per time step (Lie splitting, all implicit in time):
 
 from __future__ import annotations
 
+import csv
 import json
+import os
+import signal
 import sys
 import time
 from collections import defaultdict
@@ -25,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .backend import get_backend
-from .errors import SolverError
+from .errors import Interrupted, NetdslError, SolverError
 from .plan import Plan
 
 
@@ -209,6 +212,42 @@ class GrowthRun:
             previous = c1
         self.c = c1
 
+    # ----- checkpoints ------------------------------------------------------------------------
+    STATE = ("c", "theta", "theta_mech", "k_theta", "phi")
+
+    def save_checkpoint(self, path: Path, step: int, settings: dict) -> None:
+        """Everything needed to continue after output step `step`, written atomically (.npz)."""
+        arrays = {name: getattr(self, name) for name in self.STATE}
+        if self.mechanics is not None:
+            arrays.update({f"mech_{k}": v for k, v in self.mechanics.state().items()})
+        if self.mech_fields is not None:
+            arrays.update({f"field_{k}": v for k, v in self.mech_fields.items()})
+        meta = json.dumps({"step": step, "newton_total": self.newton_total,
+                           "settings": settings})
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, meta=np.array(meta), **arrays)
+        os.replace(tmp, path)
+
+    def load_checkpoint(self, path: Path, settings: dict) -> int:
+        """Restore the state saved by `save_checkpoint`; returns its step index."""
+        try:
+            data = np.load(path)
+        except OSError:
+            raise NetdslError(f"--resume: no readable checkpoint at {path}") from None
+        meta = json.loads(str(data["meta"]))
+        if meta["settings"] != settings:
+            raise NetdslError(f"--resume: the checkpoint in {path.parent} was written with "
+                              f"--set {meta['settings']}, not {settings}; resume with the "
+                              "same settings")
+        for name in self.STATE:
+            setattr(self, name, data[name].copy())
+        if self.mechanics is not None:
+            self.mechanics.restore({k[5:]: data[k] for k in data.files if k.startswith("mech_")})
+        fields = {k[6:]: data[k] for k in data.files if k.startswith("field_")}
+        self.mech_fields = fields or None
+        self.newton_total = meta["newton_total"]
+        return int(meta["step"])
+
     def output_fields(self) -> dict[str, np.ndarray]:
         nv = self.plan.mesh.num_vertices
         fields = {}
@@ -234,31 +273,55 @@ def _iterations(info) -> int:
     return int(getattr(info, "iterations", 0))
 
 
-def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = False) -> dict:
-    """Run a plan, writing the time series, summary CSV (and tube measures) into out_dir."""
-    from .output import (SummaryWriter, TimeSeriesWriter, inner_radius_at_z0, summary_columns,
-                         summary_row, thickness_vs_z, write_thickness_csv)
+@contextmanager
+def _stop_on_sigterm():
+    """Turn SIGTERM into Interrupted so that writers close cleanly."""
+    def handler(signum, frame):
+        raise Interrupted("interrupted by SIGTERM")
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:            # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = False,
+        resume: bool = False, settings: dict | None = None) -> dict:
+    """Run a plan, writing the time series, summary CSV (and tube measures) into out_dir.
+
+    A checkpoint is saved after every output time; `resume=True` continues from it (the
+    time series and summary keep the outputs up to the checkpoint).
+    """
+    from .output import (SummaryWriter, TimeSeriesWriter, atomic_write_text, inner_radius_at_z0,
+                         summary_columns, summary_row, thickness_vs_z, write_thickness_csv)
 
     backend = get_backend(plan.scene["backend"])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    settings = settings or {}
+    checkpoint = out / "checkpoint.npz"
     started = time.perf_counter()
     state = GrowthRun(plan, backend, progress=progress)
     tube = plan.mesh.kind == "tube" and plan.mechanics is not None
     species_out = state.names + plan.prescribed
     columns = summary_columns(species_out, ["inner_radius_z0"] if tube else [])
     weights = plan.mesh.lumped_vertex_volumes()
-    history = []
-    series = TimeSeriesWriter(out, plan.mesh)
-    summary = SummaryWriter(out / "summary.csv", columns)
-    try:
-        if state.mechanics is not None:
-            if plan.pressure:
-                state._ramp_pressure()
-            state._solve_mechanics(state.theta, plan.pressure, 0.0)
-        state._update_inputs(0.0)
+    first = 1
+    resume_until = None
+    if resume:
+        done = state.load_checkpoint(checkpoint, settings)
+        first, resume_until = done + 1, float(plan.times[done])
+        print(f"resuming after t = {resume_until:g} year", file=sys.stderr)
+    with _stop_on_sigterm(), \
+            TimeSeriesWriter(out, plan.mesh, resume_until=resume_until) as series, \
+            SummaryWriter(out / "summary.csv", columns, resume_until=resume_until) as summary:
 
-        def write(t: float) -> None:
+        def write(n: int) -> None:
+            t = float(plan.times[n])
             with state.timer("output"):
                 fields = state.output_fields()
                 series.write(t, fields)
@@ -266,21 +329,24 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
                     else plan.mesh.volume()
                 extra = {"inner_radius_z0": inner_radius_at_z0(plan.mesh, fields["u"])} \
                     if tube else None
-                row = summary_row(t, fields, volume, species_out, extra=extra, weights=weights)
-                summary.write(row)
-                history.append(row)
-            state.progress.show(t, state.newton_total, final=t == plan.times[-1])
+                summary.write(summary_row(t, fields, volume, species_out, extra=extra,
+                                          weights=weights))
+                state.save_checkpoint(checkpoint, n, settings)
+            state.progress.show(t, state.newton_total, final=n == len(plan.times) - 1)
 
-        write(0.0)
-        for n in range(1, len(plan.times)):
+        if not resume:
+            if state.mechanics is not None:
+                if plan.pressure:
+                    state._ramp_pressure()
+                state._solve_mechanics(state.theta, plan.pressure, 0.0)
+            state._update_inputs(0.0)
+            write(0)
+        for n in range(first, len(plan.times)):
             state.step(n)
             if n in plan.output_steps:
                 if state.mechanics is not None and not plan.mechanics_every_step:
                     state._solve_mechanics(state.theta, plan.pressure, plan.times[n])
-                write(plan.times[n])
-    finally:
-        series.close()
-        summary.close()
+                write(n)
     if tube:
         z, thickness = thickness_vs_z(plan.mesh, state.mech_fields["u"])
         write_thickness_csv(out / "thickness_vs_z.csv", z, thickness)
@@ -289,12 +355,16 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
     report = {"timings_s": timings, "newton_iterations": state.newton_total,
               "vertices": plan.mesh.num_vertices, "tets": plan.mesh.num_tets,
               "coupling": plan.coupling}
-    from .output import atomic_write_text
     atomic_write_text(out / "run.json", json.dumps(report, indent=2) + "\n")
     if plot:
         from .plots import plot_run
-        plot_run(out, history, species_out, tube)
+        plot_run(out, _read_summary(out / "summary.csv"), species_out, tube)
     return report
+
+
+def _read_summary(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def run_scene(args) -> dict:
@@ -313,7 +383,7 @@ def run_scene(args) -> dict:
     plan = make_plan(scene)
     print(plan.describe(), file=sys.stderr)
     out = args.out or str(scene.path.parent / scene["output"])
-    report = run(plan, out, plot=bool(args.plot))
+    report = run(plan, out, plot=bool(args.plot), resume=args.resume, settings=settings)
     t = report["timings_s"]
     parts = ", ".join(f"{k} {v:.2f} s" for k, v in t.items() if k != "total")
     print(f"done in {t['total']:.1f} s ({parts}); {report['newton_iterations']} Newton "

@@ -55,5 +55,9 @@ class SolverError(NetdslError):
     """A numerical solve failed (no convergence, invalid state such as theta <= 0)."""
 
 
+class Interrupted(NetdslError):
+    """A run was stopped by a signal; every file written before it is complete."""
+
+
 class ModelWarning(UserWarning):
     """Suspicious but legal model content (e.g. a species that is never produced or consumed)."""

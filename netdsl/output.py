@@ -68,6 +68,9 @@ def _data_item(h5name: str, dataset: str, shape, number_type: str) -> str:
             f'Format="HDF">{escape(h5name)}:{dataset}</DataItem>')
 
 
+_KIND_BY_WIDTH = {1: "Scalar", 3: "Vector", 9: "Tensor"}
+
+
 class TimeSeriesWriter:
     """XDMF 3 + HDF5 time series of vertex fields on a fixed (reference) mesh.
 
@@ -78,7 +81,9 @@ class TimeSeriesWriter:
     series. Use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, folder: str | Path, mesh: TetMesh, name: str = "fields"):
+    def __init__(self, folder: str | Path, mesh: TetMesh, name: str = "fields",
+                 resume_until: float | None = None):
+        """With ``resume_until``, reopen an existing series and keep its steps with t <= it."""
         if any(c in name for c in "/:\\"):
             raise ValueError(f"invalid series name {name!r}")
         self.folder = Path(folder)
@@ -88,11 +93,27 @@ class TimeSeriesWriter:
         self.h5_path = self.folder / f"{name}.h5"
         self.mesh = mesh
         self._steps: list[tuple[float, list[tuple[str, str, tuple]]]] = []
-        self._h5 = h5py.File(self.h5_path, "w", locking=False)
-        self._h5["mesh/geometry"] = mesh.points
-        self._h5["mesh/topology"] = mesh.tets
+        if resume_until is not None and self.h5_path.exists():
+            self._h5 = h5py.File(self.h5_path, "a", locking=False)
+            self._reopen(resume_until)
+        else:
+            self._h5 = h5py.File(self.h5_path, "w", locking=False)
+            self._h5["mesh/geometry"] = mesh.points
+            self._h5["mesh/topology"] = mesh.tets
         self._h5.flush()
         self._write_xdmf()
+
+    def _reopen(self, until: float) -> None:
+        """Rebuild the step list from the HDF5 file; drop steps after ``until``."""
+        groups = sorted(g for g in self._h5 if g.startswith("step_"))
+        for g in groups:
+            t = float(self._h5[g].attrs.get("time", np.inf))
+            if t > until + 1e-12 or len(self._steps) != int(g[5:]):
+                del self._h5[g]
+                continue
+            entries = [(f, _KIND_BY_WIDTH[1 if d.ndim == 1 else d.shape[1]], d.shape)
+                       for f, d in self._h5[g].items()]
+            self._steps.append((t, entries))
 
     @property
     def times(self) -> list[float]:
@@ -119,6 +140,7 @@ class TimeSeriesWriter:
         for fname, kind, data in converted:
             self._h5[f"{group}/{fname}"] = data
             entries.append((fname, kind, data.shape))
+        self._h5[group].attrs["time"] = t
         self._h5.flush()
         self._steps.append((t, entries))
         self._write_xdmf()
@@ -164,15 +186,24 @@ class TimeSeriesWriter:
 class SummaryWriter:
     """CSV file with a fixed header, one row per output time, flushed and fsynced per row."""
 
-    def __init__(self, path: str | Path, columns: list[str]):
+    def __init__(self, path: str | Path, columns: list[str], resume_until: float | None = None):
+        """With ``resume_until``, keep the existing rows with t <= it and append after them."""
         if len(set(columns)) != len(columns):
             raise ValueError("duplicate column names")
         self.path = Path(path)
         self.columns = list(columns)
-        self._file = open(self.path, "w", newline="", encoding="utf-8")
+        kept = []
+        if resume_until is not None and self.path.exists():
+            with open(self.path, newline="", encoding="utf-8") as f:
+                kept = [r for r in csv.DictReader(f)
+                        if list(r) == self.columns and float(r["t"]) <= resume_until + 1e-12]
+        text = io.StringIO()
+        csv.writer(text).writerow(self.columns)
+        for r in kept:
+            csv.writer(text).writerow([r[c] for c in self.columns])
+        atomic_write_text(self.path, text.getvalue())     # never a truncated file on disk
+        self._file = open(self.path, "a", newline="", encoding="utf-8")
         self._csv = csv.writer(self._file)
-        self._csv.writerow(self.columns)
-        self._sync()
 
     def write(self, row: dict[str, float]) -> None:
         """Append one row; its keys must be exactly the columns."""

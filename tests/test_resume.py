@@ -1,0 +1,66 @@
+"""Interrupted runs: finished outputs stay readable, and --resume matches an uninterrupted run."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import meshio
+import numpy as np
+
+from netdsl.cli import main
+
+ARGS = ["models/graft_case2.toml", "--resolution", "coarse", "--set", "time.end=2.0",
+        "--set", "time.output_every=0.25"]
+
+
+def rows(folder):
+    with open(folder / "summary.csv") as f:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def readable_steps(folder):
+    with meshio.xdmf.TimeSeriesReader(str(folder / "fields.xdmf")) as reader:
+        reader.read_points_cells()
+        return [reader.read_data(k)[0] for k in range(reader.num_steps)]
+
+
+def wait_for_rows(folder, count, proc, timeout=300):
+    start = time.time()
+    while time.time() - start < timeout:
+        if (folder / "summary.csv").exists() and len(rows(folder)) >= count:
+            return
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    raise AssertionError("run made no progress")
+
+
+def test_kill_and_resume_matches_an_uninterrupted_run(tmp_path):
+    reference, broken = tmp_path / "reference", tmp_path / "broken"
+    assert main(["simulate", *ARGS, "--out", str(reference)]) == 0
+    expected = rows(reference)
+    assert len(expected) == 9
+
+    cmd = [sys.executable, "-m", "netdsl.cli", "simulate", *ARGS, "--out", str(broken)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    wait_for_rows(broken, 3, proc)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 143
+    done = len(rows(broken))
+    assert 3 <= done < 9 and len(readable_steps(broken)) == done
+
+    proc = subprocess.Popen(cmd + ["--resume"], stderr=subprocess.PIPE, text=True)
+    wait_for_rows(broken, done + 1, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    done = len(rows(broken))
+    assert len(readable_steps(broken)) == done
+
+    assert main(["simulate", *ARGS, "--out", str(broken), "--resume"]) == 0
+    got = rows(broken)
+    assert [r["t"] for r in got] == [r["t"] for r in expected]
+    for a, b in zip(got, expected):
+        assert np.allclose([a[k] for k in b], list(b.values()), rtol=1e-10, atol=1e-12)
+    assert readable_steps(broken) == readable_steps(reference)
