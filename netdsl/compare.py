@@ -108,7 +108,8 @@ class P1Interpolator:
     Each query is located in a tet among the nearest tet centroids (barycentrics >= -tol).
     A query outside every candidate (e.g. a curved wall approximated by a coarser polygon)
     takes the nearest candidate tet with its barycentrics clamped to >= 0 and renormalised;
-    ``outside`` [nq] is the distance (mm) from the query to that point, 0 for located queries.
+    ``outside`` [nq] is the distance (mm) from the query to that point (at least its distance
+    to the mesh), 0 for located queries.
     """
 
     def __init__(self, points: np.ndarray, tets: np.ndarray, queries: np.ndarray,
