@@ -1,0 +1,482 @@
+"""Convergence studies: run a grid of scene variants and measure what accuracy costs.
+
+A variant is the scene with overrides of mesh.resolution (built-in level 1..6), mesh.bias,
+time.dt (time.output_every kept a whole multiple) and backend. The grid is the Cartesian product
+of the given axes. Variants sharing (bias, backend) form a group; the group's reference is its
+finest run (finest mesh x smallest dt). Each variant runs in its own process (spawned,
+``max_tasks_per_child=1``), so its peak resident memory is its own.
+
+Quantities of interest (QoIs), all at the final time:
+- probe values of J, tr sigma (MPa) and the growth species at the mesh vertex nearest to the
+  probe point, in reference coordinates (mm): graft "top_centre" (0, 0, 1), tube "inner_z0"
+  (0.5, 0, 0) (inner wall, r = 0.5, Z = 0). The built-in meshes contain both points exactly, so
+  the probe is the same material point on every level;
+- global max/min of J, theta and tr sigma from summary.csv.
+
+Error of a QoI = |q - q_ref| (its own unit); the combined error of a variant is
+max over QoIs of |q - q_ref| / scale_q, scale_q = max |q| over the group's runs (1 if all are 0).
+Mesh size h = (reference volume / tets)^(1/3) (mm); time-axis "size" h = dt (year).
+Observed order between successive runs k (coarser), k+1 along one axis:
+log(e_k / e_{k+1}) / log(h_k / h_{k+1}), reported on run k+1; undefined when an error is 0
+(the run next to the reference therefore has none). Richardson extrapolation of each QoI uses
+the three finest runs of an axis (reference included).
+
+Wall time excludes the just-in-time compilation of the kernels: each worker first runs the same
+scene for one time step on the coarsest mesh (warm-up, reported separately as warmup_s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from .errors import NetdslError
+
+PROBES = {"graft": ("top_centre", (0.0, 0.0, 1.0)), "tube": ("inner_z0", (0.5, 0.0, 0.0))}
+GLOBAL_QOIS = ("J_max", "J_min", "theta_max", "theta_min", "trsig_max", "trsig_min")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One point of the study grid; level None keeps the scene's mesh, dt None its time step."""
+
+    level: int | None
+    bias: str | None
+    dt: float
+    backend: str
+
+    @property
+    def name(self) -> str:
+        return (f"L{self.level if self.level is not None else 'scene'}-{self.bias or 'scene'}"
+                f"-dt{self.dt:g}-{self.backend}")
+
+    @property
+    def group(self) -> tuple:
+        return (self.bias, self.backend)
+
+
+def parse_levels(text: str) -> list[int]:
+    """'1..6' -> [1, ..., 6]; '1,3,5' -> [1, 3, 5]."""
+    try:
+        if ".." in text:
+            lo, hi = text.split("..")
+            levels = list(range(int(lo), int(hi) + 1))
+        else:
+            levels = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise NetdslError(f"--mesh-levels {text!r}: expected A..B or a comma list of levels")
+    if not levels or any(not 1 <= k <= 6 for k in levels):
+        raise NetdslError(f"--mesh-levels {text!r}: levels must lie in 1..6")
+    return sorted(set(levels))
+
+
+def parse_list(text: str, kind=str, option: str = "") -> list:
+    """'a,b' -> ['a', 'b'] converted by kind (a NetdslError naming the option otherwise)."""
+    try:
+        return [kind(x.strip()) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise NetdslError(f"{option} {text!r}: expected a comma-separated list") from None
+
+
+def grid(levels, biases, dts, backends) -> list[Variant]:
+    """The Cartesian product of the axes (each a list; [None] keeps the scene's value)."""
+    return [Variant(k, b, dt, be) for b in biases for be in backends for k in levels
+            for dt in dts]
+
+
+def variant_settings(variant: Variant, scene) -> dict[str, str]:
+    """--set-style overrides turning the base scene into this variant."""
+    s = {"backend": f'"{variant.backend}"', "time.dt": repr(variant.dt)}
+    if variant.level is not None:
+        s["mesh.resolution"] = str(variant.level)
+    if variant.bias is not None:
+        s["mesh.bias"] = f'"{variant.bias}"'
+    every, end = scene["time.output_every"], scene["time.end"]
+    ratio = every / variant.dt
+    s["time.output_every"] = repr(every if abs(ratio - round(ratio)) < 1e-9 else end)
+    return s
+
+
+# ----------------------------------------------------------------------------- worker
+
+def _qois(out: Path, mesh_kind: str, species: str | None) -> dict[str, float]:
+    """QoIs of one finished run from its fields.h5 (last step) and summary.csv (last row)."""
+    import h5py
+
+    values: dict[str, float] = {}
+    with open(out / "summary.csv", newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    values.update({q: float(last[q]) for q in GLOBAL_QOIS})
+    if mesh_kind in PROBES:
+        probe, x = PROBES[mesh_kind]
+        with h5py.File(out / "fields.h5", "r", locking=False) as h5:
+            points = h5["mesh/geometry"][...]
+            step = h5[sorted(k for k in h5 if k.startswith("step_"))[-1]]
+            i = probe_vertex(points, x)
+            for name in ("J", "trsig") + ((species,) if species else ()):
+                values[f"{name}@{probe}"] = float(step[name][i])
+    return values
+
+
+def probe_vertex(points: np.ndarray, x) -> int:
+    """Index of the vertex of points [nv, 3] nearest to x [3] (reference coordinates, mm)."""
+    return int(np.argmin(np.sum((np.asarray(points) - np.asarray(x, float)) ** 2, axis=1)))
+
+
+def _edges(tets: np.ndarray) -> int:
+    pairs = tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2)
+    return len(np.unique(np.sort(pairs, axis=1), axis=0))
+
+
+def run_variant(scene_path: str, settings: dict[str, str], out: str, threads: int) -> dict:
+    """Worker: warm up, run one variant into out, return its costs and QoIs (never raises)."""
+    import resource
+
+    import numba
+
+    from .driver import run
+    from .plan import make_plan
+    from .scene import load_scene
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    result: dict = {"status": "ok"}
+    try:
+        scene = load_scene(scene_path, settings)
+        warm = dict(settings, **{"time.end": settings["time.dt"],
+                                 "time.output_every": settings["time.dt"]})
+        if scene["mesh.builtin"] and scene["mesh.divisions"] is None:
+            warm["mesh.resolution"] = "1"
+        start = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                run(make_plan(load_scene(scene_path, warm)), tmp, progress=False)
+            except NetdslError:
+                pass  # the warm-up only compiles kernels; the real run reports failures
+        result["warmup_s"] = time.perf_counter() - start
+        plan = make_plan(scene)
+        mesh = plan.mesh
+        result.update(vertices=mesh.num_vertices, tets=mesh.num_tets,
+                      p2_dofs=3 * (mesh.num_vertices + _edges(mesh.tets)),
+                      h_mm=(mesh.volume() / mesh.num_tets) ** (1 / 3))
+        report = run(plan, out, progress=False)
+        result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        result.update(wall_s=report["timings_s"]["total"],
+                      newton_iterations=report["newton_iterations"])
+        growth = scene["growth.species"] if scene.has_growth else None
+        result["qoi"] = _qois(Path(out), mesh.kind, growth)
+    except NetdslError as err:
+        result["status"] = f"failed: {err}"
+    except Exception as err:  # noqa: BLE001 - one broken variant must not end the study
+        result["status"] = f"error: {type(err).__name__}: {err}"
+    result.setdefault("peak_rss_mb",
+                      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    return result
+
+
+# ----------------------------------------------------------------------------- analysis
+
+def observed_orders(h, e) -> np.ndarray:
+    """Orders [n-1] between successive (h_k, e_k), coarse to fine; NaN where an error is 0."""
+    h, e = np.asarray(h, float), np.asarray(e, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.log(e[:-1] / e[1:]) / np.log(h[:-1] / h[1:])
+    p[~((e[:-1] > 0) & (e[1:] > 0))] = np.nan
+    return p
+
+
+def richardson(h, q) -> tuple[float, float]:
+    """(limit, order) of q = q_inf + C h^p from three runs h1 > h2 > h3 (any ratios).
+
+    Solves (q1 - q2)/(q2 - q3) = (h1^p - h2^p)/(h2^p - h3^p) for p in (0, 20]; (NaN, NaN)
+    when the three values do not converge monotonically, (q3, NaN) when q2 = q3.
+    """
+    from scipy.optimize import brentq
+
+    (h1, h2, h3), (q1, q2, q3) = np.asarray(h, float)[-3:], np.asarray(q, float)[-3:]
+    if q2 == q3:
+        return float(q3), math.nan
+    ratio = (q1 - q2) / (q2 - q3)
+
+    def f(p):
+        return (h1**p - h2**p) / (h2**p - h3**p) - ratio
+
+    lo, hi = 1e-6, 20.0
+    if not (np.isfinite(ratio) and ratio > 0 and f(lo) < 0 < f(hi)):
+        return math.nan, math.nan
+    p = brentq(f, lo, hi, xtol=1e-12)
+    return float(q3 + (q3 - q2) * h3**p / (h2**p - h3**p)), float(p)
+
+
+@dataclass
+class Study:
+    """Results: rows (one dict per variant, in grid order) plus per-axis Richardson estimates."""
+
+    rows: list[dict]
+    qois: list[str]
+    richardson: list[dict]
+
+
+def _axes(rows: list[dict]) -> dict[tuple, dict[str, list[dict]]]:
+    """Per group: 'mesh' runs (smallest dt, coarse to fine) and 'time' runs (finest mesh,
+    largest to smallest dt); failed runs included."""
+    out = {}
+    for group in dict.fromkeys(r["group"] for r in rows):
+        members = [r for r in rows if r["group"] == group]
+        dt_min = min(r["dt"] for r in members)
+        finest = max(r["level"] or 0 for r in members)
+        out[group] = {
+            "mesh": sorted((r for r in members if r["dt"] == dt_min),
+                           key=lambda r: r["level"] or 0),
+            "time": sorted((r for r in members if (r["level"] or 0) == finest),
+                           key=lambda r: -r["dt"]),
+        }
+    return out
+
+
+def analyse(rows: list[dict]) -> Study:
+    """Errors against each group's finest run, orders along each axis, Richardson limits.
+
+    rows: dicts with name, level, dt, group, status ("ok" or why not), h_mm and qoi {name: value}
+    (as run_variant returns them); the analysis is added to each row in place.
+    """
+    qois = list(dict.fromkeys(q for r in rows for q in r.get("qoi", {})))
+    richardson_rows = []
+    for group, axes in _axes(rows).items():
+        members = [r for r in rows if r["group"] == group]
+        ref = axes["mesh"][-1]
+        ref = ref if ref["status"] == "ok" else None
+        ok = [r for r in members if r["status"] == "ok"]
+        scale = {q: max((abs(r["qoi"][q]) for r in ok if q in r["qoi"]), default=0.0) or 1.0
+                 for q in qois}
+        for r in members:
+            r["reference"] = ref["name"] if ref else ""
+            r["axis"] = ""
+            good = ref is not None and r["status"] == "ok"
+            for q in qois:
+                r[f"err_{q}"] = abs(r["qoi"][q] - ref["qoi"][q]) if good else math.nan
+            errs = [r[f"err_{q}"] / scale[q] for q in qois]
+            r["error"] = max(errs) if errs and all(np.isfinite(errs)) else math.nan
+        for axis, runs in axes.items():
+            runs = [r for r in runs if r["status"] == "ok"]
+            hs = [r["h_mm"] if axis == "mesh" else r["dt"] for r in runs]
+            for r in runs:
+                r["axis"] = "mesh+time" if r["axis"] not in ("", axis) else axis
+            if len(runs) < 2:
+                continue
+            for q in qois:
+                orders = observed_orders(hs, [r[f"err_{q}"] for r in runs])
+                for r, p in zip(runs[1:], orders):
+                    r[f"order_{axis}_{q}"] = float(p)
+                if len(runs) >= 3:
+                    limit, p = richardson(hs, [r["qoi"][q] for r in runs])
+                    richardson_rows.append({"bias": group[0], "backend": group[1], "axis": axis,
+                                            "qoi": q, "finest": runs[-1]["qoi"][q],
+                                            "limit": limit, "order": p})
+    return Study(rows, qois, richardson_rows)
+
+
+# ----------------------------------------------------------------------------- outputs
+
+COST_COLUMNS = ["name", "level", "bias", "dt", "backend", "status", "axis", "reference",
+                "vertices", "tets", "p2_dofs", "h_mm", "wall_s", "warmup_s", "peak_rss_mb",
+                "newton_iterations", "error"]
+
+
+def csv_columns(study: Study) -> list[str]:
+    cols = list(COST_COLUMNS)
+    for q in study.qois:
+        cols += [q, f"err_{q}", f"order_mesh_{q}", f"order_time_{q}"]
+    return cols
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def write_csv(study: Study, path: Path) -> None:
+    from .output import atomic_write_text
+
+    cols = csv_columns(study)
+    lines = [",".join(cols)]
+    for r in study.rows:
+        flat = {**r, **r.get("qoi", {})}
+        lines.append(",".join(_csv_quote(_cell(flat.get(c))) for c in cols))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _csv_quote(text: str) -> str:
+    return '"' + text.replace('"', '""') + '"' if any(c in text for c in ',"\n') else text
+
+
+def _fmt(value, spec: str = ".3g") -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    return format(value, spec) if isinstance(value, (int, float)) else str(value)
+
+
+def write_markdown(study: Study, path: Path, title: str) -> None:
+    from .output import atomic_write_text
+
+    head = ["variant", "tets", "vertices", "P2 dofs", "h (mm)", "dt (year)", "wall (s)",
+            "peak RSS (MB)", "Newton its", "error"] + [f"err {q}" for q in study.qois]
+    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in study.rows:
+        cells = [r["name"] + ("" if r["status"] == "ok" else " (failed)"), _fmt(r.get("tets")),
+                 _fmt(r.get("vertices")), _fmt(r.get("p2_dofs")), _fmt(r.get("h_mm")),
+                 _fmt(r["dt"]), _fmt(r.get("wall_s")), _fmt(r.get("peak_rss_mb"), ".0f"),
+                 _fmt(r.get("newton_iterations")), _fmt(r.get("error"), ".2e")]
+        cells += [_fmt(r.get(f"err_{q}"), ".2e") for q in study.qois]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Errors are |q - q_ref| against the group's finest run (finest mesh x smallest "
+              "dt); 'error' is the largest over the QoIs of |q - q_ref| / max |q|.", ""]
+    lines += ["## Observed orders", "", "| variant | axis | " + " | ".join(study.qois) + " |",
+              "|" + "---|" * (len(study.qois) + 2)]
+    for r in study.rows:
+        for axis in ("mesh", "time"):
+            if any(f"order_{axis}_{q}" in r for q in study.qois):
+                lines.append(f"| {r['name']} | {axis} | " + " | ".join(
+                    _fmt(r.get(f"order_{axis}_{q}"), ".2f") for q in study.qois) + " |")
+    lines += ["", "## Richardson extrapolation (three finest runs of each axis)", ""]
+    if study.richardson:
+        lines += ["| bias | backend | axis | QoI | finest | limit | order |",
+                  "|---|---|---|---|---|---|---|"]
+        lines += [f"| {x['bias'] or 'scene'} | {x['backend']} | {x['axis']} | {x['qoi']} | "
+                  f"{_fmt(x['finest'], '.6g')} | {_fmt(x['limit'], '.6g')} | "
+                  f"{_fmt(x['order'], '.2f')} |" for x in study.richardson]
+    else:
+        lines.append("Not enough runs along any axis (needs three).")
+    failed = [r for r in study.rows if r["status"] != "ok"]
+    if failed:
+        lines += ["", "## Failed variants", ""] + [f"- {r['name']}: {r['status']}" for r in failed]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def plot_error_vs_time(study: Study, path: Path) -> None:
+    """Log-log combined error vs wall time, one curve per (group, axis)."""
+    from .plots import _figure, save
+
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for (bias, backend), axes in _axes(study.rows).items():
+        for axis, runs in axes.items():
+            pts = [(r["wall_s"], r["error"]) for r in runs
+                   if r["status"] == "ok" and r["error"] > 0]
+            if pts:
+                label = (f"{'mesh level' if axis == 'mesh' else 'time step'} "
+                         f"(bias {bias or 'scene'}, {backend})")
+                ax.loglog(*zip(*pts), "o-", label=label)
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("largest relative QoI error vs finest run")
+    ax.set_title("what accuracy costs")
+    ax.grid(alpha=0.3, which="both")
+    if ax.lines:
+        ax.legend(fontsize=8)
+    save(fig, path)
+
+
+# ----------------------------------------------------------------------------- driver
+
+def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, backends=None,
+              jobs: int = 1, out: str | Path | None = None, settings: dict[str, str] | None = None,
+              log=sys.stderr) -> Study:
+    """Run the grid in jobs worker processes and write study.csv, study.md, error_vs_time.png.
+
+    levels [int] (None: the scene's mesh), biases ["none" | "center"], dts [year], backends [str];
+    settings: --set overrides applied to every variant. Returns the analysed Study.
+    """
+    from .plan import make_plan
+    from .scene import load_scene
+
+    settings = dict(settings or {})
+    base = load_scene(scene_path, settings)
+    if levels and (not base["mesh.builtin"] or base["mesh.divisions"] is not None):
+        raise NetdslError("--mesh-levels needs a scene with mesh.builtin and no mesh.divisions")
+    variants = grid(levels or [None], biases or [None], dts or [base["time.dt"]],
+                    backends or [base["backend"]])
+    out = Path(out or base.path.parent / (base["output"] + "_study"))
+    jobs_settings = {}
+    for v in variants:  # validate every variant before any work starts
+        s = {**settings, **variant_settings(v, base)}
+        make_plan(load_scene(scene_path, s))
+        jobs_settings[v] = s
+    out.mkdir(parents=True, exist_ok=True)
+    threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
+    results: dict[Variant, dict] = {}
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
+        order = sorted(variants, key=lambda v: (v.level or 0) / v.dt, reverse=True)
+        futures = {pool.submit(run_variant, str(Path(scene_path).resolve()), jobs_settings[v],
+                               str(out / v.name), threads): v for v in order}
+        for fut in as_completed(futures):
+            v = futures[fut]
+            try:
+                results[v] = fut.result()
+            except Exception as err:  # noqa: BLE001 - e.g. a worker killed for memory
+                results[v] = {"status": f"error: worker died: {err!r}"}
+            r = results[v]
+            print(f"  {v.name}: {r['status']}" + (f", {r['wall_s']:.1f} s, "
+                  f"{r['peak_rss_mb']:.0f} MB" if r["status"] == "ok" else ""), file=log)
+    rows = []
+    for v in variants:
+        r = {"name": v.name, "level": v.level, "bias": v.bias, "dt": v.dt, "backend": v.backend,
+             "group": v.group, "tets": None, "qoi": {}, **results[v]}
+        rows.append(r)
+    study = analyse(rows)
+    write_csv(study, out / "study.csv")
+    write_markdown(study, out / "study.md", f"Convergence study of {base.path.name}")
+    plot_error_vs_time(study, out / "error_vs_time.png")
+    return study
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `netdsl study`."""
+    parser.add_argument("scene", help="the .toml scene")
+    parser.add_argument("--mesh-levels", help="built-in mesh levels, e.g. 1..6 or 1,3,5 "
+                        "(default: the scene's mesh)")
+    parser.add_argument("--bias", help="mesh biases, e.g. none,center (default: the scene's)")
+    parser.add_argument("--dt", help="time steps in year, e.g. 0.2,0.1,0.05 (default: the "
+                        "scene's)")
+    parser.add_argument("--backend", help="backends, e.g. skfem,dolfinx (default: the scene's)")
+    parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1) // 2),
+                        help="variants run at once (default: half the cores)")
+    parser.add_argument("--out", help="output folder (default: the scene's output + '_study')")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scene key or model parameter in every variant")
+
+
+def main(args: argparse.Namespace) -> int:
+    """`netdsl study`: 0 when every variant ran, 1 when some failed, 2 on a usage error."""
+    from .cli import parse_assignments
+
+    try:
+        if args.jobs < 1:
+            raise NetdslError("--jobs must be >= 1")
+        biases = parse_list(args.bias, str, "--bias") if args.bias else None
+        if biases and any(b not in ("none", "center") for b in biases):
+            raise NetdslError(f"--bias {args.bias!r}: expected none and/or center")
+        study = run_study(
+            args.scene, levels=parse_levels(args.mesh_levels) if args.mesh_levels else None,
+            biases=biases, dts=parse_list(args.dt, float, "--dt") if args.dt else None,
+            backends=parse_list(args.backend, str, "--backend") if args.backend else None,
+            jobs=args.jobs, out=args.out, settings=parse_assignments(args.set))
+    except NetdslError as err:
+        print(str(err), file=sys.stderr)
+        return 2
+    failed = [r for r in study.rows if r["status"] != "ok"]
+    print(f"{len(study.rows) - len(failed)} of {len(study.rows)} variants ran", file=sys.stderr)
+    return 1 if failed else 0
