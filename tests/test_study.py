@@ -1,0 +1,138 @@
+"""Convergence studies: order and Richardson arithmetic on synthetic data, analysis of a
+synthetic grid, and one tiny real study (graft, levels 1-2, dt 0.2/0.1, 0.4 year)."""
+
+import argparse
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from netdsl import study
+from netdsl.errors import NetdslError
+from netdsl.meshes import builtin_mesh
+
+
+def test_observed_orders_recover_the_exponent():
+    h = np.array([0.4, 0.25, 0.1, 0.06])
+    assert np.allclose(study.observed_orders(h, 3.0 * h**2), 2.0)
+    assert np.allclose(study.observed_orders(h, 0.5 * h**1.5), 1.5)
+    p = study.observed_orders([0.2, 0.1, 0.05], [1e-2, 1e-3, 0.0])   # last is the reference
+    assert p[0] == pytest.approx(math.log2(10)) and math.isnan(p[1])
+
+
+@pytest.mark.parametrize("h", [[0.4, 0.2, 0.1], [0.5, 0.31, 0.17]])
+@pytest.mark.parametrize("p", [1.0, 2.0, 2.7])
+def test_richardson_recovers_limit_and_order(h, p):
+    h = np.array(h)
+    q = 2.0 + 0.5 * h**p
+    limit, order = study.richardson(h, q)
+    assert limit == pytest.approx(2.0, abs=1e-10) and order == pytest.approx(p, rel=1e-8)
+    # only the three finest runs count
+    limit, order = study.richardson(np.r_[0.9, h], np.r_[77.0, q])
+    assert limit == pytest.approx(2.0, abs=1e-10)
+
+
+def test_richardson_refuses_non_monotone_data():
+    assert all(math.isnan(x) for x in study.richardson([0.4, 0.2, 0.1], [1.0, 1.2, 1.1]))
+    assert study.richardson([0.4, 0.2, 0.1], [1.0, 1.5, 1.5])[0] == 1.5
+
+
+def _row(level, dt, q, bias="none"):
+    mesh = builtin_mesh("graft", level)
+    return {"name": f"L{level}-{bias}-dt{dt:g}", "level": level, "bias": bias, "dt": dt,
+            "backend": "skfem", "group": (bias, "skfem"), "status": "ok",
+            "tets": mesh.num_tets, "h_mm": (mesh.volume() / mesh.num_tets) ** (1 / 3),
+            "qoi": {"J_max": q}}
+
+
+def test_analyse_synthetic_grid_errors_axes_orders():
+    # q(h, dt) = 1 + 0.3 h^2 + 0.8 dt: exact orders 2 in h (against the finest) are biased by
+    # the reference's own error, so test the arithmetic against a hand computation instead
+    levels, dts = (1, 2, 3, 4), (0.2, 0.1, 0.05)
+    rows = []
+    for k in levels:
+        for dt in dts:
+            r = _row(k, dt, 0.0)
+            r["qoi"]["J_max"] = 1 + 0.3 * r["h_mm"] ** 2 + 0.8 * dt
+            rows.append(r)
+    s = study.analyse(rows)
+    ref = next(r for r in rows if r["level"] == 4 and r["dt"] == 0.05)
+    assert all(r["reference"] == ref["name"] for r in rows) and ref["err_J_max"] == 0
+    assert ref["axis"] == "mesh+time"
+    mesh_axis = [r for r in rows if r["axis"] == "mesh"]
+    time_axis = [r for r in rows if r["axis"] == "time"]
+    assert [r["level"] for r in mesh_axis] == [1, 2, 3] and [r["dt"] for r in time_axis] == \
+        [0.2, 0.1]
+    r1, r2 = mesh_axis[0], mesh_axis[1]
+    expected = math.log(r1["err_J_max"] / r2["err_J_max"]) / math.log(r1["h_mm"] / r2["h_mm"])
+    assert r2["order_mesh_J_max"] == pytest.approx(expected)
+    # time errors are exactly 0.8 (dt - 0.05): order between 0.2 and 0.1 is log(3)/log(2)
+    t = {r["dt"]: r for r in time_axis}
+    assert t[0.1]["order_time_J_max"] == pytest.approx(math.log(3) / math.log(2))
+    # Richardson along time recovers the dt -> 0 limit at the finest mesh exactly (linear in dt)
+    rich = {x["axis"]: x for x in s.richardson}
+    assert rich["time"]["limit"] == pytest.approx(1 + 0.3 * ref["h_mm"] ** 2, rel=1e-10)
+    assert rich["time"]["order"] == pytest.approx(1.0, rel=1e-8)
+    assert rich["mesh"]["order"] == pytest.approx(2.0, rel=1e-6)
+    # combined error: relative to the largest |q| of the group
+    scale = max(r["qoi"]["J_max"] for r in rows)
+    assert rows[0]["error"] == pytest.approx(rows[0]["err_J_max"] / scale)
+
+
+def test_analyse_failed_reference_gives_no_errors():
+    rows = [_row(1, 0.1, 1.2), _row(2, 0.1, 1.1)]
+    rows[1]["status"] = "failed: mechanics did not converge"
+    study.analyse(rows)
+    assert math.isnan(rows[0]["err_J_max"]) and rows[0]["reference"] == ""
+
+
+def test_parse_levels_and_lists():
+    assert study.parse_levels("1..6") == [1, 2, 3, 4, 5, 6]
+    assert study.parse_levels("5,1,3") == [1, 3, 5]
+    for bad in ("0..3", "a..b", "7"):
+        with pytest.raises(NetdslError):
+            study.parse_levels(bad)
+    assert study.parse_list("0.2, 0.1", float) == [0.2, 0.1]
+    with pytest.raises(NetdslError, match="--dt"):
+        study.parse_list("0.2,x", float, "--dt")
+
+
+def test_probe_points_are_mesh_vertices_on_every_level():
+    for kind, (_, x) in study.PROBES.items():
+        for level in range(1, 7):
+            points = builtin_mesh(kind, level, bias="center").points
+            assert np.allclose(points[study.probe_vertex(points, x)], x, atol=1e-12)
+
+
+def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
+    parser = argparse.ArgumentParser()
+    study.add_arguments(parser)
+    out = tmp_path / "study"
+    args = parser.parse_args(["models/graft_case1.toml", "--mesh-levels", "1..2",
+                              "--dt", "0.2,0.1", "--jobs", "2", "--out", str(out),
+                              "--set", "time.end=0.4", "--set", "time.output_every=0.4"])
+    assert study.main(args) == 0
+    with open(out / "study.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["name"] for r in rows] == ["L1-scene-dt0.2-skfem", "L1-scene-dt0.1-skfem",
+                                         "L2-scene-dt0.2-skfem", "L2-scene-dt0.1-skfem"]
+    qois = ["J@top_centre", "trsig@top_centre", "C@top_centre", *study.GLOBAL_QOIS]
+    for column in study.COST_COLUMNS[:-1] + qois + [f"err_{q}" for q in qois]:
+        assert column in rows[0], column
+    for r in rows:
+        assert r["status"] == "ok" and r["reference"] == "L2-scene-dt0.1-skfem"
+        for column in ["vertices", "tets", "p2_dofs", "h_mm", "wall_s", "peak_rss_mb",
+                       "newton_iterations", "error", *qois, *(f"err_{q}" for q in qois)]:
+            assert math.isfinite(float(r[column])), column
+        assert float(r["peak_rss_mb"]) > 50
+    assert [int(r["tets"]) for r in rows] == [120, 120, 324, 324]
+    assert int(rows[0]["p2_dofs"]) == 3 * (54 + 221)     # 2 x 2 x 5 hexes: 221 edges
+    assert float(rows[-1]["error"]) == 0 and float(rows[0]["error"]) > 0
+    assert float(rows[0]["J@top_centre"]) > 1.0          # the graft grows at its top centre
+    text = (out / "study.md").read_text()
+    assert "| L1-scene-dt0.2-skfem |" in text and "Richardson" in text
+    png = (out / "error_vs_time.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    for r in rows:
+        assert (out / r["name"] / "summary.csv").exists()
