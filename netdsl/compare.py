@@ -189,7 +189,8 @@ def _check_same_domain(fine: Run, coarse: Run, tol: float = 0.05) -> None:
 
 # ----------------------------------------------------------------------------- comparison
 
-def common_times(ta: np.ndarray, tb: np.ndarray, tol: float = TIME_TOL) -> list[tuple[float, int, int]]:
+def common_times(ta: np.ndarray, tb: np.ndarray,
+                 tol: float = TIME_TOL) -> list[tuple[float, int, int]]:
     """(t, step in A, step in B) for every time of ``ta`` that ``tb`` has to within ``tol``."""
     tb = np.asarray(tb, dtype=np.float64)
     pairs = []

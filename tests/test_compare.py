@@ -1,4 +1,4 @@
-"""netdsl compare: reading runs, P1 interpolation between meshes, statistics, exit status, errors."""
+"""netdsl compare: reading runs, P1 interpolation across meshes, statistics, exit status, errors."""
 
 import argparse
 import csv
@@ -127,7 +127,7 @@ def test_statistics_match_numpy(tmp_path, coarse):
     b = write_run(tmp_path / "b", coarse, times=(1.0,), fields=perturbed)
     out = tmp_path / "diff.csv"
     assert run_main(a, b, "--out", out) == 0
-    rows = {r["field"]: r for r in csv.DictReader(open(out))}
+    rows = {r["field"]: r for r in csv.DictReader(out.read_text().splitlines())}
     ref = scene_fields(coarse, 1.0)
     expected = {n: (np.abs(noise[n]), ref[n]) for n in noise}
     expected["u"] = (np.linalg.norm(du, axis=1), np.linalg.norm(ref["u"], axis=1))
@@ -206,7 +206,7 @@ def test_errors(tmp_path, coarse):
     later = write_run(tmp_path / "later", coarse, times=(2.0, 3.0))
     with pytest.raises(CompareError, match=r"have no common output time"):
         run_main(a, later)
-    other = write_run(tmp_path / "other", coarse, fields=lambda m, t: {"B": np.zeros(len(m.points))})
+    other = write_run(tmp_path / "other", coarse, fields=lambda m, t: {"B": np.zeros(m.num_vertices)})
     with pytest.raises(CompareError, match="have no common field at t = 1"):
         run_main(a, other)
     tube = write_run(tmp_path / "tube", tube_mesh(1, 5, 15))
@@ -227,7 +227,7 @@ def test_end_to_end_coarse_graft_runs(tmp_path, capsys):
     out = tmp_path / "c.csv"
     assert run_main(*runs, "--out", out) == 0
     rows = {r["field"]: {k: float(v) for k, v in r.items() if k != "field"}
-            for r in csv.DictReader(open(out))}
+            for r in csv.DictReader(out.read_text().splitlines())}
     assert set(rows) >= {"u", "J", "trsig", "theta", "A", "B", "C"}
     for name, r in rows.items():
         assert r["t"] == 1.0 and 0 <= r["p5"] <= r["p50"] <= r["p95"] <= r["max"]
