@@ -21,6 +21,10 @@ EXAMPLES = {
                 "--resolution coarse --out runs/graft1",
     "equilibrium": "netdsl equilibrium models/aneurysm.net --input TGFb=0:1:101 --observe MMP "
                    "--out eq.csv --plot eq.png",
+    "compare": "netdsl compare runs/aneurysm_case1 runs/aneurysm_case1_dolfinx --rtol 0.01 "
+               "--plot diff.png",
+    "study": "netdsl study models/graft_case1.toml --mesh-levels 1..4 --dt 0.1,0.05 "
+             "--out runs/study_graft1",
 }
 
 
@@ -69,6 +73,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a parameter or fix an input (repeatable)")
     e.add_argument("--out", help="CSV file")
     e.add_argument("--plot", help="PNG file")
+
+    from . import compare, study
+    compare.add_arguments(command("compare", "Compare two runs field by field (the finer mesh "
+                                  "is the reference; difference quantiles vs field range)."))
+    study.add_arguments(command("study", "Convergence study: a grid of mesh levels, biases, "
+                                "time steps and backends; error against the finest run vs cost."))
     return top
 
 
@@ -251,7 +261,18 @@ def _cmd_equilibrium(args) -> None:
         print(f"wrote {args.plot}", file=sys.stderr)
 
 
-COMMANDS = {"compile": _cmd_compile, "simulate": _cmd_simulate, "equilibrium": _cmd_equilibrium}
+def _cmd_compare(args) -> int:
+    from .compare import main as compare_main
+    return compare_main(args)
+
+
+def _cmd_study(args) -> int:
+    from .study import main as study_main
+    return study_main(args)
+
+
+COMMANDS = {"compile": _cmd_compile, "simulate": _cmd_simulate, "equilibrium": _cmd_equilibrium,
+            "compare": _cmd_compare, "study": _cmd_study}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -260,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
             warnings.showwarning = _show_warning
-            COMMANDS[args.command](args)
+            status = COMMANDS[args.command](args)
     except Interrupted as err:
         print(f"{err}; completed outputs are readable; continue with --resume",
               file=sys.stderr)
@@ -271,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    return 0
+    return int(status or 0)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
