@@ -350,7 +350,7 @@ def plot_histograms(c: Comparison, path: str | Path) -> None:
     for ax in list(axes.flat)[len(names):]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"{c.fine.path.name} vs {c.coarse.path.name}, t = {t:g}", fontsize=10)
+    fig.suptitle(f"{c.fine.path.name} (finer) vs {c.coarse.path.name}, t = {t:g}", fontsize=10)
     fig.tight_layout()
     save(fig, path)
 
