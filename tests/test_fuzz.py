@@ -1,0 +1,172 @@
+"""Bad inputs: random character and line mutations of the shipped models and scenes either load
+or raise a located NetdslError (ModelError with a line, SceneError with a key or the TOML
+message), never another exception and never a hang. Plus regression cases found by fuzzing."""
+
+import shutil
+import warnings
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from netdsl.errors import ModelError, NetdslError, SceneError
+from netdsl.parser import parse_network
+from netdsl.plan import make_plan
+from netdsl.scene import load_scene
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+NETS = sorted(MODELS.glob("*.net"))
+SCENES = sorted(MODELS.glob("*.toml"))
+CHARS = st.sampled_from(list("abcAZ_019.eE+-*/^()[]{}=,#@&|!<>\"'\\ \t\n") + ["é", "\x00"])
+FUZZ = settings(max_examples=300, deadline=10000, derandomize=True,
+                suppress_health_check=[HealthCheck.too_slow])
+
+operation = st.tuples(st.sampled_from(["delete", "insert", "replace", "swap", "dup", "drop"]),
+                      st.integers(0, 10**6), st.integers(0, 10**6), CHARS)
+
+
+def mutate(text: str, ops) -> str:
+    """Apply (kind, i, j, char) edits: character delete/insert/replace, line swap/dup/drop."""
+    for kind, i, j, char in ops:
+        if kind in ("delete", "insert", "replace"):
+            k = i % (len(text) + 1)
+            tail = text[k + 1:] if kind != "insert" else text[k:]
+            text = text[:k] + ("" if kind == "delete" else char) + tail
+        else:
+            lines = text.split("\n")
+            a, b = i % len(lines), j % len(lines)
+            if kind == "swap":
+                lines[a], lines[b] = lines[b], lines[a]
+            elif kind == "dup":
+                lines.insert(b, lines[a])
+            else:
+                del lines[a]
+            text = "\n".join(lines)
+    return text
+
+
+def check_located(err: NetdslError) -> None:
+    """The contract: a ModelError names a line, a SceneError a key or the TOML problem."""
+    if isinstance(err, SceneError):
+        assert err.key or "invalid TOML" in str(err), str(err)
+    elif isinstance(err, ModelError):
+        # known bug (test_unknown_scene_parameter_is_a_scene_error): scene [parameters] entries
+        # that the model lacks are reported as '--set NAME' without a line or key
+        assert err.line is not None or str(err).split("error: ")[1].startswith("--set "), str(err)
+    else:
+        raise AssertionError(f"unexpected NetdslError subclass {type(err).__name__}: {err}")
+
+
+@pytest.mark.parametrize("path", NETS, ids=lambda p: p.name)
+@FUZZ
+@given(ops=st.lists(operation, min_size=1, max_size=3))
+def test_mutated_models_load_or_raise_located_errors(path, ops):
+    text = mutate(path.read_text(), ops)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            parse_network(text, file=path.name).to_ode_system()
+        except NetdslError as err:
+            check_located(err)
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fuzz_scenes")
+    for net in NETS:
+        shutil.copy(net, folder)
+    return folder
+
+
+@pytest.mark.parametrize("path", [SCENES[0], SCENES[-1]], ids=lambda p: p.name)
+@FUZZ
+@given(ops=st.lists(operation, min_size=1, max_size=3))
+def test_mutated_scenes_load_or_raise_located_errors(scene_dir, path, ops):
+    text = path.read_text().replace('resolution = "reference"', 'resolution = "coarse"')
+    target = scene_dir / path.name
+    target.write_text(mutate(text, ops), encoding="utf-8", errors="surrogateescape")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            make_plan(load_scene(target))
+        except NetdslError as err:
+            check_located(err)
+
+
+def test_mutate_edits_as_described():
+    assert mutate("abc\ndef", [("delete", 1, 0, "x")]) == "ac\ndef"
+    assert mutate("abc\ndef", [("insert", 0, 0, "x")]) == "xabc\ndef"
+    assert mutate("abc\ndef", [("replace", 2, 0, "x")]) == "abx\ndef"
+    assert mutate("abc\ndef", [("swap", 0, 1, "x")]) == "def\nabc"
+    assert mutate("abc\ndef", [("drop", 1, 0, "x")]) == "abc"
+
+
+# ----------------------------------------------------------------------------- regressions
+# Found by fuzzing and probing; strict xfail: each turns into a failure (XPASS) once fixed,
+# so the marker is removed together with the fix.
+
+def _model_error(text: str) -> ModelError:
+    with pytest.raises(ModelError) as info:
+        parse_network(text, file="m.net").to_ode_system()
+    return info.value
+
+
+@pytest.mark.xfail(strict=True, raises=TypeError,
+                   reason="bug: Network._constant calls float() on zoo (1/0) -> TypeError")
+@pytest.mark.parametrize("text", [
+    "species A [D = 1/0]\n-> A @ 1\nA -> @ 1\n",
+    "species A, B\n-> A @ 1\nA -> @ 1\nA => B [EC50 = 1/0]\nB -> @ 1\n",
+    "defaults n = 1/0\nspecies A, B\n-> A @ 1\nA -> @ 1\nA => B\nB -> @ 1\n",
+], ids=["D", "EC50", "defaults-n"])
+def test_infinite_constant_is_a_model_error(text):
+    assert _model_error(text).line is not None
+
+
+@pytest.mark.xfail(strict=True, reason="bug: rate constants 1/0, log(0), sqrt(-1) are accepted")
+@pytest.mark.parametrize("rate", ["1/0", "log(0)", "sqrt(-1)"])
+def test_non_finite_rate_constant_is_a_model_error(rate):
+    assert _model_error(f"species A\n-> A @ {rate}\nA -> @ 1\n").line == 2
+
+
+@pytest.mark.xfail(strict=True, raises=RecursionError,
+                   reason="bug: deeply nested expressions overflow the recursion limit")
+def test_deeply_nested_expression_is_a_model_error_or_loads():
+    try:
+        parse_network("species A\n-> A @ " + "-" * 3000 + "1\nA -> @ 1\n").to_ode_system()
+    except NetdslError:
+        pass
+
+
+def _scene(tmp_path, extra: str, replace: tuple[str, str] = ("", "")) -> Path:
+    shutil.copy(MODELS / "graft.net", tmp_path)
+    text = (MODELS / "graft_case1.toml").read_text().replace(*replace) + extra
+    (tmp_path / "s.toml").write_text(text.replace('resolution = "reference"',
+                                                  'resolution = "coarse"'))
+    return tmp_path / "s.toml"
+
+
+@pytest.mark.xfail(strict=True, reason="bug: mesh.bias_ratio <= 0 or huge gives a ValueError "
+                                       "from the mesh code, or (-1, coarse) a NaN mesh")
+@pytest.mark.parametrize("ratio", ["0", "-1", "1e300"])
+def test_bad_bias_ratio_is_a_scene_error(tmp_path, ratio):
+    path = _scene(tmp_path, "", ("[mesh]", f'[mesh]\nbias = "center"\nbias_ratio = {ratio}'))
+    with pytest.raises(SceneError, match="bias_ratio"):
+        make_plan(load_scene(path))
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError,
+                   reason="bug: no bound on the number of time steps (np.linspace size error)")
+def test_absurd_step_count_is_a_scene_error(tmp_path):
+    path = _scene(tmp_path, "", ("dt = 0.05", "dt = 1e-300"))
+    with pytest.raises(SceneError, match="time"):
+        make_plan(load_scene(path, {"time.output_every": "10.0"}))
+
+
+@pytest.mark.xfail(strict=True, reason="bug: scene [parameters] unknown to the model give a "
+                                       "ModelError '--set NAME' with no key")
+def test_unknown_scene_parameter_is_a_scene_error(tmp_path):
+    path = _scene(tmp_path, "", ("[parameters]", "[parameters]\nzz = 1"))
+    with pytest.raises(SceneError) as info:
+        make_plan(load_scene(path))
+    assert info.value.key == "parameters.zz"
