@@ -1,12 +1,13 @@
 """Compare linear-solver strategies for the P2 growth-mechanics Newton solve.
 
-Meshes: the graft quarter-cube [0,0.5]x[0,0.5]x[0,1] with n x n x (1.6 n) hexes split into 6
-tets (n = 10: 9,600 tets, the paper's reference mesh), and a pressurized tube octant (inner radius
-0.5, outer 0.65, length 3; 4 x 25 x 40 hexes = 24,000 tets). Load: line growth along Z with
-θ = 1 + (θmax − 1) q(X) (graft, q the paper's source profile), area growth with a Gaussian bump in
-Z plus 0.016 MPa inner pressure (tube). Each strategy solves from u = 0 (one "large step") and
-then a sequence of small increments. Run: .venv/bin/python benchmarks/mechanics_solvers.py
-[--quick] [--only NAME ...]
+Meshes: the graft quarter-cube [0,0.5]x[0,0.5]x[0,1] with n x n x 1.6n hexes split into 6
+tets (n = 10: 9,600 tets, the paper's reference mesh; n = 13: 25,350 tets), and a tube octant
+(inner radius 0.5, outer 0.65, length 3; 4 x 25 x 40 hexes = 24,000 tets). Loads (SCENARIOS):
+graft line growth along Z, θ = 1 + (θmax − 1) q(X) Z, either one step to θmax = 2.5 from rest
+or 20 output-time-like steps up to 2.5; tube: pressure ramp to 0.016 MPa in 10 steps, then 20
+small area-growth steps of a bump at Z = 0. Timings are wall clock after a numba warm-up.
+Run: .venv/bin/python benchmarks/mechanics_solvers.py [--quick] [--only pardiso+reuse ...]
+[--scenarios "graft 20 steps" ...]
 """
 
 from __future__ import annotations
@@ -53,83 +54,96 @@ def _plane_sets(m, size):
 
 
 def graft_theta(points, theta_max):
+    """θ = 1 + (θmax − 1) q(X) Z: largest on the axis at the top (like the paper's cases 1–2)."""
     q = np.exp(-(10 / 3) * (np.abs(points[:, 0]) + np.abs(points[:, 1])) ** 2)
     return 1.0 + (theta_max - 1.0) * q * points[:, 2]
 
 
 def tube_theta(points, amp):
-    return 1.0 + amp * np.exp(-points[:, 2] ** 3 / 3)
+    """Area-growth bump around Z = 0 (aneurysm-like)."""
+    return 1.0 + amp * np.exp(-np.abs(points[:, 2]) ** 3 / 3)
 
 
-def run(case, solver, reuse, mesh, steps):
+SCENARIOS = {
+    # name: (case, list of (theta amplitude, pressure) per solve)
+    "graft 1 big step": ("graft", [(2.5, 0.0)]),
+    "graft 20 steps": ("graft", [(1 + 1.5 * k / 20, 0.0) for k in range(1, 21)]),
+    "tube ramp+20": ("tube", [(0.0, 0.016 * k / 10) for k in range(1, 11)]
+                     + [(0.01 * k, 0.016) for k in range(1, 21)]),
+}
+
+
+def make_mechanics(case, mesh, solver, reuse):
     points, tets, sets = mesh
-    t0 = time.perf_counter()
     if case == "tube":
-        mech = GrowthMechanics(points, tets, sets, growth="area", direction=(0, 0, 1),
+        return GrowthMechanics(points, tets, sets, growth="area", direction=(0, 0, 1),
                                rollers={"x0": 0, "y0": 1, "z0": 2, "z1": 2},
                                pressure_surface="inner", linear_solver=solver,
                                reuse_factorization=reuse)
-    else:
-        mech = GrowthMechanics(points, tets, sets, growth="line",
-                               rollers={"x0": 0, "y0": 1, "z0": 2}, linear_solver=solver,
-                               reuse_factorization=reuse)
+    return GrowthMechanics(points, tets, sets, growth="line",
+                           rollers={"x0": 0, "y0": 1, "z0": 2}, linear_solver=solver,
+                           reuse_factorization=reuse)
+
+
+def run(scenario, mesh, solver, reuse):
+    """(mech, setup s, totals dict) of one scenario with one strategy."""
+    case, loads = SCENARIOS[scenario]
+    t0 = time.perf_counter()
+    mech = make_mechanics(case, mesh, solver, reuse)
     setup = time.perf_counter() - t0
-    rows = []
-    for label, theta, pressure in steps(points):
+    theta_of = tube_theta if case == "tube" else graft_theta
+    tot = dict(solves=0, its=0, fact=0, asm=0.0, lin=0.0, wall=0.0)
+    for amp, pressure in loads:
         t0 = time.perf_counter()
-        info = mech.solve(theta, pressure)
-        rows.append((label, time.perf_counter() - t0, info))
-    return mech, setup, rows
+        info = mech.solve(theta_of(mesh[0], amp), pressure)
+        tot["wall"] += time.perf_counter() - t0
+        tot["solves"] += 1
+        tot["its"] += info["iterations"]
+        tot["fact"] += info["factorizations"]
+        tot["asm"] += info["time_assembly"]
+        tot["lin"] += info["time_solve"]
+    return mech, setup, tot
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="graft 9,600 tets only")
-    ap.add_argument("--only", nargs="*", help="strategy names to run")
+    ap.add_argument("--only", nargs="*", help="strategy names to run, e.g. pardiso+reuse")
+    ap.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
     args = ap.parse_args()
-    strategies = [(s, False) for s in available_solvers()] + [("pardiso", True), ("amg-cg", True)]
-    strategies = [s for s in strategies if s[0] in available_solvers()]
-    meshes = [("graft 9.6k", "graft", box_mesh((10, 10, 16), (0.5, 0.5, 1.0)))]
+    names = available_solvers()
+    strategies = [(s, False) for s in names] + [(s, True) for s in ("pardiso", "amg-cg")
+                                                if s in names]
+    meshes = [("graft 9.6k", box_mesh((10, 10, 16), (0.5, 0.5, 1.0)))]
     if not args.quick:
-        meshes += [("graft 25.3k", "graft", box_mesh((13, 13, 25), (0.5, 0.5, 1.0))),
-                   ("tube 24k", "tube", tube_mesh())]
-
-    def graft_steps(p):
-        yield "θmax 2.5 from rest", graft_theta(p, 2.5), 0.0
-        for k in range(1, 4):
-            yield f"+0.02 step {k}", graft_theta(p, 2.5 + 0.02 * k), 0.0
-
-    def tube_steps(p):
-        yield "p 0.016 from rest", tube_theta(p, 0.0), 0.016
-        for k in range(1, 4):
-            yield f"+0.01 bump {k}", tube_theta(p, 0.01 * k), 0.016
-
+        meshes += [("graft 25.3k", box_mesh((13, 13, 25), (0.5, 0.5, 1.0))),
+                   ("tube 24k", tube_mesh())]
     warm = box_mesh((1, 1, 1), (1.0, 1.0, 1.0))      # compile the numba kernels outside timings
     GrowthMechanics(*warm, rollers={"x0": 0, "y0": 1, "z0": 2}, pressure_surface="x1",
                     linear_solver="superlu").solve(np.full(8, 1.1), 0.01)
-    print(f"{'mesh':12s} {'dofs':>7s} {'strategy':18s} {'step':20s} {'its':>3s} {'fact':>4s} "
-          f"{'asm s':>6s} {'lin s':>6s} {'total s':>7s}")
-    for mname, case, mesh in meshes:
-        for solver, reuse in strategies:
-            name = solver + ("+reuse" if reuse else "")
-            if args.only and name not in args.only:
+    print(f"{'mesh':12s} {'dofs':>7s} {'strategy':16s} {'scenario':17s} {'solves':>6s} "
+          f"{'its':>4s} {'fact':>4s} {'setup':>6s} {'asm s':>6s} {'lin s':>6s} {'total s':>7s}",
+          flush=True)
+    for mname, mesh in meshes:
+        for scenario in args.scenarios:
+            if SCENARIOS[scenario][0] != mname.split()[0]:
                 continue
-            if solver == "superlu" and case != "graft" or (solver == "superlu" and
-                                                          mesh[1].shape[0] > 10000):
-                continue                       # SuperLU: ~25-50 s per factorization here
-            if solver == "amg-cg" and case == "tube":
-                solver = "amg-gmres"
-                name = name.replace("cg", "gmres")
-            try:
-                mech, setup, rows = run(case, solver, reuse, mesh,
-                                        tube_steps if case == "tube" else graft_steps)
-            except Exception as exc:          # report and continue with the next strategy
-                print(f"{mname:12s} {'':7s} {name:18s} FAILED: {exc}")
-                continue
-            for label, wall, info in rows:
-                print(f"{mname:12s} {mech.space.ndof:7d} {name:18s} {label:20s} "
-                      f"{info['iterations']:3d} {info['factorizations']:4d} "
-                      f"{info['time_assembly']:6.2f} {info['time_solve']:6.2f} {wall:7.2f}")
+            for solver, reuse in strategies:
+                if solver == "amg-cg" and scenario.startswith("tube"):
+                    solver = "amg-gmres"              # follower pressure: nonsymmetric tangent
+                name = solver + ("+reuse" if reuse else "")
+                if args.only and name not in args.only:
+                    continue
+                if solver == "superlu" and len(mesh[1]) > 10000:
+                    continue                          # SuperLU: tens of seconds per LU beyond
+                try:
+                    mech, setup, t = run(scenario, mesh, solver, reuse)
+                except Exception as exc:              # report and go on with the next strategy
+                    print(f"{mname:12s} {'':7s} {name:16s} {scenario:17s} FAILED: {exc}")
+                    continue
+                print(f"{mname:12s} {mech.space.ndof:7d} {name:16s} {scenario:17s} "
+                      f"{t['solves']:6d} {t['its']:4d} {t['fact']:4d} {setup:6.2f} "
+                      f"{t['asm']:6.2f} {t['lin']:6.2f} {t['wall']:7.2f}", flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS of this process: {peak:.0f} MB")
 

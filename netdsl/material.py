@@ -19,10 +19,13 @@ code stays small: P_iJ = Jg ∂W/∂Fe_iM G_JM, A_iJkL = Jg ∂²W/∂Fe_iM∂Fe
 from __future__ import annotations
 
 import functools
-import math
+import hashlib
+import importlib.util
+import os
+import sys
 import textwrap
+from pathlib import Path
 
-import numba
 import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
@@ -96,13 +99,9 @@ def _elastic_derivatives():
     return Fe, c1, K, dW, d2W
 
 
-class _Printer(PythonCodePrinter):
-    """Prints `math.log` etc. without module prefixes' surprises (numba understands math.*)."""
-
-
 def _emit(name: str, args: list[str], inputs: list[tuple[str, sp.Symbol]], outputs: dict) -> str:
     """Python source of `def name(*args)` computing `outputs` {target string: expr} after cse."""
-    printer = _Printer({"fully_qualified_modules": True})
+    printer = PythonCodePrinter({"fully_qualified_modules": True})      # math.log etc.
     targets, exprs = list(outputs), list(outputs.values())
     subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"))
     lines = [f"{sym} = {src}" for src, sym in inputs]
@@ -111,9 +110,47 @@ def _emit(name: str, args: list[str], inputs: list[tuple[str, sp.Symbol]], outpu
     return f"def {name}({', '.join(args)}):\n" + textwrap.indent("\n".join(lines), "    ") + "\n"
 
 
+def cache_dir() -> Path:
+    """Directory for generated modules and numba caches ($NETDSL_CACHE_DIR or ~/.cache/netdsl)."""
+    return Path(os.environ.get("NETDSL_CACHE_DIR", Path.home() / ".cache" / "netdsl"))
+
+
+def load_generated_module(source: str, tag: str):
+    """Import `source` from cache_dir()/<tag>_<sha of source>.py (written once), so numba's
+    `cache=True` works for generated code; the content hash keeps stale versions apart."""
+    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    path = cache_dir() / f"{tag}_{digest}.py"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(source)
+        os.replace(tmp, path)
+    if path.stem in sys.modules:
+        return sys.modules[path.stem]
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = module          # numba's cache re-imports the module by name
+    spec.loader.exec_module(module)
+    return module
+
+
 @functools.lru_cache(maxsize=None)
 def law_source() -> str:
-    """Generated Python source of the material kernels (see `compiled_law`)."""
+    """Generated Python source of the material kernels (see `compiled_law`), cached on disk by
+    the hash of this file and the sympy version (generation takes ~1 s)."""
+    key = hashlib.sha256(Path(__file__).read_bytes() + sp.__version__.encode()).hexdigest()[:20]
+    path = cache_dir() / f"law_source_{key}.txt"
+    if path.exists():
+        return path.read_text()
+    src = _generate_law_source()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(src)
+    os.replace(tmp, path)
+    return src
+
+
+def _generate_law_source() -> str:
     Fe, c1, K, dW, d2W = _elastic_derivatives()
     F = sp.Matrix(3, 3, sp.symbols("F0:3(0:3)", real=True))
     G = sp.Matrix(3, 3, sp.symbols("G0:3(0:3)", real=True))
@@ -149,18 +186,26 @@ def law_source() -> str:
     return src
 
 
+LAW_FUNCTIONS = ("stress_tangent", "stress") + tuple(f"growth_{k}" for k in GROWTH_KINDS)
+
+
+def jit_source(decorator: str = "numba.njit(cache=True)") -> str:
+    """Module text: imports, the generated law functions, and each of them wrapped by
+    `decorator` (other generated modules append their kernels to this text)."""
+    wraps = "\n".join(f"{name} = {decorator}({name})" for name in LAW_FUNCTIONS)
+    return f"import math\n\nimport numba\nimport numpy as np\n\n{law_source()}\n{wraps}\n"
+
+
 @functools.lru_cache(maxsize=None)
 def compiled_law() -> dict:
-    """Numba kernels printed from sympy (compiled lazily on first call). All arrays float64.
+    """Numba kernels printed from sympy (compiled on first call, cached on disk). float64 arrays.
 
     stress_tangent(F[3,3], G[3,3], Jg, c1, K, P[3,3] out, A[3,3,3,3] out): P = ∂Ψ/∂F, A = ∂P/∂F.
     stress(F, G, Jg, c1, K, P out).
     growth_<kind>(theta, n[3], G[3,3] out) -> Jg: fills G = Fg⁻¹, returns det Fg.
     """
-    namespace = {"math": math}
-    exec(compile(law_source(), "<netdsl.material generated>", "exec"), namespace)
-    names = ["stress_tangent", "stress"] + [f"growth_{k}" for k in GROWTH_KINDS]
-    return {name: numba.njit(fastmath=False)(namespace[name]) for name in names}
+    module = load_generated_module(jit_source(), "netdsl_law")
+    return {name: getattr(module, name) for name in LAW_FUNCTIONS}
 
 
 def first_piola(F: np.ndarray, theta: float, n, growth: str, c1: float, K: float):

@@ -54,26 +54,40 @@ def rigid_body_modes(coords: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 
 class PardisoSolver:
-    """MKL PARDISO LU (mtype 11)."""
+    """MKL PARDISO LU (mtype 11). The symbolic analysis (fill-reducing ordering) is done once per
+    sparsity pattern; later factorizations only redo the numeric phase."""
+
+    needs_current_matrix = False
 
     def __init__(self):
         import pypardiso
         self._solver = pypardiso.PyPardisoSolver(mtype=11)
+        self._pattern = None
         self._A = None
 
     def factor(self, A: sps.csr_matrix) -> None:
+        A.sort_indices()
+        pattern = (A.shape, A.nnz, A.indptr.ctypes.data, A.indices.ctypes.data)
+        if pattern != self._pattern:
+            self._solver.set_phase(11)
+            self._solver._call_pardiso(A, np.zeros((A.shape[0], 1)))
+            self._pattern = pattern
+        self._solver.set_phase(22)
+        self._solver._call_pardiso(A, np.zeros((A.shape[0], 1)))
         self._A = A
-        self._solver.factorize(A)
 
-    def update(self, A: sps.csr_matrix) -> None:
+    def update(self, A) -> None:
         """Keep the old factorization (modified Newton)."""
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        return self._solver.solve(self._A, b)
+        self._solver.set_phase(33)
+        return self._solver._call_pardiso(self._A, np.asfortranarray(b[:, None]))[:, 0]
 
 
 class SuperLUSolver:
     """scipy SuperLU with a chosen column ordering (permc_spec)."""
+
+    needs_current_matrix = False
 
     def __init__(self, permc_spec: str = "MMD_AT_PLUS_A"):
         self.permc_spec = permc_spec
@@ -91,6 +105,8 @@ class SuperLUSolver:
 
 class AmgKrylovSolver:
     """Smoothed-aggregation AMG preconditioned CG or GMRES; `rtol` is relative to ‖b‖."""
+
+    needs_current_matrix = True
 
     def __init__(self, near_null_space: np.ndarray, method: str = "cg", rtol: float = 1e-10,
                  maxiter: int = 500):

@@ -12,7 +12,9 @@ from skfem import Basis, ElementTetP2
 
 from netdsl.errors import SolverError
 
-from .assembly import CsrPattern, element_kernel, growth_kernel, stress_kernel
+from netdsl.material import GROWTH_KINDS
+
+from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
 from .pressure import pressure_kernel, triangle_rule
 from .space import P2Space
@@ -67,8 +69,11 @@ class GrowthMechanics:
         self._re, self._ke = np.empty((ne, 30)), np.empty((ne, 30, 30))
         self._jmin = np.empty(ne)
         self._G, self._Jg = np.empty((ne, nq, 3, 3)), np.ones((ne, nq))
-        growth_kernel(growth)(np.ones(ne * nq), self.direction, self._G.reshape(-1, 3, 3),
-                              self._Jg.reshape(-1))
+        if growth not in GROWTH_KINDS:
+            raise ValueError(f"growth must be one of {GROWTH_KINDS}, got {growth!r}")
+        self._kind = GROWTH_KINDS.index(growth)
+        kernels().growth_fill(self._kind, np.ones(ne * nq), self.direction,
+                              self._G.reshape(-1, 3, 3), self._Jg.reshape(-1))
         self.u = np.zeros(sp_.ndof)
         self._u_converged = self.u.copy()
         self.theta_vertices = np.ones(sp_.mesh.p.shape[1])
@@ -90,7 +95,7 @@ class GrowthMechanics:
         """Residual R[3N] (N, zero on constrained dofs), tangent CSR (or None), min det F."""
         sp_ = self.space
         ue = np.ascontiguousarray(u.reshape(-1, 3)[sp_.sdofs])
-        element_kernel()(sp_.dN, sp_.wdx, ue, self._G, self._Jg, self.c1, self.K, tangent,
+        kernels().element_kernel(sp_.dN, sp_.wdx, ue, self._G, self._Jg, self.c1, self.K, tangent,
                          self._re, self._ke, self._jmin)
         R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
         blocks = [self._ke]
@@ -115,8 +120,8 @@ class GrowthMechanics:
             raise SolverError(f"growth stretch theta must be finite and > 0 (min {theta.min():g})")
         sp_ = self.space
         tq = np.einsum("eqk,ek->eq", sp_.phi1, theta[sp_.tets])
-        growth_kernel(self.growth)(tq.ravel(), self.direction, self._G.reshape(-1, 3, 3),
-                                   self._Jg.reshape(-1))
+        kernels().growth_fill(self._kind, tq.ravel(), self.direction,
+                              self._G.reshape(-1, 3, 3), self._Jg.reshape(-1))
         self.theta_vertices = theta.copy()
 
     # -- Newton -----------------------------------------------------------------------------
@@ -141,9 +146,10 @@ class GrowthMechanics:
         return info
 
     def _newton(self) -> dict:
-        t0 = time.perf_counter()
-        R, K, jmin = self.assemble(self.u)
-        t_asm, t_sol, nfact = time.perf_counter() - t0, 0.0, 0
+        clock = time.perf_counter
+        t0 = clock()
+        R, _, jmin = self.assemble(self.u, tangent=False)
+        t_asm, t_sol, nfact = clock() - t0, 0.0, 0
         res0 = res = np.linalg.norm(R)
         if not np.isfinite(res) or jmin <= 0:
             raise SolverError(f"invalid starting state (|R| = {res:g}, min det F = {jmin:g})")
@@ -155,37 +161,40 @@ class GrowthMechanics:
                 raise SolverError(f"Newton did not converge in {it} iterations "
                                   f"(|R| {res0:.3e} -> {res:.3e}, tolerance {tol:.3e})")
             it += 1
-            t0 = time.perf_counter()
             fresh = not (self._reuse and self._factored)
+            if fresh or self._solver.needs_current_matrix:
+                t0 = clock()
+                R, K, _ = self.assemble(self.u)
+                t_asm += clock() - t0
+            t0 = clock()
             if fresh:
                 self._solver.factor(K)
                 self._factored, nfact = True, nfact + 1
             else:
-                self._solver.update(K)
+                self._solver.update(K if self._solver.needs_current_matrix else None)
             du = -self._solver.solve(R)
-            t_sol += time.perf_counter() - t0
-            t0 = time.perf_counter()
+            t_sol += clock() - t0
+            t0 = clock()
             alpha, accepted = 1.0, False
             for _ in range(self.max_line_search + 1):
-                R_t, K_t, jmin = self.assemble(self.u + alpha * du)
+                R_t, _, jmin = self.assemble(self.u + alpha * du, tangent=False)
                 res_t = np.linalg.norm(R_t)
                 if np.isfinite(res_t) and jmin > 0 and res_t < (1 - 1e-4 * alpha) * res:
                     accepted = True
                     break
                 alpha *= 0.5
-            t_asm += time.perf_counter() - t0
+            t_asm += clock() - t0
             if not accepted:
                 if not fresh:
                     self._factored = False                       # stale factor: refactor
                     continue
                 raise SolverError(f"line search failed at Newton iteration {it} "
                                   f"(|R| = {res:.3e}, last trial min det F = {jmin:.3g})")
-            ratio = res_t / res
-            self.u = self.u + alpha * du
-            R, K, res = R_t, K_t, res_t
-            history.append(res)
-            if self._reuse and ratio > self._refactor_ratio:
+            if self._reuse and res_t > self._refactor_ratio * res:
                 self._factored = False
+            self.u = self.u + alpha * du
+            R, res = R_t, res_t
+            history.append(res)
             inc = alpha * np.linalg.norm(du)
             converged = res <= tol or inc <= self.itol * np.linalg.norm(self.u)
         return dict(iterations=it, residuals=history, converged=True, factorizations=nfact,
@@ -200,7 +209,7 @@ class GrowthMechanics:
         F = sp_.gradient_at(sp_.basis, self.u)                       # [ne,nq,3,3]
         ne, nq = F.shape[:2]
         P = np.empty_like(F)
-        stress_kernel()(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3), self._Jg.reshape(-1),
+        kernels().stress_fill(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3), self._Jg.reshape(-1),
                         self.c1, self.K, P.reshape(-1, 3, 3))
         J = np.linalg.det(F)
         sig = np.einsum("eqij,eqkj->eqik", P, F) / J[:, :, None, None]

@@ -31,7 +31,7 @@ def triangle_rule(order: int = 4):
     return phi, dphi, w
 
 
-@numba.njit(parallel=True)
+@numba.njit(parallel=True, cache=True)
 def pressure_kernel(x, sign, phi, dphi, w, p, tangent, rf, kf):
     """x[nf,6,3] current node positions (mm), sign[nf]; rf[nf,18] out; kf[nf,18,18] out."""
     nf, nn, nq = x.shape[0], x.shape[1], w.shape[0]
