@@ -29,13 +29,18 @@ class GrowthMechanics:
     have u = 0; `pressure_surface` names the facet set carrying a follower pressure (pushing
     against the outward normal of the body, e.g. a tube's inner wall outward).
     linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
-    reuse_factorization: keep one factorization across Newton iterations and solves (modified
-    Newton), refactoring when the residual contracts by less than `refactor_ratio` per iteration.
+    reuse_factorization (default True): keep one factorization across Newton iterations and
+    solves (modified Newton; only residuals are assembled between factorizations), refactoring
+    when an iteration reduces ‖R‖ by less than the factor `refactor_ratio` or the line search
+    fails; False gives full Newton (quadratic convergence, one factorization per iteration).
+    quadrature_degree 2 = 4-point rule (exact for the small-strain P2 stiffness).
+    Convergence: ‖R‖ ≤ max(rtol·‖R0‖, atol) or ‖Δu‖ ≤ itol·‖u‖; atol defaults to
+    1e-12·2c1·L² (L = largest mesh extent, mm).
     """
 
     def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
                  c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
-                 quadrature_degree=2, linear_solver=None, reuse_factorization=False,
+                 quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
                  max_line_search=8):
         n = np.asarray(direction, float)

@@ -119,7 +119,8 @@ def test_tangent_matches_central_differences(pressure):
 
 def test_newton_converges_quadratically(block):
     points, tets, sets = block
-    mech = GrowthMechanics(points, tets, sets, growth="line", rollers=ROLLERS, rtol=1e-14)
+    mech = GrowthMechanics(points, tets, sets, growth="line", rollers=ROLLERS, rtol=1e-14,
+                           reuse_factorization=False)
     theta = 1 + 0.8 * np.exp(-4 * (points[:, 0] ** 2 + points[:, 1] ** 2)) * points[:, 2]
     r = np.array(mech.solve(theta)["residuals"])
     r = r[r > 1e-13 * r[0]]
@@ -182,7 +183,8 @@ def test_newton_failure_raises_and_restores_last_converged_state(block):
 def test_factorization_reuse_converges_to_same_solution(block):
     points, tets, sets = block
     theta = 1 + 0.5 * points[:, 2] * np.exp(-8 * points[:, 1] ** 2)
-    ref = GrowthMechanics(points, tets, sets, rollers=ROLLERS, rtol=1e-12)
+    ref = GrowthMechanics(points, tets, sets, rollers=ROLLERS, rtol=1e-12,
+                          reuse_factorization=False)
     mod = GrowthMechanics(points, tets, sets, rollers=ROLLERS, rtol=1e-12,
                           reuse_factorization=True)
     for s in (0.5, 1.0):
