@@ -34,7 +34,8 @@ class GrowthMechanics:
     when an iteration reduces ‖R‖ by less than the factor `refactor_ratio` or the line search
     fails; False gives full Newton (quadratic convergence, one factorization per iteration).
     quadrature_degree 2 = 4-point rule (exact for the small-strain P2 stiffness).
-    Convergence: ‖R‖ ≤ max(rtol·‖R0‖, atol) or ‖Δu‖ ≤ itol·‖u‖; atol defaults to
+    Convergence: ‖R‖ ≤ max(rtol·‖R0‖, atol) or ‖Δu‖ ≤ itol·‖u‖ (‖Δu‖·ρ/(1−ρ) after a step
+    with a reused factorization, ρ its residual ratio); atol defaults to
     1e-12·2c1·L² (L = largest mesh extent, mm).
     """
 
@@ -195,13 +196,16 @@ class GrowthMechanics:
                     continue
                 raise SolverError(f"line search failed at Newton iteration {it} "
                                   f"(|R| = {res:.3e}, last trial min det F = {jmin:.3g})")
-            if self._reuse and res_t > self._refactor_ratio * res:
+            rho = res_t / res
+            if self._reuse and rho > self._refactor_ratio:
                 self._factored = False
             self.u = self.u + alpha * du
             R, res = R_t, res_t
             history.append(res)
-            inc = alpha * np.linalg.norm(du)
-            converged = res <= tol or inc <= self.itol * np.linalg.norm(self.u)
+            # error estimate: the increment, times ρ/(1−ρ) for a linearly converging
+            # (stale-factorization) step
+            err = alpha * np.linalg.norm(du) * (1.0 if fresh else rho / (1.0 - rho))
+            converged = res <= tol or err <= self.itol * np.linalg.norm(self.u)
         return dict(iterations=it, residuals=history, converged=True, factorizations=nfact,
                     time_assembly=t_asm, time_solve=t_sol)
 

@@ -45,7 +45,7 @@ def block():
 def test_free_homogeneous_growth_is_stress_free(block, growth, direction):
     points, tets, sets = block
     mech = GrowthMechanics(points, tets, sets, growth=growth, direction=direction, rollers=ROLLERS,
-                           rtol=1e-13)
+                           rtol=1e-13, itol=1e-13)
     theta = 1.35
     mech.solve(np.full(len(points), theta))
     n = np.asarray(direction, float)
@@ -66,7 +66,7 @@ def test_line_growth_bar_with_axial_rollers_gives_uniaxial_strain_stress(block):
     points, tets, sets = block
     theta = 1.6
     mech = GrowthMechanics(points, tets, sets, growth="line", rollers={**ROLLERS, "z1": 2},
-                           rtol=1e-13)
+                           rtol=1e-13, itol=1e-13)
     mech.solve(np.full(len(points), theta))
     lam = brentq(lambda s: 2 * C1 * (s - 1 / s) + K * np.log(s * s / theta) / s, 0.5, 2.0,
                  xtol=1e-15)
@@ -84,7 +84,8 @@ def test_line_growth_fully_confined_block():
     """All six faces on rollers: F = I, Fe = diag(1, 1, 1/θ), σ = θ K ln(1/θ) I + axial term."""
     points, tets, sets = box((1, 1, 2))
     rollers = {**ROLLERS, "x1": 0, "y1": 1, "z1": 2}
-    mech = GrowthMechanics(points, tets, sets, growth="line", rollers=rollers, rtol=1e-13)
+    mech = GrowthMechanics(points, tets, sets, growth="line", rollers=rollers, rtol=1e-13,
+                           itol=1e-13)
     theta = 1.3
     mech.solve(np.full(len(points), theta))
     Je = 1 / theta
