@@ -73,23 +73,23 @@ SCENARIOS = {
 }
 
 
-def make_mechanics(case, mesh, solver, reuse):
+def make_mechanics(case, mesh, solver, reuse, refactor_ratio=0.1):
     points, tets, sets = mesh
     if case == "tube":
         return GrowthMechanics(points, tets, sets, growth="area", direction=(0, 0, 1),
                                rollers={"x0": 0, "y0": 1, "z0": 2, "z1": 2},
                                pressure_surface="inner", linear_solver=solver,
-                               reuse_factorization=reuse)
+                               reuse_factorization=reuse, refactor_ratio=refactor_ratio)
     return GrowthMechanics(points, tets, sets, growth="line",
                            rollers={"x0": 0, "y0": 1, "z0": 2}, linear_solver=solver,
-                           reuse_factorization=reuse)
+                           reuse_factorization=reuse, refactor_ratio=refactor_ratio)
 
 
-def run(scenario, mesh, solver, reuse):
+def run(scenario, mesh, solver, reuse, refactor_ratio):
     """(mech, setup s, totals dict) of one scenario with one strategy."""
     case, loads = SCENARIOS[scenario]
     t0 = time.perf_counter()
-    mech = make_mechanics(case, mesh, solver, reuse)
+    mech = make_mechanics(case, mesh, solver, reuse, refactor_ratio)
     setup = time.perf_counter() - t0
     theta_of = tube_theta if case == "tube" else graft_theta
     tot = dict(solves=0, its=0, fact=0, asm=0.0, lin=0.0, wall=0.0)
@@ -110,6 +110,8 @@ def main():
     ap.add_argument("--quick", action="store_true", help="graft 9,600 tets only")
     ap.add_argument("--only", nargs="*", help="strategy names to run, e.g. pardiso+reuse")
     ap.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
+    ap.add_argument("--refactor-ratio", type=float, default=0.1,
+                    help="with +reuse: refactor when ‖R‖ drops by less than this per iteration")
     args = ap.parse_args()
     names = available_solvers()
     strategies = [(s, False) for s in names] + [(s, True) for s in ("pardiso", "amg-cg")
@@ -131,13 +133,14 @@ def main():
             for solver, reuse in strategies:
                 if solver == "amg-cg" and scenario.startswith("tube"):
                     solver = "amg-gmres"              # follower pressure: nonsymmetric tangent
-                name = solver + ("+reuse" if reuse else "")
-                if args.only and name not in args.only:
+                name = solver + (f"+reuse{args.refactor_ratio:g}" if reuse else "")
+                if args.only and name.split("+reuse")[0] + ("+reuse" if reuse else "") \
+                        not in args.only:
                     continue
                 if solver == "superlu" and len(mesh[1]) > 10000:
                     continue                          # SuperLU: tens of seconds per LU beyond
                 try:
-                    mech, setup, t = run(scenario, mesh, solver, reuse)
+                    mech, setup, t = run(scenario, mesh, solver, reuse, args.refactor_ratio)
                 except Exception as exc:              # report and go on with the next strategy
                     print(f"{mname:12s} {'':7s} {name:16s} {scenario:17s} FAILED: {exc}")
                     continue

@@ -151,6 +151,7 @@ def law_source() -> str:
 
 
 def _generate_law_source() -> str:
+    """Derive ∂W/∂Fe, ∂²W/∂Fe² with sympy, compose with ∂Fe/∂F = δ G, cse, print."""
     Fe, c1, K, dW, d2W = _elastic_derivatives()
     F = sp.Matrix(3, 3, sp.symbols("F0:3(0:3)", real=True))
     G = sp.Matrix(3, 3, sp.symbols("G0:3(0:3)", real=True))
