@@ -25,7 +25,8 @@ _instances = itertools.count()
 class Diffusion:
     """Diffusion operator on points[nv,3] (mm), tets[ne,4] for D[nd] (mm²/year).
 
-    Concentrations are [nv, nd] arrays in input vertex order, complete on every rank.
+    Concentrations are [nv, nd] arrays in input vertex order, complete on every rank; under
+    MPI `step` is collective.
     """
 
     def __init__(self, points, tets, D, *, comm=MPI.COMM_WORLD):

@@ -84,7 +84,8 @@ class GrowthMechanics:
     {facet set: component} sets that displacement component to 0; `fixed` facet sets have u = 0;
     `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against the outward
     normal, e.g. a tube's inner wall outward). Newton stops when ‖R‖ ≤ atol (N; default
-    1e-12·2c1·extent²) or ‖R‖ ≤ rtol·‖R₀‖.
+    1e-12·2c1·extent²) or ‖R‖ ≤ rtol·‖R₀‖. Under MPI every method is collective: call it on
+    all ranks of `comm`.
     """
 
     def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),

@@ -160,7 +160,7 @@ def test_two_ranks_give_the_serial_volume_and_vertex_fields(tmp_path):
 
     out = tmp_path / "mpi.npz"
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1")
+               OMPI_MCA_rmaps_base_oversubscribe="1", OPENBLAS_NUM_THREADS="1")
     subprocess.run(["mpirun", "-n", "2", sys.executable, str(HERE / "mpi_case.py"), str(out)],
                    check=True, env=env, timeout=600, capture_output=True)
     parallel = np.load(out)
