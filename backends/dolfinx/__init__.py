@@ -1,10 +1,41 @@
-"""Optional DOLFINx backend (tested with DOLFINx 0.5.2 from Debian; see compat.py).
+"""Optional DOLFINx backend: P2 growth mechanics (`mechanics.py`) and P1 diffusion with lumped
+mass (`diffusion.py`), same API as the scikit-fem backend. Tested with DOLFINx 0.5.2 from
+Debian (scripts/setup_dolfinx.sh); every version difference lives in `compat.py`.
 
 Import h5py (or meshio) before this package: a registry h5py and Debian's DOLFINx link
 different HDF5 libraries, and the other import order fails.
 """
 
+from __future__ import annotations
+
+from netdsl.backend import BackendUnavailable
+
+from . import compat
 from .diffusion import Diffusion
 from .mechanics import GrowthMechanics
 
-__all__ = ["Diffusion", "GrowthMechanics"]
+__all__ = ["Diffusion", "DolfinxBackend", "GrowthMechanics"]
+
+
+class DolfinxBackend:
+    """The `netdsl.backends` entry `dolfinx`: builds the driver's operators on a TetMesh."""
+
+    name = "dolfinx"
+
+    def check(self) -> None:
+        """Raise BackendUnavailable if this DOLFINx has no Newton solver this backend wraps."""
+        try:
+            compat.newton_problem_class()
+        except NotImplementedError as err:
+            raise BackendUnavailable(str(err)) from None
+
+    def mechanics(self, mesh, settings) -> GrowthMechanics:
+        return GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth=settings.growth,
+                               direction=settings.direction, c1=settings.c1, K=settings.K,
+                               rollers=settings.rollers, fixed=settings.fixed,
+                               pressure_surface=settings.pressure_surface,
+                               rtol=settings.newton_rtol,
+                               max_iterations=settings.newton_max_iterations)
+
+    def diffusion(self, mesh, D) -> Diffusion:
+        return Diffusion(mesh.points, mesh.tets, D)

@@ -168,3 +168,19 @@ def test_two_ranks_give_the_serial_volume_and_vertex_fields(tmp_path):
     assert set(parallel.files) == set(serial)
     for key, value in serial.items():
         assert np.allclose(parallel[key], value, rtol=1e-8, atol=1e-12), key
+
+
+def test_backend_builds_the_driver_operators_from_settings():
+    from netdsl.backend import MechanicsSettings
+    from netdsl.backends.dolfinx import DolfinxBackend
+
+    mesh = graft_mesh(2, 2, 2)
+    backend = DolfinxBackend()
+    backend.check()
+    mech = backend.mechanics(mesh, MechanicsSettings(growth="line", direction=(0, 0, 1),
+                                                     c1=C1, K=K, rollers=ROLLERS))
+    mech.solve(np.full(mesh.num_vertices, 1.2))
+    assert mech.volume() == pytest.approx(1.2 * mesh.volume(), rel=1e-9)
+    diff = backend.diffusion(mesh, [1e-2])
+    c = diff.step(mesh.points[:, :1].copy(), 0.1)
+    assert diff.total(c) == pytest.approx(diff.total(mesh.points[:, :1]), rel=1e-12)
