@@ -219,7 +219,9 @@ class GrowthRun:
         """Everything needed to continue after output step `step`, written atomically (.npz)."""
         arrays = {name: getattr(self, name) for name in self.STATE}
         if self.mechanics is not None:
-            arrays.update({f"mech_{k}": v for k, v in self.mechanics.state().items()})
+            mech = self.mechanics.state()
+            arrays.update({f"mech_{k}": v for k, v in mech.items()})
+            self.mechanics.restore(mech)   # continue exactly as a resumed run would
         if self.mech_fields is not None:
             arrays.update({f"field_{k}": v for k, v in self.mech_fields.items()})
         meta = json.dumps({"step": step, "newton_total": self.newton_total,

@@ -209,6 +209,20 @@ class GrowthMechanics:
         return dict(iterations=it, residuals=history, converged=True, factorizations=nfact,
                     time_assembly=t_asm, time_solve=t_sol)
 
+    # -- checkpoints ------------------------------------------------------------------------
+    def state(self) -> dict:
+        """The converged state as arrays: P2 displacement dofs, vertex theta, pressure (MPa)."""
+        return {"u": self._u_converged.copy(), "theta": self.theta_vertices.copy(),
+                "pressure": np.array([self.pressure])}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a `state()`; the next Newton solve starts with a fresh factorization."""
+        self.u = np.asarray(state["u"], float).copy()
+        self._u_converged = self.u.copy()
+        self.pressure = float(state["pressure"][0])
+        self.set_growth(state["theta"])
+        self._factored = False
+
     # -- output -----------------------------------------------------------------------------
     def vertex_fields(self) -> dict:
         """Vertex fields: "u"[nv,3] (mm, nodal values), and by lumped-mass L2 projection onto P1
