@@ -107,6 +107,7 @@ class GrowthMechanics:
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self._pressure_converged = 0.0
+        self._theta_input = np.ones(self.nv)
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
         k = kinematics(self.u, self.theta, self.n, growth, float(c1), float(K))
         v = ufl.TestFunction(self.V)
@@ -194,6 +195,7 @@ class GrowthMechanics:
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self._pressure_converged = pressure
+        self._theta_input = theta.copy()
         return dict(iterations=int(iterations), residuals=list(res), converged=True,
                     time_assembly=self.problem.time_assembly,
                     time_solve=total - self.problem.time_assembly)
@@ -202,6 +204,34 @@ class GrowthMechanics:
         self.u.x.array[:] = self._u_converged
         self.theta.x.array[:] = self._theta_converged
         self.p.value = self._pressure_converged
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def state(self) -> dict:
+        """The converged state as arrays independent of dolfinx's numbering and of the number
+        of ranks: "u_keys" [N] (`VertexMap.p2_keys`, sorted), "u" [N,3] P2 dof values (mm),
+        "theta" [nv], "pressure" [1] (MPa)."""
+        n_owned = self.V.dofmap.index_map.size_local
+        keys = self.vmap.p2_keys(self.V)[:n_owned]
+        values = self._u_converged.reshape(-1, 3)[:n_owned]
+        keys = np.concatenate(self.comm.allgather(keys))
+        values = np.concatenate(self.comm.allgather(values))
+        order = np.argsort(keys)
+        return {"u_keys": keys[order], "u": values[order], "theta": self._theta_input.copy(),
+                "pressure": np.array([self._pressure_converged])}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a `state()` (possibly saved with another number of ranks)."""
+        keys = self.vmap.p2_keys(self.V)
+        pos = np.searchsorted(state["u_keys"], keys).clip(0, len(state["u_keys"]) - 1)
+        if not np.array_equal(state["u_keys"][pos], keys):
+            raise ValueError("the saved state belongs to another mesh")
+        self.u.x.array[:] = np.asarray(state["u"], np.float64)[pos].ravel()
+        self._theta_input = np.asarray(state["theta"], np.float64).copy()
+        self.theta.x.array[:] = self.vmap.to_local(self.V1, self._theta_input)
+        self._pressure_converged = float(state["pressure"][0])
+        self.p.value = self._pressure_converged
+        self._u_converged = self.u.x.array.copy()
+        self._theta_converged = self.theta.x.array.copy()
 
     # -- output -----------------------------------------------------------------------------
     def vertex_fields(self) -> dict:

@@ -13,6 +13,9 @@ from mpi4py import MPI
 
 from . import compat
 
+# Local vertex pairs of the 6 edges of a tetrahedron in basix's reference order (P2 edge dofs).
+_TET_EDGES = np.array([[2, 3], [1, 3], [1, 2], [0, 3], [0, 2], [0, 1]])
+
 
 class VertexMap:
     """Input vertex ids of a mesh's local vertices, P1 dofs and facets."""
@@ -45,6 +48,19 @@ class VertexMap:
         out[self.p1_input_ids(V)[:n_owned]] = np.asarray(owned).reshape(n_owned, bs)
         self.mesh.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out[:, 0] if bs == 1 else out
+
+    def p2_keys(self, V) -> np.ndarray:
+        """A numbering-independent key of every local (owned + ghost) dof block of a P2 space V:
+        a·nv + b for the dof on the edge between input vertices a < b, and i·nv + i for the dof
+        at vertex i."""
+        dofs = compat.cell_table(V.dofmap.list, 10)
+        ids = self._node_input[self._geom]                       # [ncells, 4] input vertex ids
+        pairs = np.concatenate([np.stack([ids, ids], axis=-1), ids[:, _TET_EDGES]], axis=1)
+        pairs.sort(axis=-1)
+        n = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts
+        keys = np.empty(n, np.int64)
+        keys[dofs] = pairs[..., 0] * self.nv + pairs[..., 1]
+        return keys
 
     def facets(self, triangles: np.ndarray, owned_only: bool = False) -> np.ndarray:
         """Sorted local facet indices of the given triangles [nf, 3] (input vertex ids), all

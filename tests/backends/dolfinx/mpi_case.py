@@ -1,7 +1,7 @@
 """Cases run both serially (by the test) and under `mpirun -n 2 python mpi_case.py OUT.npz`.
 
-Rank 0 writes the results (volumes, vertex fields, diffused concentrations, all in input
-vertex order) to OUT.npz.
+Rank 0 writes the results (volumes, vertex fields, checkpoint state, diffused concentrations,
+all in input vertex order) to OUT.npz.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ def run_cases() -> dict[str, np.ndarray]:
     mech.solve(theta)
     out["graft_volume"] = np.array(mech.volume())
     out.update({f"graft_{k}": v for k, v in mech.vertex_fields().items()})
+    out.update({f"graft_state_{k}": v for k, v in mech.state().items()})
 
     tube = tube_mesh(2, 6, 4)
     mech = GrowthMechanics(tube.points, tube.tets, tube.boundaries, growth="area",

@@ -184,3 +184,27 @@ def test_backend_builds_the_driver_operators_from_settings():
     diff = backend.diffusion(mesh, [1e-2])
     c = diff.step(mesh.points[:, :1].copy(), 0.1)
     assert diff.total(c) == pytest.approx(diff.total(mesh.points[:, :1]), rel=1e-12)
+
+
+def test_p2_keys_name_vertices_and_edge_midpoints():
+    mesh = graft_mesh(2, 2, 3)
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
+    keys = mech.vmap.p2_keys(mech.V)
+    a, b = keys // mesh.num_vertices, keys % mesh.num_vertices
+    x = mech.V.tabulate_dof_coordinates()
+    assert np.allclose(x, 0.5 * (mesh.points[a] + mesh.points[b]), atol=1e-14)
+
+
+def test_state_restores_into_a_new_solver():
+    tube = tube_mesh(1, 4, 3)
+    kw = dict(growth="area", rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
+              pressure_surface="inner")
+    theta = 1 + 0.2 * np.exp(-tube.points[:, 2] ** 2)
+    first = GrowthMechanics(tube.points, tube.tets, tube.boundaries, **kw)
+    first.solve(theta, pressure=0.016)
+    second = GrowthMechanics(tube.points, tube.tets, tube.boundaries, **kw)
+    second.restore(first.state())
+    assert second.solve(theta, pressure=0.016)["iterations"] == 0
+    for key, value in first.vertex_fields().items():
+        assert np.array_equal(second.vertex_fields()[key], value), key
+    assert second.volume() == first.volume()
