@@ -148,6 +148,7 @@ def _scene(tmp_path, extra: str, replace: tuple[str, str] = ("", "")) -> Path:
 
 @pytest.mark.xfail(strict=True, reason="bug: mesh.bias_ratio <= 0 or huge gives a ValueError "
                                        "from the mesh code, or (-1, coarse) a NaN mesh")
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @pytest.mark.parametrize("ratio", ["0", "-1", "1e300"])
 def test_bad_bias_ratio_is_a_scene_error(tmp_path, ratio):
     path = _scene(tmp_path, "", ("[mesh]", f'[mesh]\nbias = "center"\nbias_ratio = {ratio}'))
