@@ -27,7 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import output  # noqa: F401 - h5py before any DOLFINx import (their HDF5 libraries clash)
 from .backend import get_backend
+from .output import (SummaryWriter, TimeSeriesWriter, atomic_write_text, inner_radius_at_z0,
+                     summary_columns, summary_row, thickness_vs_z, write_thickness_csv)
 from .errors import Interrupted, NetdslError, SolverError
 from .plan import Plan
 
@@ -215,7 +218,7 @@ class GrowthRun:
     # ----- checkpoints ------------------------------------------------------------------------
     STATE = ("c", "theta", "theta_mech", "k_theta", "phi")
 
-    def save_checkpoint(self, path: Path, step: int, settings: dict) -> None:
+    def save_checkpoint(self, path: Path | None, step: int, settings: dict) -> None:
         """Everything needed to continue after output step `step`, written atomically (.npz)."""
         arrays = {name: getattr(self, name) for name in self.STATE}
         if self.mechanics is not None:
@@ -224,6 +227,8 @@ class GrowthRun:
             self.mechanics.restore(mech)   # continue exactly as a resumed run would
         if self.mech_fields is not None:
             arrays.update({f"field_{k}": v for k, v in self.mech_fields.items()})
+        if path is None:          # MPI rank other than 0: state refreshed, nothing written
+            return
         meta = json.dumps({"step": step, "newton_total": self.newton_total,
                            "settings": settings})
         tmp = path.with_suffix(".tmp.npz")
@@ -292,22 +297,23 @@ def _stop_on_sigterm():
 
 
 def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = False,
-        resume: bool = False, settings: dict | None = None) -> dict:
+        resume: bool = False, settings: dict | None = None, describe: bool = False) -> dict:
     """Run a plan, writing the time series, summary CSV (and tube measures) into out_dir.
 
     A checkpoint is saved after every output time; `resume=True` continues from it (the
     time series and summary keep the outputs up to the checkpoint).
     """
-    from .output import (SummaryWriter, TimeSeriesWriter, atomic_write_text, inner_radius_at_z0,
-                         summary_columns, summary_row, thickness_vs_z, write_thickness_csv)
-
     backend = get_backend(plan.scene["backend"])
+    root = getattr(backend, "is_root", True)      # under MPI only rank 0 writes files
+    if describe and root:
+        print(plan.describe(), file=sys.stderr)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if root:
+        out.mkdir(parents=True, exist_ok=True)
     settings = settings or {}
     checkpoint = out / "checkpoint.npz"
     started = time.perf_counter()
-    state = GrowthRun(plan, backend, progress=progress)
+    state = GrowthRun(plan, backend, progress=progress and root)
     tube = plan.mesh.kind == "tube" and plan.mechanics is not None
     species_out = state.names + plan.prescribed
     columns = summary_columns(species_out, ["inner_radius_z0"] if tube else [])
@@ -318,9 +324,12 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
         done = state.load_checkpoint(checkpoint, settings)
         first, resume_until = done + 1, float(plan.times[done])
         print(f"resuming after t = {resume_until:g} year", file=sys.stderr)
-    with _stop_on_sigterm(), \
-            TimeSeriesWriter(out, plan.mesh, resume_until=resume_until) as series, \
-            SummaryWriter(out / "summary.csv", columns, resume_until=resume_until) as summary:
+    if root:
+        series = TimeSeriesWriter(out, plan.mesh, resume_until=resume_until)
+        summary = SummaryWriter(out / "summary.csv", columns, resume_until=resume_until)
+    else:
+        series = summary = _NullWriter()
+    with _stop_on_sigterm(), series, summary:
 
         def write(n: int) -> None:
             t = float(plan.times[n])
@@ -333,7 +342,7 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
                     if tube else None
                 summary.write(summary_row(t, fields, volume, species_out, extra=extra,
                                           weights=weights))
-                state.save_checkpoint(checkpoint, n, settings)
+                state.save_checkpoint(checkpoint if root else None, n, settings)
             state.progress.show(t, state.newton_total, final=n == len(plan.times) - 1)
 
         if not resume:
@@ -349,7 +358,7 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
                 if state.mechanics is not None and not plan.mechanics_every_step:
                     state._solve_mechanics(state.theta, plan.pressure, plan.times[n])
                 write(n)
-    if tube:
+    if tube and root:
         z, thickness = thickness_vs_z(plan.mesh, state.mech_fields["u"])
         write_thickness_csv(out / "thickness_vs_z.csv", z, thickness)
     timings = dict(state.timer.seconds)
@@ -357,11 +366,27 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
     report = {"timings_s": timings, "newton_iterations": state.newton_total,
               "vertices": plan.mesh.num_vertices, "tets": plan.mesh.num_tets,
               "coupling": plan.coupling}
+    report["root"] = root
+    if not root:
+        return report
     atomic_write_text(out / "run.json", json.dumps(report, indent=2) + "\n")
     if plot:
         from .plots import plot_run
         plot_run(out, _read_summary(out / "summary.csv"), species_out, tube)
     return report
+
+
+class _NullWriter:
+    """Stands in for the output writers on MPI ranks other than 0."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    def write(self, *args) -> None:
+        return None
 
 
 def _read_summary(path: Path) -> list[dict]:
@@ -383,9 +408,11 @@ def run_scene(args) -> dict:
     scene = load_scene(args.model, settings)
     from .plan import make_plan
     plan = make_plan(scene)
-    print(plan.describe(), file=sys.stderr)
     out = args.out or str(scene.path.parent / scene["output"])
-    report = run(plan, out, plot=bool(args.plot), resume=args.resume, settings=settings)
+    report = run(plan, out, plot=bool(args.plot), resume=args.resume, settings=settings,
+                 describe=True)
+    if not report["root"]:
+        return report
     t = report["timings_s"]
     parts = ", ".join(f"{k} {v:.2f} s" for k, v in t.items() if k != "total")
     print(f"done in {t['total']:.1f} s ({parts}); {report['newton_iterations']} Newton "

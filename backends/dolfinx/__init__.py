@@ -22,6 +22,12 @@ class DolfinxBackend:
 
     name = "dolfinx"
 
+    @property
+    def is_root(self) -> bool:
+        """True on MPI rank 0, the rank that writes output files."""
+        from mpi4py import MPI
+        return MPI.COMM_WORLD.rank == 0
+
     def check(self) -> None:
         """Raise BackendUnavailable if this DOLFINx has no Newton solver this backend wraps."""
         try:
