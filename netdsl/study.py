@@ -326,7 +326,9 @@ def _csv_quote(text: str) -> str:
 def _fmt(value, spec: str = ".3g") -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "–"
-    return format(value, spec) if isinstance(value, (int, float)) else str(value)
+    if isinstance(value, int):
+        return str(value)
+    return format(value, spec) if isinstance(value, float) else str(value)
 
 
 def write_markdown(study: Study, path: Path, title: str) -> None:
@@ -348,10 +350,15 @@ def write_markdown(study: Study, path: Path, title: str) -> None:
               "|" + "---|" * (len(study.qois) + 2)]
     for r in study.rows:
         for axis in ("mesh", "time"):
-            if any(f"order_{axis}_{q}" in r for q in study.qois):
+            orders = [r.get(f"order_{axis}_{q}", math.nan) for q in study.qois]
+            if not all(math.isnan(p) for p in orders):
                 lines.append(f"| {r['name']} | {axis} | " + " | ".join(
                     _fmt(r.get(f"order_{axis}_{q}"), ".2f") for q in study.qois) + " |")
-    lines += ["", "## Richardson extrapolation (three finest runs of each axis)", ""]
+    lines += ["", "Order reaching a run from the previous (coarser) run of its axis, from the errors "
+              "against the finest run; the run next to the reference has none, and orders close "
+              "to it are biased upward by the reference's own error (the Richardson order below "
+              "is not).", ""]
+    lines += ["## Richardson extrapolation (three finest runs of each axis)", ""]
     if study.richardson:
         lines += ["| bias | backend | axis | QoI | finest | limit | order |",
                   "|---|---|---|---|---|---|---|"]
@@ -374,12 +381,17 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for (bias, backend), axes in _axes(study.rows).items():
         for axis, runs in axes.items():
-            pts = [(r["wall_s"], r["error"]) for r in runs
-                   if r["status"] == "ok" and r["error"] > 0]
-            if pts:
-                label = (f"{'mesh level' if axis == 'mesh' else 'time step'} "
-                         f"(bias {bias or 'scene'}, {backend})")
-                ax.loglog(*zip(*pts), "o-", label=label)
+            runs = [r for r in runs if r["status"] == "ok" and r["error"] > 0]
+            if not runs:
+                continue
+            label = (f"{'mesh level' if axis == 'mesh' else 'time step'} "
+                     f"(bias {bias or 'of the scene'}, {backend})")
+            x, y = [r["wall_s"] for r in runs], [r["error"] for r in runs]
+            ax.loglog(x, y, "o-", label=label)
+            for r, xi, yi in zip(runs, x, y):
+                text = f"L{r['level']}" if axis == "mesh" else f"dt {r['dt']:g}"
+                ax.annotate(text, (xi, yi), textcoords="offset points", xytext=(4, 4),
+                            fontsize=7)
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("largest relative QoI error vs finest run")
     ax.set_title("what accuracy costs")
