@@ -203,6 +203,7 @@ class GrowthRun:
         c0, theta0 = self.c, self.theta
         iterations = self.plan.scene["coupling.iterations"] if self.plan.coupling == "two-way" \
             else 1
+        tolerance = self.plan.scene["coupling.tolerance"]
         for k in range(iterations):
             c1 = self._chemistry(c0, t1, dt)
             self.theta = self._grow(theta0, c0, c1, t1, dt)
@@ -210,9 +211,15 @@ class GrowthRun:
                 self._solve_mechanics(self.theta, self.plan.pressure, t1)
             if k > 0:
                 change = np.max(np.abs(c1 - previous)) / max(np.max(np.abs(c1)), 1e-300)
-                if change < self.plan.scene["coupling.tolerance"]:
+                if change < tolerance:
                     break
             previous = c1
+        else:
+            if iterations > 1:
+                raise SolverError(f"the two-way fixed-point iteration did not converge at "
+                                  f"t = {t1:g} year: relative change {change:.3g} after "
+                                  f"{iterations} iterations (coupling.tolerance {tolerance:g}); "
+                                  "reduce time.dt or the stress sensitivity")
         self.c = c1
 
     # ----- checkpoints ------------------------------------------------------------------------

@@ -239,6 +239,9 @@ class Network:
     def _check_rate(self, k: sp.Expr, values: dict[str, float], loc: Location) -> sp.Expr:
         k = self._resolve(k, values, loc, "rate")
         numeric = k.xreplace({sp.Symbol(n): sp.Float(v) for n, v in values.items()})
+        if not numeric.free_symbols and (numeric.is_finite is False or numeric.is_real is False
+                                         or numeric.has(sp.zoo, sp.nan, sp.I)):
+            raise loc.error(f"rate constant {k} is not a finite real number ({numeric})")
         if numeric.is_Number and float(numeric) < 0:
             raise loc.error(f"negative rate constant ({k} = {float(numeric):g})",
                             hint="rate constants must be >= 0; write the reverse reaction instead")

@@ -262,9 +262,11 @@ def parse_network(text: str, file: str = "<string>", name: str | None = None) ->
                               "reference); translate the reactions, e.g. 'A + B -> C @ k'")
     if not text.endswith("\n"):
         text += "\n"
-    tree = _parse(text, file)
     net = Network(name=name or Path(file).stem, file=file)
-    _Builder(net, text.splitlines()).visit(tree)
+    try:
+        _Builder(net, text.splitlines()).visit(_parse(text, file))
+    except RecursionError:
+        raise ModelError("an expression is nested too deeply", file=file) from None
     return net
 
 

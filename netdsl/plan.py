@@ -130,6 +130,11 @@ def _times(scene: Scene) -> tuple[np.ndarray, list[int]]:
 def make_plan(scene: Scene) -> Plan:
     """Load the model, apply the scene's overrides, and decide what to build."""
     network = load_network(scene.model_path)
+    for name in scene["parameters"]:
+        if name not in network.params:
+            raise SceneError(f"{scene.model_path.name} has no parameter {name!r} (parameters: "
+                             f"{', '.join(network.params)})", file=str(scene.path),
+                             key=f"parameters.{name}")
     system = network.to_ode_system(scene["parameters"])
     names = [s.name for s in system.states]
     mesh = _mesh(scene)

@@ -77,6 +77,7 @@ SCHEMA: dict[str, Any] = {
     },
 }
 OPTIONAL_SECTIONS = {"growth", "boundary.pressure"}
+MAX_STEPS = 1e6
 
 
 @dataclass
@@ -170,6 +171,8 @@ def _check_values(d: dict, file: str) -> None:
             len(mesh["divisions"]) == 3 and all(isinstance(n, int) and n > 0
                                                 for n in mesh["divisions"])):
         fail("mesh.divisions", "expected three positive integers")
+    if mesh["bias_ratio"] is not None and not 1 <= mesh["bias_ratio"] <= 1e3:
+        fail("mesh.bias_ratio", "must lie between 1 (uniform) and 1000")
     for key in ("c1", "K"):
         if not d["material"][key] > 0:
             fail(f"material.{key}", "must be > 0")
@@ -196,6 +199,9 @@ def _check_values(d: dict, file: str) -> None:
         fail("time.end", "must be > 0")
     if not 0 < t["dt"] <= t["end"]:
         fail("time.dt", "must be > 0 and <= time.end")
+    if t["end"] / t["dt"] > MAX_STEPS:
+        fail("time.dt", f"time.end / time.dt = {t['end'] / t['dt']:.3g} steps; at most "
+                        f"{MAX_STEPS:g} are allowed")
     if t["output_every"] is None:
         t["output_every"] = t["end"]
     if not t["dt"] <= t["output_every"] <= t["end"] + 1e-12:
