@@ -51,9 +51,7 @@ def check_located(err: NetdslError) -> None:
     if isinstance(err, SceneError):
         assert err.key or "invalid TOML" in str(err), str(err)
     elif isinstance(err, ModelError):
-        # known bug (test_unknown_scene_parameter_is_a_scene_error): scene [parameters] entries
-        # that the model lacks are reported as '--set NAME' without a line or key
-        assert err.line is not None or str(err).split("error: ")[1].startswith("--set "), str(err)
+        assert err.line is not None, str(err)
     else:
         raise AssertionError(f"unexpected NetdslError subclass {type(err).__name__}: {err}")
 
@@ -103,8 +101,8 @@ def test_mutate_edits_as_described():
 
 
 # ----------------------------------------------------------------------------- regressions
-# Found by fuzzing and probing; strict xfail: each turns into a failure (XPASS) once fixed,
-# so the marker is removed together with the fix.
+# Found by fuzzing and probing. Open bugs are strict xfail: each turns into a failure (XPASS)
+# once fixed, so the marker is removed together with the fix.
 
 def _model_error(text: str) -> ModelError:
     with pytest.raises(ModelError) as info:
@@ -123,14 +121,11 @@ def test_infinite_constant_is_a_model_error(text):
     assert _model_error(text).line is not None
 
 
-@pytest.mark.xfail(strict=True, reason="bug: rate constants 1/0, log(0), sqrt(-1) are accepted")
 @pytest.mark.parametrize("rate", ["1/0", "log(0)", "sqrt(-1)"])
 def test_non_finite_rate_constant_is_a_model_error(rate):
     assert _model_error(f"species A\n-> A @ {rate}\nA -> @ 1\n").line == 2
 
 
-@pytest.mark.xfail(strict=True, raises=RecursionError,
-                   reason="bug: deeply nested expressions overflow the recursion limit")
 def test_deeply_nested_expression_is_a_model_error_or_loads():
     try:
         parse_network("species A\n-> A @ " + "-" * 3000 + "1\nA -> @ 1\n").to_ode_system()
@@ -146,8 +141,6 @@ def _scene(tmp_path, extra: str, replace: tuple[str, str] = ("", "")) -> Path:
     return tmp_path / "s.toml"
 
 
-@pytest.mark.xfail(strict=True, reason="bug: mesh.bias_ratio <= 0 or huge gives a ValueError "
-                                       "from the mesh code, or (-1, coarse) a NaN mesh")
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @pytest.mark.parametrize("ratio", ["0", "-1", "1e300"])
 def test_bad_bias_ratio_is_a_scene_error(tmp_path, ratio):
@@ -156,16 +149,12 @@ def test_bad_bias_ratio_is_a_scene_error(tmp_path, ratio):
         make_plan(load_scene(path))
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="bug: no bound on the number of time steps (np.linspace size error)")
 def test_absurd_step_count_is_a_scene_error(tmp_path):
     path = _scene(tmp_path, "", ("dt = 0.05", "dt = 1e-300"))
     with pytest.raises(SceneError, match="time"):
         make_plan(load_scene(path, {"time.output_every": "10.0"}))
 
 
-@pytest.mark.xfail(strict=True, reason="bug: scene [parameters] unknown to the model give a "
-                                       "ModelError '--set NAME' with no key")
 def test_unknown_scene_parameter_is_a_scene_error(tmp_path):
     path = _scene(tmp_path, "", ("[parameters]", "[parameters]\nzz = 1"))
     with pytest.raises(SceneError) as info:

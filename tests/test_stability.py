@@ -272,34 +272,35 @@ def test_diffusivity_sweep_without_growth_no_oscillation_more_uniform(tmp_path):
 
 # ----------------------------------------------------------------------------- two-way feedback
 
-STRONG = ("a_amp=10", "b=0.01", "time.end=2.0", "time.dt=0.2", "time.output_every=2.0",
-          "coupling.tolerance=1e-8")
+STRONG = ("a_amp=10", "b=0.01", "time.end=2.0", "time.dt=0.2", "time.output_every=2.0")
 
 
-def test_strong_two_way_feedback_fixed_point_iterations_converge(tmp_path):
-    """graft case 2, a_amp = 10, b = 0.01 (s jumps 11x as tr sigma crosses 0.3 MPa near
-    t = 1.8 year). The plain stagger (1 iteration) lags by one step and under-predicts A by
-    ~35 %; 5 fixed-point iterations are within 1 % of 30 (converged)."""
+def test_strong_two_way_feedback_converges_or_names_the_step(tmp_path, capsys):
+    """graft case 2, a_amp = 10, b = 0.01: s jumps 11x as tr sigma crosses 0.3 MPa near
+    t = 1.8 year. Near it the fixed point contracts by 0.03-0.3 per iteration: 5 iterations
+    are not enough (SolverError naming t = 1.6, relative change 2.4e-6 > 1e-6), 30 converge. The plain stagger (1 iteration, no
+    convergence check by design) does not oscillate in time but lags one step and
+    under-predicts A by ~35 %."""
+    status, _ = simulate(tmp_path, "it5", GRAFT2, *STRONG, "coupling.iterations=5")
+    err = capsys.readouterr().err
+    assert status == 2 and "fixed-point iteration did not converge at t = 1.6 year" in err
     a_max = {}
-    for k in (1, 5, 30):
+    for k in (1, 30):
         status, out = simulate(tmp_path, f"it{k}", GRAFT2, *STRONG, f"coupling.iterations={k}")
         assert status == 0
         s = summary(out)
         assert all(np.all(np.isfinite(v)) for v in s.values())
         a_max[k] = s["A_max"][-1]
-    assert abs(a_max[5] - a_max[30]) < 0.01 * a_max[30]
-    assert abs(a_max[1] - a_max[30]) > 0.2 * a_max[30]
+    assert a_max[1] < 0.8 * a_max[30]
 
 
-@pytest.mark.xfail(strict=True, reason="bug: GrowthRun.step accepts a fixed point that did not "
-                                       "converge in coupling.iterations without an error")
 def test_non_converging_fixed_point_is_a_solver_error_naming_the_step(tmp_path, capsys):
     # b = 0.001: at t = 1.8 the iteration alternates between two states (relative change
-    # 0.6, 1.7, 0.6, 1.7, ...) instead of converging
+    # 0.6, 1.7, 0.6, 1.7, ...): more iterations do not help
     settings = [s for s in STRONG if not s.startswith("b=")] + ["b=0.001",
-                                                                 "coupling.iterations=12"]
+                                                                 "coupling.iterations=30"]
     status, _ = simulate(tmp_path, "cycle", GRAFT2, *settings)
-    assert status == 2 and "t = 1.8" in capsys.readouterr().err
+    assert status == 2 and "did not converge at t = 1.8 year" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- large growth
