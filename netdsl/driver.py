@@ -154,9 +154,9 @@ class GrowthRun:
             i = int(np.argmax(bad))
             x = self.plan.mesh.points[i]
             raise SolverError(f"growth stretch theta = {theta1[i]:.4g} <= 0 at t = {t1:g} year, "
-                              f"vertex {i} (X, Y, Z) = ({x[0]:.4g}, {x[1]:.4g}, {x[2]:.4g}); "
-                              f"the driving species {law.species} fell below what the growth "
-                              "law allows")
+                              f"vertex {i} (X, Y, Z) = ({x[0]:.4g}, {x[1]:.4g}, {x[2]:.4g}): "
+                              f"gain {law.gain:g} times the change of {law.species} shrank the "
+                              "tissue to nothing (the growth law does not keep theta > 0)")
         return theta1
 
     # ----- mechanics --------------------------------------------------------------------------

@@ -231,9 +231,12 @@ class Network:
         if expr.free_symbols:
             names = ", ".join(sorted(s.name for s in expr.free_symbols))
             raise loc.error(f"{what} must be a constant, but depends on {names}")
-        value = float(expr)
+        try:
+            value = float(expr)
+        except TypeError:              # zoo, nan or a complex number
+            value = math.nan
         if not math.isfinite(value):
-            raise loc.error(f"{what} evaluates to {value}")
+            raise loc.error(f"{what} is not a finite real number ({expr})")
         return value
 
     def _check_rate(self, k: sp.Expr, values: dict[str, float], loc: Location) -> sp.Expr:

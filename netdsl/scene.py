@@ -78,6 +78,7 @@ SCHEMA: dict[str, Any] = {
 }
 OPTIONAL_SECTIONS = {"growth", "boundary.pressure"}
 MAX_STEPS = 1e6
+MAX_TETS = 2e7
 
 
 @dataclass
@@ -173,6 +174,11 @@ def _check_values(d: dict, file: str) -> None:
         fail("mesh.divisions", "expected three positive integers")
     if mesh["bias_ratio"] is not None and not 1 <= mesh["bias_ratio"] <= 1e3:
         fail("mesh.bias_ratio", "must lie between 1 (uniform) and 1000")
+    if mesh["divisions"] is not None and (
+            any(isinstance(n, bool) for n in mesh["divisions"])
+            or 6 * math.prod(mesh["divisions"]) > MAX_TETS):
+        fail("mesh.divisions", f"expected three positive integers giving at most {MAX_TETS:g} "
+                               "tetrahedra (6 per hexahedron)")
     for key in ("c1", "K"):
         if not d["material"][key] > 0:
             fail(f"material.{key}", "must be > 0")
@@ -181,8 +187,9 @@ def _check_values(d: dict, file: str) -> None:
         if g["type"] not in ("line", "area", "volume"):
             fail("growth.type", f"unknown growth type {g['type']!r} (line, area, volume)")
         direction = g["direction"]
-        if len(direction) != 3 or not all(isinstance(x, NUMBER) for x in direction) or \
-                math.hypot(*direction) == 0:
+        if len(direction) != 3 or not all(isinstance(x, NUMBER) and not isinstance(x, bool)
+                                          for x in direction) or \
+                not 1e-150 < math.hypot(*direction) < 1e150:
             fail("growth.direction", "expected a non-zero vector of three numbers")
         if not g["gamma"] > 0:
             fail("growth.gamma", "must be > 0")
@@ -192,8 +199,6 @@ def _check_values(d: dict, file: str) -> None:
         if axis not in ("x", "y", "z"):
             fail(f"boundary.rollers.{surface}", f"expected 'x', 'y' or 'z', got {axis!r}")
     p = d["boundary"]["pressure"]
-    if p is not None and not p["ramp_steps"] >= 1:
-        fail("boundary.pressure.ramp_steps", "must be >= 1")
     t = d["time"]
     if not t["end"] > 0:
         fail("time.end", "must be > 0")
@@ -209,8 +214,21 @@ def _check_values(d: dict, file: str) -> None:
     ratio = t["output_every"] / t["dt"]
     if abs(ratio - round(ratio)) > 1e-9:
         fail("time.output_every", "must be a whole multiple of time.dt")
-    if d["coupling"]["iterations"] < 1:
-        fail("coupling.iterations", "must be >= 1")
+    limits = {"coupling.iterations": (1, 1000), "solver.max_cuts": (0, 30),
+              "solver.newton_max_iterations": (1, 1000)}
+    if p is not None:
+        limits["boundary.pressure.ramp_steps"] = (1, 10000)
+    for key, (low, high) in limits.items():
+        section, name = key.rsplit(".", 1)
+        value = d
+        for part in section.split("."):
+            value = value[part]
+        if not low <= value[name] <= high:
+            fail(key, f"must lie between {low} and {high}")
+    if not 0 < d["solver"]["newton_rtol"] < 1:
+        fail("solver.newton_rtol", "must lie between 0 and 1")
+    if not d["coupling"]["tolerance"] > 0:
+        fail("coupling.tolerance", "must be > 0")
 
 
 def _parse_value(text: str):

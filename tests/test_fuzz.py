@@ -110,8 +110,6 @@ def _model_error(text: str) -> ModelError:
     return info.value
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="bug: Network._constant calls float() on zoo (1/0) -> TypeError")
 @pytest.mark.parametrize("text", [
     "species A [D = 1/0]\n-> A @ 1\nA -> @ 1\n",
     "species A, B\n-> A @ 1\nA -> @ 1\nA => B [EC50 = 1/0]\nB -> @ 1\n",

@@ -20,7 +20,9 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
     c_old, c_new [N, ns]; fields [N, nf]. Positivity: an update that would take a species with
     c_old >= 0 below zero moves it to a tenth of its current value instead (fraction to the
     boundary), so every iterate stays >= 0 and a zero solution is approached geometrically.
-    Damping: a step whose weighted residual does not fall is halved, up to 20 times.
+    Damping: a step whose weighted residual does not fall is halved, up to 20 times; if none
+    of those decreases it (a zero Jacobian at c = 0 with n < 1 Hill terms), the full projected
+    step is taken.
     Converged when a full Newton update is below atol + rtol |c| in every species.
     Returns -1, or the first point that failed.
     """
@@ -54,7 +56,10 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
                 break
             lu_solve(A, piv, d)
             lam = 1.0
-            for _half in range(21):
+            accepted = False
+            for _half in range(22):
+                if _half == 21:
+                    lam = 1.0   # no decrease along d (e.g. a zero Jacobian at c = 0): full step
                 step = 0.0
                 for k in range(ns):
                     v = x[0, k] + lam * d[k]
@@ -66,9 +71,10 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
                 gt = 0.0
                 for k in range(ns):
                     gt += (w[k] * (trial[0, k] - c_old[i, k] - dt * r[0, k])) ** 2
-                if step <= 1.0 or gt <= (1.0 - 1e-4 * lam) * g:
+                if accepted or step <= 1.0 or gt <= (1.0 - 1e-4 * lam) * g:
                     break
                 lam *= 0.5
+                accepted = _half == 20
             x[0, :] = trial[0, :]
             g = gt
             if not (g == g and g < np.inf):
