@@ -73,3 +73,13 @@ def test_aneurysm_case3_coarse_has_two_maxima_off_center(tmp_path):
     peak = z[np.argmax(h)]
     # TGFb = exp(-|Z|^3/3) = 0.5 at |Z| = (3 ln 2)^(1/3) = 1.277 (deformed Z a little larger)
     assert 1.0 < peak < 1.6 and h[np.argmax(h)] > h[0] * 1.05
+
+
+def test_aneurysm_with_fast_diffusion_thickens_uniformly(tmp_path):
+    out = tmp_path / "aD"
+    assert main(["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse",
+                 "--out", str(out), "--set", "time.output_every=4.0", "--set", "Dm=10.0"]) == 0
+    z, h = thickness(out)
+    # MMP's reach sqrt(D / kd) = 3.2 mm spans the 3 mm tube: the whole wall thickens about
+    # evenly (with D = 0 the wall thickens 1.6x at Z = 0 and not at all at Z = 3)
+    assert h.min() > 0.15 * 1.1 and h.max() / h.min() < 1.15
