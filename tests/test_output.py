@@ -115,7 +115,7 @@ def test_time_series_survives_kill(tmp_path, graft):
 
 def test_time_series_vtk_xdmf_reader(tmp_path, graft):
     """VTK's XDMF reader (ParaView's "Xdmf Reader") sees times, tets, vectors and tensors."""
-    vtk_xdmf = pytest.importorskip("vtkmodules.vtkIOXdmf2")
+    import vtkmodules.vtkIOXdmf2 as vtk_xdmf   # a test dependency: never skipped
     from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as sddp
 
     with TimeSeriesWriter(tmp_path, graft) as w:
