@@ -32,6 +32,7 @@ from .backend import get_backend
 from .output import (SummaryWriter, TimeSeriesWriter, atomic_write_text, inner_radius_at_z0,
                      summary_columns, summary_row, thickness_vs_z, write_thickness_csv)
 from .errors import Interrupted, NetdslError, SolverError
+from .odesystem import COORDINATES
 from .plan import Plan
 
 
@@ -112,8 +113,8 @@ class GrowthRun:
         system, pts = self.plan.system, self.plan.mesh.points
         f = np.zeros((len(pts), len(system.inputs)))
         for j, s in enumerate(system.inputs):
-            if s.name in "XYZ":
-                f[:, j] = pts[:, "XYZ".index(s.name)]
+            if s.name in COORDINATES:
+                f[:, j] = pts[:, COORDINATES.index(s.name)]
             elif s.name in ("J", "theta"):
                 f[:, j] = 1.0
         return f
