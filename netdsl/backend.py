@@ -48,6 +48,13 @@ class MechanicsSettings:
     newton_rtol: float = 1e-10
     newton_max_iterations: int = 25
 
+    def solver_arguments(self) -> dict:
+        """Keyword arguments of a backend's ``GrowthMechanics(points, tets, boundaries, ...)``."""
+        return dict(growth=self.growth, direction=self.direction, c1=self.c1, K=self.K,
+                    rollers=self.rollers, fixed=self.fixed,
+                    pressure_surface=self.pressure_surface, rtol=self.newton_rtol,
+                    max_iterations=self.newton_max_iterations)
+
 
 class MechanicsSolver(Protocol):
     def solve(self, theta: np.ndarray, pressure: float = 0.0): ...

@@ -36,12 +36,8 @@ class DolfinxBackend:
             raise BackendUnavailable(str(err)) from None
 
     def mechanics(self, mesh, settings) -> GrowthMechanics:
-        return GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth=settings.growth,
-                               direction=settings.direction, c1=settings.c1, K=settings.K,
-                               rollers=settings.rollers, fixed=settings.fixed,
-                               pressure_surface=settings.pressure_surface,
-                               rtol=settings.newton_rtol,
-                               max_iterations=settings.newton_max_iterations)
+        return GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries,
+                               **settings.solver_arguments())
 
     def diffusion(self, mesh, D) -> Diffusion:
         return Diffusion(mesh.points, mesh.tets, D)
