@@ -181,6 +181,7 @@ class GrowthRun:
                     fraction /= 2
                     continue
                 self.newton_total += _iterations(info)
+                self._account(info)
                 done = target
                 self.theta_mech = trial
             self.mech_fields = self.mechanics.vertex_fields()
@@ -195,6 +196,14 @@ class GrowthRun:
                     raise SolverError(f"pressure ramp step {i}/{n} did not converge: {err}") \
                         from None
                 self.newton_total += _iterations(info)
+                self._account(info)
+
+    def _account(self, info) -> None:
+        """Split mechanics time into assembly and linear solve where the backend reports it."""
+        if isinstance(info, dict):
+            for key in ("time_assembly", "time_solve"):
+                if key in info:
+                    self.timer.seconds[f"mechanics: {key[5:]}"] += float(info[key])
 
     # ----- time loop --------------------------------------------------------------------------
     def step(self, n: int) -> None:
