@@ -90,33 +90,28 @@ class CompiledSystem:
         p = self.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
         return c, fields, p
 
+    def _evaluate(self, kernel, width: tuple[int, ...], c, fields, p) -> np.ndarray:
+        """Allocate out [N, ns, *width] and run one generated kernel into it."""
+        c, fields, p = self._arrays(c, fields, p)
+        out = np.empty((c.shape[0], self.ns, *width))
+        kernel(c, fields, p, out)
+        return out
+
     def rates(self, c, fields, p=None) -> np.ndarray:
         """dc/dt [N, ns]."""
-        c, fields, p = self._arrays(c, fields, p)
-        out = np.empty((c.shape[0], self.ns))
-        self.kernels.rates(c, fields, p, out)
-        return out
+        return self._evaluate(self.kernels.rates, (), c, fields, p)
 
     def jacobian(self, c, fields, p=None) -> np.ndarray:
         """d rates / d c [N, ns, ns]."""
-        c, fields, p = self._arrays(c, fields, p)
-        out = np.empty((c.shape[0], self.ns, self.ns))
-        self.kernels.jacobian(c, fields, p, out)
-        return out
+        return self._evaluate(self.kernels.jacobian, (self.ns,), c, fields, p)
 
     def d_inputs(self, c, fields, p=None) -> np.ndarray:
         """d rates / d fields [N, ns, nf] (total through prescribed columns)."""
-        c, fields, p = self._arrays(c, fields, p)
-        out = np.empty((c.shape[0], self.ns, self.nf))
-        self.kernels.d_inputs(c, fields, p, out)
-        return out
+        return self._evaluate(self.kernels.d_inputs, (self.nf,), c, fields, p)
 
     def d_params(self, c, fields, p=None) -> np.ndarray:
         """d rates / d p [N, ns, np]."""
-        c, fields, p = self._arrays(c, fields, p)
-        out = np.empty((c.shape[0], self.ns, self.np_))
-        self.kernels.d_params(c, fields, p, out)
-        return out
+        return self._evaluate(self.kernels.d_params, (self.np_,), c, fields, p)
 
     def prescribe(self, fields, p=None) -> np.ndarray:
         """Copy of fields [N, nf] with the prescribed columns filled."""
