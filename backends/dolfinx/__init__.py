@@ -29,11 +29,10 @@ class DolfinxBackend:
         return MPI.COMM_WORLD.rank == 0
 
     def check(self) -> None:
-        """Raise BackendUnavailable if this DOLFINx has no Newton solver this backend wraps."""
-        try:
-            compat.newton_problem_class()
-        except NotImplementedError as err:
-            raise BackendUnavailable(str(err)) from None
+        """Raise BackendUnavailable for a DOLFINx older than 0.5, the oldest this supports."""
+        if compat.VERSION < (0, 5):
+            raise BackendUnavailable(f"DOLFINx {'.'.join(map(str, compat.VERSION))} is too old; "
+                                     "netdsl's DOLFINx backend needs 0.5 or newer")
 
     def mechanics(self, mesh, settings) -> GrowthMechanics:
         return GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries,

@@ -1,9 +1,8 @@
 """Every DOLFINx version difference used by this backend, in one place.
 
 Tested on DOLFINx 0.5.2 (Debian 12). The branches for 0.7-0.10 follow those releases' documented
-APIs and are not exercised by this project's tests. The old Newton solver
-(`dolfinx.nls.petsc.NewtonSolver`) exists up to 0.10; later releases would need the SNES-based
-`dolfinx.fem.petsc.NonlinearProblem`, which this module does not wrap yet.
+APIs and are not exercised by this project's tests. Newton is netdsl's own
+(`netdsl.newton`), so only form assembly and PETSc vectors are needed from DOLFINx.
 """
 
 from __future__ import annotations
@@ -12,7 +11,6 @@ import inspect
 
 import dolfinx
 import dolfinx.fem.petsc  # noqa: F401  (not imported by `import dolfinx` in 0.5)
-import dolfinx.nls.petsc  # noqa: F401
 import numpy as np
 import ufl
 from petsc4py import PETSc
@@ -55,28 +53,10 @@ def geometry_dofmap(mesh) -> np.ndarray:
     return cell_table(mesh.geometry.dofmap, 4)
 
 
-def newton_problem_class():
-    """The residual/Jacobian container for `newton_solver` (renamed in 0.10)."""
-    if VERSION < (0, 10):
-        return dolfinx.fem.petsc.NonlinearProblem
-    if hasattr(dolfinx.fem.petsc, "NewtonSolverNonlinearProblem"):
-        return dolfinx.fem.petsc.NewtonSolverNonlinearProblem
-    raise NotImplementedError(f"DOLFINx {dolfinx.__version__} has no NewtonSolver; "
-                              "netdsl's DOLFINx backend supports 0.5 to 0.10")
-
-
-def newton_solver(comm, problem, *, atol: float, rtol: float, max_it: int, prefix: str,
-                  symmetric: bool):
-    """dolfinx NewtonSolver on the residual norm with a MUMPS factorization per linear solve
-    (Cholesky/LDLᵀ if `symmetric`, else LU), options under `prefix`."""
-    solver = dolfinx.nls.petsc.NewtonSolver(comm, problem)
-    solver.convergence_criterion = "residual"
-    solver.atol, solver.rtol, solver.max_it = atol, rtol, max_it
-    solver.error_on_nonconvergence = False
-    solver.report = False
-    configure_direct(solver.krylov_solver, prefix, symmetric)
-    return solver
-
+def petsc_vector(function):
+    """The PETSc Vec sharing memory with a Function's local (owned + ghost) values."""
+    vec = getattr(function.x, "petsc_vec", None)        # >= 0.8
+    return vec if vec is not None else function.vector
 
 def configure_direct(ksp, prefix: str, symmetric: bool) -> None:
     """Make a KSP a direct MUMPS solve, Cholesky (LDLᵀ) for symmetric matrices else LU, set

@@ -1,8 +1,9 @@
 """Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean, SPEC §1) with DOLFINx.
 
 P2 vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL, tangent by
-`ufl.derivative`, Newton by dolfinx's NewtonSolver with a MUMPS factorization (Cholesky for
-the symmetric tangent, LU when a follower pressure makes it nonsymmetric).
+`ufl.derivative`; Newton with line search and factorization reuse (`netdsl.newton`, the same
+algorithm as the scikit-fem backend) on PETSc vectors, with a MUMPS factorization (Cholesky
+for the symmetric tangent, LU when a follower pressure makes it nonsymmetric).
 Units: mm, MPa, N. Same API as the scikit-fem backend (`netdsl.backends.skfem`).
 """
 
@@ -18,6 +19,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from netdsl.errors import SolverError
+from netdsl.newton import NewtonOptions, newton
 
 from . import compat
 from .vertices import VertexMap
@@ -50,31 +52,6 @@ def kinematics(u, theta, n, growth: str, c1: float, K: float) -> dict:
     return dict(F=F, J=J, Je=Je, Jg=Jg, P=P, sigma=P * F.T / J)
 
 
-def _recording(base):
-    """A NonlinearProblem that records ‖R‖ and assembly time and stops on a non-finite ‖R‖."""
-
-    class RecordingProblem(base):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.residuals, self.time_assembly = [], 0.0
-
-        def F(self, x, b):
-            t0 = time.perf_counter()
-            super().F(x, b)
-            self.time_assembly += time.perf_counter() - t0
-            r = b.norm()
-            self.residuals.append(r)
-            if not np.isfinite(r):
-                raise SolverError("Newton residual is not finite (det F <= 0 somewhere?)")
-
-        def J(self, x, A):
-            t0 = time.perf_counter()
-            super().J(x, A)
-            self.time_assembly += time.perf_counter() - t0
-
-    return RecordingProblem
-
-
 class GrowthMechanics:
     """Growth-driven finite-strain equilibrium on a tetrahedral mesh (DOLFINx).
 
@@ -83,14 +60,16 @@ class GrowthMechanics:
     growth "line" | "area" | "volume" along unit `direction`; c1, K in MPa. rollers
     {facet set: component} sets that displacement component to 0; `fixed` facet sets have u = 0;
     `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against the outward
-    normal, e.g. a tube's inner wall outward). Newton stops when ‖R‖ ≤ atol (N; default
-    1e-12·2c1·extent²) or ‖R‖ ≤ rtol·‖R₀‖. Under MPI every method is collective: call it on
-    all ranks of `comm`.
+    normal, e.g. a tube's inner wall outward). reuse_factorization, refactor_ratio, rtol, itol,
+    max_iterations, max_line_search: Newton as in `netdsl.newton` (`newton_options` may be
+    replaced between solves); atol (N) defaults to 1e-12·2c1·extent². Under MPI every method
+    is collective: call it on all ranks of `comm`.
     """
 
     def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
                  c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
-                 quadrature_degree=4, rtol=1e-10, atol=None, max_iterations=25,
+                 quadrature_degree=4, reuse_factorization=True, refactor_ratio=0.1,
+                 rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  comm=MPI.COMM_WORLD):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
@@ -121,13 +100,21 @@ class GrowthMechanics:
             N = ufl.FacetNormal(mesh)
             R += self.p * k["J"] * ufl.inner(ufl.inv(k["F"]).T * N, v) * ds(1)
         dR = ufl.derivative(R, self.u, ufl.TrialFunction(self.V))
-        bcs = self._dirichlet(boundary_facets, rollers or {}, fixed)
-        self.problem = _recording(compat.newton_problem_class())(R, self.u, bcs=bcs, J=dR)
+        self.bcs = self._dirichlet(boundary_facets, rollers or {}, fixed)
+        self._residual_form, self._tangent_form = dolfinx.fem.form(R), dolfinx.fem.form(dR)
+        self._A = dolfinx.fem.petsc.create_matrix(self._tangent_form)
+        self._ksp = PETSc.KSP().create(comm)
+        self._ksp.setOperators(self._A)
+        compat.configure_direct(self._ksp, f"netdsl_mechanics_{next(_instances)}_",
+                                symmetric=not self.has_pressure)
+        self.factored = False
         extent = np.ptp(points, axis=0).max()
         atol = 1e-12 * 2 * float(c1) * extent**2 if atol is None else atol
-        self.solver = compat.newton_solver(
-            comm, self.problem, atol=atol, rtol=rtol, max_it=max_iterations,
-            prefix=f"netdsl_mechanics_{next(_instances)}_", symmetric=not self.has_pressure)
+        self.newton_options = NewtonOptions(rtol=rtol, itol=itol, atol=atol,
+                                            max_iterations=max_iterations,
+                                            max_line_search=max_line_search,
+                                            reuse=reuse_factorization,
+                                            refactor_ratio=refactor_ratio)
         self._setup_output(k, dx)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):
@@ -166,9 +153,10 @@ class GrowthMechanics:
     def solve(self, theta_vertices, pressure: float = 0.0) -> dict:
         """Equilibrium for vertex θ[nv] and pressure (MPa), Newton from the current state.
 
-        Returns {"iterations", "residuals" (‖R‖ history, N), "converged", "time_assembly",
-        "time_solve" (s, this rank)}. Raises SolverError, with u and θ restored to the last
-        converged state, on θ ≤ 0, non-convergence or a non-finite residual.
+        Returns {"iterations", "residuals" (‖R‖ history, N), "converged", "factorizations",
+        "time_assembly", "time_solve" (s, this rank)}. Raises SolverError, with u and θ
+        restored to the last converged state, on θ ≤ 0, non-convergence or a failed line
+        search.
         """
         theta = np.asarray(theta_vertices, np.float64)
         if theta.shape != (self.nv,):
@@ -179,31 +167,24 @@ class GrowthMechanics:
             raise ValueError("a pressure needs a pressure_surface")
         self.theta.x.array[:] = self.vmap.to_local(self.V1, theta)
         self.p.value = pressure
-        self.problem.residuals, self.problem.time_assembly = [], 0.0
-        t0 = time.perf_counter()
+        system = _NewtonSystem(self)
         try:
-            iterations, converged = self.solver.solve(self.u)
-        except (SolverError, RuntimeError) as err:
+            info = newton(system, self.newton_options)
+        except SolverError:
             self._restore()
-            raise SolverError(f"Newton failed: {err}") from None
-        res = self.problem.residuals
-        if not converged:
-            self._restore()
-            raise SolverError(f"Newton did not converge in {iterations} iterations "
-                              f"(|R| {res[0]:.3e} -> {res[-1]:.3e})")
-        total = time.perf_counter() - t0
+            raise
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self._pressure_converged = pressure
         self._theta_input = theta.copy()
-        return dict(iterations=int(iterations), residuals=list(res), converged=True,
-                    time_assembly=self.problem.time_assembly,
-                    time_solve=total - self.problem.time_assembly)
+        del info["time"]
+        return dict(info, time_assembly=system.time_assembly, time_solve=system.time_solve)
 
     def _restore(self):
         self.u.x.array[:] = self._u_converged
         self.theta.x.array[:] = self._theta_converged
         self.p.value = self._pressure_converged
+        self.u.x.scatter_forward()
 
     # -- checkpoints ------------------------------------------------------------------------
     def state(self) -> dict:
@@ -232,6 +213,7 @@ class GrowthMechanics:
         self.p.value = self._pressure_converged
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
+        self.factored = False
 
     # -- output -----------------------------------------------------------------------------
     def vertex_fields(self) -> dict:
@@ -249,3 +231,75 @@ class GrowthMechanics:
         """Deformed volume ∫ det F dX (mm³)."""
         local = dolfinx.fem.assemble_scalar(self._volume)
         return float(self.comm.allreduce(local, op=MPI.SUM))
+
+
+class _NewtonSystem:
+    """`netdsl.newton.NewtonSystem` over a GrowthMechanics' PETSc state (one solve; collective).
+
+    The residual is assembled with zero rows at the Dirichlet dofs (u satisfies the homogeneous
+    conditions throughout), the tangent with identity rows and columns there.
+    """
+
+    def __init__(self, mech: GrowthMechanics):
+        self.mech = mech
+        self.x = compat.petsc_vector(mech.u)
+        self.x0 = self.x.copy()
+        self.du = self.x.duplicate()
+        self.du.set(0.0)
+        self.b = dolfinx.fem.petsc.create_vector(mech._residual_form)
+        self.b_trial = self.b.duplicate()
+        self.time_assembly = self.time_solve = 0.0
+        self._started = False
+
+    @property
+    def factored(self) -> bool:
+        return self.mech.factored
+
+    @factored.setter
+    def factored(self, value: bool) -> None:
+        self.mech.factored = value
+
+    def _set_u(self, alpha: float) -> None:
+        self.x.waxpy(alpha, self.du, self.x0)
+        self.mech.u.x.scatter_forward()
+
+    def residual_norm(self, alpha: float) -> float:
+        t0 = time.perf_counter()
+        self._set_u(alpha)
+        b = self.b_trial
+        with b.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(b, self.mech._residual_form)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        dolfinx.fem.petsc.set_bc(b, self.mech.bcs)
+        self.time_assembly += time.perf_counter() - t0
+        if not self._started:                      # the first residual is R(u) itself
+            self.b, self.b_trial, self._started = b, self.b, True
+        res = b.norm()
+        return res if np.isfinite(res) else np.inf
+
+    def direction(self, refactor: bool) -> float:
+        mech = self.mech
+        self._set_u(0.0)
+        if refactor:
+            t0 = time.perf_counter()
+            mech._A.zeroEntries()
+            dolfinx.fem.petsc.assemble_matrix(mech._A, mech._tangent_form, bcs=mech.bcs)
+            mech._A.assemble()
+            self.time_assembly += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        mech._ksp.solve(self.b, self.du)
+        self.time_solve += time.perf_counter() - t0
+        if mech._ksp.getConvergedReason() < 0:
+            mech.factored = False
+            raise SolverError(f"the MUMPS solve of the tangent failed (KSP reason "
+                              f"{mech._ksp.getConvergedReason()})")
+        if refactor:
+            mech.factored = True
+        self.du.scale(-1.0)
+        return self.du.norm()
+
+    def accept(self, alpha: float) -> float:
+        self.x.copy(self.x0)
+        self.b, self.b_trial = self.b_trial, self.b
+        return self.x.norm()

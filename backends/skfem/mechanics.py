@@ -11,8 +11,8 @@ import numpy as np
 from skfem import Basis, ElementTetP2
 
 from netdsl.errors import SolverError
-
 from netdsl.material import GROWTH_KINDS
+from netdsl.newton import NewtonOptions, newton
 
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
@@ -29,14 +29,11 @@ class GrowthMechanics:
     have u = 0; `pressure_surface` names the facet set carrying a follower pressure (pushing
     against the outward normal of the body, e.g. a tube's inner wall outward).
     linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
-    reuse_factorization (default True): keep one factorization across Newton iterations and
-    solves (modified Newton; only residuals are assembled between factorizations), refactoring
-    when an iteration reduces ‖R‖ by less than the factor `refactor_ratio` or the line search
-    fails; False gives full Newton (quadratic convergence, one factorization per iteration).
+    reuse_factorization (default True), refactor_ratio, rtol, itol, max_iterations,
+    max_line_search: Newton with factorization reuse as in `netdsl.newton`.
     quadrature_degree 2 = 4-point rule (exact for the small-strain P2 stiffness).
-    Convergence: ‖R‖ ≤ max(rtol·‖R0‖, atol) or ‖Δu‖ ≤ itol·‖u‖ (‖Δu‖·ρ/(1−ρ) after a step
-    with a reused factorization, ρ its residual ratio); atol defaults to
-    1e-12·2c1·L² (L = largest mesh extent, mm).
+    atol (N) defaults to 1e-12·2c1·L² (L = largest mesh extent, mm). `newton_options` may be
+    replaced between solves.
     """
 
     def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
@@ -47,11 +44,13 @@ class GrowthMechanics:
         n = np.asarray(direction, float)
         self.direction = n / np.linalg.norm(n)
         self.growth, self.c1, self.K = growth, float(c1), float(K)
-        self.rtol, self.itol, self.max_iterations = rtol, itol, max_iterations
-        self.max_line_search = max_line_search
         self.space = sp_ = P2Space(points, tets, quadrature_degree)
         extent = np.ptp(np.asarray(points, float), axis=0).max()
-        self.atol = 1e-12 * 2 * self.c1 * extent**2 if atol is None else atol
+        atol = 1e-12 * 2 * self.c1 * extent**2 if atol is None else atol
+        self.newton_options = NewtonOptions(rtol=rtol, itol=itol, atol=atol,
+                                      max_iterations=max_iterations,
+                                      max_line_search=max_line_search,
+                                      reuse=reuse_factorization, refactor_ratio=refactor_ratio)
         self._constrained = self._dirichlet_dofs(boundary_facets, rollers or {}, fixed)
         self._free = np.ones(sp_.ndof, bool)
         self._free[self._constrained] = False
@@ -69,7 +68,6 @@ class GrowthMechanics:
         self._solver_name = linear_solver or default_solver_name()
         B = rigid_body_modes(sp_.coords, self._free) if "amg" in self._solver_name else None
         self._solver = make_linear_solver(self._solver_name, near_null_space=B)
-        self._reuse, self._refactor_ratio = reuse_factorization, refactor_ratio
         self._factored = False
         ne, nq = sp_.wdx.shape
         self._re, self._ke = np.empty((ne, 30)), np.empty((ne, 30, 30))
@@ -152,62 +150,11 @@ class GrowthMechanics:
         return info
 
     def _newton(self) -> dict:
-        clock = time.perf_counter
-        t0 = clock()
-        R, _, jmin = self.assemble(self.u, tangent=False)
-        t_asm, t_sol, nfact = clock() - t0, 0.0, 0
-        res0 = res = np.linalg.norm(R)
-        if not np.isfinite(res) or jmin <= 0:
-            raise SolverError(f"invalid starting state (|R| = {res:g}, min det F = {jmin:g})")
-        history = [res]
-        tol = max(self.rtol * res0, self.atol)
-        it, converged = 0, res <= tol
-        while not converged:
-            if it == self.max_iterations:
-                raise SolverError(f"Newton did not converge in {it} iterations "
-                                  f"(|R| {res0:.3e} -> {res:.3e}, tolerance {tol:.3e})")
-            it += 1
-            fresh = not (self._reuse and self._factored)
-            if fresh or self._solver.needs_current_matrix:
-                t0 = clock()
-                R, K, _ = self.assemble(self.u)
-                t_asm += clock() - t0
-            t0 = clock()
-            if fresh:
-                self._solver.factor(K)
-                self._factored, nfact = True, nfact + 1
-            else:
-                self._solver.update(K if self._solver.needs_current_matrix else None)
-            du = -self._solver.solve(R)
-            t_sol += clock() - t0
-            t0 = clock()
-            alpha, accepted = 1.0, False
-            for _ in range(self.max_line_search + 1):
-                R_t, _, jmin = self.assemble(self.u + alpha * du, tangent=False)
-                res_t = np.linalg.norm(R_t)
-                if np.isfinite(res_t) and jmin > 0 and res_t < (1 - 1e-4 * alpha) * res:
-                    accepted = True
-                    break
-                alpha *= 0.5
-            t_asm += clock() - t0
-            if not accepted:
-                if not fresh:
-                    self._factored = False                       # stale factor: refactor
-                    continue
-                raise SolverError(f"line search failed at Newton iteration {it} "
-                                  f"(|R| = {res:.3e}, last trial min det F = {jmin:.3g})")
-            rho = res_t / res
-            if self._reuse and rho > self._refactor_ratio:
-                self._factored = False
-            self.u = self.u + alpha * du
-            R, res = R_t, res_t
-            history.append(res)
-            # error estimate: the increment, times ρ/(1−ρ) for a linearly converging
-            # (stale-factorization) step
-            err = alpha * np.linalg.norm(du) * (1.0 if fresh else rho / (1.0 - rho))
-            converged = res <= tol or err <= self.itol * np.linalg.norm(self.u)
-        return dict(iterations=it, residuals=history, converged=True, factorizations=nfact,
-                    time_assembly=t_asm, time_solve=t_sol)
+        system = _NewtonSystem(self)
+        info = newton(system, self.newton_options)
+        info.update(time_assembly=system.time_assembly, time_solve=system.time_solve)
+        del info["time"]
+        return info
 
     # -- checkpoints ------------------------------------------------------------------------
     def state(self) -> dict:
@@ -250,3 +197,53 @@ class GrowthMechanics:
             self._volume_basis = Basis(self.space.mesh, ElementTetP2(), intorder=3)
         b = self._volume_basis
         return float((np.linalg.det(self.space.gradient_at(b, self.u)) * b.dx).sum())
+
+
+class _NewtonSystem:
+    """`netdsl.newton.NewtonSystem` over a GrowthMechanics' numpy state (one solve)."""
+
+    def __init__(self, mech: GrowthMechanics):
+        self.mech = mech
+        self.du = np.zeros_like(mech.u)
+        self.R = self.R_trial = None
+        self.time_assembly = self.time_solve = 0.0
+
+    @property
+    def factored(self) -> bool:
+        return self.mech._factored
+
+    @factored.setter
+    def factored(self, value: bool) -> None:
+        self.mech._factored = value
+
+    def residual_norm(self, alpha: float) -> float:
+        t0 = time.perf_counter()
+        R, _, jmin = self.mech.assemble(self.mech.u + alpha * self.du, tangent=False)
+        self.time_assembly += time.perf_counter() - t0
+        self.R_trial = R
+        if self.R is None:
+            self.R = R
+        res = np.linalg.norm(R)
+        return res if jmin > 0 and np.isfinite(res) else np.inf
+
+    def direction(self, refactor: bool) -> float:
+        mech, solver = self.mech, self.mech._solver
+        K = None
+        if refactor or solver.needs_current_matrix:
+            t0 = time.perf_counter()
+            _, K, _ = mech.assemble(mech.u)
+            self.time_assembly += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if refactor:
+            solver.factor(K)
+            mech._factored = True
+        else:
+            solver.update(K)
+        self.du = -solver.solve(self.R)
+        self.time_solve += time.perf_counter() - t0
+        return float(np.linalg.norm(self.du))
+
+    def accept(self, alpha: float) -> float:
+        self.mech.u = self.mech.u + alpha * self.du
+        self.R = self.R_trial
+        return float(np.linalg.norm(self.mech.u))

@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +61,7 @@ def test_free_homogeneous_growth_is_stress_free_with_u_from_Fg(growth, direction
     theta = 1.3
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth=growth,
                            direction=direction, c1=C1, K=K, rollers=ROLLERS, rtol=1e-13,
-                           atol=1e-14)
+                           atol=1e-14, itol=1e-13)
     info = mech.solve(np.full(mesh.num_vertices, theta))
     assert info["converged"] and info["residuals"][-1] < 1e-10
     f = mech.vertex_fields()
@@ -122,7 +123,7 @@ def test_failed_newton_raises_and_restores_the_last_converged_state():
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers={**ROLLERS, "z1": 2})
     mech.solve(np.full(mesh.num_vertices, 1.1))
     before = mech.vertex_fields()
-    mech.solver.max_it = 1
+    mech.newton_options = replace(mech.newton_options, max_iterations=1)
     with pytest.raises(SolverError, match="did not converge"):
         mech.solve(np.full(mesh.num_vertices, 1.5))
     after = mech.vertex_fields()

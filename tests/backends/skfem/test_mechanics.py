@@ -1,5 +1,7 @@
 """GrowthMechanics: patch tests, analytic uniaxial strain, tangent, Newton, Lamé, failures."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -169,14 +171,15 @@ def test_newton_failure_raises_and_restores_last_converged_state(block):
     mech = GrowthMechanics(points, tets, sets, rollers=ROLLERS)
     theta0 = 1 + 0.1 * points[:, 2]
     mech.solve(theta0)
-    mech.max_iterations = 2
+    options = mech.newton_options
+    mech.newton_options = replace(options, max_iterations=2)
     u, vol = mech.u.copy(), mech.volume()
     with pytest.raises(SolverError, match="did not converge"):
         mech.solve(1 + 2.0 * points[:, 2] * np.exp(-10 * points[:, 0] ** 2))
     np.testing.assert_array_equal(mech.u, u)
     np.testing.assert_array_equal(mech.theta_vertices, theta0)
     assert mech.volume() == vol
-    mech.max_iterations = 30                                # the caller cuts the step and retries
+    mech.newton_options = options                           # the caller cuts the step and retries
     info = mech.solve(1 + 0.3 * points[:, 2] * np.exp(-10 * points[:, 0] ** 2))
     assert info["converged"]
 
