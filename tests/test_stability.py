@@ -164,10 +164,6 @@ def test_hill_n05_chain_backward_euler_from_zero_with_a_large_input(kernel_cache
                               np.array([0.3, 1.0]))
 
 
-@pytest.mark.xfail(strict=True, raises=SolverError,
-                   reason="bug: be_step's residual line search stalls from c = 0 when W's "
-                          "production is sqrt-like in V (n < 1): the Jacobian there is 0, "
-                          "every step raises the residual, 50 iterations of lambda = 2^-20")
 def test_hill_n05_chain_backward_euler_from_zero_with_a_small_input(kernel_cache):
     _backward_euler_from_zero(compiled(_hill_chain(0.5, 0.2), kernel_cache),
                               np.array([1e-12, 1e-6]))

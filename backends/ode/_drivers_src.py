@@ -14,15 +14,35 @@ _JIT = dict(cache=True, error_model="numpy")
 
 
 @njit(**_JIT)
+def _trial(x, d, lam, c_old, f1, p, dt, w, rtol, atol, trial, r):
+    """trial = x + λ d projected (a species starting >= 0 that would go below 0 goes to a
+    tenth of its value); r = rates(trial). Returns (weighted max update, weighted ‖residual‖²)."""
+    step = 0.0
+    for k in range(x.shape[1]):
+        v = x[0, k] + lam * d[k]
+        if v < 0.0 and c_old[k] >= 0.0:
+            v = 0.1 * x[0, k]
+        trial[0, k] = v
+        step = max(step, abs(v - x[0, k]) / (atol + rtol * abs(v)))
+    rates(trial, f1, p, r)
+    gt = 0.0
+    for k in range(x.shape[1]):
+        gt += (w[k] * (trial[0, k] - c_old[k] - dt * r[0, k])) ** 2
+    return step, gt
+
+
+@njit(**_JIT)
 def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
     """Backward Euler c_new = c_old + dt rates(c_new) per point by damped projected Newton.
 
     c_old, c_new [N, ns]; fields [N, nf]. Positivity: an update that would take a species with
     c_old >= 0 below zero moves it to a tenth of its current value instead (fraction to the
     boundary), so every iterate stays >= 0 and a zero solution is approached geometrically.
-    Damping: a step whose weighted residual does not fall is halved, up to 20 times; if none
-    of those decreases it (a zero Jacobian at c = 0 with n < 1 Hill terms), the full projected
-    step is taken.
+    Damping: a step whose weighted residual does not fall is halved, up to 20 times. The full
+    projected step is taken instead when no halving decreases the residual, and, the first 5
+    times in a point's solve, when the decrease needs λ < 1/16: near c = 0 a Hill term with
+    n < 1 makes the residual sqrt-like, so residual damping creeps by tiny steps while the
+    full Newton step lands next to the root (a bounded non-monotone step).
     Converged when a full Newton update is below atol + rtol |c| in every species.
     Returns -1, or the first point that failed.
     """
@@ -44,7 +64,7 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
         g = 0.0
         for k in range(ns):
             g += (w[k] * dt * r[0, k]) ** 2
-        done = False
+        done, full_steps = False, 0
         for _ in range(max_iter):
             jacobian(x, f1, p, J)
             for a in range(ns):
@@ -55,26 +75,17 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
             if not lu_factor(A, piv):
                 break
             lu_solve(A, piv, d)
-            lam = 1.0
-            accepted = False
-            for _half in range(22):
-                if _half == 21:
-                    lam = 1.0   # no decrease along d (e.g. a zero Jacobian at c = 0): full step
-                step = 0.0
-                for k in range(ns):
-                    v = x[0, k] + lam * d[k]
-                    if v < 0.0 and c_old[i, k] >= 0.0:
-                        v = 0.1 * x[0, k]
-                    trial[0, k] = v
-                    step = max(step, abs(v - x[0, k]) / (atol + rtol * abs(v)))
-                rates(trial, f1, p, r)
-                gt = 0.0
-                for k in range(ns):
-                    gt += (w[k] * (trial[0, k] - c_old[i, k] - dt * r[0, k])) ** 2
-                if accepted or step <= 1.0 or gt <= (1.0 - 1e-4 * lam) * g:
+            lam, decreased = 1.0, False
+            for _half in range(21):
+                step, gt = _trial(x, d, lam, c_old[i], f1, p, dt, w, rtol, atol, trial, r)
+                if step <= 1.0 or gt <= (1.0 - 1e-4 * lam) * g:
+                    decreased = True
                     break
                 lam *= 0.5
-                accepted = _half == 20
+            if not decreased or (lam < 1.0 / 16.0 and full_steps < 5):
+                full_steps += decreased
+                lam = 1.0
+                step, gt = _trial(x, d, lam, c_old[i], f1, p, dt, w, rtol, atol, trial, r)
             x[0, :] = trial[0, :]
             g = gt
             if not (g == g and g < np.inf):
