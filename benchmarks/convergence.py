@@ -1,6 +1,7 @@
 """The paper's mesh-convergence study: graft and tube levels 1..6, unbiased and biased.
 
-    .venv/bin/python benchmarks/convergence.py [--quick] [--jobs N] [--out DIR] [--cases ...]
+    .venv/bin/python benchmarks/convergence.py [--quick] [--levels 1 2 ...] [--jobs N]
+        [--out DIR] [--cases ...]
 
 Cases: graft_case1 (one-way) and graft_case2 (two-way) on graft levels 1..6 (120 ... 32,400
 tets), aneurysm_case1 (one-way) and aneurysm_case2 (two-way) on tube levels 1..6 (450 ... 52,500
@@ -31,8 +32,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="variants run at once")
     parser.add_argument("--out", default="runs/convergence", help="output folder")
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    parser.add_argument("--levels", nargs="+", type=int, choices=range(1, 7),
+                        help="mesh levels (default 1..6, --quick 1..3); errors are against "
+                             "the finest one given")
     args = parser.parse_args(argv)
-    levels = [1, 2, 3] if args.quick else [1, 2, 3, 4, 5, 6]
+    levels = sorted(args.levels or ([1, 2, 3] if args.quick else [1, 2, 3, 4, 5, 6]))
     settings = QUICK if args.quick else {}
     failed = 0
     for case in args.cases:
