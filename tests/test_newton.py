@@ -1,0 +1,104 @@
+"""netdsl.newton: convergence, factorization reuse, line search and failures on small systems."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from netdsl.errors import SolverError
+from netdsl.newton import NewtonOptions, newton
+
+
+class Cubic:
+    """R(u) = A u + u³ − b on a vector u (dense), admissible where `admissible(u)` holds."""
+
+    def __init__(self, n=4, u0=None, admissible=lambda u: True):
+        rng = np.random.default_rng(3)
+        m = rng.normal(size=(n, n))
+        self.A = m @ m.T + n * np.eye(n)
+        self.b = rng.normal(size=n) * 5
+        self.u = np.zeros(n) if u0 is None else np.asarray(u0, float)
+        self.admissible = admissible
+        self.du = np.zeros(n)
+        self.factored, self.factorizations, self.K = False, 0, None
+
+    def R(self, u):
+        return self.A @ u + u**3 - self.b
+
+    def residual_norm(self, alpha):
+        self.trial = self.u + alpha * self.du
+        if not self.admissible(self.trial):
+            return np.inf
+        return float(np.linalg.norm(self.R(self.trial)))
+
+    def direction(self, refactor):
+        if refactor:
+            self.K = self.A + np.diag(3 * self.u**2)
+            self.factored, self.factorizations = True, self.factorizations + 1
+        self.du = -np.linalg.solve(self.K, self.R(self.u))
+        return float(np.linalg.norm(self.du))
+
+    def accept(self, alpha):
+        self.u = self.trial
+        return float(np.linalg.norm(self.u))
+
+
+TIGHT = NewtonOptions(rtol=1e-14, itol=1e-15, atol=1e-13)
+
+
+def test_full_newton_converges_quadratically_with_one_factorization_per_iteration():
+    s = Cubic()
+    info = newton(s, replace(TIGHT, reuse=False))
+    assert np.linalg.norm(s.R(s.u)) < 1e-12
+    assert info["factorizations"] == info["iterations"] == s.factorizations
+    r = info["residuals"]
+    # quadratic: once in the basin, each residual is far below the previous one squared-scaled
+    assert r[-2] < 1e-4 * r[0] and r[-1] <= max(10 * r[-2] ** 2 / r[0], 1e-12)
+
+
+def test_factorization_reuse_reaches_the_same_root_with_fewer_factorizations():
+    full, reused = Cubic(), Cubic()
+    info_full = newton(full, replace(TIGHT, reuse=False))
+    info = newton(reused, replace(TIGHT, refactor_ratio=0.5))
+    np.testing.assert_allclose(reused.u, full.u, atol=1e-12)
+    assert info["factorizations"] < info["iterations"]
+    assert info["factorizations"] < info_full["factorizations"] + 1
+    # a second solve from the converged state keeps the factorization
+    reused.b = reused.b * 1.01
+    again = newton(reused, replace(TIGHT, refactor_ratio=0.5))
+    assert again["factorizations"] == 0 and np.linalg.norm(reused.R(reused.u)) < 1e-10
+
+
+def test_line_search_keeps_iterates_admissible():
+    # the root lies inside u > 0.5 (all components); a full first step leaves that region
+    s = Cubic(n=1, u0=[3.0], admissible=lambda u: np.all(u > 0.5))
+    s.A, s.b = np.array([[1.0]]), np.array([0.6 + 0.6**3])
+    seen = []
+    accept = s.accept
+    s.accept = lambda alpha: (seen.append(s.trial.copy()), accept(alpha))[1]
+    newton(s, replace(TIGHT, reuse=False))
+    assert s.u[0] == pytest.approx(0.6, abs=1e-12)
+    assert all(u[0] > 0.5 for u in seen)
+
+
+def test_inadmissible_start_and_failed_line_search_and_too_many_iterations_raise():
+    with pytest.raises(SolverError, match="invalid starting state"):
+        newton(Cubic(admissible=lambda u: False), TIGHT)
+    s = Cubic(n=1, u0=[1.0], admissible=lambda u: np.all(np.abs(u - 1.0) < 1e-9))
+    with pytest.raises(SolverError, match="line search failed at Newton iteration 1"):
+        newton(s, replace(TIGHT, reuse=False, max_line_search=3))
+    with pytest.raises(SolverError, match="did not converge in 2 iterations"):
+        newton(Cubic(), replace(TIGHT, max_iterations=2))
+
+
+def test_a_stale_factorization_is_refreshed_when_its_line_search_fails():
+    s = Cubic()
+    newton(s, TIGHT)
+    s.b = s.b * 2                   # off the old root: the kept tangent's step does not descend
+    calls, direction = [], s.direction
+    s.direction = lambda refactor: (calls.append((refactor, s.u.copy())), direction(refactor))[1]
+    newton(s, replace(TIGHT, max_line_search=0))
+    (first, u_first), (second, u_second) = calls[:2]
+    assert not first and second                 # stale step rejected, then a fresh tangent
+    np.testing.assert_array_equal(u_first, u_second)
+    assert np.linalg.norm(s.R(s.u)) < 1e-10
