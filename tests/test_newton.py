@@ -94,7 +94,8 @@ def test_inadmissible_start_and_failed_line_search_and_too_many_iterations_raise
 def test_a_stale_factorization_is_refreshed_when_its_line_search_fails():
     s = Cubic()
     newton(s, TIGHT)
-    s.b = s.b * 2                   # off the old root: the kept tangent's step does not descend
+    s.b = s.b * 1.01
+    s.K = -s.K                      # a kept factorization whose step climbs
     calls, direction = [], s.direction
     s.direction = lambda refactor: (calls.append((refactor, s.u.copy())), direction(refactor))[1]
     newton(s, replace(TIGHT, max_line_search=0))
