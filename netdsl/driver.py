@@ -207,30 +207,48 @@ class GrowthRun:
 
     # ----- time loop --------------------------------------------------------------------------
     def step(self, n: int) -> None:
-        """Advance from times[n-1] to times[n]."""
+        """Advance from times[n-1] to times[n].
+
+        One-way, or two-way with coupling.iterations = 1: the plain stagger (chemistry with the
+        stress of the previous step, then θ, then mechanics). Two-way with more iterations: a
+        fixed point c = G(c) of chemistry ∘ stress(θ(c)) over the step, relaxed by Aitken's
+        Δ² rule (coupling.relaxation = "aitken", ω in [0.01, 1], which keeps c ≥ 0) or plain
+        Picard ("none"); converged when max|G(c) − c| ≤ tolerance·max|G(c)|.
+        """
         t1 = self.plan.times[n]
         dt = t1 - self.plan.times[n - 1]
         c0, theta0 = self.c, self.theta
-        iterations = self.plan.scene["coupling.iterations"] if self.plan.coupling == "two-way" \
-            else 1
-        tolerance = self.plan.scene["coupling.tolerance"]
-        for k in range(iterations):
-            c1 = self._chemistry(c0, t1, dt)
-            self.theta = self._grow(theta0, c0, c1, t1, dt)
+        scene = self.plan.scene
+        iterations = scene["coupling.iterations"] if self.plan.coupling == "two-way" else 1
+        tolerance, aitken = scene["coupling.tolerance"], scene["coupling.relaxation"] == "aitken"
+        c, r_old, omega, converged = None, None, 1.0, iterations == 1
+        for k in range(iterations + 1):
+            g = self._chemistry(c0, t1, dt)
+            if c is None:
+                c = g
+            else:
+                r = (g - c).ravel()
+                change = np.max(np.abs(r)) / max(np.max(np.abs(g)), 1e-300)
+                if change < tolerance:
+                    c, converged = g, True
+                elif k == iterations:
+                    raise SolverError(
+                        f"the two-way fixed-point iteration did not converge at t = {t1:g} "
+                        f"year: relative change {change:.3g} after {iterations} iterations "
+                        f"(coupling.tolerance {tolerance:g}); reduce time.dt or the stress "
+                        "sensitivity")
+                else:
+                    if aitken and r_old is not None:
+                        dr = r - r_old
+                        omega = float(np.clip(-omega * (r_old @ dr) / max(dr @ dr, 1e-300),
+                                              0.01, 1.0))
+                    c, r_old = c + omega * (g - c), r
+            self.theta = self._grow(theta0, c0, c, t1, dt)
             if self.plan.mechanics_every_step:
                 self._solve_mechanics(self.theta, self.plan.pressure, t1)
-            if k > 0:
-                change = np.max(np.abs(c1 - previous)) / max(np.max(np.abs(c1)), 1e-300)
-                if change < tolerance:
-                    break
-            previous = c1
-        else:
-            if iterations > 1:
-                raise SolverError(f"the two-way fixed-point iteration did not converge at "
-                                  f"t = {t1:g} year: relative change {change:.3g} after "
-                                  f"{iterations} iterations (coupling.tolerance {tolerance:g}); "
-                                  "reduce time.dt or the stress sensitivity")
-        self.c = c1
+            if converged:
+                break
+        self.c = c
 
     # ----- checkpoints ------------------------------------------------------------------------
     STATE = ("c", "theta", "theta_mech", "k_theta", "phi")

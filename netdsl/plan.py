@@ -79,7 +79,8 @@ class Plan:
                                  "  coupling: one-way, mechanics every step (forced)",
                       "two-way": f"  coupling: two-way (network reads {reads}; mechanics every "
                                  f"step, up to {self.scene['coupling.iterations']} "
-                                 "fixed-point iteration(s))"}[self.coupling])
+                                 "fixed-point iteration(s), relaxation "
+                                 f"{self.scene['coupling.relaxation']})"}[self.coupling])
         dt = self.times[1] - self.times[0]
         lines.append(f"  time: {len(self.times) - 1} steps of {dt:g} year to "
                      f"{self.times[-1]:g}; {len(self.output_steps)} outputs")

@@ -68,6 +68,7 @@ SCHEMA: dict[str, Any] = {
     "coupling": {
         "iterations": (int, 1),            # staggered fixed-point iterations per step (two-way)
         "tolerance": (NUMBER, 1e-6),
+        "relaxation": (str, "aitken"),     # aitken | none (plain Picard)
         "mechanics_every_step": (bool, False),
     },
     "solver": {
@@ -229,6 +230,9 @@ def _check_values(d: dict, file: str) -> None:
         fail("solver.newton_rtol", "must lie between 0 and 1")
     if not d["coupling"]["tolerance"] > 0:
         fail("coupling.tolerance", "must be > 0")
+    if d["coupling"]["relaxation"] not in ("aitken", "none"):
+        fail("coupling.relaxation", f"must be \"aitken\" or \"none\", not "
+                                    f"{d['coupling']['relaxation']!r}")
 
 
 def _parse_value(text: str):

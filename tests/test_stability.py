@@ -273,13 +273,13 @@ STRONG = ("a_amp=10", "b=0.01", "time.end=2.0", "time.dt=0.2", "time.output_ever
 
 def test_strong_two_way_feedback_converges_or_names_the_step(tmp_path, capsys):
     """graft case 2, a_amp = 10, b = 0.01: s jumps 11x as tr sigma crosses 0.3 MPa near
-    t = 1.8 year. Near it the fixed point contracts by 0.03-0.3 per iteration: 5 iterations
-    are not enough (SolverError naming t = 1.6, relative change 2.4e-6 > 1e-6), 30 converge. The plain stagger (1 iteration, no
+    t = 1.8 year. There 5 relaxed fixed-point iterations are not enough (SolverError naming
+    t = 1.8, relative change 5e-5 > 1e-6), 30 converge. The plain stagger (1 iteration, no
     convergence check by design) does not oscillate in time but lags one step and
     under-predicts A by ~35 %."""
     status, _ = simulate(tmp_path, "it5", GRAFT2, *STRONG, "coupling.iterations=5")
     err = capsys.readouterr().err
-    assert status == 2 and "fixed-point iteration did not converge at t = 1.6 year" in err
+    assert status == 2 and "fixed-point iteration did not converge at t = 1.8 year" in err
     a_max = {}
     for k in (1, 30):
         status, out = simulate(tmp_path, f"it{k}", GRAFT2, *STRONG, f"coupling.iterations={k}")
@@ -290,13 +290,71 @@ def test_strong_two_way_feedback_converges_or_names_the_step(tmp_path, capsys):
     assert a_max[1] < 0.8 * a_max[30]
 
 
-def test_non_converging_fixed_point_is_a_solver_error_naming_the_step(tmp_path, capsys):
-    # b = 0.001: at t = 1.8 the iteration alternates between two states (relative change
-    # 0.6, 1.7, 0.6, 1.7, ...): more iterations do not help
+def test_aitken_relaxation_converges_where_the_picard_iteration_cycles(tmp_path, capsys):
+    # b = 0.001: at t = 1.8 plain Picard alternates between two states (relative change
+    # 0.6, 1.7, 0.6, 1.7, ...) and more iterations do not help; Aitken's relaxation converges
     settings = [s for s in STRONG if not s.startswith("b=")] + ["b=0.001",
                                                                  "coupling.iterations=30"]
-    status, _ = simulate(tmp_path, "cycle", GRAFT2, *settings)
+    status, _ = simulate(tmp_path, "cycle", GRAFT2, *settings, "coupling.relaxation=none")
     assert status == 2 and "did not converge at t = 1.8 year" in capsys.readouterr().err
+    status, out = simulate(tmp_path, "aitken", GRAFT2, *settings)
+    assert status == 0 and 3.0 < summary(out)["A_max"][-1] < 3.6
+
+
+FEEDBACK_NET = """species C
+param k0 = 1
+param beta = 40      # 1/MPa
+-> C @ k0*exp(beta*tr_sigma)
+C -> @ 1
+"""
+FEEDBACK_SCENE = """model = "feedback.net"
+output = "out"
+[mesh]
+builtin = "graft"
+resolution = "coarse"
+[material]
+c1 = 1.6667
+K = 1.0
+[growth]
+type = "line"
+direction = [0, 0, 1]
+species = "C"
+gain = 0.5
+[boundary.rollers]
+x0 = "x"
+y0 = "y"
+z0 = "z"
+z1 = "z"
+[time]
+end = 5.0
+dt = 0.5
+output_every = 0.5
+"""
+
+
+def test_fixed_point_converges_monotonically_where_the_plain_stagger_oscillates(tmp_path,
+                                                                               capsys):
+    """Growth under a top-and-bottom clamp compresses the graft, and compression shuts off
+    the production of the growth species (rate e^(40 tr sigma)). The plain stagger produces
+    at the unloaded rate for a whole step, overshoots ~13x and then oscillates about the steady
+    state; plain Picard diverges in the first step; the Aitken-relaxed fixed point converges
+    and rises monotonically to the same steady state."""
+    (tmp_path / "feedback.net").write_text(FEEDBACK_NET)
+    scene = tmp_path / "feedback.toml"
+    scene.write_text(FEEDBACK_SCENE)
+    status, out = simulate(tmp_path, "plain", str(scene))
+    assert status == 0
+    plain = summary(out)["C_max"]
+    status, _ = simulate(tmp_path, "picard", str(scene), "coupling.iterations=30",
+                         "coupling.relaxation=none")
+    assert status == 2 and "did not converge at t = 0.5 year" in capsys.readouterr().err
+    status, out = simulate(tmp_path, "aitken", str(scene), "coupling.iterations=30")
+    assert status == 0
+    coupled = summary(out)["C_max"]
+    steps = np.diff(plain[7:])           # from t = 3.5 year: -, +, -
+    assert plain.max() > 10 * plain[-1] and np.all(steps[1:] * steps[:-1] < 0)   # sawtooth
+    assert np.all(np.diff(coupled) > 0)
+    assert plain[-1] == pytest.approx(coupled[-1], rel=0.03)
 
 
 # ----------------------------------------------------------------------------- large growth
