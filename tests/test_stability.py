@@ -224,21 +224,20 @@ def test_diffusion_conserves_mass_and_stays_nonnegative_on_graft_meshes(kind, le
             np.testing.assert_allclose(op.total(c), total, rtol=1e-10)
 
 
-def test_diffusion_on_the_curved_tube_undershoots_at_most_a_stated_bound():
-    # the Kuhn split of curved hexes has obtuse tets (positive off-diagonal stiffness), so a
-    # point source dips slightly below 0: bound 2e-3 of the maximum for D <= 1e-3, 5e-5 for
-    # the paper's D <= 1e-5 (mm^2/year, dt = 0.05 year); mass stays exact
+def test_diffusion_on_the_curved_tube_stays_nonnegative():
+    # the Kuhn split of curved hexes has obtuse tets (positive off-diagonal stiffness); plain
+    # lumped P1 dipped to -1.5e-3 of the maximum near a point source at D = 1e-3. The upwinded
+    # stiffness keeps c >= 0 and the mass exact
     mesh = builtin_mesh("tube", 1)
     D = np.array([1e-8, 1e-5, 1e-3])
     op = Diffusion(mesh.points, mesh.tets, D)
     c = np.zeros((mesh.num_vertices, D.size))
     c[mesh.num_vertices // 2] = 1.0
-    worst = np.zeros(D.size)
     for _ in range(40):
         c = op.step(c, 0.05)
-        worst = np.minimum(worst, c.min(axis=0) / c.max(axis=0))
+        assert c.min() >= 0.0
         np.testing.assert_allclose(op.total(c), op.total(c[:, :1]).repeat(3), rtol=1e-10)
-    assert worst[0] > -1e-7 and worst[1] > -5e-5 and worst[2] > -2e-3
+    assert np.all(c.max(axis=0) < 1.0) and np.ptp(c[:, 2]) < np.ptp(c[:, 0])
 
 
 def _chemistry_scene(tmp_path, D: float):

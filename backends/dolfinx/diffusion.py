@@ -2,7 +2,8 @@
 
 Backward Euler with zero-flux boundaries and a lumped P1 mass M_L:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^n      for each species i with D_i > 0,
-species with D_i = 0 are left unchanged. 1ᵀ M_L c is conserved (K has zero row sums).
+species with D_i = 0 are left unchanged. K is upwinded (`netdsl.positivity`), so c stays >= 0
+on every mesh; 1ᵀ M_L c is conserved (K has zero row sums).
 One MUMPS Cholesky factorization per (D_i, dt), reused. Units: mm, year, mm²/year.
 """
 
@@ -15,6 +16,8 @@ import numpy as np
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
+
+from netdsl.positivity import upwinded_stiffness
 
 from . import compat
 from .vertices import VertexMap
@@ -40,6 +43,7 @@ class Diffusion:
         self.K = dolfinx.fem.petsc.assemble_matrix(
             dolfinx.fem.form(ufl.inner(ufl.grad(c), ufl.grad(v)) * dx))
         self.K.assemble()
+        _upwind(self.K)
         ml = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(v * dx))
         ml.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         self.n_owned = V.dofmap.index_map.size_local
@@ -78,3 +82,15 @@ class Diffusion:
     def total(self, c: np.ndarray) -> np.ndarray:
         """1ᵀ M_L c: integral of each species over the reference domain, [nd]."""
         return self.mass @ np.asarray(c, np.float64)
+
+
+def _upwind(K: PETSc.Mat) -> None:
+    """Replace this rank's rows of the assembled K by `upwinded_stiffness` (same pattern)."""
+    start, end = K.getOwnershipRange()
+    indptr, cols, vals = K.getValuesCSR()
+    rows = np.repeat(np.arange(start, end), np.diff(indptr))
+    new = upwinded_stiffness(rows - start, cols - start, vals)
+    for i in np.flatnonzero(np.diff(indptr)):
+        a, b = indptr[i], indptr[i + 1]
+        K.setValues(start + i, cols[a:b], new[a:b], addv=PETSc.InsertMode.INSERT_VALUES)
+    K.assemble()

@@ -2,7 +2,7 @@
 
 Backward Euler with zero-flux boundaries and a lumped P1 mass:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^*      for each diffusing species i.
-Lumping keeps the update positivity-preserving on non-obtuse meshes and conserves
+K is upwinded (`netdsl.positivity`), so the update keeps c >= 0 on every mesh, and conserves
 1^T M_L c exactly (K has zero row sums). One sparse LU per (species, dt), reused.
 """
 
@@ -13,6 +13,8 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 from skfem import Basis, BilinearForm, ElementTetP1, MeshTet, asm
 from skfem.helpers import dot, grad
+
+from netdsl.positivity import upwinded_stiffness
 
 
 @BilinearForm
@@ -32,7 +34,9 @@ class Diffusion:
         mesh = MeshTet(np.ascontiguousarray(np.asarray(points, float).T),
                         np.ascontiguousarray(np.asarray(tets).T))
         basis = Basis(mesh, ElementTetP1())
-        self.K = asm(_laplace, basis).tocsc()
+        K = asm(_laplace, basis).tocoo()
+        self.K = sps.csc_matrix((upwinded_stiffness(K.row, K.col, K.data), (K.row, K.col)),
+                                shape=K.shape)
         self.mass = np.asarray(asm(_mass, basis).sum(axis=1)).ravel()   # lumped, mm^3
         self.D = np.asarray(D, dtype=float)
         self._lu: dict[tuple[int, float], object] = {}

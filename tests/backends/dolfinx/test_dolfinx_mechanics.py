@@ -209,3 +209,17 @@ def test_state_restores_into_a_new_solver():
     for key, value in first.vertex_fields().items():
         assert np.array_equal(second.vertex_fields()[key], value), key
     assert second.volume() == first.volume()
+
+
+def test_upwinded_diffusion_matches_skfem_and_stays_nonnegative_on_the_obtuse_tube():
+    from netdsl.backends.skfem.diffusion import Diffusion as SkfemDiffusion
+    mesh = tube_mesh(1, 5, 15)
+    D = np.array([1e-3, 1e-5])
+    c = np.zeros((mesh.num_vertices, 2))
+    c[mesh.num_vertices // 2] = 1.0
+    ours, theirs = Diffusion(mesh.points, mesh.tets, D), SkfemDiffusion(mesh.points, mesh.tets, D)
+    a, b = c.copy(), c.copy()
+    for _ in range(20):
+        a, b = ours.step(a, 0.05), theirs.step(b, 0.05)
+        assert a.min() >= 0.0
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
