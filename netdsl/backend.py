@@ -47,13 +47,15 @@ class MechanicsSettings:
     pressure_surface: str | None = None
     newton_rtol: float = 1e-10
     newton_max_iterations: int = 25
+    element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
 
     def solver_arguments(self) -> dict:
         """Keyword arguments of a backend's ``GrowthMechanics(points, tets, boundaries, ...)``."""
         return dict(growth=self.growth, direction=self.direction, c1=self.c1, K=self.K,
                     rollers=self.rollers, fixed=self.fixed,
                     pressure_surface=self.pressure_surface, rtol=self.newton_rtol,
-                    max_iterations=self.newton_max_iterations)
+                    max_iterations=self.newton_max_iterations,
+                    element_order=self.element_order)
 
 
 class MechanicsSolver(Protocol):

@@ -65,7 +65,7 @@ class Plan:
         else:
             m = self.mechanics
             g = self.growth
-            lines.append(f"  mechanics: P2 neo-Hookean, c1 = {m.c1:g} MPa, K = {m.K:g} MPa; "
+            lines.append(f"  mechanics: P{m.element_order} neo-Hookean, c1 = {m.c1:g} MPa, K = {m.K:g} MPa; "
                          + (f"{m.growth} growth along {m.direction} driven by {g.species} "
                             f"(gain {g.gain:g}, {g.update} update)" if g else "no growth"))
             if m.pressure_surface:
@@ -168,7 +168,8 @@ def make_plan(scene: Scene) -> Plan:
             fixed=tuple(b["fixed"]),
             pressure_surface=pressure["surface"] if pressure else None,
             newton_rtol=solver["newton_rtol"],
-            newton_max_iterations=solver["newton_max_iterations"])
+            newton_max_iterations=solver["newton_max_iterations"],
+            element_order=scene["mesh.element_order"])
     coupling = "none" if mechanics is None else ("two-way" if system.two_way else "one-way")
     if system.two_way and mechanics is None:
         raise SceneError("the network reads " + ", ".join(m.name for m in system.mechanical_inputs)

@@ -38,6 +38,7 @@ SCHEMA: dict[str, Any] = {
         "divisions": (list, None),         # explicit [n1, n2, n3] for a built-in mesh
         "bias": (str, "none"),             # "none" | "center"
         "bias_ratio": (NUMBER, None),
+        "element_order": (int, 2),         # displacement: 1 (P1) or 2 (P2)
     },
     "material": {"c1": (NUMBER, 1.6667), "K": (NUMBER, 1.0)},
     "growth": {
@@ -230,6 +231,8 @@ def _check_values(d: dict, file: str) -> None:
         fail("solver.newton_rtol", "must lie between 0 and 1")
     if not d["coupling"]["tolerance"] > 0:
         fail("coupling.tolerance", "must be > 0")
+    if d["mesh"]["element_order"] not in (1, 2):
+        fail("mesh.element_order", "must be 1 (P1) or 2 (P2)")
     if d["coupling"]["relaxation"] not in ("aitken", "none"):
         fail("coupling.relaxation", f"must be \"aitken\" or \"none\", not "
                                     f"{d['coupling']['relaxation']!r}")

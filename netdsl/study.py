@@ -1,9 +1,12 @@
 """Convergence studies: run a grid of scene variants and measure what accuracy costs.
 
 A variant is the scene with overrides of mesh.resolution (built-in level 1..6), mesh.bias,
-time.dt (time.output_every kept a whole multiple) and backend. The grid is the Cartesian product
-of the given axes. Variants sharing (bias, backend) form a group; the group's reference is its
-finest run (finest mesh x smallest dt). Each variant runs in its own process (spawned,
+mesh.element_order (P1/P2 displacement), time.dt (time.output_every kept a whole multiple) and
+backend. The grid is the Cartesian product of the given axes. Variants sharing (bias, backend)
+form a group; the group's reference is its finest run (finest mesh x highest element order x
+smallest dt). Axes of a group: "mesh" (levels at the smallest dt and the highest order),
+"mesh_p1" (levels with P1 when a higher order is also run) and "time" (time steps on the finest
+mesh with the highest order). Each variant runs in its own process (spawned,
 ``max_tasks_per_child=1``), so its peak resident memory is its own.
 
 Quantities of interest (QoIs), all at the final time:
@@ -55,11 +58,12 @@ class Variant:
     bias: str | None
     dt: float
     backend: str
+    order: int = 2
 
     @property
     def name(self) -> str:
         return (f"L{self.level if self.level is not None else 'scene'}-{self.bias or 'scene'}"
-                f"-dt{self.dt:g}-{self.backend}")
+                f"-P{self.order}-dt{self.dt:g}-{self.backend}")
 
     @property
     def group(self) -> tuple:
@@ -89,15 +93,16 @@ def parse_list(text: str, kind=str, option: str = "") -> list:
         raise NetdslError(f"{option} {text!r}: expected a comma-separated list") from None
 
 
-def grid(levels, biases, dts, backends) -> list[Variant]:
+def grid(levels, biases, dts, backends, orders=(2,)) -> list[Variant]:
     """The Cartesian product of the axes (each a list; [None] keeps the scene's value)."""
-    return [Variant(k, b, dt, be) for b in biases for be in backends for k in levels
-            for dt in dts]
+    return [Variant(k, b, dt, be, o) for b in biases for be in backends for o in orders
+            for k in levels for dt in dts]
 
 
 def variant_settings(variant: Variant, scene) -> dict[str, str]:
     """--set-style overrides turning the base scene into this variant."""
-    s = {"backend": f'"{variant.backend}"', "time.dt": repr(variant.dt)}
+    s = {"backend": f'"{variant.backend}"', "time.dt": repr(variant.dt),
+         "mesh.element_order": str(variant.order)}
     if variant.level is not None:
         s["mesh.resolution"] = str(variant.level)
     if variant.bias is not None:
@@ -166,8 +171,9 @@ def run_variant(scene_path: str, settings: dict[str, str], out: str, threads: in
         result["warmup_s"] = time.perf_counter() - start
         plan = make_plan(scene)
         mesh = plan.mesh
+        edges = _edges(mesh.tets) if scene["mesh.element_order"] == 2 else 0
         result.update(vertices=mesh.num_vertices, tets=mesh.num_tets,
-                      p2_dofs=3 * (mesh.num_vertices + _edges(mesh.tets)),
+                      dofs=3 * (mesh.num_vertices + edges),
                       h_mm=(mesh.volume() / mesh.num_tets) ** (1 / 3))
         report = run(plan, out, progress=False)
         result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -228,19 +234,24 @@ class Study:
 
 
 def _axes(rows: list[dict]) -> dict[tuple, dict[str, list[dict]]]:
-    """Per group: 'mesh' runs (smallest dt, coarse to fine) and 'time' runs (finest mesh,
-    largest to smallest dt); failed runs included."""
+    """Per group: 'mesh' runs (smallest dt, highest order, coarse to fine; its last run is the
+    group's reference), 'mesh_p1' (the same with P1, when P1 is not the highest order) and
+    'time' runs (finest mesh, highest order, largest to smallest dt); failed runs included."""
     out = {}
     for group in dict.fromkeys(r["group"] for r in rows):
         members = [r for r in rows if r["group"] == group]
         dt_min = min(r["dt"] for r in members)
+        top = max(r["order"] for r in members)
         finest = max(r["level"] or 0 for r in members)
-        out[group] = {
-            "mesh": sorted((r for r in members if r["dt"] == dt_min),
-                           key=lambda r: r["level"] or 0),
-            "time": sorted((r for r in members if (r["level"] or 0) == finest),
-                           key=lambda r: -r["dt"]),
-        }
+        axes = {}
+        for order in sorted({r["order"] for r in members}, reverse=True):
+            axes["mesh" if order == top else f"mesh_p{order}"] = sorted(
+                (r for r in members if r["dt"] == dt_min and r["order"] == order),
+                key=lambda r: r["level"] or 0)
+        axes["time"] = sorted((r for r in members
+                               if (r["level"] or 0) == finest and r["order"] == top),
+                              key=lambda r: -r["dt"])
+        out[group] = axes
     return out
 
 
@@ -269,7 +280,7 @@ def analyse(rows: list[dict]) -> Study:
             r["error"] = max(errs) if errs and all(np.isfinite(errs)) else math.nan
         for axis, runs in axes.items():
             runs = [r for r in runs if r["status"] == "ok"]
-            hs = [r["h_mm"] if axis == "mesh" else r["dt"] for r in runs]
+            hs = [r["dt"] if axis == "time" else r["h_mm"] for r in runs]
             for r in runs:
                 r["axis"] = "mesh+time" if r["axis"] not in ("", axis) else axis
             if len(runs) < 2:
@@ -288,15 +299,21 @@ def analyse(rows: list[dict]) -> Study:
 
 # ----------------------------------------------------------------------------- outputs
 
-COST_COLUMNS = ["name", "level", "bias", "dt", "backend", "status", "axis", "reference",
-                "vertices", "tets", "p2_dofs", "h_mm", "wall_s", "warmup_s", "peak_rss_mb",
+COST_COLUMNS = ["name", "level", "bias", "order", "dt", "backend", "status", "axis",
+                "reference", "vertices", "tets", "dofs", "h_mm", "wall_s", "warmup_s", "peak_rss_mb",
                 "newton_iterations", "error"]
+
+
+def axis_names(study: Study) -> list[str]:
+    """The axes present in the study: mesh, mesh_p1 (if P1 and P2 were run), time."""
+    found = {axis for axes in _axes(study.rows).values() for axis in axes}
+    return [a for a in ("mesh", "mesh_p1", "time") if a in found]
 
 
 def csv_columns(study: Study) -> list[str]:
     cols = list(COST_COLUMNS)
     for q in study.qois:
-        cols += [q, f"err_{q}", f"order_mesh_{q}", f"order_time_{q}"]
+        cols += [q, f"err_{q}"] + [f"order_{axis}_{q}" for axis in axis_names(study)]
     return cols
 
 
@@ -334,22 +351,22 @@ def _fmt(value, spec: str = ".3g") -> str:
 def write_markdown(study: Study, path: Path, title: str) -> None:
     from .output import atomic_write_text
 
-    head = ["variant", "tets", "vertices", "P2 dofs", "h (mm)", "dt (year)", "wall (s)",
+    head = ["variant", "tets", "vertices", "dofs", "h (mm)", "dt (year)", "wall (s)",
             "peak RSS (MB)", "Newton its", "error"] + [f"err {q}" for q in study.qois]
     lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in study.rows:
         cells = [r["name"] + ("" if r["status"] == "ok" else " (failed)"), _fmt(r.get("tets")),
-                 _fmt(r.get("vertices")), _fmt(r.get("p2_dofs")), _fmt(r.get("h_mm")),
+                 _fmt(r.get("vertices")), _fmt(r.get("dofs")), _fmt(r.get("h_mm")),
                  _fmt(r["dt"]), _fmt(r.get("wall_s")), _fmt(r.get("peak_rss_mb"), ".0f"),
                  _fmt(r.get("newton_iterations")), _fmt(r.get("error"), ".2e")]
         cells += [_fmt(r.get(f"err_{q}"), ".2e") for q in study.qois]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Errors are |q - q_ref| against the group's finest run (finest mesh x smallest "
-              "dt); 'error' is the largest over the QoIs of |q - q_ref| / max |q|.", ""]
+    lines += ["", "Errors are |q - q_ref| against the group's finest run (finest mesh x highest "
+              "element order x smallest dt); 'error' is the largest over the QoIs of |q - q_ref| / max |q|.", ""]
     lines += ["## Observed orders", "", "| variant | axis | " + " | ".join(study.qois) + " |",
               "|" + "---|" * (len(study.qois) + 2)]
     for r in study.rows:
-        for axis in ("mesh", "time"):
+        for axis in axis_names(study):
             orders = [r.get(f"order_{axis}_{q}", math.nan) for q in study.qois]
             if not all(math.isnan(p) for p in orders):
                 lines.append(f"| {r['name']} | {axis} | " + " | ".join(
@@ -384,12 +401,12 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
             runs = [r for r in runs if r["status"] == "ok" and r["error"] > 0]
             if not runs:
                 continue
-            label = (f"{'mesh level' if axis == 'mesh' else 'time step'} "
-                     f"(bias {bias or 'of the scene'}, {backend})")
+            kind = {"mesh": "mesh level", "mesh_p1": "mesh level, P1", "time": "time step"}
+            label = f"{kind[axis]} (bias {bias or 'of the scene'}, {backend})"
             x, y = [r["wall_s"] for r in runs], [r["error"] for r in runs]
             ax.loglog(x, y, "o-", label=label)
             for r, xi, yi in zip(runs, x, y):
-                text = f"L{r['level']}" if axis == "mesh" else f"dt {r['dt']:g}"
+                text = f"dt {r['dt']:g}" if axis == "time" else f"L{r['level']}"
                 ax.annotate(text, (xi, yi), textcoords="offset points", xytext=(4, 4),
                             fontsize=7)
     ax.set_xlabel("wall time (s)")
@@ -404,11 +421,12 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
 # ----------------------------------------------------------------------------- driver
 
 def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, backends=None,
-              jobs: int = 1, out: str | Path | None = None, settings: dict[str, str] | None = None,
+              orders=None, jobs: int = 1, out: str | Path | None = None, settings: dict[str, str] | None = None,
               log=sys.stderr) -> Study:
     """Run the grid in jobs worker processes and write study.csv, study.md, error_vs_time.png.
 
-    levels [int] (None: the scene's mesh), biases ["none" | "center"], dts [year], backends [str];
+    levels [int] (None: the scene's mesh), biases ["none" | "center"], dts [year], backends [str],
+    orders [1 | 2] (None: the scene's mesh.element_order);
     settings: --set overrides applied to every variant. Returns the analysed Study.
     """
     from .plan import make_plan
@@ -419,7 +437,7 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
     if levels and (not base["mesh.builtin"] or base["mesh.divisions"] is not None):
         raise NetdslError("--mesh-levels needs a scene with mesh.builtin and no mesh.divisions")
     variants = grid(levels or [None], biases or [None], dts or [base["time.dt"]],
-                    backends or [base["backend"]])
+                    backends or [base["backend"]], orders or [base["mesh.element_order"]])
     out = Path(out or base.path.parent / (base["output"] + "_study"))
     jobs_settings = {}
     for v in variants:  # validate every variant before any work starts
@@ -445,8 +463,8 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
                   f"{r['peak_rss_mb']:.0f} MB" if r["status"] == "ok" else ""), file=log)
     rows = []
     for v in variants:
-        r = {"name": v.name, "level": v.level, "bias": v.bias, "dt": v.dt, "backend": v.backend,
-             "group": v.group, "tets": None, "qoi": {}, **results[v]}
+        r = {"name": v.name, "level": v.level, "bias": v.bias, "order": v.order, "dt": v.dt,
+             "backend": v.backend, "group": v.group, "tets": None, "qoi": {}, **results[v]}
         rows.append(r)
     study = analyse(rows)
     write_csv(study, out / "study.csv")
@@ -464,6 +482,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dt", help="time steps in year, e.g. 0.2,0.1,0.05 (default: the "
                         "scene's)")
     parser.add_argument("--backend", help="backends, e.g. skfem,dolfinx (default: the scene's)")
+    parser.add_argument("--order", help="displacement element orders, e.g. 1,2 (default: the "
+                        "scene's mesh.element_order)")
     parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 1) // 2),
                         help="variants run at once (default: half the cores)")
     parser.add_argument("--out", help="output folder (default: the scene's output + '_study')")
@@ -479,12 +499,16 @@ def main(args: argparse.Namespace) -> int:
         if args.jobs < 1:
             raise NetdslError("--jobs must be >= 1")
         biases = parse_list(args.bias, str, "--bias") if args.bias else None
+        orders = parse_list(args.order, int, "--order") if args.order else None
+        if orders and any(o not in (1, 2) for o in orders):
+            raise NetdslError(f"--order {args.order!r}: expected 1 and/or 2")
         if biases and any(b not in ("none", "center") for b in biases):
             raise NetdslError(f"--bias {args.bias!r}: expected none and/or center")
         study = run_study(
             args.scene, levels=parse_levels(args.mesh_levels) if args.mesh_levels else None,
             biases=biases, dts=parse_list(args.dt, float, "--dt") if args.dt else None,
             backends=parse_list(args.backend, str, "--backend") if args.backend else None,
+            orders=orders,
             jobs=args.jobs, out=args.out, settings=parse_assignments(args.set))
     except NetdslError as err:
         print(str(err), file=sys.stderr)

@@ -63,6 +63,8 @@ def test_overrides_switch_effects(scene_file):
     (lambda s: s.replace("end = 1.0\n", ""), "time.end"),
     (lambda s: s.replace('model = "', 'model = "nope/'), "model"),
     (lambda s: s + '\n[parameters]\nbogus = 1\n', None),
+    (lambda s: s.replace('[mesh]\n', '[mesh]\nelement_order = 3\n'), "mesh.element_order"),
+    (lambda s: s + '\n[coupling]\nrelaxation = "magic"\n', "coupling.relaxation"),
 ])
 def test_bad_scenes_name_the_key(scene_file, edit, key):
     from netdsl.errors import NetdslError

@@ -38,9 +38,10 @@ def test_richardson_refuses_non_monotone_data():
     assert study.richardson([0.4, 0.2, 0.1], [1.0, 1.5, 1.5])[0] == 1.5
 
 
-def _row(level, dt, q, bias="none"):
+def _row(level, dt, q, bias="none", order=2):
     mesh = builtin_mesh("graft", level)
-    return {"name": f"L{level}-{bias}-dt{dt:g}", "level": level, "bias": bias, "dt": dt,
+    return {"name": f"L{level}-{bias}-P{order}-dt{dt:g}", "level": level, "bias": bias,
+            "order": order, "dt": dt,
             "backend": "skfem", "group": (bias, "skfem"), "status": "ok",
             "tets": mesh.num_tets, "h_mm": (mesh.volume() / mesh.num_tets) ** (1 / 3),
             "qoi": {"J_max": q}}
@@ -80,6 +81,20 @@ def test_analyse_synthetic_grid_errors_axes_orders():
     assert rows[0]["error"] == pytest.approx(rows[0]["err_J_max"] / scale)
 
 
+def test_analyse_p1_axis_is_measured_against_the_finest_p2_run():
+    rows = [_row(k, 0.1, 1 + 0.5 * k ** -2.0 + (0.2 * k ** -1.0 if o == 1 else 0.0), order=o)
+            for o in (1, 2) for k in (1, 2, 3)]
+    s = study.analyse(rows)
+    ref = rows[-1]
+    assert ref["order"] == 2 and ref["level"] == 3
+    assert all(r["reference"] == ref["name"] for r in rows)
+    p1 = [r for r in rows if r["order"] == 1]
+    assert [r["axis"] for r in p1] == ["mesh_p1"] * 3
+    assert p1[-1]["err_J_max"] == pytest.approx(0.2 / 3)          # P1 on the finest mesh
+    assert "order_mesh_p1_J_max" in p1[1] and "order_mesh_p1_J_max" in study.csv_columns(s)
+    assert study.axis_names(s) == ["mesh", "mesh_p1", "time"]
+
+
 def test_analyse_failed_reference_gives_no_errors():
     rows = [_row(1, 0.1, 1.2), _row(2, 0.1, 1.1)]
     rows[1]["status"] = "failed: mechanics did not converge"
@@ -110,28 +125,30 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     study.add_arguments(parser)
     out = tmp_path / "study"
     args = parser.parse_args(["models/graft_case1.toml", "--mesh-levels", "1..2",
-                              "--dt", "0.2,0.1", "--jobs", "2", "--out", str(out),
+                              "--dt", "0.2,0.1", "--order", "1,2", "--jobs", "2",
+                              "--out", str(out),
                               "--set", "time.end=0.4", "--set", "time.output_every=0.4"])
     assert study.main(args) == 0
     with open(out / "study.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert [r["name"] for r in rows] == ["L1-scene-dt0.2-skfem", "L1-scene-dt0.1-skfem",
-                                         "L2-scene-dt0.2-skfem", "L2-scene-dt0.1-skfem"]
+    assert [r["name"] for r in rows] == [f"L{k}-scene-P{o}-dt{dt}-skfem" for o in (1, 2)
+                                         for k in (1, 2) for dt in ("0.2", "0.1")]
     qois = ["J@top_centre", "trsig@top_centre", "C@top_centre", *study.GLOBAL_QOIS]
     for column in study.COST_COLUMNS[:-1] + qois + [f"err_{q}" for q in qois]:
         assert column in rows[0], column
     for r in rows:
-        assert r["status"] == "ok" and r["reference"] == "L2-scene-dt0.1-skfem"
-        for column in ["vertices", "tets", "p2_dofs", "h_mm", "wall_s", "peak_rss_mb",
+        assert r["status"] == "ok" and r["reference"] == "L2-scene-P2-dt0.1-skfem"
+        for column in ["vertices", "tets", "dofs", "h_mm", "wall_s", "peak_rss_mb",
                        "newton_iterations", "error", *qois, *(f"err_{q}" for q in qois)]:
             assert math.isfinite(float(r[column])), column
         assert float(r["peak_rss_mb"]) > 50
-    assert [int(r["tets"]) for r in rows] == [120, 120, 324, 324]
-    assert int(rows[0]["p2_dofs"]) == 3 * (54 + 221)     # 2 x 2 x 5 hexes: 221 edges
+    assert [int(r["tets"]) for r in rows] == [120, 120, 324, 324] * 2
+    assert int(rows[0]["dofs"]) == 3 * 54 and int(rows[4]["dofs"]) == 3 * (54 + 221)
+    assert [r["axis"] for r in rows[:4]] == ["", "mesh_p1", "", "mesh_p1"]   # 221 edges
     assert float(rows[-1]["error"]) == 0 and float(rows[0]["error"]) > 0
     assert float(rows[0]["J@top_centre"]) > 1.0          # the graft grows at its top centre
     text = (out / "study.md").read_text()
-    assert "| L1-scene-dt0.2-skfem |" in text and "Richardson" in text
+    assert "| L1-scene-P1-dt0.2-skfem |" in text and "Richardson" in text
     png = (out / "error_vs_time.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     for r in rows:

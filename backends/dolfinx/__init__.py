@@ -1,4 +1,4 @@
-"""Optional DOLFINx backend: P2 growth mechanics (`mechanics.py`) and P1 diffusion with lumped
+"""Optional DOLFINx backend: P2 (or P1) growth mechanics (`mechanics.py`) and P1 diffusion with lumped
 mass (`diffusion.py`), same API as the scikit-fem backend. Tested with DOLFINx 0.5.2 from
 Debian (scripts/setup_dolfinx.sh); every version difference lives in `compat.py`.
 

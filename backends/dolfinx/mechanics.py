@@ -1,7 +1,7 @@
 """Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean, SPEC §1) with DOLFINx.
 
-P2 vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL, tangent by
-`ufl.derivative`; Newton with line search and factorization reuse (`netdsl.newton`, the same
+P2 (or P1, `element_order`) vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL,
+tangent by `ufl.derivative`; Newton with line search and factorization reuse (`netdsl.newton`, the same
 algorithm as the scikit-fem backend) on PETSc vectors, with a MUMPS factorization (Cholesky
 for the symmetric tangent, LU when a follower pressure makes it nonsymmetric).
 Units: mm, MPa, N. Same API as the scikit-fem backend (`netdsl.backends.skfem`).
@@ -70,7 +70,7 @@ class GrowthMechanics:
                  c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
                  quadrature_degree=4, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
-                 comm=MPI.COMM_WORLD):
+                 element_order=2, comm=MPI.COMM_WORLD):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
         self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
@@ -78,7 +78,9 @@ class GrowthMechanics:
         n = np.asarray(direction, np.float64)
         self.n = dolfinx.fem.Constant(mesh, PETSc.ScalarType(n / np.linalg.norm(n)))
         self.p = dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.0))
-        self.V = compat.function_space(mesh, 2, (3,))
+        if element_order not in (1, 2):
+            raise ValueError(f"element order must be 1 or 2, got {element_order!r}")
+        self.V = compat.function_space(mesh, element_order, (3,))
         self.V1 = compat.function_space(mesh, 1)
         self.u = dolfinx.fem.Function(self.V)
         self.theta = dolfinx.fem.Function(self.V1)
@@ -189,10 +191,10 @@ class GrowthMechanics:
     # -- checkpoints ------------------------------------------------------------------------
     def state(self) -> dict:
         """The converged state as arrays independent of dolfinx's numbering and of the number
-        of ranks: "u_keys" [N] (`VertexMap.p2_keys`, sorted), "u" [N,3] P2 dof values (mm),
+        of ranks: "u_keys" [N] (`VertexMap.dof_keys`, sorted), "u" [N,3] dof values (mm),
         "theta" [nv], "pressure" [1] (MPa)."""
         n_owned = self.V.dofmap.index_map.size_local
-        keys = self.vmap.p2_keys(self.V)[:n_owned]
+        keys = self.vmap.dof_keys(self.V)[:n_owned]
         values = self._u_converged.reshape(-1, 3)[:n_owned]
         keys = np.concatenate(self.comm.allgather(keys))
         values = np.concatenate(self.comm.allgather(values))
@@ -202,7 +204,7 @@ class GrowthMechanics:
 
     def restore(self, state: dict) -> None:
         """Continue from a `state()` (possibly saved with another number of ranks)."""
-        keys = self.vmap.p2_keys(self.V)
+        keys = self.vmap.dof_keys(self.V)
         pos = np.searchsorted(state["u_keys"], keys).clip(0, len(state["u_keys"]) - 1)
         if not np.array_equal(state["u_keys"][pos], keys):
             raise ValueError("the saved state belongs to another mesh")

@@ -49,13 +49,15 @@ class VertexMap:
         self.mesh.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out[:, 0] if bs == 1 else out
 
-    def p2_keys(self, V) -> np.ndarray:
-        """A numbering-independent key of every local (owned + ghost) dof block of a P2 space V:
-        a·nv + b for the dof on the edge between input vertices a < b, and i·nv + i for the dof
-        at vertex i."""
-        dofs = compat.cell_table(V.dofmap.list, 10)
+    def dof_keys(self, V) -> np.ndarray:
+        """A numbering-independent key of every local (owned + ghost) dof block of a P1 or P2
+        space V: i·nv + i for the dof at input vertex i and (P2) a·nv + b for the dof on the
+        edge between input vertices a < b."""
+        width = 10 if V.ufl_element().degree() == 2 else 4
+        dofs = compat.cell_table(V.dofmap.list, width)
         ids = self._node_input[self._geom]                       # [ncells, 4] input vertex ids
-        pairs = np.concatenate([np.stack([ids, ids], axis=-1), ids[:, _TET_EDGES]], axis=1)
+        pairs = np.concatenate([np.stack([ids, ids], axis=-1), ids[:, _TET_EDGES]],
+                               axis=1)[:, :width]
         pairs.sort(axis=-1)
         n = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts
         keys = np.empty(n, np.int64)

@@ -1,7 +1,7 @@
-"""Numba element kernels for P2 growth mechanics and their scatter into a fixed CSR pattern.
+"""Numba element kernels for P1/P2 growth mechanics and their scatter into a fixed CSR pattern.
 
-Local element dof order: 3·a + i (node a = 0..9 in scikit-fem's ElementTetP2 order, component
-i = 0..2). Global vector dof: 3·s + i with s the scalar P2 dof of scikit-fem's basis.
+Local element dof order: 3·a + i (node a = 0..3 or 0..9 in scikit-fem's ElementTetP1/P2 order,
+component i = 0..2). Global vector dof: 3·s + i with s the scalar dof of scikit-fem's basis.
 Units: lengths mm, stresses MPa, residual entries N (MPa·mm²).
 """
 
@@ -35,9 +35,9 @@ def _stress_fill(F, G, Jg, c1, K, P):
 
 
 def _element_kernel(dN, wdx, ue, G, Jg, c1, K, tangent, re, ke, jmin):
-    """Element residual re[ne,30] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,30,30] =
+    """Element residual re[ne,3n] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,3n,3n] =
     ∫ ∇δu : A : ∇du dV; jmin[ne] = smallest det F at the element's quadrature points (the law is
-    skipped where det F ≤ 0). dN[ne,nq,10,3] (1/mm), wdx[ne,nq] (mm³), ue[ne,10,3] (mm),
+    skipped where det F ≤ 0). dN[ne,nq,n,3] (1/mm; n = 4 or 10 nodes), wdx[ne,nq] (mm³), ue[ne,n,3] (mm),
     G[ne,nq,3,3] = Fg⁻¹, Jg[ne,nq]; c1, K in MPa."""
     ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
     for e in numba.prange(ne):

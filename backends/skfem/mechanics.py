@@ -1,4 +1,4 @@
-"""Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean) with P2 tetrahedra.
+"""Quasi-static kinematic growth mechanics (F = Fe·Fg, neo-Hookean) with P2 (or P1) tetrahedra.
 
 Units: mm, MPa, N. θ is a P1 field given at the mesh vertices.
 """
@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from skfem import Basis, ElementTetP2
+from skfem import Basis
 
 from netdsl.errors import SolverError
 from netdsl.material import GROWTH_KINDS
@@ -17,7 +17,7 @@ from netdsl.newton import NewtonOptions, newton
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
 from .pressure import pressure_kernel, triangle_rule
-from .space import P2Space
+from .space import ELEMENTS, LagrangeSpace
 
 
 class GrowthMechanics:
@@ -31,7 +31,8 @@ class GrowthMechanics:
     linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
     reuse_factorization (default True), refactor_ratio, rtol, itol, max_iterations,
     max_line_search: Newton with factorization reuse as in `netdsl.newton`.
-    quadrature_degree 2 = 4-point rule (exact for the small-strain P2 stiffness).
+    element_order 2 (default, P2) or 1 (P1) for the displacement. quadrature_degree 2 = 4-point
+    rule (exact for the small-strain P2 stiffness).
     atol (N) defaults to 1e-12·2c1·L² (L = largest mesh extent, mm). `newton_options` may be
     replaced between solves.
     """
@@ -40,11 +41,11 @@ class GrowthMechanics:
                  c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
                  quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
-                 max_line_search=8):
+                 max_line_search=8, element_order=2):
         n = np.asarray(direction, float)
         self.direction = n / np.linalg.norm(n)
         self.growth, self.c1, self.K = growth, float(c1), float(K)
-        self.space = sp_ = P2Space(points, tets, quadrature_degree)
+        self.space = sp_ = LagrangeSpace(points, tets, quadrature_degree, element_order)
         extent = np.ptp(np.asarray(points, float), axis=0).max()
         atol = 1e-12 * 2 * self.c1 * extent**2 if atol is None else atol
         self.newton_options = NewtonOptions(rtol=rtol, itol=itol, atol=atol,
@@ -59,10 +60,10 @@ class GrowthMechanics:
         if pressure_surface is not None:
             tris = np.asarray(boundary_facets[pressure_surface], np.int64)
             sd = sp_.facet_scalar_dofs(tris)
-            self._pdofs = (3 * sd[:, :, None] + np.arange(3)).reshape(-1, 18)
-            self._pX = sp_.coords[sd]                                  # [nf,6,3]
+            self._pdofs = (3 * sd[:, :, None] + np.arange(3)).reshape(len(sd), -1)
+            self._pX = sp_.coords[sd]                                  # [nf,3 or 6,3]
             self._psign = sp_.outward_sign(tris).astype(float)
-            self._prule = triangle_rule(4)
+            self._prule = triangle_rule(4, element_order)
             blocks.append(sd)
         self._pattern = CsrPattern(sp_.nscalar, blocks, self._constrained)
         self._solver_name = linear_solver or default_solver_name()
@@ -70,7 +71,8 @@ class GrowthMechanics:
         self._solver = make_linear_solver(self._solver_name, near_null_space=B)
         self._factored = False
         ne, nq = sp_.wdx.shape
-        self._re, self._ke = np.empty((ne, 30)), np.empty((ne, 30, 30))
+        nd = sp_.edofs.shape[1]
+        self._re, self._ke = np.empty((ne, nd)), np.empty((ne, nd, nd))
         self._jmin = np.empty(ne)
         self._G, self._Jg = np.empty((ne, nq, 3, 3)), np.ones((ne, nq))
         if growth not in GROWTH_KINDS:
@@ -104,9 +106,9 @@ class GrowthMechanics:
         R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
         blocks = [self._ke]
         if self._pdofs is not None and self.pressure != 0.0:
-            x = self._pX + u[self._pdofs].reshape(-1, 6, 3)
-            nf = x.shape[0]
-            rf, kf = np.empty((nf, 18)), np.empty((nf, 18, 18))
+            x = self._pX + u[self._pdofs].reshape(self._pX.shape)
+            nf, nd = self._pdofs.shape
+            rf, kf = np.empty((nf, nd)), np.empty((nf, nd, nd))
             phi, dphi, w = self._prule
             pressure_kernel(x, self._psign, phi, dphi, w, self.pressure, tangent, rf, kf)
             R += np.bincount(self._pdofs.ravel(), rf.ravel(), minlength=sp_.ndof)
@@ -158,7 +160,7 @@ class GrowthMechanics:
 
     # -- checkpoints ------------------------------------------------------------------------
     def state(self) -> dict:
-        """The converged state as arrays: P2 displacement dofs, vertex theta, pressure (MPa)."""
+        """The converged state as arrays: displacement dofs, vertex theta, pressure (MPa)."""
         return {"u": self._u_converged.copy(), "theta": self.theta_vertices.copy(),
                 "pressure": np.array([self.pressure])}
 
@@ -192,9 +194,10 @@ class GrowthMechanics:
                 "Jg": v[:, 2], "tr_sigma": v[:, 3], "sigma": v[:, 4:]}
 
     def volume(self) -> float:
-        """Deformed volume ∫ det F dV (mm³), exact for P2 displacements (degree-3 rule)."""
+        """Deformed volume ∫ det F dV (mm³), exact for P1/P2 displacements (degree-3 rule)."""
         if self._volume_basis is None:
-            self._volume_basis = Basis(self.space.mesh, ElementTetP2(), intorder=3)
+            self._volume_basis = Basis(self.space.mesh, ELEMENTS[self.space.order](),
+                                       intorder=3)
         b = self._volume_basis
         return float((np.linalg.det(self.space.gradient_at(b, self.u)) * b.dx).sum())
 

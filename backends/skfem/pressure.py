@@ -1,7 +1,8 @@
-"""Follower pressure on P2 triangle facets: residual p ∫ δu · n da and its exact tangent.
+"""Follower pressure on P1 or P2 triangle facets: residual p ∫ δu · n da and its exact tangent.
 
 The deformed area vector is n da = s (x,ξ1 × x,ξ2) dξ over the reference triangle, where x is the
-current position interpolated by the 6 P2 facet nodes and s = ±1 makes n point out of the body.
+current position interpolated by the 3 (P1) or 6 (P2) facet nodes and s = ±1 makes n point out
+of the body.
 This equals J F⁻ᵀ N dA. A positive pressure p (MPa) pushes against the outward normal (into the
 body): on a tube's inner wall it pushes the wall outward. Residual convention R = R_int + R_p with
 R_p,a = p ∫ φ_a n da, so the load enters as a traction −p n.
@@ -11,21 +12,23 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from skfem import ElementTriP2
+from skfem import ElementTriP1, ElementTriP2
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTri
 
 
-def triangle_rule(order: int = 4):
-    """φ[6,nq], dφ[6,2,nq], w[nq] of ElementTriP2 on the reference triangle (order-exact rule).
+def triangle_rule(order: int = 4, element_order: int = 2):
+    """φ[n,nq], dφ[n,2,nq], w[nq] of ElementTriP1 (n = 3) or ElementTriP2 (n = 6) on the
+    reference triangle, with a rule exact to degree `order`.
 
-    Node order: vertices 0, 1, 2, then midpoints of edges (0,1), (1,2), (0,2).
+    Node order: vertices 0, 1, 2, then (P2) midpoints of edges (0,1), (1,2), (0,2).
     """
     X, w = get_quadrature(RefTri, order)
-    elem = ElementTriP2()
-    phi = np.empty((6, X.shape[1]))
-    dphi = np.empty((6, 2, X.shape[1]))
-    for i in range(6):
+    elem = {1: ElementTriP1, 2: ElementTriP2}[element_order]()
+    n = 3 * element_order
+    phi = np.empty((n, X.shape[1]))
+    dphi = np.empty((n, 2, X.shape[1]))
+    for i in range(n):
         v, g = elem.lbasis(X, i)
         phi[i], dphi[i] = v, g
     return phi, dphi, w
@@ -33,7 +36,7 @@ def triangle_rule(order: int = 4):
 
 @numba.njit(parallel=True, cache=True)
 def pressure_kernel(x, sign, phi, dphi, w, p, tangent, rf, kf):
-    """x[nf,6,3] current node positions (mm), sign[nf]; rf[nf,18] out; kf[nf,18,18] out."""
+    """x[nf,n,3] current node positions (mm), sign[nf]; rf[nf,3n] out; kf[nf,3n,3n] out."""
     nf, nn, nq = x.shape[0], x.shape[1], w.shape[0]
     for f in numba.prange(nf):
         a = np.empty(3)

@@ -1,7 +1,7 @@
-"""P2 vector displacement space on a linear tetrahedral mesh, built on scikit-fem's public API.
+"""P1 or P2 vector displacement space on a linear tetrahedral mesh (scikit-fem's public API).
 
-Arrays use mm. Vector dof 3·s + i for scalar P2 dof s (vertices first, then edges, as numbered by
-scikit-fem) and component i.
+Arrays use mm. Vector dof 3·s + i for scalar dof s (vertices first, then for P2 edges, as
+numbered by scikit-fem) and component i.
 """
 
 from __future__ import annotations
@@ -9,27 +9,35 @@ from __future__ import annotations
 import numpy as np
 from skfem import Basis, ElementTetP1, ElementTetP2, MeshTet
 
+ELEMENTS = {1: ElementTetP1, 2: ElementTetP2}
 
-class P2Space:
-    """Mesh, quadrature data and dof maps for vector P2 on `points[nv,3]`, `tets[ne,4]`.
 
-    Attributes: mesh, basis (scalar P2), dN[ne,nq,10,3] reference-configuration gradients,
+class LagrangeSpace:
+    """Mesh, quadrature data and dof maps for vector Lagrange elements of `order` 1 or 2 on
+    `points[nv,3]`, `tets[ne,4]`; n = 4 (P1) or 10 (P2) nodes per tetrahedron.
+
+    Attributes: mesh, basis (scalar), dN[ne,nq,n,3] reference-configuration gradients,
     wdx[ne,nq] quadrature weights × volume (mm³), phi1[ne,nq,4] P1 values at the quadrature
-    points, sdofs[ne,10] scalar and edofs[ne,30] vector dofs, coords[N,3] scalar dof locations, vertex_dofs[nv].
+    points, sdofs[ne,n] scalar and edofs[ne,3n] vector dofs, coords[N,3] scalar dof
+    locations, vertex_dofs[nv].
     """
 
-    def __init__(self, points: np.ndarray, tets: np.ndarray, quadrature_degree: int = 2):
+    def __init__(self, points: np.ndarray, tets: np.ndarray, quadrature_degree: int = 2,
+                 order: int = 2):
+        if order not in ELEMENTS:
+            raise ValueError(f"element order must be 1 or 2, got {order!r}")
+        self.order = order
         points = np.asarray(points, float)
         self.mesh = MeshTet(points.T.copy(), np.asarray(tets, np.int64).T.copy())
-        self.basis = Basis(self.mesh, ElementTetP2(), intorder=quadrature_degree)
+        self.basis = Basis(self.mesh, ELEMENTS[order](), intorder=quadrature_degree)
         self.dN = self._gradients(self.basis)
         self.wdx = np.ascontiguousarray(self.basis.dx)
         p1 = Basis(self.mesh, ElementTetP1(), quadrature=(self.basis.X, self.basis.W))
         self.phi1 = np.ascontiguousarray(
             np.stack([np.asarray(p1.basis[k][0]) for k in range(4)], axis=-1))
         self.tets = self.mesh.t.T.copy()                      # P1 dof k of element e
-        self.sdofs = np.ascontiguousarray(self.basis.element_dofs.T)   # [ne, 10] scalar dofs
-        self.edofs = (3 * self.sdofs[:, :, None] + np.arange(3)).reshape(-1, 30)
+        self.sdofs = np.ascontiguousarray(self.basis.element_dofs.T)   # [ne, n] scalar dofs
+        self.edofs = (3 * self.sdofs[:, :, None] + np.arange(3)).reshape(len(self.sdofs), -1)
         self.nscalar = self.basis.N
         self.ndof = 3 * self.nscalar
         self.coords = self.basis.doflocs.T.copy()
@@ -38,12 +46,12 @@ class P2Space:
 
     @staticmethod
     def _gradients(basis: Basis) -> np.ndarray:
-        g = np.stack([basis.basis[a][0].grad for a in range(len(basis.basis))])  # [10,3,ne,nq]
+        g = np.stack([basis.basis[a][0].grad for a in range(len(basis.basis))])  # [n,3,ne,nq]
         return np.ascontiguousarray(g.transpose(2, 3, 0, 1))
 
     def gradient_at(self, basis: Basis, u: np.ndarray) -> np.ndarray:
         """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]."""
-        ue = u.reshape(-1, 3)[basis.element_dofs.T]           # [ne,10,3]
+        ue = u.reshape(-1, 3)[basis.element_dofs.T]           # [ne,n,3]
         grad = np.einsum("eai,eqaj->eqij", ue, self._gradients(basis))
         return grad + np.eye(3)
 
@@ -61,9 +69,11 @@ class P2Space:
         return order[pos]
 
     def facet_scalar_dofs(self, tris: np.ndarray) -> np.ndarray:
-        """Scalar P2 dofs [nf,6] per triangle: its vertices in given order, then the midpoints of
-        edges (0,1), (1,2), (0,2) (ElementTriP2 node order)."""
+        """Scalar dofs per triangle: its vertices in given order [nf,3] for P1; for P2 [nf,6],
+        then the midpoints of edges (0,1), (1,2), (0,2) (ElementTriP2 node order)."""
         tris = np.asarray(tris, np.int64)
+        if self.order == 1:
+            return self.vertex_dofs[tris]
         nv = self.mesh.p.shape[1]
         if self._edge_keys is None:
             e = np.sort(self.mesh.edges, axis=0)

@@ -42,12 +42,13 @@ def block():
     return box()
 
 
+@pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("growth,direction", [("line", (0, 0, 1)), ("area", (0, 0, 1)),
                                               ("area", (1, 0, 0)), ("volume", (0, 0, 1))])
-def test_free_homogeneous_growth_is_stress_free(block, growth, direction):
+def test_free_homogeneous_growth_is_stress_free(block, growth, direction, order):
     points, tets, sets = block
     mech = GrowthMechanics(points, tets, sets, growth=growth, direction=direction, rollers=ROLLERS,
-                           rtol=1e-13, itol=1e-13)
+                           rtol=1e-13, itol=1e-13, element_order=order)
     theta = 1.35
     mech.solve(np.full(len(points), theta))
     n = np.asarray(direction, float)
@@ -131,13 +132,16 @@ def test_newton_converges_quadratically(block):
     assert orders[-1] > 1.8, r
 
 
-def test_pressurized_thick_cylinder_matches_lame():
+@pytest.mark.parametrize("order, tolerance, stress_tolerance", [(2, 0.01, 0.03),
+                                                                (1, 0.06, 0.2)])  # P1: σ constant
+def test_pressurized_thick_cylinder_matches_lame(order, tolerance, stress_tolerance):
     """Plane strain (rollers on z = 0 and z = L), λ = K, μ = 2c1:
     u_r = A r + B / r, A = p ri² / (2(λ+μ)(ro² − ri²)), B = p ri² ro² / (2μ(ro² − ri²))."""
     ri, ro, p = 0.5, 1.0, 1e-4
     points, tets, sets = cylinder_octant(ri=ri, ro=ro)
     mech = GrowthMechanics(points, tets, sets, growth="area",
-                           rollers={"x0": 0, "y0": 1, "z0": 2, "z1": 2}, pressure_surface="inner")
+                           rollers={"x0": 0, "y0": 1, "z0": 2, "z1": 2}, pressure_surface="inner",
+                           element_order=order)
     mech.solve(np.ones(len(points)), pressure=p)
     lam, mu = K, 2 * C1
     A = p * ri**2 / (2 * (lam + mu) * (ro**2 - ri**2))
@@ -146,12 +150,31 @@ def test_pressurized_thick_cylinder_matches_lame():
     f = mech.vertex_fields()
     ur = (f["u"][:, 0] * points[:, 0] + f["u"][:, 1] * points[:, 1]) / r
     exact = A * r + B / r
-    assert np.abs(ur - exact).max() < 0.01 * exact.max()
+    assert np.abs(ur - exact).max() < tolerance * exact.max()
     assert np.abs(f["u"][:, 2]).max() < 1e-14
     # trace of Cauchy stress in plane strain: (σrr + σθθ)(1 + ν) = 2A·2(λ+μ)·(1 + λ/(2(λ+μ)))
     tr_exact = 4 * (lam + mu) * A * (1 + lam / (2 * (lam + mu)))
     interior = (r > ri + 0.1) & (r < ro - 0.1)
-    np.testing.assert_allclose(f["tr_sigma"][interior], tr_exact, rtol=0.03)
+    np.testing.assert_allclose(f["tr_sigma"][interior], tr_exact, rtol=stress_tolerance)
+
+
+def test_p1_lame_displacement_converges_at_second_order():
+    ri, ro, p = 0.5, 1.0, 1e-4
+    lam, mu = K, 2 * C1
+    A = p * ri**2 / (2 * (lam + mu) * (ro**2 - ri**2))
+    B = p * ri**2 * ro**2 / (2 * mu * (ro**2 - ri**2))
+    errors = []
+    for nr, nt in ((4, 16), (8, 32)):
+        points, tets, sets = cylinder_octant(nr=nr, nt=nt, ri=ri, ro=ro)
+        mech = GrowthMechanics(points, tets, sets, growth="area", element_order=1,
+                               rollers={"x0": 0, "y0": 1, "z0": 2, "z1": 2},
+                               pressure_surface="inner")
+        mech.solve(np.ones(len(points)), pressure=p)
+        u = mech.vertex_fields()["u"]
+        r = np.hypot(points[:, 0], points[:, 1])
+        ur = (u[:, 0] * points[:, 0] + u[:, 1] * points[:, 1]) / r
+        errors.append(np.abs(ur - (A * r + B / r)).max())
+    assert errors[1] < errors[0] / 2.5     # h halved: ratio 2.8 seen (faceted inner wall)
 
 
 def test_invalid_theta_raises_and_keeps_state(block):
