@@ -223,3 +223,22 @@ def test_upwinded_diffusion_matches_skfem_and_stays_nonnegative_on_the_obtuse_tu
         a, b = ours.step(a, 0.05), theirs.step(b, 0.05)
         assert a.min() >= 0.0
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+
+
+def test_p1_displacement_matches_skfem_and_its_state_round_trips():
+    from netdsl.backends.skfem import GrowthMechanics as SkfemMechanics
+    mesh = tube_mesh(1, 5, 15)
+    kw = dict(growth="area", rollers={"x0": 0, "y0": 1, "z0": 2}, pressure_surface="inner",
+              element_order=1)
+    theta = 1 + 0.2 * np.exp(-mesh.points[:, 2] ** 2)
+    ours = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, **kw)
+    theirs = SkfemMechanics(mesh.points, mesh.tets, mesh.boundaries, **kw)
+    for m in (ours, theirs):
+        m.solve(theta, pressure=0.01)
+    a, b = ours.vertex_fields(), theirs.vertex_fields()
+    assert np.abs(a["u"] - b["u"]).max() < 1e-6 * np.abs(b["u"]).max()
+    state = ours.state()
+    assert state["u"].shape == (mesh.num_vertices, 3)
+    again = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, **kw)
+    again.restore(state)
+    np.testing.assert_array_equal(again.vertex_fields()["u"], a["u"])
