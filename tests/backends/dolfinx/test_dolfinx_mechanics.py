@@ -187,13 +187,16 @@ def test_backend_builds_the_driver_operators_from_settings():
     assert diff.total(c) == pytest.approx(diff.total(mesh.points[:, :1]), rel=1e-12)
 
 
-def test_p2_keys_name_vertices_and_edge_midpoints():
+@pytest.mark.parametrize("order", [1, 2])
+def test_dof_keys_name_vertices_and_edge_midpoints(order):
     mesh = graft_mesh(2, 2, 3)
-    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
-    keys = mech.vmap.p2_keys(mech.V)
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS,
+                           element_order=order)
+    keys = mech.vmap.dof_keys(mech.V)
     a, b = keys // mesh.num_vertices, keys % mesh.num_vertices
     x = mech.V.tabulate_dof_coordinates()
     assert np.allclose(x, 0.5 * (mesh.points[a] + mesh.points[b]), atol=1e-14)
+    assert (order == 2) == np.any(a != b)
 
 
 def test_state_restores_into_a_new_solver():
