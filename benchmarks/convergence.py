@@ -1,7 +1,7 @@
 """The paper's mesh-convergence study: graft and tube levels 1..6, unbiased and biased.
 
     .venv/bin/python benchmarks/convergence.py [--quick] [--levels 1 2 ...] [--jobs N]
-        [--out DIR] [--cases ...]
+        [--out DIR] [--cases ...] [--reuse]
 
 Cases: graft_case1 (one-way) and graft_case2 (two-way) on graft levels 1..6 (120 ... 32,400
 tets), aneurysm_case1 (one-way) and aneurysm_case2 (two-way) on tube levels 1..6 (450 ... 52,500
@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--levels", nargs="+", type=int, choices=range(1, 7),
                         help="mesh levels (default 1..6, --quick 1..3); errors are against "
                              "the finest one given")
+    parser.add_argument("--reuse", action="store_true",
+                        help="keep variants already finished in --out (e.g. add level 6)")
     args = parser.parse_args(argv)
     levels = sorted(args.levels or ([1, 2, 3] if args.quick else [1, 2, 3, 4, 5, 6]))
     settings = QUICK if args.quick else {}
@@ -44,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {case}: levels {levels[0]}..{levels[-1]}, bias none and center",
               file=sys.stderr)
         study = run_study(MODELS / f"{case}.toml", levels=levels, biases=["none", "center"],
-                          jobs=args.jobs, out=Path(args.out) / case, settings=settings)
+                          jobs=args.jobs, out=Path(args.out) / case, settings=settings,
+                          reuse=args.reuse)
         failed += sum(r["status"] != "ok" for r in study.rows)
         print((Path(args.out) / case / "study.md").read_text())
         print(f"({case}: {time.perf_counter() - start:.0f} s)\n")

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import os
 import sys
@@ -181,6 +182,7 @@ def run_variant(scene_path: str, settings: dict[str, str], out: str, threads: in
                       newton_iterations=report["newton_iterations"])
         growth = scene["growth.species"] if scene.has_growth else None
         result["qoi"] = _qois(Path(out), mesh.kind, growth)
+        save_result(Path(out), settings, result)
     except NetdslError as err:
         result["status"] = f"failed: {err}"
     except Exception as err:  # noqa: BLE001 - one broken variant must not end the study
@@ -188,6 +190,27 @@ def run_variant(scene_path: str, settings: dict[str, str], out: str, threads: in
     result.setdefault("peak_rss_mb",
                       resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     return result
+
+
+RESULT_FILE = "variant.json"
+
+
+def save_result(out: Path, settings: dict[str, str], result: dict) -> None:
+    """Record a finished variant in out/variant.json (written whole, then renamed into place)."""
+    tmp = out / (RESULT_FILE + ".part")
+    tmp.write_text(json.dumps({"settings": settings, "result": result}, indent=1))
+    os.replace(tmp, out / RESULT_FILE)
+
+
+def saved_result(out: Path, settings: dict[str, str]) -> dict | None:
+    """The result recorded in out/variant.json if it finished with exactly these settings."""
+    try:
+        saved = json.loads((out / RESULT_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if saved.get("settings") != settings or saved.get("result", {}).get("status") != "ok":
+        return None
+    return saved["result"]
 
 
 # ----------------------------------------------------------------------------- analysis
@@ -421,13 +444,16 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
 # ----------------------------------------------------------------------------- driver
 
 def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, backends=None,
-              orders=None, jobs: int = 1, out: str | Path | None = None, settings: dict[str, str] | None = None,
+              orders=None, jobs: int = 1, out: str | Path | None = None,
+              settings: dict[str, str] | None = None, reuse: bool = False,
               log=sys.stderr) -> Study:
     """Run the grid in jobs worker processes and write study.csv, study.md, error_vs_time.png.
 
     levels [int] (None: the scene's mesh), biases ["none" | "center"], dts [year], backends [str],
     orders [1 | 2] (None: the scene's mesh.element_order);
-    settings: --set overrides applied to every variant. Returns the analysed Study.
+    settings: --set overrides applied to every variant; reuse: take a variant's costs and QoIs
+    from its folder's variant.json when it finished there with the same settings (extending a
+    study by a level reruns nothing else). Returns the analysed Study.
     """
     from .plan import make_plan
     from .scene import load_scene
@@ -447,9 +473,14 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
     out.mkdir(parents=True, exist_ok=True)
     threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
     results: dict[Variant, dict] = {}
+    for v in variants if reuse else ():
+        if (saved := saved_result(out / v.name, jobs_settings[v])) is not None:
+            results[v] = saved
+            print(f"  {v.name}: reused", file=log)
     ctx = get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
-        order = sorted(variants, key=lambda v: (v.level or 0) / v.dt, reverse=True)
+        order = sorted((v for v in variants if v not in results),
+                       key=lambda v: (v.level or 0) / v.dt, reverse=True)
         futures = {pool.submit(run_variant, str(Path(scene_path).resolve()), jobs_settings[v],
                                str(out / v.name), threads): v for v in order}
         for fut in as_completed(futures):
@@ -489,6 +520,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="output folder (default: the scene's output + '_study')")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scene key or model parameter in every variant")
+    parser.add_argument("--reuse", action="store_true",
+                        help="keep variants already finished in --out with the same settings")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -509,7 +542,8 @@ def main(args: argparse.Namespace) -> int:
             biases=biases, dts=parse_list(args.dt, float, "--dt") if args.dt else None,
             backends=parse_list(args.backend, str, "--backend") if args.backend else None,
             orders=orders,
-            jobs=args.jobs, out=args.out, settings=parse_assignments(args.set))
+            jobs=args.jobs, out=args.out, settings=parse_assignments(args.set),
+            reuse=args.reuse)
     except NetdslError as err:
         print(str(err), file=sys.stderr)
         return 2

@@ -124,10 +124,10 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     parser = argparse.ArgumentParser()
     study.add_arguments(parser)
     out = tmp_path / "study"
-    args = parser.parse_args(["models/graft_case1.toml", "--mesh-levels", "1..2",
-                              "--dt", "0.2,0.1", "--order", "1,2", "--jobs", "2",
-                              "--out", str(out),
-                              "--set", "time.end=0.4", "--set", "time.output_every=0.4"])
+    sys_args = ["models/graft_case1.toml", "--mesh-levels", "1..2", "--dt", "0.2,0.1",
+                "--order", "1,2", "--jobs", "2", "--out", str(out),
+                "--set", "time.end=0.4", "--set", "time.output_every=0.4"]
+    args = parser.parse_args(sys_args)
     assert study.main(args) == 0
     with open(out / "study.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -153,3 +153,21 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     for r in rows:
         assert (out / r["name"] / "summary.csv").exists()
+    # --reuse: the same study again runs nothing and writes the same table
+    stamps = {r["name"]: (out / r["name"] / "fields.h5").stat().st_mtime_ns for r in rows}
+    before = (out / "study.csv").read_text()
+    assert study.main(parser.parse_args([*sys_args, "--reuse"])) == 0
+    assert {n: (out / n / "fields.h5").stat().st_mtime_ns for n in stamps} == stamps
+    assert (out / "study.csv").read_text() == before
+
+
+def test_a_saved_result_is_reused_only_with_the_same_settings(tmp_path):
+    result = {"status": "ok", "wall_s": 1.5, "qoi": {"J_max": 1.2}}
+    study.save_result(tmp_path, {"time.dt": "0.1"}, result)
+    assert study.saved_result(tmp_path, {"time.dt": "0.1"}) == result
+    assert study.saved_result(tmp_path, {"time.dt": "0.05"}) is None
+    study.save_result(tmp_path, {"time.dt": "0.1"}, {"status": "failed: diverged"})
+    assert study.saved_result(tmp_path, {"time.dt": "0.1"}) is None
+    (tmp_path / study.RESULT_FILE).write_text("{not json")
+    assert study.saved_result(tmp_path, {"time.dt": "0.1"}) is None
+    assert not list(tmp_path.glob("*.part"))
