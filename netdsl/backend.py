@@ -15,6 +15,10 @@ growth driver (`netdsl.driver`) needs:
   and ``volume()`` (deformed, mm^3);
 - ``diffusion(mesh, D[nd]) -> DiffusionSolver`` with ``step(c[nv,nd], dt)`` (backward Euler,
   zero flux) and ``total(c)`` (integral of each species).
+
+Optionally ``reactions(mesh, system) -> ReactionSolver`` with ``step(c[nv,ns], fields[nv,nf],
+p[np], dt) -> c_new`` (backward Euler of the OdeSystem's rates at every vertex); without it the
+driver uses the ODE backend's compiled kernels.
 """
 
 from __future__ import annotations
@@ -67,6 +71,10 @@ class MechanicsSolver(Protocol):
 class DiffusionSolver(Protocol):
     def step(self, c: np.ndarray, dt: float) -> np.ndarray: ...
     def total(self, c: np.ndarray) -> np.ndarray: ...
+
+
+class ReactionSolver(Protocol):
+    def step(self, c: np.ndarray, fields: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray: ...
 
 
 class Backend(Protocol):

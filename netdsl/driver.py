@@ -3,7 +3,8 @@
 Per time step (Lie splitting, all implicit in time):
 1. inputs at the vertices: X, Y, Z, t, mechanical fields from the latest mechanics solve
    (staggered), prescribed species from their expressions;
-2. reactions: one backward-Euler step of every solved species at every vertex (ODE backend);
+2. reactions: one backward-Euler step of every solved species at every vertex (the backend's
+   ``reactions`` operator if it has one, else the ODE backend's compiled kernels);
 3. diffusion of the D > 0 species only: (M_L + dt D K) c1 = M_L c* (backend operator);
 4. growth: theta from the change of the driving species (SPEC §2, `netdsl.growth`);
    theta <= 0 (or Jg <= 0) stops the run with the time and place;
@@ -102,6 +103,10 @@ class GrowthRun:
             with self.timer("setup"):
                 self.diffusion = backend.diffusion(mesh, D)
             self.diff_cols = [self.names.index(n) for n in plan.diffusing]
+        self.reactions = None
+        if system.states and hasattr(backend, "reactions"):
+            with self.timer("setup"):
+                self.reactions = backend.reactions(mesh, system)
         self.mechanics = None
         if plan.mechanics is not None:
             with self.timer("setup"):
@@ -134,7 +139,10 @@ class GrowthRun:
     def _chemistry(self, c0: np.ndarray, t1: float, dt: float) -> np.ndarray:
         with self.timer("chemistry"):
             self._update_inputs(t1)
-            c1 = self._step_points(self.kernels, c0, self.fields, self.p, dt)
+            if self.reactions is not None:
+                c1 = self.reactions.step(c0, self.fields, self.p, dt)
+            else:
+                c1 = self._step_points(self.kernels, c0, self.fields, self.p, dt)
         if self.diffusion is not None:
             with self.timer("diffusion"):
                 c1[:, self.diff_cols] = self.diffusion.step(c1[:, self.diff_cols], dt)

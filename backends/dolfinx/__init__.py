@@ -1,5 +1,6 @@
-"""Optional DOLFINx backend: P2 (or P1) growth mechanics (`mechanics.py`) and P1 diffusion with lumped
-mass (`diffusion.py`), same API as the scikit-fem backend. Tested with DOLFINx 0.5.2 from
+"""Optional DOLFINx backend: P2 (or P1) growth mechanics (`mechanics.py`), P1 diffusion with lumped
+mass (`diffusion.py`), same API as the scikit-fem backend, and the reactions assembled from the
+network printed into UFL (`reactions.py`). Tested with DOLFINx 0.5.2 from
 Debian (scripts/setup_dolfinx.sh); every version difference lives in `compat.py`.
 
 Import h5py (or meshio) before this package: a registry h5py and Debian's DOLFINx link
@@ -13,8 +14,9 @@ from netdsl.backend import BackendUnavailable
 from . import compat
 from .diffusion import Diffusion
 from .mechanics import GrowthMechanics
+from .reactions import Reactions
 
-__all__ = ["Diffusion", "DolfinxBackend", "GrowthMechanics"]
+__all__ = ["Diffusion", "DolfinxBackend", "GrowthMechanics", "Reactions"]
 
 
 class DolfinxBackend:
@@ -40,3 +42,6 @@ class DolfinxBackend:
 
     def diffusion(self, mesh, D) -> Diffusion:
         return Diffusion(mesh.points, mesh.tets, D)
+
+    def reactions(self, mesh, system) -> Reactions:
+        return Reactions(mesh.points, mesh.tets, system)

@@ -1,7 +1,7 @@
 """Cases run both serially (by the test) and under `mpirun -n 2 python mpi_case.py OUT.npz`.
 
 Rank 0 writes the results (volumes, vertex fields, checkpoint state, diffused concentrations,
-all in input vertex order) to OUT.npz.
+a reaction step, all in input vertex order) to OUT.npz.
 """
 
 from __future__ import annotations
@@ -12,8 +12,12 @@ import h5py  # noqa: F401  (before dolfinx)
 import numpy as np
 from mpi4py import MPI
 
-from netdsl.backends.dolfinx import Diffusion, GrowthMechanics
+from netdsl.backends.dolfinx import Diffusion, GrowthMechanics, Reactions
 from netdsl.meshes import graft_mesh, tube_mesh
+from netdsl.parser import parse_network
+
+
+CHAIN = "species U [prescribed = X]\nspecies V, W\nU => V\nV & !U => W\nV -> @ 1\nW -> @ 1\n"
 
 
 def run_cases() -> dict[str, np.ndarray]:
@@ -41,7 +45,16 @@ def run_cases() -> dict[str, np.ndarray]:
     for _ in range(3):
         c = op.step(c, 0.5)
     out["diffusion_c"], out["diffusion_total"] = c, op.total(c)
+
+    system = parse_network(CHAIN, file="chain.net").to_ode_system()
+    react = Reactions(graft.points, graft.tets, system)
+    fields = np.stack([x[:, 0], x[:, 0]], axis=1)            # inputs X and U = X (prescribed)
+    c = np.zeros((len(x), 2))
+    for dt in (0.01, 1.0):
+        c = react.step(c, fields, system.param_values, dt)
+    out["reactions_c"] = c
     return out
+
 
 
 if __name__ == "__main__":

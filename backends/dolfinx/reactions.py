@@ -1,0 +1,182 @@
+"""Backward-Euler reaction step assembled by DOLFINx from the network printed into UFL.
+
+The species are a P1 vector Function c (block size ns). With the vertex quadrature rule the
+weak backward-Euler residual
+
+    R(c; v) = ∫ (c − c_old − dt f(c, x, p)) · v dx
+
+decouples into one block per vertex, R_i = m_i (c_i − c_old,i − dt f(c_i, x_i, p)) with the
+lumped mass m_i, and its tangent ∫ (w − dt J(c) w) · v dx into ns × ns blocks
+m_i (I − dt J_i). f and J are the sympy rates and Jacobian printed into UFL
+(`netdsl.codegen.ufl_printer`); inputs x (X, Y, Z, t, J, tr σ, θ and prescribed columns) are a
+P1 vector Function, parameters a vector Constant, so a form is compiled once per network.
+
+Each vertex is solved by damped projected Newton with the rules of the ODE backend's
+``be_step`` (an update taking a species that starts ≥ 0 below zero moves it to a tenth of its
+value; halving on the weighted residual, up to 20 times; a bounded number of full steps when
+the residual is sqrt-like near c = 0; converged when a full update is below atol + rtol |c|),
+vectorised over the vertices: every residual evaluation is one assembly, the blocks are
+inverted with PETSc's ``invertBlockDiagonal``. Under MPI every rank solves its owned vertices
+and the loop decisions are collective. Units: c in concentration, dt in year.
+"""
+
+from __future__ import annotations
+
+import dolfinx
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from netdsl.codegen.derive import derive
+from netdsl.codegen.ufl_printer import load_ufl
+from netdsl.errors import SolverError
+
+from . import compat
+from .vertices import VertexMap
+
+
+class Reactions:
+    """Reaction operator of an OdeSystem on points[nv, 3] (mm), tets[ne, 4].
+
+    Arrays in and out are complete and in input vertex order on every rank; `step` is
+    collective under MPI.
+    """
+
+    def __init__(self, points, tets, system, *, rtol: float = 1e-10, atol: float = 1e-12,
+                 max_iter: int = 50, comm=MPI.COMM_WORLD):
+        self.ns, self.nf = len(system.states), len(system.inputs)
+        self.rtol, self.atol, self.max_iter = rtol, atol, max_iter
+        self.comm, self.nv = comm, len(points)
+        mesh = compat.create_tet_mesh(comm, np.asarray(points, np.float64), tets)
+        self.vmap = VertexMap(mesh, self.nv)
+        self.V = V = compat.function_space(mesh, 1, (self.ns,))
+        self.c, self.c_old = dolfinx.fem.Function(V), dolfinx.fem.Function(V)
+        self.X = compat.function_space(mesh, 1, (self.nf,)) if self.nf else None
+        self.x = dolfinx.fem.Function(self.X) if self.nf else None
+        self.p = dolfinx.fem.Constant(mesh, np.asarray(system.param_values, np.float64)
+                                      if system.params else np.zeros(1))
+        self.dt = dolfinx.fem.Constant(mesh, 0.0)
+        rates, jacobian = load_ufl(system, derive(system))
+        c = [self.c[k] for k in range(self.ns)]
+        x = [self.x[j] for j in range(self.nf)]
+        p = [self.p[k] for k in range(len(system.params))]
+        f, J = rates(c, x, p), jacobian(c, x, p)
+        v, w = ufl.TestFunction(V), ufl.TrialFunction(V)
+        dx = ufl.Measure("dx", domain=mesh,
+                         metadata={"quadrature_rule": "vertex", "quadrature_degree": 1})
+        residual = sum((c[k] - self.c_old[k] - self.dt * f[k]) * v[k]
+                       for k in range(self.ns)) * dx
+        tangent = sum(w[k] * v[k] for k in range(self.ns)) * dx
+        dJ = [J[k][m] * w[m] * v[k] for k in range(self.ns) for m in range(self.ns)
+              if J[k][m] is not None]
+        if dJ:
+            tangent = tangent - self.dt * sum(dJ) * dx
+        self._R, self._K = dolfinx.fem.form(residual), dolfinx.fem.form(tangent)
+        self._b = dolfinx.fem.petsc.create_vector(self._R)
+        self._A = dolfinx.fem.petsc.create_matrix(self._K)
+        mass = dolfinx.fem.petsc.assemble_vector(
+            dolfinx.fem.form(sum(v[k] for k in range(self.ns)) * dx))
+        mass.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self.n_owned = V.dofmap.index_map.size_local
+        self.mass = mass.array[:self.n_owned * self.ns].reshape(-1, self.ns).copy()   # mm³
+        ids = self.vmap.p1_input_ids(V)
+        self._local_ids, self._ids = ids, ids[:self.n_owned]
+
+    # ----- assembly ----------------------------------------------------------------------------
+    def _set_state(self, owned: np.ndarray) -> None:
+        self.c.x.array[:self.n_owned * self.ns] = owned.ravel()
+        self.c.x.scatter_forward()
+
+    def _residual(self, owned: np.ndarray) -> np.ndarray:
+        """Per-vertex residual c − c_old − dt f(c) [n_owned, ns] at the owned values."""
+        self._set_state(owned)
+        b = self._b
+        with b.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(b, self._R)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return b.array[:self.n_owned * self.ns].reshape(-1, self.ns) / self.mass
+
+    def _inverse_blocks(self, owned: np.ndarray) -> np.ndarray:
+        """(I − dt J)⁻¹ per vertex [n_owned, ns, ns] at the owned values."""
+        self._set_state(owned)
+        A = self._A
+        A.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(A, self._K)
+        A.assemble()
+        inverse = np.asarray(A.invertBlockDiagonal()).reshape(-1, self.ns, self.ns)
+        return inverse * self.mass[:, None, :]
+
+    def _trial(self, x, d, lam, c_old, w):
+        """(trial, weighted max update, weighted ‖residual‖², residual) of x + λ d projected."""
+        trial = x + lam[:, None] * d
+        back = (trial < 0.0) & (c_old >= 0.0)
+        trial[back] = 0.1 * x[back]
+        step = np.max(np.abs(trial - x) / (self.atol + self.rtol * np.abs(trial)), axis=1,
+                      initial=0.0)
+        r = self._residual(trial)
+        return trial, step, np.sum((w * r) ** 2, axis=1), r
+
+    def _all(self, flags: np.ndarray) -> bool:
+        return bool(self.comm.allreduce(bool(np.all(flags)), op=MPI.LAND))
+
+    # ----- the step ----------------------------------------------------------------------------
+    def step(self, c, fields, p, dt: float) -> np.ndarray:
+        """c_new [nv, ns] solving c_new = c + dt f(c_new, fields, p) at every vertex.
+
+        c [nv, ns], fields [nv, nf] (prescribed columns filled), p [np], dt in year. Raises
+        SolverError naming the first vertex (input numbering) whose Newton iteration failed.
+        """
+        c = np.asarray(c, np.float64).reshape(self.nv, self.ns)
+        if len(p):
+            self.p.value[:] = np.asarray(p, np.float64)
+        self.dt.value = float(dt)
+        if self.nf:
+            self.x.x.array[:] = self.vmap.to_local(self.X, np.asarray(fields).reshape(self.nv, -1))
+        self.c_old.x.array[:] = self.vmap.to_local(self.V, c)
+        c_old = c[self._ids]
+        x = c_old.copy()
+        w = 1.0 / (self.atol + self.rtol * np.abs(c_old))
+        r = self._residual(x)
+        g = np.sum((w * r) ** 2, axis=1)
+        n = len(x)
+        done, failed = np.zeros(n, bool), np.zeros(n, bool)
+        full_steps = np.zeros(n, np.int64)
+        for _ in range(self.max_iter):
+            d = -np.einsum("nij,nj->ni", self._inverse_blocks(x), r)
+            d[~np.isfinite(d)] = 0.0
+            failed |= ~done & ~np.all(np.isfinite(d), axis=1)
+            lam = np.ones(n)
+            decreased = done | failed
+            trial, step, gt, rt = x.copy(), np.zeros(n), g.copy(), r.copy()
+            for _half in range(21):
+                t_, s_, g_, r_ = self._trial(x, d, lam, c_old, w)
+                new = ~decreased & ((s_ <= 1.0) | (g_ <= (1.0 - 1e-4 * lam) * g))
+                trial[new], step[new], gt[new], rt[new] = t_[new], s_[new], g_[new], r_[new]
+                decreased |= new
+                if self._all(decreased):
+                    break
+                lam[~decreased] *= 0.5
+            full = ~(done | failed) & (~decreased | ((lam < 1.0 / 16.0) & (full_steps < 5)))
+            full_steps += full & decreased
+            if not self._all(~full):
+                lam[full] = 1.0
+                t_, s_, g_, r_ = self._trial(x, d, lam, c_old, w)
+                trial[full], step[full], gt[full], rt[full] = t_[full], s_[full], g_[full], r_[full]
+            active = ~(done | failed)
+            x[active], g[active], r[active] = trial[active], gt[active], rt[active]
+            failed |= active & ~np.isfinite(g)
+            done |= active & ~failed & (step <= 1.0) & (lam == 1.0)
+            if self._all(done | failed):
+                break
+        bad = ~done
+        first = self.comm.allreduce(int(self._ids[bad].min()) if bad.any() else self.nv,
+                                    op=MPI.MIN)
+        if first < self.nv:
+            raise SolverError(
+                f"backward Euler Newton (UFL reactions) did not converge at vertex {first} "
+                f"(dt = {dt:g} year, c = {c[first].tolist()}, fields = "
+                f"{np.asarray(fields).reshape(self.nv, -1)[first].tolist()}) after "
+                f"{self.max_iter} iterations")
+        return self.vmap.to_input(self.V, x)

@@ -1,0 +1,193 @@
+"""Print a system's rates and Jacobian as UFL expressions (for finite-element backends).
+
+``ufl_source(system, derivatives)`` is the text of a small Python module that imports only ufl:
+
+    rates(c, x, p)     -> [ns] UFL expressions of dc/dt (1/year)
+    jacobian(c, x, p)  -> [ns][ns] d rates / d c (None for a structural zero)
+
+c, x and p are sequences of UFL operands (e.g. components of a P1 vector Function and of a
+vector Constant) in the order of ``system.states``, ``system.inputs`` and ``system.params``.
+Prescribed inputs are columns of x like every other input. The Jacobian is the same sympy
+derivative the numba kernels evaluate (no UFL differentiation): Hill'(c) is written so that it
+stays finite at c = 0 for n >= 1, where differentiating c^n would not. Special functions are
+UFL helpers defined in the module's preamble; sympy.cse shares subexpressions; ``load_ufl``
+executes the text and returns (rates, jacobian).
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from netdsl.codegen.derive import Derivatives
+from netdsl.errors import NetdslError
+from netdsl.odesystem import OdeSystem
+
+PREAMBLE = '''import ufl
+
+
+def Pos(x):
+    """max(x, 0)."""
+    return ufl.conditional(ufl.gt(x, 0.0), x, 0.0)
+
+
+def Step(x):
+    """1 for x > 0, else 0."""
+    return ufl.conditional(ufl.gt(x, 0.0), 1.0, 0.0)
+
+
+def Hill(c, n, ec50):
+    """Normalized Hill activation of max(c, 0): f(0) = 0, f(EC50) = 1/2, f(1) = 1."""
+    en = ec50**n
+    b = (en - 1.0) / (2.0 * en - 1.0)
+    cn = ufl.max_value(c, 0.0)**n
+    return ufl.conditional(ufl.gt(c, 0.0), b * cn / (b - 1.0 + cn), 0.0)
+
+
+def HillDc(c, n, ec50):
+    """d Hill / dc, 0 for c <= 0 (no division by c)."""
+    en = ec50**n
+    b = (en - 1.0) / (2.0 * en - 1.0)
+    cp = ufl.max_value(c, 1e-300)
+    d = b - 1.0 + cp**n
+    return ufl.conditional(ufl.gt(c, 0.0), b * n * (b - 1.0) * cp**(n - 1.0) / (d * d), 0.0)
+'''
+
+_FUNCTIONS = {"exp": "ufl.exp", "log": "ufl.ln", "sqrt": "ufl.sqrt", "sin": "ufl.sin",
+              "cos": "ufl.cos", "tan": "ufl.tan", "asin": "ufl.asin", "acos": "ufl.acos",
+              "atan": "ufl.atan", "sinh": "ufl.sinh", "cosh": "ufl.cosh", "tanh": "ufl.tanh",
+              "erf": "ufl.erf", "Abs": "abs", "sign": "ufl.sign"}
+_RELATIONS = {"<": "ufl.lt", "<=": "ufl.le", ">": "ufl.gt", ">=": "ufl.ge", "==": "ufl.eq",
+              "!=": "ufl.ne"}
+
+
+class UFLPrinter(PythonCodePrinter):
+    """Python source building UFL expressions: conditionals instead of if/else, ufl math."""
+
+    def __init__(self, names: dict[sp.Symbol, str]):
+        super().__init__({"fully_qualified_modules": True, "strict": False})
+        self._names = names
+
+    def _print_Symbol(self, expr):
+        return self._names.get(expr, expr.name)
+
+    _print_Dummy = _print_Symbol
+
+    def _print_Rational(self, expr):
+        return repr(float(expr))
+
+    _print_Integer = _print_Float = _print_NumberSymbol = _print_Rational
+
+    def _print_Pow(self, expr, rational=False):
+        base, exp = expr.args
+        if exp == sp.Rational(1, 2):
+            return f"ufl.sqrt({self._print(base)})"
+        if exp.is_Integer and int(exp) < 0:
+            return f"1.0/({self.parenthesize(base, 200)}**{-int(exp)})"
+        power = int(exp) if exp.is_Integer else self._print(exp)
+        return f"{self.parenthesize(base, 200)}**({power})"
+
+    def _print_Function(self, expr):
+        name = type(expr).__name__
+        if name not in _FUNCTIONS:
+            raise NetdslError(f"no UFL equivalent of the function {name}")
+        return f"{_FUNCTIONS[name]}({', '.join(self._print(a) for a in expr.args)})"
+
+    def _print_special(self, expr):
+        return f"{type(expr).__name__}({', '.join(self._print(a) for a in expr.args)})"
+
+    _print_Pos = _print_Step = _print_Hill = _print_HillDc = _print_special
+
+    def _print_minmax(self, expr, ufl_name):
+        args = [self._print(a) for a in expr.args]
+        text = args[0]
+        for a in args[1:]:
+            text = f"{ufl_name}({text}, {a})"
+        return text
+
+    def _print_Max(self, expr):
+        return self._print_minmax(expr, "ufl.max_value")
+
+    def _print_Min(self, expr):
+        return self._print_minmax(expr, "ufl.min_value")
+
+    def _print_Relational(self, expr):
+        return f"{_RELATIONS[expr.rel_op]}({self._print(expr.lhs)}, {self._print(expr.rhs)})"
+
+    def _print_And(self, expr):
+        return self._print_minmax(expr, "ufl.And")
+
+    def _print_Or(self, expr):
+        return self._print_minmax(expr, "ufl.Or")
+
+    def _print_Not(self, expr):
+        return f"ufl.Not({self._print(expr.args[0])})"
+
+    def _print_Piecewise(self, expr):
+        *pieces, (last, cond) = expr.args
+        if cond != sp.true:
+            raise NetdslError(f"Piecewise without an otherwise branch has no UFL form: {expr}")
+        text = self._print(last)
+        for value, condition in reversed(pieces):
+            text = f"ufl.conditional({self._print(condition)}, {self._print(value)}, {text})"
+        return text
+
+
+for _name in _FUNCTIONS:  # override PythonCodePrinter's math.* printing of known functions
+    setattr(UFLPrinter, f"_print_{_name}", UFLPrinter._print_Function)
+
+
+def _print_or_fail(printer: UFLPrinter, expr: sp.Expr) -> str:
+    try:
+        return printer.doprint(expr)
+    except NetdslError:
+        raise
+    except Exception as exc:  # sympy raises several types for unsupported nodes
+        raise NetdslError(f"cannot print {expr} as UFL: {exc}") from exc
+
+
+def _function(name: str, doc: str, exprs: list[sp.Expr], shape: tuple[int, ...],
+              system: OdeSystem, printer: UFLPrinter) -> str:
+    """def name(c, x, p): cse of the non-zero exprs, returned as a (nested) list."""
+    nonzero = [k for k, e in enumerate(exprs) if e != 0]
+    temps = sp.numbered_symbols("t_")
+    subs, reduced = (sp.cse([exprs[k] for k in nonzero], symbols=temps, optimizations="basic")
+                     if nonzero else ([], []))
+    used = set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))
+    body = [f"c_{k} = c[{k}]" for k, s in enumerate(system.states) if s in used]
+    body += [f"x_{k} = x[{k}]" for k, s in enumerate(system.inputs) if s in used]
+    body += [f"p_{k} = p[{k}]" for k, s in enumerate(system.params) if s in used]
+    body += [f"{printer.doprint(t)} = {_print_or_fail(printer, e)}" for t, e in subs]
+    flat = ["None"] * len(exprs)
+    for k, e in zip(nonzero, reduced):
+        flat[k] = _print_or_fail(printer, e)
+    if len(shape) == 1:
+        result = "[" + ", ".join(flat) + "]"
+    else:
+        rows = [flat[i * shape[1]:(i + 1) * shape[1]] for i in range(shape[0])]
+        result = "[" + ", ".join("[" + ", ".join(r) + "]" for r in rows) + "]"
+    lines = [f"def {name}(c, x, p):", f'    """{doc}"""']
+    lines += [f"    {b}" for b in body] + [f"    return {result}"]
+    return "\n".join(lines)
+
+
+def ufl_source(system: OdeSystem, d: Derivatives) -> str:
+    """Text of the UFL module (see the module docstring) for ``system``."""
+    names = {s: f"c_{i}" for i, s in enumerate(system.states)}
+    names.update({s: f"x_{i}" for i, s in enumerate(system.inputs)})
+    names.update({s: f"p_{i}" for i, s in enumerate(system.params)})
+    printer = UFLPrinter(names)
+    ns = len(system.states)
+    header = f'"""UFL rates and Jacobian of network {system.name!r} (printed by netdsl)."""\n'
+    rates = _function("rates", f"dc/dt: [{ns}] UFL expressions (1/year).", list(d.rates),
+                      (ns,), system, printer)
+    jacobian = _function("jacobian", f"d rates / d c: [{ns}][{ns}], None where zero.",
+                         list(d.jacobian), (ns, ns), system, printer)
+    return header + PREAMBLE + "\n\n" + rates + "\n\n\n" + jacobian + "\n"
+
+
+def load_ufl(system: OdeSystem, d: Derivatives):
+    """(rates, jacobian) functions of (c, x, p) built from ``ufl_source`` (needs ufl)."""
+    namespace: dict = {}
+    exec(compile(ufl_source(system, d), f"<netdsl ufl {system.name}>", "exec"), namespace)
+    return namespace["rates"], namespace["jacobian"]
