@@ -43,8 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("model", help="the .net file")
     c.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a parameter (repeatable)")
-    c.add_argument("--emit", nargs=2, metavar=("py", "FILE"),
-                   help="write the generated kernels as a standalone Python module")
+    c.add_argument("--emit", nargs=2, metavar=("py|ufl", "FILE"),
+                   help="write the generated kernels as a standalone Python module: numba "
+                        "kernels (py) or the UFL rates and Jacobian (ufl)")
     c.add_argument("--latex", action="store_true", help="print the equations as LaTeX")
 
     s = command("simulate", "Simulate a well-mixed network (.net) or a scene (.toml).")
@@ -142,10 +143,15 @@ def _cmd_compile(args) -> None:
     print(sparsity_text(compiled.sparsity, [x.name for x in system.states]))
     if args.emit:
         kind, target = args.emit
-        if kind != "py":
-            raise NetdslError(f"--emit {kind}: only 'py' is supported")
+        if kind not in ("py", "ufl"):
+            raise NetdslError(f"--emit {kind}: expected py (numba kernels) or ufl")
         from .output import atomic_write_text
-        atomic_write_text(target, compiled.source)
+        if kind == "ufl":
+            from .codegen.derive import derive
+            from .codegen.ufl_printer import ufl_source
+            atomic_write_text(target, ufl_source(system, derive(system)))
+        else:
+            atomic_write_text(target, compiled.source)
         print(f"\nwrote {target}")
 
 

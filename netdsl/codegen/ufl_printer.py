@@ -17,7 +17,8 @@ executes the text and returns (rates, jacobian).
 from __future__ import annotations
 
 import sympy as sp
-from sympy.printing.pycode import PythonCodePrinter
+from sympy.printing.pycode import (PythonCodePrinter, _known_constants_math,
+                                    _known_functions, _known_functions_math)
 
 from netdsl.codegen.derive import Derivatives
 from netdsl.errors import NetdslError
@@ -133,8 +134,13 @@ class UFLPrinter(PythonCodePrinter):
         return text
 
 
-for _name in _FUNCTIONS:  # override PythonCodePrinter's math.* printing of known functions
-    setattr(UFLPrinter, f"_print_{_name}", UFLPrinter._print_Function)
+# PythonCodePrinter prints the functions it knows as math.*: route them all through
+# _print_Function, which prints the UFL ones and rejects the rest by name.
+for _name in {*_FUNCTIONS, *_known_functions, *_known_functions_math}:
+    if f"_print_{_name}" not in vars(UFLPrinter):
+        setattr(UFLPrinter, f"_print_{_name}", UFLPrinter._print_Function)
+for _name in _known_constants_math:  # pi, E, ... as float literals, never math.pi
+    setattr(UFLPrinter, f"_print_{_name}", UFLPrinter._print_Rational)
 
 
 def _print_or_fail(printer: UFLPrinter, expr: sp.Expr) -> str:
