@@ -145,8 +145,9 @@ class Reactions:
         full_steps = np.zeros(n, np.int64)
         for _ in range(self.max_iter):
             d = -np.einsum("nij,nj->ni", self._inverse_blocks(x), r)
-            d[~np.isfinite(d)] = 0.0
-            failed |= ~done & ~np.all(np.isfinite(d), axis=1)
+            singular = ~np.all(np.isfinite(d), axis=1)
+            failed |= ~done & singular
+            d[singular] = 0.0
             lam = np.ones(n)
             decreased = done | failed
             trial, step, gt, rt = x.copy(), np.zeros(n), g.copy(), r.copy()

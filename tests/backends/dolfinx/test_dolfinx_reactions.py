@@ -144,3 +144,13 @@ def test_a_newton_that_runs_out_of_iterations_names_the_vertex():
     op = Reactions(MESH.points, MESH.tets, system, max_iter=1)
     with pytest.raises(SolverError, match=r"UFL reactions\) did not converge at vertex 0 "):
         op.step(np.zeros((MESH.num_vertices, 3)), np.zeros((MESH.num_vertices, 0)), [], 1e9)
+
+
+def test_a_step_without_a_solution_is_a_solver_error_not_a_value():
+    """dA/dt = A with dt = 1: A_new = A_old + A_new has no solution for A_old = 1."""
+    system = system_of("species A [init = 1]\nA -> 2 A @ 1\n")
+    op = Reactions(MESH.points, MESH.tets, system)
+    with pytest.raises(SolverError, match="did not converge at vertex 0 "):
+        op.step(np.ones((MESH.num_vertices, 1)), np.zeros((MESH.num_vertices, 0)), [], 1.0)
+    c = op.step(np.ones((MESH.num_vertices, 1)), np.zeros((MESH.num_vertices, 0)), [], 0.5)
+    np.testing.assert_allclose(c, 2.0, rtol=1e-12)             # A_new = A_old / (1 - dt)
