@@ -6,17 +6,18 @@ weak backward-Euler residual
     R(c; v) = ∫ (c − c_old − dt f(c, x, p)) · v dx
 
 decouples into one block per vertex, R_i = m_i (c_i − c_old,i − dt f(c_i, x_i, p)) with the
-lumped mass m_i, and its tangent ∫ (w − dt J(c) w) · v dx into ns × ns blocks
-m_i (I − dt J_i). f and J are the sympy rates and Jacobian printed into UFL
-(`netdsl.codegen.ufl_printer`); inputs x (X, Y, Z, t, J, tr σ, θ and prescribed columns) are a
+lumped mass m_i; the tangent blocks m_i (I − dt J_i) are assembled the same way, as a vector
+form on a P1 space with ns² components. f and J are the sympy rates and Jacobian printed into
+UFL (`netdsl.codegen.ufl_printer`); inputs x (X, Y, Z, t, J, tr σ, θ and prescribed columns) are a
 P1 vector Function, parameters a vector Constant, so a form is compiled once per network.
 
 Each vertex is solved by damped projected Newton with the rules of the ODE backend's
 ``be_step`` (an update taking a species that starts ≥ 0 below zero moves it to a tenth of its
 value; halving on the weighted residual, up to 20 times; a bounded number of full steps when
 the residual is sqrt-like near c = 0; converged when a full update is below atol + rtol |c|),
-vectorised over the vertices: every residual evaluation is one assembly, the blocks are
-inverted with PETSc's ``invertBlockDiagonal``. Under MPI every rank solves its owned vertices
+vectorised over the vertices: every residual evaluation is one vector assembly, and so is the
+tangent, whose ns × ns blocks are the entries of a P1 function with ns² components (no sparse
+matrix); numpy solves the blocks. Under MPI every rank solves its owned vertices
 and the loop decisions are collective. Units: c in concentration, dt in year.
 """
 
@@ -62,28 +63,38 @@ class Reactions:
         x = [self.x[j] for j in range(self.nf)]
         p = [self.p[k] for k in range(len(system.params))]
         f, J = rates(c, x, p), jacobian(c, x, p)
-        v, w = ufl.TestFunction(V), ufl.TrialFunction(V)
+        ns = self.ns
+        v = ufl.TestFunction(V)
+        self.Q = Q = compat.function_space(mesh, 1, (ns * ns,))     # one ns x ns block per vertex
+        q = ufl.TestFunction(Q)
         dx = ufl.Measure("dx", domain=mesh,
                          metadata={"quadrature_rule": "vertex", "quadrature_degree": 1})
-        residual = sum((c[k] - self.c_old[k] - self.dt * f[k]) * v[k]
-                       for k in range(self.ns)) * dx
-        tangent = sum(w[k] * v[k] for k in range(self.ns)) * dx
-        dJ = [J[k][m] * w[m] * v[k] for k in range(self.ns) for m in range(self.ns)
-              if J[k][m] is not None]
-        if dJ:
-            tangent = tangent - self.dt * sum(dJ) * dx
-        self._R, self._K = dolfinx.fem.form(residual), dolfinx.fem.form(tangent)
+        residual = sum((c[k] - self.c_old[k] - self.dt * f[k]) * v[k] for k in range(ns)) * dx
+        block = [((1.0 if k == m else 0.0) - (self.dt * J[k][m] if J[k][m] is not None else 0.0))
+                 * q[k * ns + m] for k in range(ns) for m in range(ns)
+                 if k == m or J[k][m] is not None]
+        self._R, self._K = dolfinx.fem.form(residual), dolfinx.fem.form(sum(block) * dx)
         self._b = dolfinx.fem.petsc.create_vector(self._R)
-        self._A = dolfinx.fem.petsc.create_matrix(self._K)
-        mass = dolfinx.fem.petsc.assemble_vector(
-            dolfinx.fem.form(sum(v[k] for k in range(self.ns)) * dx))
-        mass.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self._bK = dolfinx.fem.petsc.create_vector(self._K)
         self.n_owned = V.dofmap.index_map.size_local
-        self.mass = mass.array[:self.n_owned * self.ns].reshape(-1, self.ns).copy()   # mm³
-        ids = self.vmap.p1_input_ids(V)
-        self._local_ids, self._ids = ids, ids[:self.n_owned]
+        self._ids = self.vmap.p1_input_ids(V)[:self.n_owned]
+        q_pos = np.empty(self.nv, np.int64)
+        q_pos[self.vmap.p1_input_ids(Q)[:self.n_owned]] = np.arange(self.n_owned)
+        self._q_order = q_pos[self._ids]          # Q's owned block of each owned V vertex
+        lumped = self._assemble(dolfinx.fem.form(sum(v[k] for k in range(ns)) * dx), ns)
+        self.mass = lumped[:, :1]                                      # [n_owned, 1], mm³
 
     # ----- assembly ----------------------------------------------------------------------------
+    def _assemble(self, form, width: int, vec=None) -> np.ndarray:
+        """Owned entries [n_owned, width] of the assembled vector form (into vec if given)."""
+        if vec is None:
+            vec = dolfinx.fem.petsc.create_vector(form)
+        with vec.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(vec, form)
+        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return vec.array[:self.n_owned * width].reshape(-1, width).copy()
+
     def _set_state(self, owned: np.ndarray) -> None:
         self.c.x.array[:self.n_owned * self.ns] = owned.ravel()
         self.c.x.scatter_forward()
@@ -91,22 +102,13 @@ class Reactions:
     def _residual(self, owned: np.ndarray) -> np.ndarray:
         """Per-vertex residual c − c_old − dt f(c) [n_owned, ns] at the owned values."""
         self._set_state(owned)
-        b = self._b
-        with b.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(b, self._R)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        return b.array[:self.n_owned * self.ns].reshape(-1, self.ns) / self.mass
+        return self._assemble(self._R, self.ns, self._b) / self.mass
 
-    def _inverse_blocks(self, owned: np.ndarray) -> np.ndarray:
-        """(I − dt J)⁻¹ per vertex [n_owned, ns, ns] at the owned values."""
+    def _blocks(self, owned: np.ndarray) -> np.ndarray:
+        """I − dt J per vertex [n_owned, ns, ns] at the owned values."""
         self._set_state(owned)
-        A = self._A
-        A.zeroEntries()
-        dolfinx.fem.petsc.assemble_matrix(A, self._K)
-        A.assemble()
-        inverse = np.asarray(A.invertBlockDiagonal()).reshape(-1, self.ns, self.ns)
-        return inverse * self.mass[:, None, :]
+        blocks = self._assemble(self._K, self.ns * self.ns, self._bK)[self._q_order]
+        return blocks.reshape(-1, self.ns, self.ns) / self.mass[:, :, None]
 
     def _trial(self, x, d, lam, c_old, w):
         """(trial, weighted max update, weighted ‖residual‖², residual) of x + λ d projected."""
@@ -144,10 +146,13 @@ class Reactions:
         done, failed = np.zeros(n, bool), np.zeros(n, bool)
         full_steps = np.zeros(n, np.int64)
         for _ in range(self.max_iter):
-            d = -np.einsum("nij,nj->ni", self._inverse_blocks(x), r)
-            singular = ~np.all(np.isfinite(d), axis=1)
+            blocks = self._blocks(x)
+            with np.errstate(all="ignore"):
+                det = np.linalg.det(blocks)
+            singular = ~(np.isfinite(det) & (det != 0.0))
             failed |= ~done & singular
-            d[singular] = 0.0
+            blocks[singular] = np.eye(self.ns)
+            d = -np.linalg.solve(blocks, r[:, :, None])[:, :, 0]
             lam = np.ones(n)
             decreased = done | failed
             trial, step, gt, rt = x.copy(), np.zeros(n), g.copy(), r.copy()

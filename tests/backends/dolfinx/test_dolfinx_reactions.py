@@ -66,15 +66,15 @@ def test_printed_rates_and_jacobian_equal_the_numba_kernels_at_every_vertex(kern
     cs = compile_system(system, kernel_cache)
     op = Reactions(MESH.points, MESH.tets, system)
     c, fields = random_states(cs.ns), inputs(cs, system)
-    # with c_old = c the per-vertex residual is -dt * rate and the block (I - dt J)^-1
+    # with c_old = c the per-vertex residual is -dt * rate and the block I - dt J
     dt = 0.37
     op.step(c, fields, cs.p_default, dt)                  # loads fields and parameters
     op.c_old.x.array[:] = op.vmap.to_local(op.V, c)
     owned = c[op._ids]
     np.testing.assert_allclose(op._residual(owned) / -dt, cs.rates(c, fields)[op._ids],
                                rtol=1e-13, atol=1e-13)
-    expected = np.linalg.inv(np.eye(cs.ns) - dt * cs.jacobian(c, fields)[op._ids])
-    np.testing.assert_allclose(op._inverse_blocks(owned), expected, rtol=1e-12, atol=1e-12)
+    expected = np.eye(cs.ns) - dt * cs.jacobian(c, fields)[op._ids]
+    np.testing.assert_allclose(op._blocks(owned), expected, rtol=1e-12, atol=1e-12)
 
 
 def test_printed_jacobian_equals_ufls_derivative_of_the_printed_rates():
