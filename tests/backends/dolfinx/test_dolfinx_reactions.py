@@ -154,3 +154,20 @@ def test_a_step_without_a_solution_is_a_solver_error_not_a_value():
         op.step(np.ones((MESH.num_vertices, 1)), np.zeros((MESH.num_vertices, 0)), [], 1.0)
     c = op.step(np.ones((MESH.num_vertices, 1)), np.zeros((MESH.num_vertices, 0)), [], 0.5)
     np.testing.assert_allclose(c, 2.0, rtol=1e-12)             # A_new = A_old / (1 - dt)
+
+
+def test_the_driver_steps_the_chemistry_with_the_backends_ufl_reactions(tmp_path):
+    from netdsl.backends.dolfinx import DolfinxBackend
+    from netdsl.driver import GrowthRun
+    from netdsl.plan import make_plan
+    from netdsl.scene import load_scene
+
+    plan = make_plan(load_scene("models/aneurysm_case1.toml", {"mesh.resolution": "1"}))
+    run = GrowthRun(plan, DolfinxBackend(), progress=False)
+    assert isinstance(run.reactions, Reactions)
+    c0 = run.c.copy()
+    c1 = run._chemistry(c0, 0.05, 0.05)
+    kernels = compile_system(plan.system)
+    np.testing.assert_allclose(c1, step_points(kernels, c0, run.fields, run.p, 0.05),
+                               rtol=1e-10, atol=1e-13)
+    assert c1.max() > 0.01                        # TGFb switched MAPK and Smad on
