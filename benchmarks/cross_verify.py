@@ -10,7 +10,8 @@ number of MPI ranks; every run in its own process), and per field (J, trsig, the
 species) the 50th and 95th percentile and the max of |difference| between scikit-fem and the
 first dolfinx run, as % of the field's range at the final time. Target: p95 < 1 %, p50 < 0.1 %.
 Peak memory is the largest single process (with MPI: the largest rank). Each run's time and
-memory are kept in its folder's timing.json; `--reuse` takes finished runs from there.
+memory are kept in its folder's timing.json; `--reuse` takes finished runs from there. The
+table is printed and written to OUT/cross_verify.md.
 """
 
 from __future__ import annotations
@@ -72,8 +73,15 @@ def main() -> None:
     args = ap.parse_args()
     runs = [("skfem", 1)] + [("dolfinx", n) for n in args.ranks]
     heads = [f"{b} {n} rank{'s' if n > 1 else ''}" for b, n in runs]
-    print("| case | " + " | ".join(heads) + " | field | p50 % | p95 % | max % |")
-    print("|---|" + "---|" * len(runs) + "---|---|---|---|")
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    table = open(Path(args.out) / "cross_verify.md", "w")
+
+    def emit(line: str) -> None:
+        print(line, flush=True)
+        print(line, file=table, flush=True)
+
+    emit("| case | " + " | ".join(heads) + " | field | p50 % | p95 % | max % |")
+    emit("|---|" + "---|" * len(runs) + "---|---|---|---|")
     for case in args.cases:
         folders, cells = [], []
         for backend, ranks in runs:
@@ -84,8 +92,9 @@ def main() -> None:
         c = compare_runs(read_run(folders[1]), read_run(folders[0]))
         for k, row in enumerate(c.rows):
             lead = [case] + cells if k == 0 else [""] * (1 + len(runs))
-            print("| " + " | ".join(lead) + f" | {row['field']} | {row['p50_pct']:.3g} | "
-                  f"{row['p95_pct']:.3g} | {row['max_pct']:.3g} |", flush=True)
+            emit("| " + " | ".join(lead) + f" | {row['field']} | {row['p50_pct']:.3g} | "
+                 f"{row['p95_pct']:.3g} | {row['max_pct']:.3g} |")
+    table.close()
 
 
 if __name__ == "__main__":
