@@ -197,9 +197,10 @@ RESULT_FILE = "variant.json"
 
 def save_result(out: Path, settings: dict[str, str], result: dict) -> None:
     """Record a finished variant in out/variant.json (written whole, then renamed into place)."""
-    tmp = out / (RESULT_FILE + ".part")
-    tmp.write_text(json.dumps({"settings": settings, "result": result}, indent=1))
-    os.replace(tmp, out / RESULT_FILE)
+    from .output import atomic_write_text
+
+    atomic_write_text(out / RESULT_FILE, json.dumps({"settings": settings, "result": result},
+                                                    indent=1))
 
 
 def saved_result(out: Path, settings: dict[str, str]) -> dict | None:

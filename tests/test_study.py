@@ -170,4 +170,4 @@ def test_a_saved_result_is_reused_only_with_the_same_settings(tmp_path):
     assert study.saved_result(tmp_path, {"time.dt": "0.1"}) is None
     (tmp_path / study.RESULT_FILE).write_text("{not json")
     assert study.saved_result(tmp_path, {"time.dt": "0.1"}) is None
-    assert not list(tmp_path.glob("*.part"))
+    assert [f.name for f in tmp_path.iterdir()] == [study.RESULT_FILE]   # no temporary left
