@@ -18,10 +18,10 @@ aneurysm network, prange (parallel=True) made rates + jacobian 15x slower at 5,3
 from __future__ import annotations
 
 import sympy as sp
-from sympy.printing.pycode import PythonCodePrinter
 
 from netdsl import __version__
 from netdsl.codegen.derive import Derivatives
+from netdsl.codegen.printing import NamedPrinter, print_or_fail, symbol_names
 from netdsl.errors import NetdslError
 from netdsl.odesystem import OdeSystem
 
@@ -66,26 +66,11 @@ def HillDc(c, n, ec50):
 '''
 
 
-class NumbaPrinter(PythonCodePrinter):
+class NumbaPrinter(NamedPrinter):
     """Scalar numba code: symbols map to local names, rationals print as float literals."""
 
     def __init__(self, names: dict[sp.Symbol, str]):
-        super().__init__({"fully_qualified_modules": True, "strict": True})
-        self._names = names
-
-    def _print_Symbol(self, expr):
-        return self._names.get(expr, expr.name)
-
-    _print_Dummy = _print_Symbol
-
-    def _print_Rational(self, expr):
-        return repr(float(expr))
-
-    def _print_Integer(self, expr):
-        return repr(float(expr))
-
-    def _print_Float(self, expr):
-        return repr(float(expr))
+        super().__init__(names, strict=True)
 
     def _print_Pow(self, expr, rational=False):
         base, exp = expr.args
@@ -94,12 +79,6 @@ class NumbaPrinter(PythonCodePrinter):
             text = f"{self.parenthesize(base, 200)}**{int(abs(exp))}"
             return text if exp > 0 else f"1.0/({text})"
         return super()._print_Pow(expr, rational=rational)
-
-    def _print_special(self, expr):
-        args = ", ".join(self._print(a) for a in expr.args)
-        return f"{type(expr).__name__}({args})"
-
-    _print_Pos = _print_Step = _print_Hill = _print_HillDc = _print_special
 
     def _print_sign(self, expr):
         x = self._print(expr.args[0])
@@ -110,20 +89,6 @@ class NumbaPrinter(PythonCodePrinter):
 
     def _print_BooleanFalse(self, expr):
         return "False"
-
-
-def _names(system: OdeSystem) -> dict[sp.Symbol, str]:
-    names = {s: f"c_{i}" for i, s in enumerate(system.states)}
-    names.update({s: f"f_{i}" for i, s in enumerate(system.inputs)})
-    names.update({s: f"p_{i}" for i, s in enumerate(system.params)})
-    return names
-
-
-def _print_or_fail(printer: NumbaPrinter, expr: sp.Expr) -> str:
-    try:
-        return printer.doprint(expr)
-    except Exception as exc:  # sympy raises several types for unsupported nodes
-        raise NetdslError(f"cannot print {expr} as numba code: {exc}") from exc
 
 
 def _kernel(name: str, args: str, doc: str, loop_array: str, targets: list[str],
@@ -140,8 +105,9 @@ def _kernel(name: str, args: str, doc: str, loop_array: str, targets: list[str],
     body += [f"f_{k} = fields[i, {k}]" for k, s in enumerate(system.inputs) if s in used]
     if zero_fill:
         body.append(zero_fill)
-    body += [f"{printer.doprint(t)} = {_print_or_fail(printer, e)}" for t, e in subs]
-    body += [f"{t} = {_print_or_fail(printer, e)}" for t, e in zip(targets, reduced)]
+    code = lambda e: print_or_fail(printer, e, "numba code")  # noqa: E731
+    body += [f"{printer.doprint(t)} = {code(e)}" for t, e in subs]
+    body += [f"{t} = {code(e)}" for t, e in zip(targets, reduced)]
     if not body:
         body = ["pass"]
     lines += [f"        {b}" for b in body]
@@ -158,7 +124,7 @@ def _matrix_kernel(name: str, doc: str, M: sp.Matrix, system: OdeSystem,
 
 def module_source(system: OdeSystem, d: Derivatives) -> str:
     """Text of the standalone kernel module for ``system`` with derivatives ``d``."""
-    printer = NumbaPrinter(_names(system))
+    printer = NumbaPrinter(symbol_names(system, "f"))
     ns, nf, npar = len(system.states), len(system.inputs), len(system.params)
     sparsity = tuple(tuple(bool(v) for v in row) for row in d.sparsity)
     header = [

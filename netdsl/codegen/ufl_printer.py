@@ -16,11 +16,13 @@ executes the text and returns (rates, jacobian).
 
 from __future__ import annotations
 
+from functools import partialmethod
+
 import sympy as sp
-from sympy.printing.pycode import (PythonCodePrinter, _known_constants_math,
-                                    _known_functions, _known_functions_math)
+from sympy.printing.pycode import _known_constants_math, _known_functions, _known_functions_math
 
 from netdsl.codegen.derive import Derivatives
+from netdsl.codegen.printing import NamedPrinter, print_or_fail, symbol_names
 from netdsl.errors import NetdslError
 from netdsl.odesystem import OdeSystem
 
@@ -62,22 +64,13 @@ _RELATIONS = {"<": "ufl.lt", "<=": "ufl.le", ">": "ufl.gt", ">=": "ufl.ge", "=="
               "!=": "ufl.ne"}
 
 
-class UFLPrinter(PythonCodePrinter):
+class UFLPrinter(NamedPrinter):
     """Python source building UFL expressions: conditionals instead of if/else, ufl math."""
 
     def __init__(self, names: dict[sp.Symbol, str]):
-        super().__init__({"fully_qualified_modules": True, "strict": False})
-        self._names = names
+        super().__init__(names, strict=False)
 
-    def _print_Symbol(self, expr):
-        return self._names.get(expr, expr.name)
-
-    _print_Dummy = _print_Symbol
-
-    def _print_Rational(self, expr):
-        return repr(float(expr))
-
-    _print_Integer = _print_Float = _print_NumberSymbol = _print_Rational
+    _print_NumberSymbol = NamedPrinter._print_Rational
 
     def _print_Pow(self, expr, rational=False):
         base, exp = expr.args
@@ -94,32 +87,20 @@ class UFLPrinter(PythonCodePrinter):
             raise NetdslError(f"no UFL equivalent of the function {name}")
         return f"{_FUNCTIONS[name]}({', '.join(self._print(a) for a in expr.args)})"
 
-    def _print_special(self, expr):
-        return f"{type(expr).__name__}({', '.join(self._print(a) for a in expr.args)})"
-
-    _print_Pos = _print_Step = _print_Hill = _print_HillDc = _print_special
-
-    def _print_minmax(self, expr, ufl_name):
-        args = [self._print(a) for a in expr.args]
-        text = args[0]
-        for a in args[1:]:
+    def _print_fold(self, expr, ufl_name):
+        """f(f(a, b), c) for an n-ary Max, Min, And or Or (UFL's are binary)."""
+        text, *rest = (self._print(a) for a in expr.args)
+        for a in rest:
             text = f"{ufl_name}({text}, {a})"
         return text
 
-    def _print_Max(self, expr):
-        return self._print_minmax(expr, "ufl.max_value")
-
-    def _print_Min(self, expr):
-        return self._print_minmax(expr, "ufl.min_value")
+    _print_Max = partialmethod(_print_fold, ufl_name="ufl.max_value")
+    _print_Min = partialmethod(_print_fold, ufl_name="ufl.min_value")
+    _print_And = partialmethod(_print_fold, ufl_name="ufl.And")
+    _print_Or = partialmethod(_print_fold, ufl_name="ufl.Or")
 
     def _print_Relational(self, expr):
         return f"{_RELATIONS[expr.rel_op]}({self._print(expr.lhs)}, {self._print(expr.rhs)})"
-
-    def _print_And(self, expr):
-        return self._print_minmax(expr, "ufl.And")
-
-    def _print_Or(self, expr):
-        return self._print_minmax(expr, "ufl.Or")
 
     def _print_Not(self, expr):
         return f"ufl.Not({self._print(expr.args[0])})"
@@ -143,15 +124,6 @@ for _name in _known_constants_math:  # pi, E, ... as float literals, never math.
     setattr(UFLPrinter, f"_print_{_name}", UFLPrinter._print_Rational)
 
 
-def _print_or_fail(printer: UFLPrinter, expr: sp.Expr) -> str:
-    try:
-        return printer.doprint(expr)
-    except NetdslError:
-        raise
-    except Exception as exc:  # sympy raises several types for unsupported nodes
-        raise NetdslError(f"cannot print {expr} as UFL: {exc}") from exc
-
-
 def _function(name: str, doc: str, exprs: list[sp.Expr], shape: tuple[int, ...],
               system: OdeSystem, printer: UFLPrinter) -> str:
     """def name(c, x, p): cse of the non-zero exprs, returned as a (nested) list."""
@@ -163,10 +135,11 @@ def _function(name: str, doc: str, exprs: list[sp.Expr], shape: tuple[int, ...],
     body = [f"c_{k} = c[{k}]" for k, s in enumerate(system.states) if s in used]
     body += [f"x_{k} = x[{k}]" for k, s in enumerate(system.inputs) if s in used]
     body += [f"p_{k} = p[{k}]" for k, s in enumerate(system.params) if s in used]
-    body += [f"{printer.doprint(t)} = {_print_or_fail(printer, e)}" for t, e in subs]
+    code = lambda e: print_or_fail(printer, e, "UFL")  # noqa: E731
+    body += [f"{printer.doprint(t)} = {code(e)}" for t, e in subs]
     flat = ["None"] * len(exprs)
     for k, e in zip(nonzero, reduced):
-        flat[k] = _print_or_fail(printer, e)
+        flat[k] = code(e)
     if len(shape) == 1:
         result = "[" + ", ".join(flat) + "]"
     else:
@@ -179,10 +152,7 @@ def _function(name: str, doc: str, exprs: list[sp.Expr], shape: tuple[int, ...],
 
 def ufl_source(system: OdeSystem, d: Derivatives) -> str:
     """Text of the UFL module (see the module docstring) for ``system``."""
-    names = {s: f"c_{i}" for i, s in enumerate(system.states)}
-    names.update({s: f"x_{i}" for i, s in enumerate(system.inputs)})
-    names.update({s: f"p_{i}" for i, s in enumerate(system.params)})
-    printer = UFLPrinter(names)
+    printer = UFLPrinter(symbol_names(system, "x"))
     ns = len(system.states)
     header = f'"""UFL rates and Jacobian of network {system.name!r} (printed by netdsl)."""\n'
     rates = _function("rates", f"dc/dt: [{ns}] UFL expressions (1/year).", list(d.rates),

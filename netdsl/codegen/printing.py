@@ -1,0 +1,52 @@
+"""What the code printers (numba, UFL) share: local names for the system's symbols, float
+literals, the special functions printed by name, and printing errors as NetdslError."""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from netdsl.errors import NetdslError
+from netdsl.odesystem import OdeSystem
+
+
+def symbol_names(system: OdeSystem, input_prefix: str) -> dict[sp.Symbol, str]:
+    """c_i for states, <input_prefix>_i for inputs, p_i for parameters (i: their position)."""
+    names = {s: f"c_{i}" for i, s in enumerate(system.states)}
+    names.update({s: f"{input_prefix}_{i}" for i, s in enumerate(system.inputs)})
+    names.update({s: f"p_{i}" for i, s in enumerate(system.params)})
+    return names
+
+
+class NamedPrinter(PythonCodePrinter):
+    """Python source in which symbols are local names, numbers float literals and Pos, Step,
+    Hill, HillDc calls of same-named helpers the generated module defines."""
+
+    def __init__(self, names: dict[sp.Symbol, str], strict: bool):
+        super().__init__({"fully_qualified_modules": True, "strict": strict})
+        self._names = names
+
+    def _print_Symbol(self, expr):
+        return self._names.get(expr, expr.name)
+
+    _print_Dummy = _print_Symbol
+
+    def _print_Rational(self, expr):
+        return repr(float(expr))
+
+    _print_Integer = _print_Float = _print_Rational
+
+    def _print_special(self, expr):
+        return f"{type(expr).__name__}({', '.join(self._print(a) for a in expr.args)})"
+
+    _print_Pos = _print_Step = _print_Hill = _print_HillDc = _print_special
+
+
+def print_or_fail(printer: NamedPrinter, expr: sp.Expr, language: str) -> str:
+    """printer.doprint(expr); anything sympy raises becomes a NetdslError naming expr."""
+    try:
+        return printer.doprint(expr)
+    except NetdslError:
+        raise
+    except Exception as exc:  # sympy raises several types for unsupported nodes
+        raise NetdslError(f"cannot print {expr} as {language}: {exc}") from exc
