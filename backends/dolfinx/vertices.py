@@ -26,13 +26,21 @@ class VertexMap:
         self.mesh, self.nv = mesh, int(num_vertices)
         self._node_input = np.asarray(mesh.geometry.input_global_indices, np.int64)
         self._geom = compat.geometry_dofmap(mesh)
+        self._p1_ids: dict[int, tuple] = {}
 
     def p1_input_ids(self, V) -> np.ndarray:
-        """Input vertex id of every local (owned + ghost) dof block of a P1 space V."""
+        """Input vertex id of every local (owned + ghost) dof block of a P1 space V (computed
+        once per space: `to_local` and `to_input` run every time step)."""
+        if id(V) not in self._p1_ids:
+            self._p1_ids[id(V)] = (V, self._compute_p1_input_ids(V))   # V kept: id stays unique
+        return self._p1_ids[id(V)][1]
+
+    def _compute_p1_input_ids(self, V) -> np.ndarray:
         dofs = compat.cell_table(V.dofmap.list, 4)
         n = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts
         ids = np.full(n, -1, np.int64)
         ids[dofs] = self._node_input[self._geom]
+        ids.setflags(write=False)
         return ids
 
     def to_local(self, V, values: np.ndarray) -> np.ndarray:
