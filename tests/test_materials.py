@@ -217,7 +217,7 @@ divisions = [1, 2, 2]
 [material]
 {material}
 [growth]
-type = "area"
+tensor = "area"
 direction = {direction}
 species = "MMP"
 [boundary.rollers]
@@ -296,7 +296,7 @@ builtin = "graft"
 divisions = [1, 1, 1]
 element_order = 1
 [growth]
-type = "volume"
+tensor = "volume"
 species = "MMP"
 law = "(tr_sigma - s_h)/tau"
 s_h = -0.3

@@ -12,7 +12,7 @@ model = "{model}"
 builtin = "graft"
 resolution = "coarse"
 [growth]
-type = "line"
+tensor = "line"
 species = "C"
 [boundary.rollers]
 x0 = "x"
@@ -49,10 +49,25 @@ def test_overrides_switch_effects(scene_file):
     assert plan.mechanics_every_step
 
 
+def test_growth_type_is_the_older_spelling_of_growth_tensor(scene_file):
+    old = load_scene(scene_file(GRAFT.replace('tensor = "line"', 'type = "area"')))
+    assert old["growth.tensor"] == "area" and "type" not in old["growth"]
+    new = load_scene(scene_file(GRAFT.replace('tensor = "line"', 'tensor = "area"')))
+    assert old.data == new.data
+    assert make_plan(old).mechanics.growth == "area"
+    moved = load_scene(scene_file(GRAFT.replace('tensor = "line"', "")),
+                       {"growth.type": '"volume"'})
+    assert moved["growth.tensor"] == "volume"
+
+
 @pytest.mark.parametrize("edit, key", [
     (lambda s: s + "\n[extra]\nx = 1\n", "extra"),
-    (lambda s: s.replace('type = "line"', 'type = "sideways"'), "growth.type"),
-    (lambda s: s.replace('type = "line"', "type = 3"), "growth.type"),
+    (lambda s: s.replace('tensor = "line"', 'tensor = "sideways"'), "growth.tensor"),
+    (lambda s: s.replace('tensor = "line"', "tensor = 3"), "growth.tensor"),
+    (lambda s: s.replace('tensor = "line"', 'type = "sideways"'), "growth.type"),
+    (lambda s: s.replace('tensor = "line"', "type = 3"), "growth.type"),
+    (lambda s: s.replace('tensor = "line"', 'tensor = "line"\ntype = "line"'), "growth.type"),
+    (lambda s: s.replace('tensor = "line"\n', ""), "growth.tensor"),
     (lambda s: s.replace('species = "C"', 'species = "Q"'), "growth.species"),
     (lambda s: s.replace('x0 = "x"', 'top = "x"'), "boundary.rollers.top"),
     (lambda s: s.replace('x0 = "x"', 'x0 = "w"'), "boundary.rollers.x0"),

@@ -315,7 +315,7 @@ resolution = "coarse"
 c1 = 1.6667
 K = 1.0
 [growth]
-type = "line"
+tensor = "line"
 direction = [0, 0, 1]
 species = "C"
 gain = 0.5

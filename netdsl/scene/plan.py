@@ -286,7 +286,7 @@ def make_plan(scene: Scene) -> Plan:
         law, fibres = _material(scene)
         solver = scene["solver"]
         mechanics = MechanicsSettings(
-            growth=scene["growth.type"] if growth else "volume",
+            growth=scene["growth.tensor"] if growth else "volume",
             direction=tuple(float(x) for x in direction / np.linalg.norm(direction)),
             c1=float(scene["material.c1"]), K=float(scene["material.K"]),
             rollers={s: AXES[a] for s, a in b["rollers"].items()},

@@ -85,9 +85,10 @@ SCHEMA: dict[str, Any] = {
                  "`energy`, any name"),
     },
     "growth": {
-        "type": Key(str, REQUIRED, "", "growth tensor: `line` (along `direction`), `area` "
-                    "(across it, Jg = theta), `transverse` (stretch theta in both directions "
-                    "across it, Jg = theta^2) or `volume` (Fg = theta I)"),
+        "tensor": Key(str, REQUIRED, "", "growth tensor: `line` (along `direction`), `area` "
+                      "(across it, Jg = theta), `transverse` (stretch theta in both "
+                      "directions across it, Jg = theta^2) or `volume` (Fg = theta I); "
+                      "`growth.type` is accepted as its older spelling (not both)"),
         "direction": Key((list, str), [0.0, 0.0, 1.0], "", "growth direction (normalized): "
                          "three numbers, three expressions of X, Y, Z, or `circumferential`, "
                          "`axial`, `radial`, `helical:ANGLE` (built-in tube)"),
@@ -158,6 +159,9 @@ SECTIONS = {
     "coupling": "chemistry-mechanics coupling",
     "solver": "nonlinear solver",
 }
+OLDER_SPELLINGS = {"growth.type": "growth.tensor"}
+"""Keys accepted under an older name (read as the new one; giving both is an error)."""
+GROWTH_TENSORS = ("line", "area", "volume", "transverse")
 BUILTIN_ONLY = ("resolution", "divisions", "bias", "bias_ratio")
 OPTIONAL_SECTIONS = {"growth", "boundary.pressure"}
 MAX_STEPS = 1e6
@@ -320,9 +324,7 @@ def _check_values(d: dict, file: str) -> None:
             fail(f"material.{key}", "must be > 0")
     g = d["growth"]
     if g is not None:
-        if g["type"] not in ("line", "area", "volume", "transverse"):
-            fail("growth.type", f"unknown growth type {g['type']!r} (line, area, volume, "
-                                "transverse)")
+        _check_tensor(g["tensor"], "growth.tensor", file)
         direction = g["direction"]
         numeric = isinstance(direction, list) and all(isinstance(x, NUMBER) and not isinstance(
             x, bool) for x in direction)   # fields and keywords: netdsl.mechanics.directions
@@ -371,6 +373,30 @@ def _check_values(d: dict, file: str) -> None:
     if d["coupling"]["relaxation"] not in ("aitken", "none"):
         fail("coupling.relaxation", f"must be \"aitken\" or \"none\", not "
                                     f"{d['coupling']['relaxation']!r}")
+
+
+def _check_tensor(value, key: str, file: str) -> None:
+    if value not in GROWTH_TENSORS:
+        raise SceneError(f"unknown growth tensor {value!r} ({', '.join(GROWTH_TENSORS)})",
+                         file=file, key=key)
+
+
+def _read_older_spellings(raw: dict, file: str) -> dict:
+    """`raw` with each key of OLDER_SPELLINGS renamed to its new name (in place of the old
+    one, so the order of keys is kept). An old key next to its new one is a SceneError naming
+    the old key; a growth tensor's value is checked here under the name the scene used."""
+    for old, new in OLDER_SPELLINGS.items():
+        section, name = old.split(".")
+        table = raw.get(section)
+        if not isinstance(table, dict) or name not in table:
+            continue
+        new_name = new.split(".")[1]
+        if new_name in table:
+            raise SceneError(f"give {new} only ({old} is its older spelling)", file=file,
+                             key=old)
+        _check_tensor(table[name], old, file)
+        raw[section] = {new_name if k == name else k: v for k, v in table.items()}
+    return raw
 
 
 def parse_assignments(items: list[str], option: str = "--set") -> dict[str, str]:
@@ -434,7 +460,7 @@ def load_scene(path: str | Path, settings: dict[str, str] | None = None) -> Scen
         raise SceneError(f"cannot read scene file: {err.strerror}", file=str(path)) from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"invalid TOML: {err}", file=str(path)) from None
-    raw = apply_settings(raw, settings or {}, str(path))
+    raw = _read_older_spellings(apply_settings(raw, settings or {}, str(path)), str(path))
     data = _fill(SCHEMA, raw, "", str(path))
     _check_values(data, str(path))
     if data["mesh"]["file"] is not None:
