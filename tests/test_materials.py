@@ -143,6 +143,67 @@ def test_hgo_fibre_switch_stress_continuous_tangent_consistent_on_each_side(law)
     assert Ar - Al == pytest.approx(8 * k1 * (1 - 2 * kappa) ** 2, rel=1e-4)
 
 
+# -- fibres carried by growth: a = Fg a0 / |Fg a0| ------------------------------------------
+FIBRE = laws.user_energy("c1*(I1 - 3) - 2*c1*log(J) + K/2*log(J)^2 + q/2*(I4 - 1)^2",
+                         c1=0.5, K=2.0, q=3.0)
+
+
+def _grown_fibre_state():
+    """Line growth θ = 1.6 along z, a fibre at 35° from x towards z, a homogeneous F; the
+    stress of FIBRE differentiated by hand: P = Jg ∂W/∂Fe Fg⁻ᵀ with
+    ∂W/∂Fe = 2 c1 (Fe − Fe⁻ᵀ) + K ln Je Fe⁻ᵀ + 2 q (I4 − 1) Fe a⊗a."""
+    c1, K, q, theta = 0.5, 2.0, 3.0, 1.6
+    alpha = math.radians(35.0)
+    a0 = np.array([math.cos(alpha), 0.0, math.sin(alpha)])
+    n = np.array([0.0, 0.0, 1.0])
+    Fg = np.eye(3) + (theta - 1) * np.outer(n, n)
+    a = np.array([math.cos(alpha), 0.0, theta * math.sin(alpha)])
+    a /= np.linalg.norm(a)                                    # the grown fibre
+    Fe = np.array([[1.1, 0.05, 0.0], [0.02, 0.93, 0.04], [0.0, -0.03, 1.07]])
+    F = Fe @ Fg
+    I4 = a @ Fe.T @ Fe @ a
+    Fit = np.linalg.inv(Fe).T
+    dW = 2 * c1 * (Fe - Fit) + K * math.log(np.linalg.det(Fe)) * Fit \
+        + 2 * q * (I4 - 1) * Fe @ np.outer(a, a)
+    P = theta * dW @ np.linalg.inv(Fg).T                      # Jg = θ
+    return dict(F=F, a0=a0, n=n, theta=theta, a=a, I4=I4, P=P)
+
+
+def test_fibres_are_carried_by_growth_at_a_homogeneous_state():
+    st = _grown_fibre_state()
+    # a·Ce a = a0·C a0 / |Fg a0|² (C = FᵀF): the fibre stretch relative to the grown fibre,
+    # here 1.1756, not the 1.1901 of the unturned a0·Ce a0
+    C, Fg_a0 = st["F"].T @ st["F"], st["a0"] * [1.0, 1.0, st["theta"]]
+    assert st["I4"] == pytest.approx(st["a0"] @ C @ st["a0"] / (Fg_a0 @ Fg_a0), rel=1e-13)
+    assert st["I4"] == pytest.approx(1.1756300837, rel=1e-9)
+    P, _ = material.law_stress(FIBRE, st["F"], st["a0"], st["a0"], theta=st["theta"],
+                               n=st["n"], growth="line")
+    np.testing.assert_allclose(P, st["P"], rtol=1e-12, atol=1e-13)
+    _fd_check(FIBRE, st["F"], st["a0"], st["a0"], growth="line", theta=st["theta"],
+              n=st["n"])
+
+
+def test_skfem_mechanics_uses_the_grown_fibre_direction():
+    from netdsl.backends.skfem import GrowthMechanics
+    from netdsl.meshes import graft_mesh
+    st = _grown_fibre_state()
+    mesh = graft_mesh(1, 1, 1)
+    a0 = directions.parse_direction([float(x) for x in st["a0"]], key="material.a0")
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="line",
+                           direction=st["n"], law=FIBRE, fibres=(a0, None))
+    mech.set_growth(np.full(len(mesh.points), st["theta"]))
+    coords = mech.space.coords
+    mech.u = (coords @ (st["F"] - np.eye(3)).T).ravel()
+    sigma = st["P"] @ st["F"].T / np.linalg.det(st["F"])
+    voigt = sigma[[0, 1, 2, 1, 0, 0], [0, 1, 2, 2, 2, 1]]
+    fields = mech.vertex_fields()
+    np.testing.assert_allclose(fields["sigma"], np.broadcast_to(voigt, (len(mesh.points), 6)),
+                               rtol=1e-10, atol=1e-12)
+    lo, hi = mech.extremes()["tr_sigma"]
+    assert lo == pytest.approx(np.trace(sigma), rel=1e-10)
+    assert hi == pytest.approx(np.trace(sigma), rel=1e-10)
+
+
 def test_the_default_law_is_the_paper_neo_hookean():
     F = np.eye(3) + 0.2 * RNG.standard_normal((3, 3))
     ex = material.constitutive_expressions("line")

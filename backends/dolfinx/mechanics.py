@@ -15,54 +15,63 @@ from dataclasses import replace
 
 import dolfinx
 import numpy as np
+import sympy as sp
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
-from netdsl.codegen.ufl_law import energy_function
-from netdsl.mechanics import laws
+from netdsl.codegen.ufl_law import energy_function, ufl_expression
+from netdsl.mechanics import laws, material
 from netdsl.mechanics.newton import NewtonOptions, newton
 
 from . import compat
 from .vertices import VertexMap
 
-GROWTH_KINDS = ("line", "area", "volume", "transverse")
 _instances = itertools.count()
 
 
 def growth_law(growth: str, theta, n):
-    """UFL Fg⁻¹ and Jg for growth stretch θ along unit n (docs/theory.md §2.2; volume: Jg = θ³)."""
-    eye, nn = ufl.Identity(3), ufl.outer(n, n)
-    if growth == "line":
-        return eye + (1 / theta - 1) * nn, theta
-    if growth == "area":
-        return eye / ufl.sqrt(theta) + (1 - 1 / ufl.sqrt(theta)) * nn, theta
-    if growth == "volume":
-        return eye / theta, theta**3
-    if growth == "transverse":
-        return eye / theta + (1 - 1 / theta) * nn, theta**2
-    raise ValueError(f"unknown growth kind {growth!r}; expected one of {GROWTH_KINDS}")
+    """UFL Fg, Fg⁻¹ and Jg for growth stretch θ along unit n (docs/theory.md §2.2), printed
+    from the sympy expressions of `netdsl.mechanics.material` (the scikit-fem kernels' source)."""
+    th = sp.Symbol("theta", positive=True)
+    ns = sp.Matrix(sp.symbols("n0:3", real=True))
+    operands = {th: theta, **{ns[i]: n[i] for i in range(3)}}
+    Fg, Jg = material.growth_tensor(growth, th, ns)
+    G = material.growth_inverse(growth, th, ns)
+
+    def matrix(M):
+        return ufl.as_matrix([[ufl_expression(M[i, j], operands) for j in range(3)]
+                              for i in range(3)])
+    return matrix(Fg), matrix(G), ufl_expression(Jg, operands)
 
 
-def kinematics(u, theta, n, growth: str, c1: float, K: float, law=None, a=None,
-               b=None) -> dict:
+def _grown(Fg, a0):
+    """The unit fibre direction a = Fg a0/|Fg a0| of the intermediate configuration."""
+    v = Fg * a0
+    return v / ufl.sqrt(ufl.dot(v, v))
+
+
+def kinematics(u, theta, n, growth: str, c1: float, K: float, law=None, a0=None,
+               b0=None) -> dict:
     """UFL expressions: F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa).
 
     The strain energy is `law` (`netdsl.mechanics.laws.Law`; default the neo-Hookean with c1,
     K) printed from its sympy expression into UFL (`netdsl.codegen.ufl_law`) in the invariants
-    of Ce = FeᵀFe and of the unit fibre vectors a, b; P = ∂(Jg W)/∂F by `ufl.diff`."""
+    of Ce = FeᵀFe and of the unit fibre vectors a = Fg a0/|Fg a0|, b = Fg b0/|Fg b0| (a0, b0
+    unit vectors of the reference configuration, None: no family; a, b depend on θ only, so
+    they are fixed in a Newton solve); P = ∂(Jg W)/∂F by `ufl.diff`."""
     law = law if law is not None else laws.neo_hookean(c1, K)
     F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
-    G, Jg = growth_law(growth, theta, n)
+    Fg, G, Jg = growth_law(growth, theta, n)
     Fe = F * G
     Je = ufl.det(Fe)
     C = Fe.T * Fe
     I1 = ufl.tr(C)
     zero = ufl.as_vector([0.0, 0.0, 0.0])
-    a = zero if a is None else a
-    b = zero if b is None else b
+    a = zero if a0 is None else _grown(Fg, a0)
+    b = zero if b0 is None else _grown(Fg, b0)
     W = energy_function(law.expression, law.params)(
         I1, (I1**2 - ufl.tr(C * C)) / 2, Je, ufl.dot(a, C * a), ufl.dot(b, C * b),
         ufl.dot(a, C * b), list(law.values))

@@ -12,18 +12,20 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def growth_fill(kind, theta_q, n, G, Jg):
-    """Fg⁻¹ G[M,3,3] and Jg[M] at M points from θ[M] and unit directions n[M,3]; kind indexes
-    GROWTH_KINDS."""
+def growth_fill(kind, theta_q, n, a0, b0, G, Jg, a, b):
+    """Fg⁻¹ G[M,3,3], Jg[M] and the grown unit fibre directions a = Fg a0/|Fg a0|, b [M,3] at
+    M points from θ[M], unit directions n[M,3] and reference fibres a0, b0 [M,3] (zero: no
+    family); kind indexes GROWTH_KINDS."""
     for m in range(theta_q.shape[0]):
         if kind == 0:
-            Jg[m] = growth_line(theta_q[m], n[m], G[m])  # noqa: F821 (generated module)
+            Jg[m] = growth_line(theta_q[m], n[m], a0[m], b0[m], G[m], a[m], b[m])  # noqa: F821
         elif kind == 1:
-            Jg[m] = growth_area(theta_q[m], n[m], G[m])  # noqa: F821
+            Jg[m] = growth_area(theta_q[m], n[m], a0[m], b0[m], G[m], a[m], b[m])  # noqa: F821
         elif kind == 2:
-            Jg[m] = growth_volume(theta_q[m], n[m], G[m])  # noqa: F821
+            Jg[m] = growth_volume(theta_q[m], n[m], a0[m], b0[m], G[m], a[m], b[m])  # noqa: F821
         else:
-            Jg[m] = growth_transverse(theta_q[m], n[m], G[m])  # noqa: F821
+            Jg[m] = growth_transverse(theta_q[m], n[m], a0[m], b0[m], G[m], a[m],  # noqa: F821
+                                      b[m])
 
 
 @numba.njit(parallel=True, cache=True)

@@ -103,10 +103,9 @@ class GrowthMechanics:
             raise ValueError(f"growth must be one of {GROWTH_KINDS}, got {growth!r}")
         self._kind = GROWTH_KINDS.index(growth)
         Xq = np.einsum("eqk,ekd->eqd", sp_.phi1, self._points[sp_.tets])      # [ne,nq,3] mm
-        self._n, self._fa, self._fb = self._directions(Xq.reshape(-1, 3))
-        self._fa, self._fb = self._fa.reshape(ne, nq, 3), self._fb.reshape(ne, nq, 3)
-        self._kernels.growth_fill(self._kind, np.ones(ne * nq), self._n,
-                                  self._G.reshape(-1, 3, 3), self._Jg.reshape(-1))
+        self._n, self._a0, self._b0 = self._directions(Xq.reshape(-1, 3))
+        self._fa, self._fb = np.empty((ne, nq, 3)), np.empty((ne, nq, 3))   # grown: Fg a0, Fg b0
+        self._fill_growth(np.ones(ne * nq))
         self.u = np.zeros(sp_.ndof)
         self._u_converged = self.u.copy()
         self.theta_vertices = np.ones(sp_.mesh.p.shape[1])
@@ -117,7 +116,8 @@ class GrowthMechanics:
         self._previous = None       # (theta, pressure, u) of the converged state before this one
 
     def _directions(self, X: np.ndarray):
-        """Growth direction n and fibre directions a, b [M,3] at reference points X [M,3]."""
+        """Growth direction n and reference fibre directions a0, b0 [M,3] (zero: no family) at
+        reference points X [M,3]."""
         m = len(X)
         n = (np.ascontiguousarray(np.broadcast_to(self.direction, (m, 3)))
              if self._field is None else np.ascontiguousarray(self._field(X)))
@@ -169,10 +169,14 @@ class GrowthMechanics:
         if not np.all(np.isfinite(theta)) or theta.min() <= 0.0:
             raise SolverError(f"growth stretch theta must be finite and > 0 (min {theta.min():g})")
         sp_ = self.space
-        tq = np.einsum("eqk,ek->eq", sp_.phi1, theta[sp_.tets])
-        self._kernels.growth_fill(self._kind, tq.ravel(), self._n,
-                                  self._G.reshape(-1, 3, 3), self._Jg.reshape(-1))
+        self._fill_growth(np.einsum("eqk,ek->eq", sp_.phi1, theta[sp_.tets]).ravel())
         self.theta_vertices = theta.copy()
+
+    def _fill_growth(self, theta_q: np.ndarray) -> None:
+        """Fg⁻¹, Jg and the grown fibre directions at the quadrature points from θ there."""
+        self._kernels.growth_fill(self._kind, theta_q, self._n, self._a0, self._b0,
+                                  self._G.reshape(-1, 3, 3), self._Jg.reshape(-1),
+                                  self._fa.reshape(-1, 3), self._fb.reshape(-1, 3))
 
     # -- Newton -----------------------------------------------------------------------------
     def solve(self, theta_vertices, pressure: float = 0.0) -> SolveInfo:
@@ -290,8 +294,9 @@ class GrowthMechanics:
         G, Jg = np.empty((m, 3, 3)), np.empty(m)
         k = self._kernels
         X = np.einsum("eqk,ekd->eqd", phi, self._points[b1.element_dofs.T]).reshape(-1, 3)
-        n, fa, fb = self._directions(X)
-        k.growth_fill(self._kind, np.ascontiguousarray(theta.ravel()), n, G, Jg)
+        n, a0, b0 = self._directions(X)
+        fa, fb = np.empty_like(a0), np.empty_like(b0)
+        k.growth_fill(self._kind, np.ascontiguousarray(theta.ravel()), n, a0, b0, G, Jg, fa, fb)
         Fm = np.ascontiguousarray(F.reshape(-1, 3, 3))
         P = np.empty_like(Fm)
         k.stress_fill(Fm, G, Jg, self._p, fa, fb, P)

@@ -5,8 +5,9 @@ syntax in the invariants of Ce = FeᵀFe and named parameters:
 
   I1 = tr Ce,  I2 = ½ (I1² − tr Ce²),  J = det Fe,  I4 = a·Ce a,  I6 = b·Ce b,  I8 = a·Ce b,
 
-a and b the unit directions of two fibre families (fields of the reference coordinates,
-`netdsl.mechanics.directions`, taken unrotated in the intermediate configuration). Stress and
+a and b the unit directions of two fibre families in the intermediate configuration,
+a = Fg a0/|Fg a0| and b = Fg b0/|Fg b0| for a0, b0 fields of the reference coordinates
+(`netdsl.mechanics.directions`): growth carries the fibres with it. Stress and
 tangent are never written here: `netdsl.mechanics.material` differentiates W with sympy and
 prints it for scikit-fem (numba), `netdsl.codegen.ufl_law` prints W for DOLFINx (UFL).
 

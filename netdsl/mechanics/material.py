@@ -6,7 +6,9 @@ Growth tensors (docs/theory.md §2.2; θ = growth stretch, n = unit direction, r
   volume  Fg = θ I                      Jg = θ³   (all three stretches equal θ; not θ^(1/3))
   transverse Fg = θ I + (1−θ) n⊗n       Jg = θ²   (θ in both directions across n)
 Elastic energy per unit intermediate volume (MPa): a `netdsl.mechanics.laws.Law`, written in the
-invariants of Ce = FeᵀFe and of the fibre directions a, b (`invariants`); by default the
+invariants of Ce = FeᵀFe and of the fibre directions a, b of the intermediate configuration
+(`invariants`), a = Fg a0/|Fg a0| for the reference direction a0 (fixed during a Newton solve,
+θ being fixed; so is b); by default the
 coupled compressible neo-Hookean (the paper's law)
   W(Fe) = c1 (I1 − 3) − 2 c1 ln Je + (K/2)(ln Je)²,   Fe = F Fg⁻¹,   Je = det Fe.
 Energy per unit reference volume Ψ(F) = Jg W(F Fg⁻¹); first Piola–Kirchhoff P = ∂Ψ/∂F (MPa),
@@ -187,16 +189,20 @@ def _generate_law_source(law: laws.Law) -> str:
     energy = {"W[0]": Jg * law_energy(law, Fe, a, b)}
     src += "\n" + _emit("energy", ["F", "G", "Jg", "p", "a", "b", "W"], inputs + fe_inputs,
                         energy, printer)
+    theta = sp.Symbol("theta", positive=True)
+    n = sp.Matrix(sp.symbols("n0:3", real=True))
+    a0, b0 = (sp.Matrix(sp.symbols(f"{v}0:3", real=True)) for v in ("a0_", "b0_"))
+    vectors = [(f"{name}[{i}]", v[i]) for name, v in (("n", n), ("a0", a0), ("b0", b0))
+               for i in range(3)]
     for kind in GROWTH_KINDS:
-        theta = sp.Symbol("theta", positive=True)
-        n = sp.Matrix(sp.symbols("n0:3", real=True))
+        Fg, Jgk = growth_tensor(kind, theta, n)
         Gk = growth_inverse(kind, theta, n)
-        _, Jgk = growth_tensor(kind, theta, n)
         outs = {f"G[{i}, {j}]": Gk[i, j] for i in range(3) for j in range(3)}
         outs["Jg"] = Jgk
-        body = _emit(f"growth_{kind}", ["theta", "n", "G"],
-                     [(f"n[{i}]", n[i]) for i in range(3)], outs)
-        src += "\n" + body.rstrip("\n") + "\n    return Jg\n"
+        outs.update({f"a[{i}]": e for i, e in enumerate(Fg * a0)})
+        outs.update({f"b[{i}]": e for i, e in enumerate(Fg * b0)})
+        body = _emit(f"growth_{kind}", ["theta", "n", "a0", "b0", "G", "a", "b"], vectors, outs)
+        src += "\n" + body.rstrip("\n") + "\n    _unit(a)\n    _unit(b)\n    return Jg\n"
     return src
 
 
@@ -210,6 +216,15 @@ def Step(x):
 @numba.njit(cache=True)
 def Pos(x):
     return x if x > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def _unit(v):
+    """Scale v[3] to unit length in place (a zero vector, no fibre family, stays zero)."""
+    norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if norm > 0.0:
+        for i in range(3):
+            v[i] /= norm
 '''
 
 
@@ -245,23 +260,27 @@ def compiled_law(law: laws.Law | None = None) -> dict:
 
     stress_tangent(F[3,3], G[3,3], Jg, p[np], a[3], b[3], P[3,3] out, A[3,3,3,3] out):
     P = ∂Ψ/∂F, A = ∂P/∂F, p the law's parameter values (law.params order), a, b the unit
-    fibre directions. stress(F, G, Jg, p, a, b, P out). energy(F, G, Jg, p, a, b, W[1] out): Ψ.
-    growth_<kind>(theta, n[3], G[3,3] out) -> Jg: fills G = Fg⁻¹, returns det Fg.
+    fibre directions of the intermediate configuration. stress(F, G, Jg, p, a, b, P out).
+    energy(F, G, Jg, p, a, b, W[1] out): Ψ.
+    growth_<kind>(theta, n[3], a0[3], b0[3], G[3,3] out, a[3] out, b[3] out) -> Jg: fills
+    G = Fg⁻¹ and the grown fibre directions a = Fg a0/|Fg a0|, b = Fg b0/|Fg b0| (a zero a0
+    or b0, no family, gives zero), returns det Fg.
     """
     module = law_module(law)
     return {name: getattr(module, name) for name in LAW_FUNCTIONS}
 
 
-def law_stress(law: laws.Law, F, a=(1.0, 0.0, 0.0), b=(0.0, 1.0, 0.0), *, theta=1.0,
+def law_stress(law: laws.Law, F, a0=(1.0, 0.0, 0.0), b0=(0.0, 1.0, 0.0), *, theta=1.0,
                n=(0.0, 0.0, 1.0), growth="line", params=None):
-    """P (3x3, MPa) and A (3x3x3x3, MPa) of `law` at one point (parameters: law.values)."""
+    """P (3x3, MPa) and A (3x3x3x3, MPa) of `law` at one point (parameters: law.values) for
+    the reference fibre directions a0, b0 (unit; turned by Fg as in the kernels)."""
     k = compiled_law(law)
-    G = np.empty((3, 3))
-    Jg = k[f"growth_{growth}"](float(theta), np.asarray(n, float), G)
+    G, a, b = np.empty((3, 3)), np.empty(3), np.empty(3)
+    Jg = k[f"growth_{growth}"](float(theta), np.asarray(n, float), np.asarray(a0, float),
+                               np.asarray(b0, float), G, a, b)
     p = np.asarray(law.values if params is None else params, float)
     P, A = np.empty((3, 3)), np.empty((3, 3, 3, 3))
-    k["stress_tangent"](np.asarray(F, float), G, Jg, p, np.asarray(a, float),
-                        np.asarray(b, float), P, A)
+    k["stress_tangent"](np.asarray(F, float), G, Jg, p, a, b, P, A)
     return P, A
 
 

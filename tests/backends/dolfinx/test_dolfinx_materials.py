@@ -38,8 +38,9 @@ def _unit(v):
 
 
 @pytest.mark.parametrize("name", list(LAWS))
-@pytest.mark.parametrize("growth", ["area", "transverse"])
+@pytest.mark.parametrize("growth", ["line", "area", "transverse"])
 def test_ufl_law_stress_equals_the_numba_kernel_at_a_homogeneous_state(name, growth):
+    """Both with the fibres turned by growth, a = Fg a0/|Fg a0|."""
     law = LAWS[name]
     mesh_ = graft_mesh(1, 1, 1)
     mesh = compat.create_tet_mesh(MPI.COMM_SELF, mesh_.points, mesh_.tets)
