@@ -51,8 +51,9 @@ def test_model_properties(aneurysm):
     assert aneurysm.name == "aneurysm"
     assert aneurysm.species == ("MAPK", "Smad", "MMP", "TIMP")
     assert aneurysm.inputs == ("TGFb",)
-    assert aneurysm.parameters == {"c_max": 0.5, "kd": 1.0, "Dm": 0.0, "a0": 1.0,
-                                   "a_amp": 0.0, "s0": 0.2, "b": 0.05}
+    assert aneurysm.parameters == {"n_hill": 1.2, "ec50": 0.5, "k_hill": 1.0, "c_max": 0.5,
+                                   "kd": 1.0, "Dm": 0.0, "a0": 1.0, "a_amp": 0.0, "s0": 0.2,
+                                   "b": 0.05}
     assert set(aneurysm.derived_parameters) == {"s"}
 
 
