@@ -3,11 +3,12 @@
     .venv/bin/python benchmarks/sweep_speed.py sobol              # seconds
     .venv/bin/python benchmarks/sweep_speed.py sweep [--resolution reference] [--t-end 8]
 
-sobol: a 1,024-sample Sobol analysis (1024 x (2*4 + 2) = 10,240 steady states) of the
-aneurysm network's MMP with 4 varied parameters (kd, c_max, the Hill default n and EC50 made
-parameters), end to end through ``netdsl.sensitivity.run_sensitivity`` (model load, kernels,
-SALib sampling, the batched Newton, SALib analysis, the output files). Cold = a fresh kernel
-cache directory (NETDSL_CACHE in a subprocess), warm = the same again. Target: under 10 s.
+sobol: a 1,024-sample Sobol analysis (1024 x (2*4 + 2) = 10,240 steady states) of
+models/aneurysm.net's MMP with 4 varied parameters (kd, c_max and the Hill defaults n_hill,
+ec50), the CLI command end to end in a new process (imports, model load, kernels, SALib
+sampling, the batched Newton in this process, SALib analysis, the output files and the
+plot). Cold = an empty kernel cache directory (NETDSL_CACHE), warm = the same again; wall and
+CPU time of the process and the load average before it. Target: under 10 s.
 
 sweep: the MMP/TIMP diffusivity sweep of aneurysm case 1 (Dm = 0, 1e-5, 1e-4, 1e-3) at the
 given resolution. "serial" runs the 4 variants one after another on one single-threaded worker
@@ -33,55 +34,31 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-NET = """
-defaults n = n_hill, EC50 = ec50, kH = 1
-param n_hill = 1.2
-param ec50 = 0.5
-param c_max = 0.5
-param kd = 1
-species TGFb [prescribed = c_max]
-species MAPK, Smad, MMP, TIMP
-TGFb => MAPK
-TGFb => Smad
-MAPK & !TIMP => MMP
-Smad => TIMP
-MAPK -> @ kd
-Smad -> @ kd
-MMP -> @ kd
-TIMP -> @ kd
-"""
-VARY = {"kd": (0.5, 2.0), "c_max": (0.3, 0.7), "n_hill": (1.1, 1.4), "ec50": (0.4, 0.52)}
-
-
-def sobol_once(tmp: str) -> float:
-    from netdsl.sensitivity import run_sensitivity
-
-    net = Path(tmp) / "aneurysm_hill.net"
-    net.write_text(NET)
-    start = time.perf_counter()
-    analysis, rows = run_sensitivity(str(net), "MMP", VARY, Path(tmp) / "sa", method="sobol",
-                                     samples=1024, at_equilibrium=True)
-    elapsed = time.perf_counter() - start
-    assert analysis.Y.size == 1024 * 10
-    print("   " + ", ".join(f"{r[0]}: S1 {r[4]:.3f} ST {r[6]:.3f}" for r in rows))
-    return elapsed
+SOBOL = ["sensitivity", str(ROOT / "models" / "aneurysm.net"), "--observe", "MMP",
+         "--at-equilibrium", "--vary", "kd=0.5:2", "--vary", "c_max=0.3:0.7",
+         "--vary", "n_hill=1.1:1.4", "--vary", "ec50=0.4:0.52", "--samples", "1024"]
 
 
 def bench_sobol() -> None:
-    if os.environ.get("_SWEEP_SPEED_CHILD"):
-        with tempfile.TemporaryDirectory() as tmp:
-            print(f"{sobol_once(tmp):.3f}")
-        return
-    print("| Sobol, 4 parameters, N = 1024 (10,240 steady states) | wall (s) |\n|---|---|")
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "_SWEEP_SPEED_CHILD": "1", "NETDSL_CACHE": cache}
-        for label in ("cold kernel cache (new process)", "warm cache (new process)"):
-            out = subprocess.run([sys.executable, __file__, "sobol"], env=env, text=True,
-                                 capture_output=True, check=True).stdout.strip().splitlines()
-            print(f"| {label}: {out[0].strip()} | {out[-1]} |")
-    with tempfile.TemporaryDirectory() as tmp:
-        sobol_once(tmp)                                    # warm this process
-        print(f"| in-process, kernels loaded | {sobol_once(tmp):.3f} |")
+    shown = " ".join(["netdsl sensitivity models/aneurysm.net", *SOBOL[2:], "--out DIR"])
+    print(f"| `{shown}` | wall (s) | CPU (s) | load before |\n|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+        env = {**os.environ, "NETDSL_CACHE": cache}
+        for label in ("cold (empty NETDSL_CACHE)", "warm (same cache)"):
+            load = os.getloadavg()[0]
+            cpu0 = _children_cpu()
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "netdsl", *SOBOL, "--out", out], env=env,
+                           check=True, capture_output=True)
+            wall = time.perf_counter() - start
+            print(f"| {label} | {wall:.2f} | {_children_cpu() - cpu0:.2f} | {load:.2f} |")
+
+
+def _children_cpu() -> float:
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def bench_sweep(resolution: str, t_end: float | None) -> None:

@@ -4,7 +4,7 @@
 samples X [n, d] in the box ``bounds`` (Sobol: Saltelli/Sobol' sequence, N (2d + 2) points;
 Morris: N trajectories of d + 1 points, 4 levels; FAST: N d points), ``evaluate(X) -> Y [n]``
 computes the output, SALib computes the indices (confidence intervals at 95 %, bootstrap with
-100 resamples, fixed seed).
+100 resamples, seeded).
 
 What ``evaluate`` is:
 
@@ -12,10 +12,16 @@ What ``evaluate`` is:
   ``t_end`` of the well-mixed system. Every varied name (a parameter, including one used as a
   Hill default or rule option such as ``defaults n = n_hill``, or an input: a prescribed
   species or X, Y, Z, t, tr_sigma, J, theta) becomes an input *column* of the compiled
-  kernels, so all samples are one batch of points: the steady states are found for all of
-  them at once (pseudo-transient backward-Euler relaxation, then damped Newton on the analytic
-  Jacobian, vectorized over the samples), the time courses by the compiled adaptive integrator
-  per sample. The local sensitivity at the nominal point (each varied name at its model
+  kernels, so the samples are batches of points: chunks of ``CHUNK_EQUILIBRIUM`` samples,
+  whose steady states are found at once (pseudo-transient continuation, then damped Newton on
+  the analytic Jacobian, vectorized over the points, each point's iteration its own), or of
+  ``CHUNK_TIME_COURSE`` samples integrated one by one by the compiled adaptive integrator. The
+  chunks run in this process, or each as a Dask task on the executor (``--workers``,
+  ``--scheduler``, or a local cluster when the first chunk predicts more than
+  ``DASK_AFTER_S`` for the rest); the numbers are the same wherever they run. Only the
+  network's own kernels are compiled (rates, Jacobian, d rates/d inputs, prescribed inputs;
+  the backward-Euler point driver only if a point needs the one-point fallback).
+  The local sensitivity at the nominal point (each varied name at its model
   value, or its range's midpoint when that lies outside the range) comes from the implicit
   function theorem, dc*/du = -J^-1 d rates/du (equilibrium), or from central differences
   (t_end).
@@ -33,6 +39,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 import warnings
 from dataclasses import dataclass, replace
 from itertools import product
@@ -124,8 +131,11 @@ def sample(names, bounds, method: str, samples: int, seed: int = 0) -> np.ndarra
 
 
 def indices(names, bounds, method: str, X: np.ndarray, Y: np.ndarray, seed: int = 0) -> dict:
-    """SALib's analysis of the outputs Y [n] of the samples X."""
+    """SALib's analysis of the outputs Y [n] of the samples X. Its bootstrap is seeded with
+    seed + 1: SALib's Sobol and FAST analyses take a seed of 0 as none (unrepeatable
+    confidence intervals)."""
     problem = _problem(names, bounds)
+    seed = seed + 1
     Y = np.asarray(Y, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(Y)):
         raise SolverError(f"{int((~np.isfinite(Y)).sum())} of {Y.size} model evaluations "
@@ -157,12 +167,34 @@ def analyse(names, bounds, evaluate, method: str = "sobol", samples: int = 1024,
 
 # ----------------------------------------------------------------------------- networks
 
+#: samples per chunk: the unit of work of a network's evaluation, in process or as one Dask
+#: task (steady states: about 0.1 s for the aneurysm network; a time course per sample is far
+#: dearer, so its chunks are smaller). Chunks bound the memory of the batched Jacobians
+#: [chunk, ns, ns], and their boundaries are fixed by the sample index, so the numbers do not
+#: depend on where a chunk runs.
+CHUNK_EQUILIBRIUM = 4096
+CHUNK_TIME_COURSE = 256
+#: without --workers/--scheduler the chunks after the first go to a local Dask cluster when
+#: the first chunk's speed predicts more than this (s) for them in this process: below it the
+#: cluster's start-up and the workers' kernel loading (a few seconds) would eat the gain
+DASK_AFTER_S = 30.0
+
+
 class NetworkModel:
-    """The observed species of a network as a vectorized function of the varied names."""
+    """The observed species of a network as a vectorized function of the varied names.
+
+    ``model(X [n, d]) -> Y [n]`` evaluates the samples in chunks (``chunk`` samples; default
+    ``CHUNK_EQUILIBRIUM`` or ``CHUNK_TIME_COURSE``), each chunk vectorized: in this process, or
+    as Dask tasks on ``executor`` (every chunk) or, when no executor is given, on a local
+    cluster started for the rest once the first chunk predicts more than ``DASK_AFTER_S``.
+    Each worker builds the model once from the same arguments (the model file must be
+    readable there) and loads the compiled kernels from the cache.
+    """
 
     def __init__(self, model: str | Path, observe: str, vary: dict[str, tuple[float, float]], *,
                  at_equilibrium: bool = False, t_end: float | None = None,
-                 settings: dict[str, str] | None = None, rtol: float = 1e-8):
+                 settings: dict[str, str] | None = None, rtol: float = 1e-8,
+                 chunk: int | None = None, executor=None, log=sys.stderr):
         from netdsl.codegen import compile_system
         from netdsl.formats import load_model
         from netdsl.network.odesystem import RESERVED
@@ -172,6 +204,14 @@ class NetworkModel:
         if t_end is not None and not t_end > 0:
             raise NetdslError(f"--t-end {t_end:g}: must be positive")
         self.t_end, self.rtol = t_end, rtol
+        #: the arguments a worker rebuilds this model from (``network_chunk``)
+        self.spec = {"model": str(Path(model).resolve()), "observe": observe,
+                     "vary": dict(vary), "at_equilibrium": at_equilibrium, "t_end": t_end,
+                     "settings": dict(settings or {}), "rtol": rtol}
+        self.chunk = chunk or (CHUNK_EQUILIBRIUM if t_end is None else CHUNK_TIME_COURSE)
+        if self.chunk < 1:
+            raise NetdslError(f"chunk {self.chunk}: must be >= 1")
+        self.executor, self.log = executor, log
         network = load_model(model)
         params, inputs = network.split_assignments(settings or {})
         self.names, self.bounds = list(vary), [vary[n] for n in vary]
@@ -221,23 +261,70 @@ class NetworkModel:
         rows[:, self.columns] = X
         return self.compiled.prescribe(rows, self.p)
 
-    def states_at(self, X: np.ndarray) -> np.ndarray:
-        """All species [n, ns] at the samples X [n, d]."""
+    def states_at(self, X: np.ndarray, first: int = 0) -> np.ndarray:
+        """All species [n, ns] at the samples X [n, d], one vectorized batch; errors name the
+        sample as first + its row."""
         rows = self.rows(X)
         if self.t_end is None:
-            return steady_states(self.compiled, rows, self.p)
+            return steady_states(self.compiled, rows, self.p, first=first)
         from netdsl.chemistry.wellmixed import simulate_well_mixed
 
         c0 = np.array(self.system.initial or np.zeros(self.compiled.ns), dtype=np.float64)
         out = np.empty((rows.shape[0], self.compiled.ns))
         for i, row in enumerate(rows):
-            _, c = simulate_well_mixed(self.compiled, c0, row, self.p, self.t_end, self.t_end,
-                                       rtol=self.rtol, atol=self.rtol * 1e-3)
+            try:
+                _, c = simulate_well_mixed(self.compiled, c0, row, self.p, self.t_end,
+                                           self.t_end, rtol=self.rtol, atol=self.rtol * 1e-3)
+            except SolverError as err:
+                raise SolverError(f"sample {first + i}: {err}") from None
             out[i] = c[-1]
         return out
 
+    def evaluate(self, X: np.ndarray, first: int = 0) -> np.ndarray:
+        """Y [n]: the observed species at the samples X [n, d] (one chunk)."""
+        return self.states_at(X, first)[:, self.k]
+
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        return self.states_at(X)[:, self.k]
+        """Y [n] at the samples X [n, d], chunk by chunk (see the class docstring)."""
+        from netdsl.executor import Executor, default_workers
+
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        starts = list(range(0, X.shape[0], self.chunk))
+        Y = np.empty(X.shape[0])
+        if self.executor is not None:
+            self._on_dask(self.executor, X, starts, Y)
+            return Y
+        if not starts:
+            return Y
+        clock = time.perf_counter()
+        Y[:self.chunk] = self.evaluate(X[:self.chunk])
+        rest = (time.perf_counter() - clock) * (len(starts) - 1)
+        if rest > DASK_AFTER_S and default_workers() > 1:
+            self._say(f"{X.shape[0] - self.chunk} samples left, about {rest:.0f} s in this "
+                      f"process (more than {DASK_AFTER_S:g} s): on a local Dask cluster")
+            with Executor(log=self.log) as ex:
+                self._on_dask(ex, X, starts[1:], Y)
+        else:
+            for s in starts[1:]:
+                Y[s:s + self.chunk] = self.evaluate(X[s:s + self.chunk], s)
+        return Y
+
+    def _on_dask(self, executor, X, starts, Y) -> None:
+        """Y[chunk] for every chunk start, each chunk one task ``network_chunk``."""
+        tasks = {s: (self.spec, X[s:s + self.chunk], s) for s in starts}
+        done = 0
+        for s, value, error in executor.run(network_chunk, tasks):
+            if error is not None:
+                raise SolverError(f"samples {s} to {min(s + self.chunk, X.shape[0]) - 1}: "
+                                  f"{error}")
+            Y[s:s + self.chunk] = value
+            done += 1
+            if done % max(1, len(tasks) // 10) == 0:
+                self._say(f"  {done} of {len(tasks)} chunks")
+
+    def _say(self, text: str) -> None:
+        if self.log is not None:
+            print(text, file=self.log)
 
     def local(self) -> np.ndarray:
         """dY/du [d] at the nominal point (implicit function theorem, or central differences
@@ -257,8 +344,23 @@ class NetworkModel:
         for j, hj in enumerate(h):
             X[2 * j, j] += hj
             X[2 * j + 1, j] -= hj
-        Y = self(X)
+        Y = self.evaluate(X)
         return (Y[0::2] - Y[1::2]) / (2 * h)
+
+
+#: the model a worker process built last (rebuilt when a task brings other arguments)
+_WORKER_MODEL: dict[str, NetworkModel] = {}
+
+
+def network_chunk(spec: dict, X: np.ndarray, first: int) -> np.ndarray:
+    """Dask task: Y [n] of the samples X [n, d] (the chunk starting at sample first) of the
+    model ``NetworkModel(**spec)``, built once per worker process."""
+    key = repr(sorted(spec.items()))
+    model = _WORKER_MODEL.get(key)
+    if model is None:
+        _WORKER_MODEL.clear()
+        model = _WORKER_MODEL[key] = NetworkModel(**spec, log=None)
+    return model.evaluate(X, first)
 
 
 def _params_as_inputs(system, varied_params: list[str], varied_inputs: list[str]):
@@ -298,24 +400,16 @@ def _check_hill_box(system, box: dict[str, tuple[float, float]]) -> None:
 
 
 def steady_states(compiled, rows: np.ndarray, p: np.ndarray, *, tol: float = 1e-12,
-                  max_iter: int = 60) -> np.ndarray:
-    """Steady states [n, ns] of n points at once: relaxation, then damped Newton (vectorized);
-    SolverError naming the first point that does not converge."""
+                  max_iter: int = 60, first: int = 0) -> np.ndarray:
+    """Steady states [n, ns] of n points at once: pseudo-transient continuation, then damped
+    Newton, both vectorized; the points left over get the one-point solvers of
+    ``netdsl.chemistry.equilibrium``. Each point's iteration is its own (it does not depend
+    on the other points of the batch). SolverError naming the first point (as first + its row)
+    that does not converge."""
     from netdsl.chemistry.equilibrium import newton, relax
-    from netdsl.chemistry.stepper import step_points
 
-    n, ns = rows.shape[0], compiled.ns
-    init = np.array(compiled.system.initial or np.zeros(ns), dtype=np.float64)
-    c = np.repeat(init[None], n, axis=0)
-    dt = 0.1
-    for _ in range(40):                  # pseudo-transient: backward Euler, dt doubling
-        try:
-            c = step_points(compiled, c, rows, p, dt)
-        except SolverError:
-            break
-        if np.max(np.abs(compiled.rates(c, rows, p)), initial=0.0) < 1e-6:
-            break
-        dt *= 2.0
+    init = np.array(compiled.system.initial or np.zeros(compiled.ns), dtype=np.float64)
+    c = _relax_batch(compiled, np.repeat(init[None], rows.shape[0], axis=0), rows, p)
     c, ok = _newton_batch(compiled, c, rows, p, tol, max_iter)
     for i in np.flatnonzero(~ok):        # the few left: one at a time, relaxed harder
         row = rows[i:i + 1]
@@ -324,16 +418,50 @@ def steady_states(compiled, rows: np.ndarray, p: np.ndarray, *, tol: float = 1e-
         except SolverError:
             good = False
         if not good:
-            raise SolverError(f"no steady state found for sample {i} (inputs "
+            raise SolverError(f"no steady state found for sample {first + i} (inputs "
                               f"{dict(zip(compiled.input_names, rows[i].tolist()))})")
         c[i] = ci
     return c
 
 
-def _newton_batch(compiled, c, rows, p, tol, max_iter):
-    """Damped Newton on rates = 0 at every point; species starting >= 0 stay >= 0."""
+def _relax_batch(compiled, c, rows, p, *, dt0: float = 0.1, steps: int = 40,
+                 tol: float = 1e-6) -> np.ndarray:
+    """Pseudo-transient continuation of every point: linearized backward-Euler steps
+    (I/dt - J) d = rates, dt = dt0 2^k (year), species starting >= 0 kept >= 0 (the projection
+    of ``netdsl.chemistry.damping``). A point stops when max |rates| < tol, or before a step
+    that is singular or not finite. c [n, ns] (the start), rows [n, nf]; returns [n, ns]."""
+    from netdsl.chemistry.damping import project_points
+
     x = np.array(c, dtype=np.float64)
-    nonneg = x >= 0
+    start = x.copy()
+    live = np.arange(x.shape[0])
+    eye = np.eye(compiled.ns)
+    dt = dt0
+    for _ in range(steps):
+        f = compiled.rates(x[live], rows[live], p)
+        keep = np.max(np.abs(f), axis=1, initial=0.0) >= tol
+        live, f = live[keep], f[keep]
+        if live.size == 0:
+            break
+        d = _solve(eye / dt - compiled.jacobian(x[live], rows[live], p), f)
+        trial, step = np.empty((live.size, compiled.ns)), np.empty(live.size)
+        project_points(x[live], d, np.ones(live.size), start[live], 0.0, 1.0, trial, step)
+        good = np.all(np.isfinite(trial), axis=1)
+        x[live[good]] = trial[good]
+        live = live[good]
+        dt *= 2.0
+    return x
+
+
+def _newton_batch(compiled, c, rows, p, tol, max_iter):
+    """Damped projected Newton on rates = 0 at every point with the rules of
+    ``netdsl.chemistry.damping`` (as ``equilibrium.newton``: projection, halving on the 2-norm
+    of the rates, converged when a full step's update is below tol (1 + |c|)). c, rows [n, .];
+    returns (c [n, ns], converged [n])."""
+    from netdsl.chemistry.damping import MAX_HALVINGS, accept, converged, project_points
+
+    x = np.array(c, dtype=np.float64)
+    start = x.copy()
     done = np.zeros(x.shape[0], dtype=bool)
     f = compiled.rates(x, rows, p)
     for _ in range(max_iter):
@@ -341,42 +469,49 @@ def _newton_batch(compiled, c, rows, p, tol, max_iter):
         if live.size == 0:
             break
         xl, fl, rl = x[live], f[live], rows[live]
-        J = compiled.jacobian(xl, rl, p)
-        try:
-            d = np.linalg.solve(J, -fl[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            d = np.stack([_lstsq(Ji, -fi) for Ji, fi in zip(J, fl)])
+        d = _solve(compiled.jacobian(xl, rl, p), -fl, least_squares=True)
+        norm = np.sqrt(np.sum(fl * fl, axis=1))
         lam = np.ones(live.size)
-        norm = np.linalg.norm(fl, axis=1)
-        pending = np.ones(live.size, dtype=bool)
-        small_all = np.zeros(live.size, dtype=bool)
+        small = np.zeros(live.size, dtype=bool)
         trial, ft = xl.copy(), fl.copy()
-        while pending.any():
-            idx = np.flatnonzero(pending)
-            t = xl[idx] + lam[idx, None] * d[idx]
-            below = nonneg[live[idx]] & (t < 0)
-            t[below] = 0.1 * xl[idx][below]
-            ftl = compiled.rates(t, rl[idx], p)
-            small = np.all(np.abs(t - xl[idx]) <= tol * (1 + np.abs(xl[idx])), axis=1)
-            accept = small | (np.linalg.norm(ftl, axis=1) <= (1 - 1e-4 * lam[idx]) * norm[idx]) \
-                | (lam[idx] < 1e-6)
-            trial[idx[accept]], ft[idx[accept]] = t[accept], ftl[accept]
-            small_all[idx[accept]] = small[accept]
-            pending[idx[accept]] = False
-            lam[idx[~accept]] *= 0.5
-        converged = small_all & (lam == 1.0)
+        pending = np.arange(live.size)
+        for _half in range(MAX_HALVINGS + 1):
+            t, step = np.empty((pending.size, x.shape[1])), np.empty(pending.size)
+            project_points(xl[pending], d[pending], lam[pending], start[live[pending]], 0.0,
+                           1.0, t, step)
+            ftp = compiled.rates(t, rl[pending], p)
+            sm = np.all(np.abs(t - xl[pending]) <= tol * (1 + np.abs(xl[pending])), axis=1)
+            ok = accept(sm, np.sqrt(np.sum(ftp * ftp, axis=1)), norm[pending], lam[pending])
+            last = _half == MAX_HALVINGS           # the smallest λ is taken when none passes
+            take = ok | last
+            idx = pending[take]
+            trial[idx], ft[idx], small[idx] = t[take], ftp[take], sm[take]
+            pending = pending[~take]
+            if pending.size == 0:
+                break
+            lam[pending] *= 0.5
         x[live], f[live] = trial, ft
-        done[live[converged]] = True
-        bad = ~np.all(np.isfinite(x[live]), axis=1)
-        if bad.any():
-            x[live[bad]] = np.nan
-            done[live[bad]] = True
+        bad = ~np.all(np.isfinite(trial), axis=1)
+        x[live[bad]] = np.nan
+        done[live[converged(small, lam) | bad]] = True
     ok = done & np.all(np.isfinite(x), axis=1)
     return x, ok
 
 
-def _lstsq(J, b):
-    return np.linalg.lstsq(J, b, rcond=None)[0]
+def _solve(A: np.ndarray, b: np.ndarray, least_squares: bool = False) -> np.ndarray:
+    """x [n, ns] solving A [n, ns, ns] x = b [n, ns] point by point; a singular point gets the
+    least-squares solution (least_squares) or NaN."""
+    try:
+        return np.ascontiguousarray(np.linalg.solve(A, b[..., None])[..., 0])
+    except np.linalg.LinAlgError:
+        out = np.empty_like(b)
+        for i, (Ai, bi) in enumerate(zip(A, b)):
+            try:
+                out[i] = np.linalg.solve(Ai, bi)
+            except np.linalg.LinAlgError:
+                out[i] = (np.linalg.lstsq(Ai, bi, rcond=None)[0] if least_squares
+                          else np.nan)
+        return out
 
 
 # ----------------------------------------------------------------------------- scenes
@@ -470,8 +605,8 @@ class SceneModel:
         done = 0
         for i, value, error in self.executor.run(scene_sample, tasks):
             if error is not None:
-                raise NetdslError(f"sample {i} ({', '.join(f'{k}={v}' for k, v in tasks[i][1].items() if k in self.names)}) "
-                                  f"failed: {error}")
+                at = ", ".join(f"{k}={v}" for k, v in tasks[i][1].items() if k in self.names)
+                raise NetdslError(f"sample {i} ({at}) failed: {error}")
             Y[i] = value
             done += 1
             if self.log is not None and (done % max(1, len(tasks) // 10) == 0):
@@ -560,7 +695,8 @@ def run_sensitivity(model: str | Path, observe: str, vary: dict[str, tuple[float
                     at_equilibrium: bool = False, t_end: float | None = None,
                     settings: dict[str, str] | None = None, seed: int = 0, executor=None,
                     log=sys.stderr) -> tuple[Analysis, list[list]]:
-    """The command: a network (vectorized) or a scene (Dask tasks); writes the outputs."""
+    """The command: a network (vectorized chunks, on executor when given) or a scene (Dask
+    tasks on executor); writes the outputs."""
     if method not in METHODS:
         raise NetdslError(f"--method {method!r}: expected one of {', '.join(METHODS)}")
     scene = str(model).endswith(".toml")
@@ -574,11 +710,11 @@ def run_sensitivity(model: str | Path, observe: str, vary: dict[str, tuple[float
         what = f"{observe}"
     else:
         fn = NetworkModel(model, observe, vary, at_equilibrium=at_equilibrium, t_end=t_end,
-                          settings=settings)
+                          settings=settings, executor=executor, log=log)
         what = f"{observe} at {'equilibrium' if t_end is None else f't = {t_end:g}'}"
     sample(fn.names, fn.bounds, method, samples, seed)       # check the options first
+    local = fn.local()              # (networks: also compiles the kernels before any timing)
     analysis = analyse(fn.names, fn.bounds, fn, method, samples, seed)
-    local = fn.local()
     rows = write_outputs(analysis, out, fn.nominal, local, observe,
                          f"{Path(model).name}: {what}")
     return analysis, rows

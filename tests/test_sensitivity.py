@@ -1,6 +1,7 @@
 """`netdsl sensitivity`: SALib wiring (Ishigami), the vectorized network evaluation against
-the plain equilibrium and well-mixed paths, Hill defaults and rule options as parameters,
-the aneurysm's MMP* with only TGFb varied, a scene on the Dask executor, bad input."""
+the plain equilibrium and well-mixed paths, Hill defaults and rule options as parameters
+(also those named in models/aneurysm.net), the aneurysm's MMP* with only TGFb varied, network
+chunks and scene samples on the Dask executor, bad input."""
 
 import csv
 import time
@@ -146,10 +147,76 @@ def test_which_hill_parameters_control_mmp_cli_morris_and_fast(tmp_path):
         assert not (out / "second_order.csv").exists()
 
 
+def test_which_hill_parameters_control_mmp_at_tgfb_half_in_the_aneurysm_model(tmp_path):
+    """models/aneurysm.net names its Hill defaults (n_hill, ec50, k_hill): the issue's question."""
+    out = tmp_path / "hill"
+    vary = ["n_hill=1.1:1.4", "ec50=0.4:0.53", "k_hill=0.5:2", "kd=0.5:2"]
+    assert main(["sensitivity", ANEURYSM, "--observe", "MMP", "--at-equilibrium",
+                 "--input", "TGFb=0.5", *sum((["--vary", v] for v in vary), []),
+                 "--samples", "256", "--out", str(out)]) == 0
+    rows = {r["parameter"]: r for r in _csv(out / "indices.csv")}
+    assert list(rows) == ["n_hill", "ec50", "k_hill", "kd"]
+    # TGFb sits at EC50, where f = 1/2 for every n: n does not matter there, locally or globally
+    assert float(rows["n_hill"]["ST"]) < 0.01
+    assert abs(float(rows["n_hill"]["local_dY_du"])) < 1e-12
+    # the production and decay rates control MMP*, EC50 less
+    for name in ("k_hill", "kd"):
+        assert float(rows[name]["ST"]) > 0.5
+    assert 0.02 < float(rows["ec50"]["ST"]) < 0.5
+    # each sample is the plain steady state of the model with those parameters set
+    model = sa.NetworkModel(ANEURYSM, "MMP", {"n_hill": (1.1, 1.4), "ec50": (0.4, 0.53)},
+                            at_equilibrium=True, settings={"TGFb": "0.5"})
+    X = np.array([[1.2, 0.5], [1.35, 0.42], [1.15, 0.52]])
+    Y = model(X)
+    assert Y[0] == pytest.approx(0.25, rel=1e-12)       # docs/theory.md §10.3
+    network = load_model(ANEURYSM)
+    for x, y in zip(X, Y):
+        system = network.to_ode_system({"n_hill": x[0], "ec50": x[1]}).with_fixed_inputs(
+            ["TGFb"])
+        ref = eq_sweep(compile_system(system), "TGFb", [0.5], system.input_row({}), None)
+        assert y == pytest.approx(ref.column("MMP")[0], rel=1e-10, abs=1e-13)
+
+
 @pytest.fixture(scope="module")
 def executor():
     with Executor(workers=2, quiet=True) as ex:
         yield ex
+
+
+def test_network_chunks_on_two_dask_workers_equal_the_in_process_path(executor, monkeypatch):
+    vary = {"kd": (0.5, 2.0), "c_max": (0.3, 0.7), "n_hill": (1.1, 1.4), "ec50": (0.4, 0.52)}
+    X = sa.sample(list(vary), list(vary.values()), "sobol", 32)         # 320 samples
+    whole = sa.NetworkModel(ANEURYSM, "MMP", vary, at_equilibrium=True, chunk=len(X))(X)
+    in_process = sa.NetworkModel(ANEURYSM, "MMP", vary, at_equilibrium=True, chunk=50)
+    on_dask = sa.NetworkModel(ANEURYSM, "MMP", vary, at_equilibrium=True, chunk=50,
+                              executor=executor, log=None)
+    # a point's steady state does not depend on the other points of its batch
+    assert np.array_equal(in_process(X), whole)
+    assert np.array_equal(on_dask(X), whole)           # 7 tasks on 2 workers
+    # time courses too
+    tc = dict(t_end=2.0, chunk=16)
+    assert np.array_equal(sa.NetworkModel(ANEURYSM, "MMP", vary, **tc)(X[:40]),
+                          sa.NetworkModel(ANEURYSM, "MMP", vary, executor=executor, **tc)(
+                              X[:40]))
+    # without an executor, a slow first chunk sends the rest to a local cluster
+    started = []
+
+    class Local:
+        def __init__(self, **kwargs):
+            started.append(kwargs)
+
+        def __enter__(self):
+            return executor
+
+        def __exit__(self, *exc):
+            pass
+
+    monkeypatch.setattr("netdsl.executor.Executor", Local)
+    monkeypatch.setattr("netdsl.executor.default_workers", lambda: 2)
+    monkeypatch.setattr(sa, "DASK_AFTER_S", 0.0)
+    assert np.array_equal(sa.NetworkModel(ANEURYSM, "MMP", vary, at_equilibrium=True,
+                                          chunk=50, log=None)(X), whole)
+    assert len(started) == 1
 
 
 def test_a_scene_column_at_a_time_with_each_sample_a_dask_task(executor, tmp_path):
@@ -191,6 +258,17 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, message):
                  "--out", str(tmp_path / "x")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], lines
+    assert time.perf_counter() - start < 10
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_network_on_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
+    start = time.perf_counter()
+    assert main(["sensitivity", ANEURYSM, "--observe", "MMP", "--at-equilibrium",
+                 "--vary", "kd=0.5:2", "--samples", "8", "--scheduler", "tcp://127.0.0.1:9",
+                 "--scheduler-timeout", "2", "--out", str(tmp_path / "x")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "no Dask scheduler answered" in lines[0], lines
     assert time.perf_counter() - start < 10
     assert not (tmp_path / "x").exists()
 

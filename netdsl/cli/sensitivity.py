@@ -61,14 +61,16 @@ def run(args: argparse.Namespace) -> int:
             raise NetdslError("--input is for networks; on a scene use --set")
         settings = base_settings(args)
     else:
-        if args.resolution or args.workers is not None or args.scheduler:
-            raise NetdslError("--resolution, --workers and --scheduler are for scenes (a "
-                              "network's samples are evaluated in one vectorized batch)")
+        if args.resolution:
+            raise NetdslError("--resolution is for scenes")
         if not args.at_equilibrium and args.t_end is None:
             raise NetdslError("sensitivity MODEL.net needs --at-equilibrium or --t-end T")
         settings = {**parse_assignments(args.set), **parse_assignments(args.input, "--input")}
+    # a network's chunks go to Dask with --workers/--scheduler (or when many: see
+    # netdsl.sensitivity.DASK_AFTER_S); a scene's samples always do
     executor = Executor(workers=args.workers, scheduler=args.scheduler,
-                        timeout=args.scheduler_timeout) if scene else None
+                        timeout=args.scheduler_timeout) \
+        if scene or args.workers is not None or args.scheduler else None
     try:
         analysis, rows = run_sensitivity(
             args.model, args.observe, vary, args.out, method=args.method, samples=args.samples,
