@@ -168,8 +168,8 @@ def analyse(names, bounds, evaluate, method: str = "sobol", samples: int = 1024,
 # ----------------------------------------------------------------------------- networks
 
 #: samples per chunk: the unit of work of a network's evaluation, in process or as one Dask
-#: task (steady states: about 0.1 s for the aneurysm network; a time course per sample is far
-#: dearer, so its chunks are smaller). Chunks bound the memory of the batched Jacobians
+#: task (steady states: about 40 ms of CPU for the aneurysm network; a time course per sample
+#: is dearer, so its chunks are smaller). Chunks bound the memory of the batched Jacobians
 #: [chunk, ns, ns], and their boundaries are fixed by the sample index, so the numbers do not
 #: depend on where a chunk runs.
 CHUNK_EQUILIBRIUM = 4096
@@ -682,6 +682,7 @@ def plot_indices(a: Analysis, header, rows, path: Path, title: str) -> None:
     effect = [r[col["local_range_effect"]] for r in rows]
     axl.barh(x, effect, color="gray")
     axl.set_yticks(x, [r[0] for r in rows])
+    axl.invert_yaxis()                          # the first parameter on top
     axl.axvline(0, color="k", lw=0.8)
     axl.set_title("local: dY/du x (high - low)", fontsize=10)
     axl.grid(alpha=0.3, axis="x")
@@ -711,7 +712,9 @@ def run_sensitivity(model: str | Path, observe: str, vary: dict[str, tuple[float
     else:
         fn = NetworkModel(model, observe, vary, at_equilibrium=at_equilibrium, t_end=t_end,
                           settings=settings, executor=executor, log=log)
-        what = f"{observe} at {'equilibrium' if t_end is None else f't = {t_end:g}'}"
+        held = ", ".join(f"{k} = {v}" for k, v in (settings or {}).items())
+        what = (f"{observe} at {'equilibrium' if t_end is None else f't = {t_end:g}'}"
+                + (f" ({held})" if held else ""))
     sample(fn.names, fn.bounds, method, samples, seed)       # check the options first
     local = fn.local()              # (networks: also compiles the kernels before any timing)
     analysis = analyse(fn.names, fn.bounds, fn, method, samples, seed)
