@@ -93,13 +93,15 @@ class GrowthMechanics:
     `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against the outward
     normal, e.g. a tube's inner wall outward). reuse_factorization, refactor_ratio, rtol, itol,
     max_iterations, max_line_search: Newton as in `netdsl.mechanics.newton` (`newton_options` may be
-    replaced between solves); atol (N) defaults to 1e-12·2c1·extent². Under MPI every method
+    replaced between solves); atol (N) defaults to 1e-12·2c1·extent². quadrature_degree of the
+    volume integrals: 2 (default), the 4-point rule of the scikit-fem backend, so both assemble
+    the same sums; the pressure uses a degree-4 triangle rule as there. Under MPI every method
     is collective: call it on all ranks of `comm`.
     """
 
     def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
                  c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
-                 quadrature_degree=4, reuse_factorization=True, refactor_ratio=0.1,
+                 quadrature_degree=2, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  element_order=2, comm=MPI.COMM_WORLD, law=None, fibres=None,
                  predictor=True):
@@ -142,7 +144,7 @@ class GrowthMechanics:
             facets = vmap.facets(boundary_facets[pressure_surface], owned_only=True)
             tags = dolfinx.mesh.meshtags(mesh, 2, facets, np.full(len(facets), 1, np.int32))
             ds = ufl.Measure("ds", domain=mesh, subdomain_data=tags,
-                             metadata={"quadrature_degree": quadrature_degree})
+                             metadata={"quadrature_degree": 4})   # scikit-fem's rule
             N = ufl.FacetNormal(mesh)
             R += self.p * k["J"] * ufl.inner(ufl.inv(k["F"]).T * N, v) * ds(1)
         dR = ufl.derivative(R, self.u, ufl.TrialFunction(self.V))

@@ -63,5 +63,5 @@ def test_stressed_extremes_match_the_scikit_fem_backend():
     assert abs(a["tr_sigma"][1] - a["tr_sigma"][0]) > 1e-3       # really stressed
     for name in ("J", "theta", "Jg", "tr_sigma"):
         scale = max(abs(v) for v in b[name])
-        # the two backends' quadrature points differ (degree 4 vs 2); the vertices are shared
-        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=2e-2 * scale, err_msg=name)
+        # the same points (vertices and the 4-point rule of both backends)
+        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=1e-9 * scale, err_msg=name)

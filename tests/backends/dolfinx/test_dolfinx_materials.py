@@ -61,6 +61,10 @@ def test_ufl_law_stress_equals_the_numba_kernel_at_a_homogeneous_state(name, gro
 
 
 def test_skfem_and_dolfinx_agree_on_an_hgo_tube_inflation():
+    """Both backends on an HGO tube (±29° fibres, dispersion, tension-only switch) inflated
+    and grown: `netdsl compare`'s measure, the 95th percentile of the vertex difference, is
+    below 0.1 % of each field's range (the issue's criterion). Both use the same 4-point rule
+    (their defaults), so they agree to the Newton tolerance, not only to quadrature error."""
     mesh = tube_mesh(1, 4, 2)
     law = laws.builtin("holzapfel-gasser-ogden", k1=1.0, kappa=0.1)
     helix = directions.parse_direction("helical:29", key="a0")
@@ -68,7 +72,7 @@ def test_skfem_and_dolfinx_agree_on_an_hgo_tube_inflation():
     radial = directions.parse_direction("radial", key="growth.direction")
     common = dict(growth="area", direction=radial, rollers={"x0": 0, "y0": 1, "z0": 2},
                   pressure_surface="inner", law=law, fibres=fibres, element_order=1)
-    sk = SkfemMechanics(mesh.points, mesh.tets, mesh.boundaries, quadrature_degree=4, **common)
+    sk = SkfemMechanics(mesh.points, mesh.tets, mesh.boundaries, **common)
     dx = DolfinxMechanics(mesh.points, mesh.tets, mesh.boundaries, comm=MPI.COMM_SELF,
                           **common)
     theta = 1.0 + 0.2 * mesh.points[:, 2] / 3.0
@@ -77,13 +81,13 @@ def test_skfem_and_dolfinx_agree_on_an_hgo_tube_inflation():
         dx.solve(np.ones(len(mesh.points)), p)
     sk.solve(theta, 0.016)
     dx.solve(theta, 0.016)
-    us, ud = sk.vertex_fields()["u"], dx.vertex_fields()["u"]
-    scale = np.ptp(us, axis=0).max()
-    assert np.percentile(np.abs(us - ud), 95) < 1e-3 * scale       # netdsl compare's measure
-    assert np.abs(us - ud).max() < 1e-2 * scale
-    ts, td = sk.vertex_fields()["tr_sigma"], dx.vertex_fields()["tr_sigma"]
-    # projected stress: quadrature rules differ between the backends (4-point / degree 4)
-    assert np.percentile(np.abs(ts - td), 95) < 1e-2 * np.ptp(ts)
+    fs, fd = sk.vertex_fields(), dx.vertex_fields()
+    us, ud = fs["u"], fd["u"]
+    pairs = {"u": (np.linalg.norm(us - ud, axis=1), np.linalg.norm(us, axis=1)),
+             **{k: (np.abs(fs[k] - fd[k]), fs[k]) for k in ("J", "tr_sigma")}}
+    for name, (diff, reference) in pairs.items():
+        assert np.percentile(diff, 95) < 1e-3 * np.ptp(reference), name
+        assert diff.max() < 1e-3 * np.ptp(reference), name
     r_inner = np.hypot(*(mesh.points[:, :2] + us[:, :2]).T)
     assert r_inner.max() > 0.5 * (1 + 1e-3)        # the tube did inflate
-    assert math.isfinite(dx.volume()) and abs(dx.volume() - sk.volume()) < 1e-4 * sk.volume()
+    assert math.isfinite(dx.volume()) and abs(dx.volume() - sk.volume()) < 1e-8 * sk.volume()
