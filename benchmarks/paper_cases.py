@@ -2,7 +2,12 @@
 time goes, and the headline results. Each case runs in its own process (peak RSS is its own).
 
     .venv/bin/python benchmarks/paper_cases.py [--resolution reference] [--cases graft_case1 ...]
-        [--backend skfem] [--out runs/bench]
+        [--backend skfem] [--scheme paper|trbdf2] [--out runs/bench]
+
+`--scheme paper` runs the scenes as written (the paper's first-order scheme, Δt = 0.05 year);
+`--scheme trbdf2` runs them with second-order error-controlled steps, `time.rtol = 1e-3`, the
+step bounded by the output interval (`time.dt = 0.5`). Each row also gives the process's CPU
+time (user + system) and the load average when it ended, since this machine may be shared.
 
 Also measures the plan's saving for one-way coupling: graft case 1 solved the per-step way
 (`coupling.mechanics_every_step = true`) against the planned way (mechanics at outputs only).
@@ -13,9 +18,10 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import resource
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -27,17 +33,24 @@ def run_case(scene: str, out: Path, resolution: str, backend: str, extra: list[s
     cmd = [sys.executable, "-m", "netdsl", "simulate", f"models/{scene}.toml", "--out",
            str(out), "--resolution", resolution, "--backend", backend, *extra]
     start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    if proc.returncode != 0:
-        return {"case": scene, "error": proc.stderr.strip().splitlines()[-1]}
-    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    with tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)          # this child's own peak RSS and CPU
+        wall = time.perf_counter() - start
+        err.seek(0)
+        stderr = err.read()
+    if os.waitstatus_to_exitcode(status) != 0:
+        return {"case": scene, "error": stderr.strip().splitlines()[-1]}
+    rss, cpu = usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime
     report = json.loads((out / "run.json").read_text())
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))
     first, last = rows[0], rows[-1]
     t = report["timings_s"]
-    return {"case": scene, "tets": report["tets"], "wall_s": wall, "run_s": t["total"],
+    steps = report.get("time_steps", {})
+    return {"case": scene, "tets": report["tets"], "wall_s": wall, "cpu_s": cpu,
+            "load": os.getloadavg()[0], "run_s": t["total"],
+            "steps": steps.get("accepted"), "rejected": steps.get("rejected"),
             "mechanics_s": t.get("mechanics", 0.0), "chemistry_s": t.get("chemistry", 0.0),
             "diffusion_s": t.get("diffusion", 0.0), "output_s": t.get("output", 0.0),
             "setup_s": t.get("setup", 0.0), "newton": report["newton_iterations"],
@@ -61,13 +74,17 @@ def main() -> None:
     ap.add_argument("--resolution", default="reference")
     ap.add_argument("--cases", nargs="*", default=CASES)
     ap.add_argument("--backend", default="skfem")
+    ap.add_argument("--scheme", choices=("paper", "trbdf2"), default="paper")
     ap.add_argument("--out", default="runs/bench")
     ap.add_argument("--no-plan-saving", action="store_true",
                     help="skip the one-way per-step vs planned comparison")
     args = ap.parse_args()
+    scheme = [] if args.scheme == "paper" else \
+        ["--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3", "--set", "time.dt=0.5"]
     rows = []
     for case in args.cases:
-        rows.append(run_case(case, Path(args.out) / case, args.resolution, args.backend, []))
+        rows.append(run_case(case, Path(args.out) / case, args.resolution, args.backend,
+                             scheme))
         print(json.dumps(rows[-1]), file=sys.stderr)
     print(table(rows))
     if not args.no_plan_saving:

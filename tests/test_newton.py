@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from netdsl.errors import SolverError
-from netdsl.mechanics.newton import NewtonOptions, newton
+from netdsl.mechanics.krylov import fgmres
+from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 
 
 class Cubic:
@@ -21,6 +22,7 @@ class Cubic:
         self.admissible = admissible
         self.du = np.zeros(n)
         self.factored, self.factorizations, self.K = False, 0, None
+        self.kinds, self.budget = [], 20
 
     def R(self, u):
         return self.A @ u + u**3 - self.b
@@ -31,11 +33,23 @@ class Cubic:
             return np.inf
         return float(np.linalg.norm(self.R(self.trial)))
 
-    def direction(self, refactor):
-        if refactor:
-            self.K = self.A + np.diag(3 * self.u**2)
+    def tangent(self, u):
+        return self.A + np.diag(3 * u**2)
+
+    def direction(self, kind):
+        self.kinds.append(kind)
+        if kind == FRESH:
+            self.K = self.tangent(self.u)
             self.factored, self.factorizations = True, self.factorizations + 1
-        self.du = -np.linalg.solve(self.K, self.R(self.u))
+        if kind == KRYLOV:
+            Kinv = np.linalg.inv(self.K)
+            du, _, ok = fgmres(lambda v: self.tangent(self.u) @ v, lambda v: Kinv @ v,
+                               -self.R(self.u), 1e-12, self.budget)
+            if not ok:
+                return None
+            self.du = du
+        else:
+            self.du = -np.linalg.solve(self.K, self.R(self.u))
         return float(np.linalg.norm(self.du))
 
     def accept(self, alpha):
@@ -97,9 +111,33 @@ def test_a_stale_factorization_is_refreshed_when_its_line_search_fails():
     s.b = s.b * 1.01
     s.K = -s.K                      # a kept factorization whose step climbs
     calls, direction = [], s.direction
-    s.direction = lambda refactor: (calls.append((refactor, s.u.copy())), direction(refactor))[1]
+    s.direction = lambda kind: (calls.append((kind, s.u.copy())), direction(kind))[1]
     newton(s, replace(TIGHT, max_line_search=0))
     (first, u_first), (second, u_second) = calls[:2]
-    assert not first and second                 # stale step rejected, then a fresh tangent
+    assert (first, second) == (KEPT, FRESH)     # stale step rejected, then a fresh tangent
     np.testing.assert_array_equal(u_first, u_second)
     assert np.linalg.norm(s.R(s.u)) < 1e-10
+
+
+def test_a_slow_kept_factor_escalates_to_krylov_steps_that_converge_like_newton():
+    s = Cubic()
+    newton(s, TIGHT)
+    s.b = s.b * 3.0                             # far enough that the kept factor is slow
+    s.kinds.clear()
+    info = newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01))
+    assert s.kinds[0] == KEPT and KRYLOV in s.kinds and FRESH not in s.kinds
+    assert info.factorizations == 0 and np.linalg.norm(s.R(s.u)) < 1e-10
+    first = s.kinds.index(KRYLOV)               # Krylov steps are Newton steps: fast decrease
+    r = info.residuals[first:]
+    assert r[-1] < 1e-8 * r[0] and len(r) <= 6
+
+
+def test_a_krylov_solve_over_its_budget_refactors():
+    s = Cubic(n=12)
+    newton(s, TIGHT)
+    s.b = s.b * 3.0
+    s.kinds.clear()
+    s.budget = 1                                # one iteration cannot solve a changed tangent
+    info = newton(s, replace(TIGHT, krylov=1, refactor_ratio=0.01))
+    assert FRESH in s.kinds and s.kinds.index(FRESH) == s.kinds.index(KRYLOV) + 1
+    assert info.factorizations >= 1 and np.linalg.norm(s.R(s.u)) < 1e-10

@@ -63,6 +63,10 @@ def test_kill_and_resume_matches_an_uninterrupted_run(tmp_path):
     assert main(["simulate", *ARGS, "--out", str(broken), "--resume"]) == 0
     got = rows(broken)
     assert [r["t"] for r in got] == [r["t"] for r in expected]
-    for a, b in zip(got, expected):
-        assert np.allclose([a[k] for k in b], list(b.values()), rtol=1e-10, atol=1e-12)
+    # A resumed run starts with a fresh factorization of the tangent where the uninterrupted
+    # one reuses a kept factor, so the two agree to the Newton tolerance, not to the last bit
+    # (differences up to 5e-9 of a column's largest value seen, in tr σ max).
+    for k in expected[0]:
+        a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
+        assert np.abs(a - b).max() <= 1e-7 * max(np.abs(b).max(), 1e-30), k
     assert readable_steps(broken) == readable_steps(reference)

@@ -58,12 +58,23 @@ def petsc_vector(function):
     vec = getattr(function.x, "petsc_vec", None)        # >= 0.8
     return vec if vec is not None else function.vector
 
-def configure_direct(ksp, prefix: str, symmetric: bool) -> None:
-    """Make a KSP a direct MUMPS solve, Cholesky (LDLᵀ) for symmetric matrices else LU, set
-    through the PETSc options under the KSP's own `prefix`."""
+def configure_direct(ksp, prefix: str, symmetric: bool, krylov: int = 0,
+                     rtol: float = 1e-6) -> None:
+    """Make a KSP a MUMPS factorization, Cholesky (LDLᵀ) for symmetric matrices else LU, set
+    through the PETSc options under the KSP's own `prefix`: applied alone (`krylov` = 0) or as
+    the right preconditioner of GMRES with at most `krylov` iterations to relative residual
+    `rtol` (a kept factorization of an earlier operator then still gives the current solve)."""
     ksp.setOptionsPrefix(prefix)
     opts = PETSc.Options()
-    opts[f"{prefix}ksp_type"] = "preonly"
+    if krylov:
+        opts[f"{prefix}ksp_type"] = "gmres"
+        opts[f"{prefix}ksp_pc_side"] = "right"
+        opts[f"{prefix}ksp_gmres_restart"] = krylov
+        opts[f"{prefix}ksp_max_it"] = krylov
+        opts[f"{prefix}ksp_rtol"] = rtol
+        opts[f"{prefix}ksp_atol"] = 0.0
+    else:
+        opts[f"{prefix}ksp_type"] = "preonly"
     opts[f"{prefix}pc_type"] = "cholesky" if symmetric else "lu"
     opts[f"{prefix}pc_factor_mat_solver_type"] = "mumps"
     ksp.setFromOptions()

@@ -24,7 +24,7 @@ from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
 from netdsl.codegen.ufl_law import energy_function, ufl_expression
 from netdsl.mechanics import laws, material
-from netdsl.mechanics.newton import NewtonOptions, newton
+from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 
 from . import compat
 from .vertices import VertexMap
@@ -104,7 +104,7 @@ class GrowthMechanics:
                  quadrature_degree=2, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  element_order=2, comm=MPI.COMM_WORLD, law=None, fibres=None,
-                 predictor=True):
+                 predictor=True, krylov=10, krylov_rtol=1e-6):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
         self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
@@ -154,7 +154,8 @@ class GrowthMechanics:
         self._ksp = PETSc.KSP().create(comm)
         self._ksp.setOperators(self._A)
         compat.configure_direct(self._ksp, f"netdsl_mechanics_{next(_instances)}_",
-                                symmetric=not self.has_pressure)
+                                symmetric=not self.has_pressure, krylov=krylov,
+                                rtol=krylov_rtol)
         self.factored = False
         extent = np.ptp(points, axis=0).max()
         atol = 1e-12 * 2 * float(c1) * extent**2 if atol is None else atol
@@ -162,7 +163,8 @@ class GrowthMechanics:
                                             max_iterations=max_iterations,
                                             max_line_search=max_line_search,
                                             reuse=reuse_factorization,
-                                            refactor_ratio=refactor_ratio)
+                                            refactor_ratio=refactor_ratio,
+                                            krylov=krylov, krylov_rtol=krylov_rtol)
         self._setup_output(k, dx)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):
@@ -391,23 +393,35 @@ class _NewtonSystem:
         res = b.norm()
         return res if np.isfinite(res) else np.inf
 
-    def direction(self, refactor: bool) -> float:
+    def direction(self, kind: str) -> float | None:
+        """`NewtonSystem.direction`: the KSP is GMRES right-preconditioned by the MUMPS
+        factorization, which PETSc keeps (``setReusePreconditioner``) unless `kind` is FRESH;
+        a KEPT direction is one application of that factor to −R."""
         mech = self.mech
         self._set_u(0.0)
-        if refactor:
+        if kind != KEPT:
             t0 = time.perf_counter()
             mech._A.zeroEntries()
             dolfinx.fem.petsc.assemble_matrix(mech._A, mech._tangent_form, bcs=mech.bcs)
             mech._A.assemble()
             self.time_assembly += time.perf_counter() - t0
         t0 = time.perf_counter()
-        mech._ksp.solve(self.b, self.du)
+        pc = mech._ksp.getPC()
+        pc.setReusePreconditioner(kind != FRESH)
+        if kind == KEPT:
+            pc.apply(self.b, self.du)
+            reason = 1
+        else:
+            mech._ksp.solve(self.b, self.du)
+            reason = mech._ksp.getConvergedReason()
         self.time_solve += time.perf_counter() - t0
-        if mech._ksp.getConvergedReason() < 0:
+        if reason < 0:
+            if kind == KRYLOV and reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT:
+                return None                                  # kept factor too stale
             mech.factored = False
-            raise SolverError(f"the MUMPS solve of the tangent failed (KSP reason "
-                              f"{mech._ksp.getConvergedReason()})")
-        if refactor:
+            raise SolverError(f"the MUMPS-preconditioned solve of the tangent failed (KSP "
+                              f"reason {reason})")
+        if kind == FRESH:
             mech.factored = True
         self.du.scale(-1.0)
         return self.du.norm()

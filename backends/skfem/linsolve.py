@@ -1,6 +1,7 @@
 """Linear solvers for the Newton tangent: factor(A) once, solve(b) possibly many times.
 
-"pardiso"  MKL PARDISO through pypardiso (direct, nonsymmetric LU, mtype 11). Default.
+"pardiso"  MKL PARDISO through pypardiso (direct: LDLᵀ of the symmetric part, mtype −2, or
+           nonsymmetric LU, mtype 11). Default.
 "superlu"  scipy SuperLU (direct; fallback without MKL, slow beyond ~30k dofs).
 "amg-cg" / "amg-gmres"  pyamg smoothed aggregation (3x3 nodal blocks, rigid-body near-null
            space from the P2 node coordinates) preconditioning CG (symmetric tangent) or GMRES
@@ -54,20 +55,36 @@ def rigid_body_modes(coords: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 
 class PardisoSolver:
-    """MKL PARDISO LU (mtype 11). The symbolic analysis (fill-reducing ordering) is done once per
-    sparsity pattern; later factorizations only redo the numeric phase."""
+    """MKL PARDISO: LDLᵀ with Bunch–Kaufman pivoting (mtype −2) of a symmetric matrix's upper
+    triangle when `symmetric`, else LU (mtype 11). The symbolic analysis (fill-reducing nested
+    dissection) is done once per sparsity pattern; later factorizations redo only the numeric
+    phase. Solves do no iterative refinement: the Newton–Krylov caller corrects any pivot
+    perturbation (and a symmetric factor of a nonsymmetric tangent) by its own iteration."""
 
     needs_current_matrix = False
 
-    def __init__(self):
+    def __init__(self, symmetric: bool = False):
         import pypardiso
-        self._solver = pypardiso.PyPardisoSolver(mtype=11)
+        self.symmetric = symmetric
+        self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
+        s.iparm[:] = 0
+        s.iparm[0] = 1                      # iparm given here, not PARDISO's defaults
+        s.iparm[1] = 2                      # METIS nested dissection
+        s.iparm[7] = 0                      # no iterative refinement in the solve phase
+        s.iparm[9] = 8 if symmetric else 13  # pivot perturbation 1e-8 / 1e-13
+        s.iparm[10] = s.iparm[12] = 0 if symmetric else 1   # scaling and matching for LU
+        s.iparm[20] = 1                     # Bunch–Kaufman pivoting (symmetric indefinite)
         self._pattern = None
         self._A = None
 
     def factor(self, A: sps.csr_matrix) -> None:
+        """Factor A (CSR, sorted); for `symmetric`, A must be symmetric (its upper triangle is
+        used; a nonsymmetric A is factored as its symmetric part's upper triangle)."""
+        if self.symmetric:
+            A = sps.triu(A, format="csr") if _is_symmetric(A) else \
+                sps.triu((A + A.T) * 0.5, format="csr")
         A.sort_indices()
-        pattern = (A.shape, A.nnz, A.indptr.ctypes.data, A.indices.ctypes.data)
+        pattern = (A.shape, A.nnz, A.indptr.tobytes().__hash__(), A.indices.tobytes().__hash__())
         if pattern != self._pattern:
             self._solver.set_phase(11)
             self._solver._call_pardiso(A, np.zeros((A.shape[0], 1)))
@@ -153,10 +170,17 @@ class AmgKrylovSolver:
         return x
 
 
-def make_linear_solver(name: str, near_null_space: np.ndarray | None = None, **options):
-    """A solver object with factor(A)/solve(b) for `name` in `available_solvers()`."""
+def _is_symmetric(A: sps.csr_matrix) -> bool:
+    """A == Aᵀ to round-off (relative 1e-13 of the largest entry)."""
+    return abs(A - A.T).max() <= 1e-13 * abs(A).max()
+
+
+def make_linear_solver(name: str, near_null_space: np.ndarray | None = None,
+                       symmetric: bool = False, **options):
+    """A solver object with factor(A)/solve(b) for `name` in `available_solvers()`; `symmetric`
+    says the matrices to factor are symmetric (PARDISO then uses LDLᵀ)."""
     if name == "pardiso":
-        return PardisoSolver()
+        return PardisoSolver(symmetric)
     if name == "superlu":
         return SuperLUSolver(**options)
     if name in ("amg-cg", "amg-gmres"):

@@ -16,7 +16,8 @@ from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
 from netdsl.mechanics import laws
 from netdsl.mechanics.material import GROWTH_KINDS
-from netdsl.mechanics.newton import NewtonOptions, newton
+from netdsl.mechanics.krylov import fgmres
+from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
@@ -38,7 +39,10 @@ class GrowthMechanics:
     against the outward normal of the body, e.g. a tube's inner wall outward).
     linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
     reuse_factorization (default True), refactor_ratio, rtol, itol, max_iterations,
-    max_line_search: Newton with factorization reuse as in `netdsl.mechanics.newton`.
+    max_line_search, krylov (FGMRES iterations allowed on a kept factor; 0: modified Newton
+    only), krylov_rtol: Newton with factorization reuse as in `netdsl.mechanics.newton`. PARDISO
+    factors the tangent's symmetric part (LDLᵀ: the tangent is symmetric without a follower
+    pressure, nearly so with one), FGMRES corrects for the rest.
     element_order 2 (default, P2) or 1 (P1) for the displacement. quadrature_degree 2 = 4-point
     rule (exact for the small-strain P2 stiffness).
     atol (N) defaults to 1e-12·2c1·L² (L = largest mesh extent, mm). `newton_options` may be
@@ -49,7 +53,8 @@ class GrowthMechanics:
                  c1=1.6667, K=1.0, rollers=None, fixed=(), pressure_surface=None, *,
                  quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
-                 max_line_search=8, element_order=2, law=None, fibres=None, predictor=True):
+                 max_line_search=8, element_order=2, law=None, fibres=None, predictor=True,
+                 krylov=10, krylov_rtol=1e-6):
         self.law = law if law is not None else laws.neo_hookean(c1, K)
         self._field = direction if callable(direction) else None
         if self._field is None:
@@ -75,7 +80,8 @@ class GrowthMechanics:
         self.newton_options = NewtonOptions(rtol=rtol, itol=itol, atol=atol,
                                       max_iterations=max_iterations,
                                       max_line_search=max_line_search,
-                                      reuse=reuse_factorization, refactor_ratio=refactor_ratio)
+                                      reuse=reuse_factorization, refactor_ratio=refactor_ratio,
+                                      krylov=krylov, krylov_rtol=krylov_rtol)
         self._constrained = self._dirichlet_dofs(boundary_facets, rollers or {}, fixed)
         self._free = np.ones(sp_.ndof, bool)
         self._free[self._constrained] = False
@@ -92,7 +98,7 @@ class GrowthMechanics:
         self._pattern = CsrPattern(sp_.nscalar, blocks, self._constrained)
         self._solver_name = linear_solver or default_solver_name()
         B = rigid_body_modes(sp_.coords, self._free) if "amg" in self._solver_name else None
-        self._solver = make_linear_solver(self._solver_name, near_null_space=B)
+        self._solver = make_linear_solver(self._solver_name, near_null_space=B, symmetric=True)
         self._factored = False
         ne, nq = sp_.wdx.shape
         nd = sp_.edofs.shape[1]
@@ -224,8 +230,9 @@ class GrowthMechanics:
         return replace(options, atol=max(options.atol, options.rtol * r1))
 
     def _newton(self, options: NewtonOptions | None = None) -> SolveInfo:
-        system = _NewtonSystem(self)
-        info = newton(system, options or self.newton_options)
+        options = options or self.newton_options
+        system = _NewtonSystem(self, options)
+        info = newton(system, options)
         return replace(info, time_assembly=system.time_assembly, time_solve=system.time_solve)
 
     # -- checkpoints ------------------------------------------------------------------------
@@ -317,8 +324,8 @@ class GrowthMechanics:
 class _NewtonSystem:
     """`netdsl.mechanics.newton.NewtonSystem` over a GrowthMechanics' numpy state (one solve)."""
 
-    def __init__(self, mech: GrowthMechanics):
-        self.mech = mech
+    def __init__(self, mech: GrowthMechanics, options: NewtonOptions):
+        self.mech, self.options = mech, options
         self.du = np.zeros_like(mech.u)
         self.R = self.R_trial = None
         self.time_assembly = self.time_solve = 0.0
@@ -341,21 +348,28 @@ class _NewtonSystem:
         res = np.linalg.norm(R)
         return res if jmin > 0 and np.isfinite(res) else np.inf
 
-    def direction(self, refactor: bool) -> float:
+    def direction(self, kind: str) -> float | None:
         mech, solver = self.mech, self.mech._solver
         K = None
-        if refactor or solver.needs_current_matrix:
+        if kind != KEPT or solver.needs_current_matrix:
             t0 = time.perf_counter()
             _, K, _ = mech.assemble(mech.u)
             self.time_assembly += time.perf_counter() - t0
         t0 = time.perf_counter()
-        if refactor:
+        if kind == FRESH:
             solver.factor(K)
             mech._factored = True
         else:
             solver.update(K)
-        self.du = -solver.solve(self.R)
+        if kind == KRYLOV:
+            du, _, ok = fgmres(K.dot, solver.solve, -self.R, self.options.krylov_rtol,
+                               self.options.krylov)
+        else:
+            du, ok = -solver.solve(self.R), True
         self.time_solve += time.perf_counter() - t0
+        if not ok:
+            return None
+        self.du = du
         return float(np.linalg.norm(self.du))
 
     def accept(self, alpha: float) -> float:

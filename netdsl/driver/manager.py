@@ -69,7 +69,7 @@ class Checkpoint:
         meta = self.check()
         with np.load(self.path) as data:
             stepper.restore({k: data[k] for k in data.files if k != "meta"},
-                            meta["newton_total"])
+                            meta["newton_total"], int(meta["step"]))
         return int(meta["step"])
 
 
@@ -291,7 +291,8 @@ def _loop(plan, stepper, series, summary, checkpoint, timer, show, hooks, specie
                 summary.write(summary_row(t, fields, volume, species_out, extra=extra or None,
                                           weights=weights))
                 checkpoint.save(stepper, n, write=root)
-            show.show(t, stepper.newton_total, final=n == len(plan.times) - 1)
+            show.show(t, stepper.newton_total, stepper.time_steps(),
+                      final=n == len(plan.times) - 1)
 
         if not resume:
             stepper.start()

@@ -60,6 +60,7 @@ class GrowthStepper:
         self.phi = np.zeros(nv)
         self.mech_fields: dict[str, np.ndarray] | None = None
         self.newton_total = 0
+        self.steps_done = 0              # index into plan.times of the current state
         self.inputs = self._base_inputs()
         self.diffusion = None
         if plan.diffusing:
@@ -201,6 +202,7 @@ class GrowthStepper:
         (ω in [0.01, 1], which keeps c ≥ 0) or plain Picard; converged when
         max|G(c) − c| ≤ tolerance·max|G(c)|.
         """
+        self.steps_done = n
         if self.control is not None:
             self._step_trbdf2(n)
             return
@@ -377,12 +379,13 @@ class GrowthStepper:
             h = ctl.h
 
     def time_steps(self) -> dict:
-        """Accepted and rejected steps and the smallest step (year) for run.json: TR-BDF2's
-        controller, or the plan's fixed steps for the first-order scheme."""
+        """Accepted and rejected steps so far and the smallest step (year), for run.json and
+        the progress line: TR-BDF2's controller, or the fixed steps of the first-order
+        scheme."""
         if self.control is not None:
             return {"scheme": self.scheme, "rtol": self.rtol, **self.control.report()}
         dt = float(self.plan.times[1] - self.plan.times[0])
-        return {"scheme": "euler", "accepted": len(self.plan.times) - 1, "rejected": 0,
+        return {"scheme": "euler", "accepted": self.steps_done, "rejected": 0,
                 "smallest_step": dt}
 
     def at_output(self, n: int) -> None:
@@ -395,9 +398,7 @@ class GrowthStepper:
         """Everything needed to continue exactly, as named arrays."""
         arrays = {name: getattr(self, name) for name in self.STATE}
         if self.mechanics is not None:
-            mech = self.mechanics.state()
-            arrays.update({f"mech_{k}": v for k, v in mech.items()})
-            self.mechanics.restore(mech)   # continue exactly as a resumed run would
+            arrays.update({f"mech_{k}": v for k, v in self.mechanics.state().items()})
         if self.mech_fields is not None:
             arrays.update({f"field_{k}": v for k, v in self.mech_fields.items()})
         if self.control is not None:
@@ -412,8 +413,9 @@ class GrowthStepper:
                 arrays.update({f"trbdf2_mech{i}_{k}": v for k, v in f.items()})
         return arrays
 
-    def restore(self, arrays: dict[str, np.ndarray], newton_total: int) -> None:
-        """Continue from a `state()`."""
+    def restore(self, arrays: dict[str, np.ndarray], newton_total: int, step: int) -> None:
+        """Continue from a `state()` taken at plan.times[step]."""
+        self.steps_done = step
         for name in self.STATE:
             setattr(self, name, np.array(arrays[name]))
         if self.mechanics is not None:

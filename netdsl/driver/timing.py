@@ -25,21 +25,32 @@ class Timer:
 
 
 class Progress:
-    """One status line on stderr: time, outputs written, Newton iterations."""
+    """One status line on stderr: time, time steps taken (rejected ones and the smallest step
+    when the error control rejected any), Newton iterations, wall time."""
 
     def __init__(self, end: float, enabled: bool = True):
         self.end, self.enabled, self.start = end, enabled, time.perf_counter()
         self.tty = sys.stderr.isatty()
 
-    def show(self, t: float, newton: int, final: bool = False) -> None:
+    def show(self, t: float, newton: int, steps: dict, final: bool = False) -> None:
+        """`steps`: the stepper's `time_steps()` (accepted, rejected, smallest_step)."""
         if not self.enabled:
             return
         width = 30
         done = int(width * t / self.end)
         line = (f"[{'#' * done}{'.' * (width - done)}] t = {t:7.3f} / {self.end:g} year  "
-                f"Newton its {newton:4d}  {time.perf_counter() - self.start:7.1f} s")
+                f"steps {steps['accepted']:4d}{_rejected(steps)}  Newton its {newton:4d}  "
+                f"{time.perf_counter() - self.start:7.1f} s")
         if self.tty:
             sys.stderr.write("\r" + line + ("\n" if final else ""))
         else:
             sys.stderr.write(line + "\n")
         sys.stderr.flush()
+
+
+def _rejected(steps: dict) -> str:
+    """" (+r rejected, min h)" when the error control rejected steps, else ""."""
+    if not steps.get("rejected"):
+        return ""
+    h = steps.get("smallest_step")
+    return f" (+{steps['rejected']} rejected" + (f", min {h:.3g})" if h else ")")

@@ -3,12 +3,19 @@
 The algorithm is written once here; a backend supplies the linear algebra as a `NewtonSystem`
 (numpy arrays for scikit-fem, distributed PETSc vectors for DOLFINx).
 
-Modified Newton: one factorization of the tangent is kept across iterations and across solves;
-only residuals are assembled between factorizations. The tangent is refactored when an
-iteration reduces ‖R‖ by less than `refactor_ratio` or when the line search fails with a stale
-factorization. `reuse=False` gives full Newton (one factorization per iteration).
+One factorization of the tangent is kept across iterations and across solves, and each
+direction is the cheapest that still converges:
+- ``KEPT``: a back-substitution with the kept factor (modified Newton: only residuals are
+  assembled). Used first, while it reduces ‖R‖ by at least ``1/refactor_ratio`` per iteration.
+- ``KRYLOV`` (when `krylov` = m > 0): the tangent at u is assembled and solved by a Krylov
+  method right-preconditioned by the kept factor to `krylov_rtol` (a Newton step for the price
+  of a few back-substitutions); if that takes more than m iterations the factor is too stale.
+- ``FRESH``: assemble and factor the tangent at u (full Newton).
+A slow kept step escalates to Krylov (to a fresh factor with `krylov` = 0); a stale Krylov solve
+or a failed line search with a kept factor escalates to a fresh one. `reuse=False` factors at
+every iteration.
 Convergence: ‖R‖ ≤ max(rtol·‖R₀‖, atol), or the error estimate ‖α Δu‖ (times ρ/(1−ρ) after a
-step with a reused factorization, ρ its residual ratio) ≤ itol·‖u‖.
+kept or Krylov step, ρ its residual ratio) ≤ itol·‖u‖.
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ import numpy as np
 
 from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
+
+KEPT, KRYLOV, FRESH = "kept", "krylov", "fresh"
 
 
 class NewtonSystem(Protocol):
@@ -35,9 +44,11 @@ class NewtonSystem(Protocol):
         """‖R(u + α Δu)‖ for the last direction Δu (α = 0: at u itself; Δu = 0 before the first
         direction); ∞ if that state is inadmissible (det F ≤ 0, not finite). Keeps the trial."""
 
-    def direction(self, refactor: bool) -> float:
-        """Solve K Δu = −R(u), first assembling and factoring K at u if `refactor` (then set
-        ``factored``), else with the kept factorization; return ‖Δu‖."""
+    def direction(self, kind: str) -> float | None:
+        """Δu for K(u) Δu = −R(u) by `kind`: ``FRESH`` assembles and factors K at u (then sets
+        ``factored``); ``KEPT`` applies the kept factorization; ``KRYLOV`` solves with the
+        assembled K at u, preconditioned by the kept factorization. Returns ‖Δu‖, or None
+        when a Krylov solve needs more than its iteration budget."""
 
     def accept(self, alpha: float) -> float:
         """Move to the last trial u ← u + α Δu (the last `residual_norm(alpha)`); return ‖u‖."""
@@ -52,6 +63,8 @@ class NewtonOptions:
     max_line_search: int = 8
     reuse: bool = True
     refactor_ratio: float = 0.1
+    krylov: int = 0                 # Krylov iterations allowed on a kept factor (0: none)
+    krylov_rtol: float = 1e-6       # relative residual of a Krylov direction
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
@@ -64,14 +77,17 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
     history, nfact, it = [res], 0, 0
     tol = max(opts.rtol * res0, opts.atol)
     converged = res <= tol
+    kind = KEPT if opts.reuse and system.factored else FRESH
     while not converged:
         if it == opts.max_iterations:
             raise SolverError(f"Newton did not converge in {it} iterations "
                               f"(|R| {res0:.3e} -> {res:.3e}, tolerance {tol:.3e})")
         it += 1
-        fresh = not (opts.reuse and system.factored)
-        step = system.direction(refactor=fresh)
-        nfact += fresh
+        step = system.direction(kind)
+        if step is None:                                         # kept factor too stale
+            kind = FRESH
+            step = system.direction(kind)
+        nfact += kind == FRESH
         alpha, accepted = 1.0, False
         for _ in range(opts.max_line_search + 1):
             res_t = system.residual_norm(alpha)
@@ -80,17 +96,27 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
                 break
             alpha *= 0.5
         if not accepted:
-            if not fresh:
-                system.factored = False                          # stale factor: refactor
+            if kind != FRESH:
+                system.factored, kind = False, FRESH             # stale factor: refactor
                 continue
             raise SolverError(f"line search failed at Newton iteration {it} (|R| = {res:.3e}; "
                               "no shorter step reduced it with det F > 0)")
         rho = res_t / res
-        if opts.reuse and rho > opts.refactor_ratio:
-            system.factored = False
         norm_u = system.accept(alpha)
         res = res_t
         history.append(res)
-        err = alpha * step * (1.0 if fresh else rho / (1.0 - rho))
+        err = alpha * step * (1.0 if kind == FRESH else rho / (1.0 - rho))
         converged = res <= tol or err <= opts.itol * norm_u
+        kind = _next_kind(kind, rho, opts)
     return SolveInfo(iterations=it, factorizations=nfact, residuals=tuple(history))
+
+
+def _next_kind(kind: str, rho: float, opts: NewtonOptions) -> str:
+    """The next direction after one of `kind` that reduced ‖R‖ by the ratio `rho`."""
+    if not opts.reuse:
+        return FRESH
+    if kind == FRESH:
+        return KEPT
+    if kind == KEPT and rho > opts.refactor_ratio:
+        return KRYLOV if opts.krylov else FRESH
+    return kind
