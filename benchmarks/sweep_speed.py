@@ -16,8 +16,9 @@ and sums each variant's task wall time; "dask, 2 workers" is the wall time of ``
 on a 2-worker LocalCluster (cluster start-up excluded, its worker processes new); "old pool"
 runs the same task function in the ProcessPoolExecutor that ``netdsl study`` used before
 (spawned processes, max_tasks_per_child=1, 2 at once). Target: dask <= 1.2 x serial / 2.
-Every run is single-threaded (NUMBA/OMP/OPENBLAS/MKL_NUM_THREADS=1). The machine must be
-otherwise idle for the ratio to mean anything.
+Every run is single-threaded (NUMBA/OMP/OPENBLAS/MKL_NUM_THREADS=1). Each row gives the
+summed CPU time of its tasks and the load average during it: the machine must be otherwise
+idle for the ratio to mean anything (the CPU times tell how far it was not).
 """
 
 from __future__ import annotations
@@ -61,6 +62,31 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+class LoadSampler:
+    """The 1-minute load average every 5 s while in the block: mean and max."""
+
+    def __init__(self):
+        import threading
+
+        self.values, self._stop = [os.getloadavg()[0]], threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.wait(5.0):
+            self.values.append(os.getloadavg()[0])
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    def __str__(self):
+        return f"{sum(self.values) / len(self.values):.1f} (max {max(self.values):.1f})"
+
+
 def bench_sweep(resolution: str, t_end: float | None) -> None:
     from netdsl.executor import SINGLE_THREAD_ENV, Executor
     from netdsl.sweep import run_scene_variant, run_sweep
@@ -71,41 +97,53 @@ def bench_sweep(resolution: str, t_end: float | None) -> None:
     if t_end is not None:
         settings.update({"time.end": repr(t_end), "time.output_every": repr(t_end)})
     grid = {"Dm": ["0", "1e-5", "1e-4", "1e-3"]}
-    rows = []
+    rows = []            # label, wall (s), CPU of the tasks (s), load during it
     with tempfile.TemporaryDirectory() as tmp:
         with Executor(workers=1, quiet=True) as ex:           # warm the numba cache
             run_sweep(scene, {"Dm": ["0"]}, Path(tmp) / "warm", plot=False, executor=ex,
                       settings={**settings, "time.end": "0.1", "time.output_every": "0.1"},
                       log=None)
-        with Executor(workers=1, quiet=True) as ex:
+        with Executor(workers=1, quiet=True) as ex, LoadSampler() as load:
             start = time.perf_counter()
             serial = run_sweep(scene, grid, Path(tmp) / "serial", settings=settings,
                                executor=ex, plot=False, log=None)
             serial_wall = time.perf_counter() - start
         total = sum(r["wall_s"] for r in serial)
-        rows.append(("serial, 1 worker: sum of task walls", total))
-        rows.append(("serial, 1 worker: wall", serial_wall))
-        with Executor(workers=2, quiet=True) as ex:
+        serial_cpu = _task_cpu(Path(tmp) / "serial")
+        rows.append(("serial, 1 worker: sum of task walls", total, serial_cpu, load))
+        rows.append(("serial, 1 worker: wall", serial_wall, serial_cpu, load))
+        with Executor(workers=2, quiet=True) as ex, LoadSampler() as load:
             start = time.perf_counter()
             run_sweep(scene, grid, Path(tmp) / "dask", settings=settings, executor=ex,
                       plot=False, log=None)
             dask_wall = time.perf_counter() - start
-        rows.append(("dask, 2 workers: wall", dask_wall))
+        rows.append(("dask, 2 workers: wall", dask_wall, _task_cpu(Path(tmp) / "dask"), load))
         (Path(tmp) / "pool").mkdir()
-        start = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=2, mp_context=get_context("spawn"),
-                                 max_tasks_per_child=1) as pool:
-            futs = [pool.submit(run_scene_variant, scene, {**settings, "Dm": v},
-                                str(Path(tmp) / "pool" / f"Dm={v}")) for v in grid["Dm"]]
-            for f in as_completed(futs):
-                assert f.result()["status"] == "ok"
-        rows.append(("old pool (spawn, max_tasks_per_child=1), 2 at once: wall",
-                     time.perf_counter() - start))
+        with LoadSampler() as load:
+            start = time.perf_counter()
+            with ProcessPoolExecutor(max_workers=2, mp_context=get_context("spawn"),
+                                     max_tasks_per_child=1) as pool:
+                futs = [pool.submit(run_scene_variant, scene, {**settings, "Dm": v},
+                                    str(Path(tmp) / "pool" / f"Dm={v}")) for v in grid["Dm"]]
+                for f in as_completed(futs):
+                    assert f.result()["status"] == "ok"
+            pool_wall = time.perf_counter() - start
+        rows.append(("old pool (spawn, max_tasks_per_child=1), 2 at once: wall", pool_wall,
+                     _task_cpu(Path(tmp) / "pool"), load))
     print(f"| aneurysm case 1, Dm sweep x 4, resolution {resolution}"
-          f"{'' if t_end is None else f', time.end {t_end:g}'} | s |\n|---|---|")
-    for label, value in rows:
-        print(f"| {label} | {value:.1f} |")
-    print(f"| dask wall / (serial sum / 2) | {dask_wall / (total / 2):.2f} (target <= 1.2) |")
+          f"{'' if t_end is None else f', time.end {t_end:g}'} | wall (s) | CPU of the tasks "
+          "(s) | load average (1 min) during it |\n|---|---|---|---|")
+    for label, wall, cpu, load in rows:
+        print(f"| {label} | {wall:.1f} | {cpu:.1f} | {load} |")
+    print(f"| dask wall / (serial sum / 2) | {dask_wall / (total / 2):.2f} (target <= 1.2) | | |")
+
+
+def _task_cpu(folder: Path) -> float:
+    """The summed CPU time (s) of the variants in a sweep folder (their variant.json)."""
+    import json
+
+    return sum(json.loads(p.read_text())["result"]["cpu_s"]
+               for p in folder.glob("*/variant.json"))
 
 
 def main() -> None:

@@ -11,7 +11,7 @@ worker process, into its own folder ``OUT/<name>``:
   failed (status ``failed``, the message in ``variant.json`` and in a file ``FAILED``); a
   worker killed mid-run leaves only a ``.partial`` folder, removed when the task reruns;
 - ``variant.json`` records the settings, the SHA-256 of the scene and model files, and the
-  result (status, error, wall_s, peak_mb, QoIs, the final profiles); ``reuse`` takes the
+  result (status, error, wall_s, cpu_s, peak_mb, QoIs, the final profiles); ``reuse`` takes the
   result from there when all of these are unchanged, so an interrupted sweep resumes.
 
 ``OUT/sweep.csv`` (rewritten atomically after every finished variant): one row per variant,
@@ -20,8 +20,9 @@ in grid order: one column per grid key (its value text), ``status`` (ok / failed
 resident memory during the task, sampled every 50 ms), ``folder``, then the final-time row of
 the run's ``summary.csv`` (``t`` and every column; ``inner_radius_z0`` for tubes) and, for tubes,
 ``thickness_z0`` (wall thickness at Z = 0, mm). ``OUT/sweep.png`` overlays the variants'
-final profiles along Z (at each Z level the vertex nearest to the axis: the centre line of the
-graft, the inner wall of a tube): theta, the growth species and, for tubes, thickness vs Z.
+final profiles (tubes: along Z at the inner wall; other meshes, the graft block: along X on
+the top face at Y = 0): theta, the growth species and, for tubes, thickness vs Z (paper
+Fig. 10), and the growth species' minimum and maximum over the mesh vs time (paper Fig. 7).
 
 Results are bit-identical to ``netdsl simulate SCENE --set ...`` run with the same thread
 counts as a worker (one thread: NUMBA/OMP/OPENBLAS/MKL_NUM_THREADS=1); a different thread
@@ -208,7 +209,7 @@ def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
     partial = out.parent / f".{out.name}.partial"
     shutil.rmtree(partial, ignore_errors=True)       # left by a worker that died here
     result: dict = {"status": "ok", "error": ""}
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     with PeakMemory() as memory:
         try:
             scene = load_scene(scene_path, settings)
@@ -227,6 +228,7 @@ def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
         except Exception as err:  # noqa: BLE001 - a bug in one variant must not end the sweep
             result.update(status="failed", error=f"{type(err).__name__}: {_one_line(err)}")
     result["wall_s"] = time.perf_counter() - start
+    result["cpu_s"] = time.process_time() - cpu
     result["peak_mb"] = memory.mb
     if not keep:
         shutil.rmtree(partial, ignore_errors=True)
@@ -303,8 +305,11 @@ def final_profile(folder: Path, species: str | None, kind: str | None) -> dict:
 
     Tubes (kind "tube"): along Z, at each Z level the vertex nearest to the axis (the inner
     wall), plus thickness vs Z. Other meshes (the graft block): along X, at each X level the
-    vertex nearest to Y = 0 on the top face (largest Z), where the source varies.
+    vertex nearest to Y = 0 on the top face (largest Z), where the source varies. With a
+    growth species, ``history`` holds its minimum and maximum over the mesh at every output
+    time (summary.csv).
     """
+    from netdsl.output.reader import read_summary
     import numpy as np
 
     from netdsl.output.reader import read_run
@@ -329,6 +334,11 @@ def final_profile(folder: Path, species: str | None, kind: str | None) -> dict:
     if tz.is_file():
         data = np.loadtxt(tz, delimiter=",", skiprows=1, ndmin=2)
         profile["thickness_z"], profile["thickness"] = data[:, 0].tolist(), data[:, 1].tolist()
+    summary = read_summary(folder)
+    if species and f"{species}_max" in summary:
+        profile["history"] = {"species": species, "t": summary["t"].tolist(),
+                              "min": summary[f"{species}_min"].tolist(),
+                              "max": summary[f"{species}_max"].tolist()}
     return profile
 
 
@@ -441,7 +451,9 @@ def write_table(rows: list[dict], keys: list[str], path: Path) -> None:
 
 def plot_profiles(results: list[tuple[str, dict]], path: Path, title: str,
                   labels: dict[str, str] | None = None) -> None:
-    """Final profiles of the ok variants overlaid: theta, the growth species, thickness."""
+    """The ok variants overlaid, one panel each: the final profiles of theta and the growth
+    species, thickness vs Z (tubes), the growth species' extremes vs time (solid: maximum,
+    dashed: minimum)."""
     from netdsl.output.plots import _figure, save
 
     ok = [(n, r["profile"]) for n, r in results if r.get("status") == "ok" and r.get("profile")]
@@ -449,24 +461,33 @@ def plot_profiles(results: list[tuple[str, dict]], path: Path, title: str,
         return
     first = ok[0][1]
     where = {"Z": "inner wall", "X": "top face, Y = 0"}.get(first.get("axis"), "")
-    panels = [k for k in first if k not in ("axis", "x", "thickness_z", "thickness")]
-    panels += ["thickness"] if "thickness" in first else []
+    panels = [k for k in first if k not in ("axis", "x", "thickness_z", "thickness", "history")]
+    panels += [k for k in ("thickness", "history") if k in first]
     plt = _figure()
     fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 3.9), squeeze=False)
     for ax, panel in zip(axes[0], panels):
-        for name, prof in ok:
-            if panel in prof:
+        for k, (name, prof) in enumerate(ok):
+            label, color = (labels or {}).get(name, name), f"C{k % 10}"
+            if panel == "history" and panel in prof:
+                h = prof["history"]
+                ax.plot(h["t"], h["max"], color=color, label=label)
+                ax.plot(h["t"], h["min"], color=color, ls="--")
+            elif panel in prof:
                 x = prof["thickness_z"] if panel == "thickness" else prof["x"]
-                ax.plot(x, prof[panel], label=(labels or {}).get(name, name))
-        if panel == "thickness":
+                ax.plot(x, prof[panel], color=color, label=label)
+        if panel == "history":
+            ax.set_xlabel("t (year)")
+            ax.set_title(f"{first['history']['species']}: max (solid), min (dashed)",
+                         fontsize=10)
+        elif panel == "thickness":
             ax.set_xlabel("Z (mm, reference)")
             ax.set_title("wall thickness (mm)", fontsize=10)
         else:
             ax.set_xlabel(f"{first.get('axis', 'X')} (mm, reference)")
-            ax.set_title(f"{panel} ({where})", fontsize=10)
+            ax.set_title(f"{panel} at the end ({where})", fontsize=10)
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7)
-    fig.suptitle(f"{title}: final time")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title)
     fig.tight_layout()
     save(fig, path)
 

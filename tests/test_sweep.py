@@ -77,6 +77,15 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
     assert float(table[0]["peak_mb"]) > 50 and float(table[0]["wall_s"]) > 0
     png = (out / "sweep.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    # the plotted profiles: along X on the top face, and C's extremes at every output time
+    result = json.loads((out / rows[0]["folder"] / "variant.json").read_text())["result"]
+    assert 0 < result["cpu_s"] and 0 < result["wall_s"]
+    profile = result["profile"]
+    assert profile["axis"] == "X" and len(profile["x"]) == len(profile["C"]) > 2
+    history = profile["history"]
+    assert history["species"] == "C" and history["t"] == [0.0, 0.2, 0.4]
+    assert np.all(np.array(history["min"]) <= np.array(history["max"]))
+    assert history["max"][-1] == pytest.approx(float(table[0]["C_max"]), rel=1e-12)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]     # no partial left
     # the same variants as plain `netdsl simulate` runs, single-threaded like a worker
     env = {**os.environ, **SINGLE_THREAD_ENV}
