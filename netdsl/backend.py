@@ -74,12 +74,15 @@ class MechanicsSettings:
     fibres: Any = None
     # growth direction as a DirectionField of the reference coordinates; None: `direction`
     direction_field: Any = None
+    # (stretch, DirectionField) of the natural state into the reference configuration, or None
+    prestretch: Any = None
 
     def solver_arguments(self) -> dict:
         """Keyword arguments of a backend's ``GrowthMechanics(points, tets, boundaries, ...)``;
-        `law` and `fibres` only when set (the default neo-Hookean needs neither), `direction`
+        `law`, `fibres` and `prestretch` only when set (the default neo-Hookean needs neither), `direction`
         the DirectionField when the growth direction is a field."""
-        extra = {k: v for k, v in (("law", self.law), ("fibres", self.fibres)) if v is not None}
+        extra = {k: v for k, v in (("law", self.law), ("fibres", self.fibres),
+                                   ("prestretch", self.prestretch)) if v is not None}
         return dict(growth=self.growth,
                     direction=self.direction if self.direction_field is None
                     else self.direction_field, c1=self.c1, K=self.K,

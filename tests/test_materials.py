@@ -204,6 +204,60 @@ def test_skfem_mechanics_uses_the_grown_fibre_direction():
     assert hi == pytest.approx(np.trace(sigma), rel=1e-10)
 
 
+def _prestretched_state(lam=1.3):
+    """FIBRE with line growth θ = 1.4 along x, a natural state stretched by λ along z into the
+    reference, fibre a0 at 35° from x towards z, a homogeneous F: P by hand, Fe = F Gp Fg⁻¹,
+    Ψ = (θ/λ) W(Fe), a = Fg Gp⁻¹ a0 normalised."""
+    c1, K, q, theta = 0.5, 2.0, 3.0, 1.4
+    alpha = math.radians(35.0)
+    a0 = np.array([math.cos(alpha), 0.0, math.sin(alpha)])
+    Fg, Gp = np.diag([theta, 1.0, 1.0]), np.diag([1.0, 1.0, lam])
+    a = Fg @ np.linalg.inv(Gp) @ a0
+    a /= np.linalg.norm(a)
+    F = np.array([[1.05, 0.03, 0.0], [0.01, 0.97, 0.02], [0.0, -0.02, 1.02]])
+    Fe = F @ Gp @ np.linalg.inv(Fg)
+    I4 = a @ Fe.T @ Fe @ a
+    Fit = np.linalg.inv(Fe).T
+    dW = 2 * c1 * (Fe - Fit) + K * math.log(np.linalg.det(Fe)) * Fit \
+        + 2 * q * (I4 - 1) * Fe @ np.outer(a, a)
+    P = theta / lam * dW @ (Gp @ np.linalg.inv(Fg)).T
+    return dict(F=F, a0=a0, theta=theta, lam=lam, P=P)
+
+
+def test_skfem_prestretch_of_the_natural_state_at_a_homogeneous_state():
+    from netdsl.backends.skfem import GrowthMechanics
+    from netdsl.meshes import graft_mesh
+    st = _prestretched_state()
+    mesh = graft_mesh(1, 1, 1)
+    a0 = directions.parse_direction([float(x) for x in st["a0"]], key="material.a0")
+    axial = directions.parse_direction("axial", key="material.prestretch_direction")
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="line",
+                           direction=(1, 0, 0), law=FIBRE, fibres=(a0, None),
+                           prestretch=(st["lam"], axial))
+    mech.set_growth(np.full(len(mesh.points), st["theta"]))
+    mech.u = (mech.space.coords @ (st["F"] - np.eye(3)).T).ravel()
+    sigma = st["P"] @ st["F"].T / np.linalg.det(st["F"])
+    voigt = sigma[[0, 1, 2, 1, 0, 0], [0, 1, 2, 2, 2, 1]]
+    fields = mech.vertex_fields()
+    np.testing.assert_allclose(fields["sigma"], np.broadcast_to(voigt, (len(mesh.points), 6)),
+                               rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(fields["Jg"], st["theta"] / st["lam"], rtol=1e-12)
+    assert mech.extremes()["tr_sigma"][0] == pytest.approx(np.trace(sigma), rel=1e-10)
+
+
+def test_prestretch_scene_keys(tmp_path):
+    plan = _plan(tmp_path, 'prestretch = 1.3\nprestretch_direction = "axial"\n')
+    assert plan.mechanics.prestretch[0] == 1.3
+    assert plan.mechanics.solver_arguments()["prestretch"] is plan.mechanics.prestretch
+    assert _plan(tmp_path, "c1 = 1.6667\n").mechanics.prestretch is None
+    for extra, key in (("prestretch = 9.0\n", "material.prestretch"),
+                       ('prestretch = 1.2\nprestretch_direction = "sideways"\n',
+                        "material.prestretch_direction")):
+        with pytest.raises(SceneError) as info:
+            _plan(tmp_path, extra)
+        assert info.value.key == key
+
+
 def test_the_default_law_is_the_paper_neo_hookean():
     F = np.eye(3) + 0.2 * RNG.standard_normal((3, 3))
     ex = material.constitutive_expressions("line")

@@ -54,17 +54,25 @@ def _grown(Fg, a0):
 
 
 def kinematics(u, theta, n, growth: str, c1: float, K: float, law=None, a0=None,
-               b0=None) -> dict:
+               b0=None, prestretch=None) -> dict:
     """UFL expressions: F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa).
 
     The strain energy is `law` (`netdsl.mechanics.laws.Law`; default the neo-Hookean with c1,
     K) printed from its sympy expression into UFL (`netdsl.codegen.ufl_law`) in the invariants
     of Ce = FeᵀFe and of the unit fibre vectors a = Fg a0/|Fg a0|, b = Fg b0/|Fg b0| (a0, b0
     unit vectors of the reference configuration, None: no family; a, b depend on θ only, so
-    they are fixed in a Newton solve); P = ∂(Jg W)/∂F by `ufl.diff`."""
+    they are fixed in a Newton solve); P = ∂(Jg W)/∂F by `ufl.diff`. `prestretch` (λ, d),
+    d a unit UFL vector: the natural state is stretched by λ along d into the reference, so
+    Fe = F Gp Fg⁻¹, Gp = I + (λ − 1) d⊗d, Jg = det Fg / λ and a0 ← Gp⁻¹ a0 (as scikit-fem)."""
     law = law if law is not None else laws.neo_hookean(c1, K)
     F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
     Fg, G, Jg = growth_law(growth, theta, n)
+    if prestretch is not None:
+        lam, d = prestretch
+        dd = ufl.outer(d, d)
+        G, Jg = (ufl.Identity(3) + (lam - 1) * dd) * G, Jg / lam
+        a0, b0 = (None if v is None else (ufl.Identity(3) + (1 / lam - 1) * dd) * v
+                  for v in (a0, b0))
     Fe = F * G
     Je = ufl.det(Fe)
     C = Fe.T * Fe
@@ -88,7 +96,8 @@ class GrowthMechanics:
     growth "line" | "area" | "volume" | "transverse" along unit `direction` (a vector or a
     `netdsl.mechanics.directions.DirectionField` of the reference coordinates); c1, K in MPa
     for the default neo-Hookean, or `law` (`netdsl.mechanics.laws.Law`) with `fibres` (a0, b0
-    DirectionFields) for its fibre invariants. rollers
+    DirectionFields) for its fibre invariants, `prestretch` (λ, d: a vector or DirectionField)
+    a natural state stretched by λ along d into the reference (`kinematics`). rollers
     {facet set: component} sets that displacement component to 0; `fixed` facet sets have u = 0;
     `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against the outward
     normal, e.g. a tube's inner wall outward). reuse_factorization, refactor_ratio, rtol, itol,
@@ -104,7 +113,7 @@ class GrowthMechanics:
                  quadrature_degree=2, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  element_order=2, comm=MPI.COMM_WORLD, law=None, fibres=None,
-                 predictor=True, krylov=10, krylov_rtol=1e-6):
+                 prestretch=None, predictor=True, krylov=10, krylov_rtol=1e-6):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
         self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
@@ -134,7 +143,13 @@ class GrowthMechanics:
         self._previous = None    # (theta, pressure, u local arrays, theta input) before this one
         self._quadrature_degree = quadrature_degree
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
-        k = kinematics(self.u, self.theta, self.n, growth, float(c1), float(K), law, fa, fb)
+        if prestretch is not None:
+            lam, d = prestretch
+            d = (d.ufl_vector(x) if callable(d) else
+                 ufl.as_vector([float(c) for c in np.asarray(d, float) / np.linalg.norm(d)]))
+            prestretch = (float(lam), d)
+        k = kinematics(self.u, self.theta, self.n, growth, float(c1), float(K), law, fa, fb,
+                       prestretch)
         if law is not None and "c1" in law.params:
             c1 = law.parameter("c1")
         v = ufl.TestFunction(self.V)

@@ -33,7 +33,10 @@ class GrowthMechanics:
     `netdsl.mechanics.directions.DirectionField` of the reference coordinates evaluated at the
     quadrature points); c1, K in MPa (docs/theory.md §2.3) for the default neo-Hookean law, or
     `law` a `netdsl.mechanics.laws.Law` (its parameter values are used, c1 and K ignored) with
-    `fibres` = (a0, b0) direction fields of its fibre families (I4, I6, I8).
+    `fibres` = (a0, b0) direction fields of its fibre families (I4, I6, I8). `prestretch` =
+    (λ, d): the reference configuration is the natural state stretched by λ along the unit
+    d (a vector or DirectionField), so Fe = F Gp Fg⁻¹ with Gp = I + (λ − 1) d⊗d, Jg = det Fg / λ
+    and the fibres a = Fg Gp⁻¹ a0 normalised (e.g. an artery held at its in vivo axial stretch).
     rollers {facet set: component} sets that displacement component to 0; `fixed` facet sets
     have u = 0; `pressure_surface` names the facet set carrying a follower pressure (pushing
     against the outward normal of the body, e.g. a tube's inner wall outward).
@@ -54,7 +57,7 @@ class GrowthMechanics:
                  quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
                  max_line_search=8, element_order=2, law=None, fibres=None, predictor=True,
-                 krylov=10, krylov_rtol=1e-6):
+                 krylov=10, krylov_rtol=1e-6, prestretch=None):
         self.law = law if law is not None else laws.neo_hookean(c1, K)
         self._field = direction if callable(direction) else None
         if self._field is None:
@@ -67,6 +70,7 @@ class GrowthMechanics:
         self.K = self.law.parameter("K") if "K" in self.law.params else float(K)
         self._p = np.array(self.law.values, float)
         self._fibres = fibres
+        self._prestretch = prestretch
         self._kernels = kernels(self.law)
         self.space = sp_ = LagrangeSpace(points, tets, quadrature_degree, element_order)
         self._points = np.asarray(points, float)
@@ -109,7 +113,7 @@ class GrowthMechanics:
             raise ValueError(f"growth must be one of {GROWTH_KINDS}, got {growth!r}")
         self._kind = GROWTH_KINDS.index(growth)
         Xq = np.einsum("eqk,ekd->eqd", sp_.phi1, self._points[sp_.tets])      # [ne,nq,3] mm
-        self._n, self._a0, self._b0 = self._directions(Xq.reshape(-1, 3))
+        self._n, self._a0, self._b0, self._Gp = self._directions(Xq.reshape(-1, 3))
         self._fa, self._fb = np.empty((ne, nq, 3)), np.empty((ne, nq, 3))   # grown: Fg a0, Fg b0
         self._fill_growth(np.ones(ne * nq))
         self.u = np.zeros(sp_.ndof)
@@ -122,8 +126,8 @@ class GrowthMechanics:
         self._previous = None       # (theta, pressure, u) of the converged state before this one
 
     def _directions(self, X: np.ndarray):
-        """Growth direction n and reference fibre directions a0, b0 [M,3] (zero: no family) at
-        reference points X [M,3]."""
+        """Growth direction n, fibre directions a0, b0 of the natural state [M,3] (zero: no
+        family) and the prestretch Gp [M,3,3] (None without one) at reference points X [M,3]."""
         m = len(X)
         n = (np.ascontiguousarray(np.broadcast_to(self.direction, (m, 3)))
              if self._field is None else np.ascontiguousarray(self._field(X)))
@@ -134,7 +138,18 @@ class GrowthMechanics:
                 a = np.ascontiguousarray(fa(X))
             if fb is not None:
                 b = np.ascontiguousarray(fb(X))
-        return n, a, b
+        if self._prestretch is None:
+            return n, a, b, None
+        lam, d = self._prestretch
+        d = d(X) if callable(d) else np.broadcast_to(np.asarray(d, float) / np.linalg.norm(d),
+                                                     (m, 3))
+        dd = np.einsum("mi,mj->mij", d, d)
+        unstretch = np.eye(3) + (1 / lam - 1) * dd                  # Gp⁻¹
+        a, b = (np.einsum("mij,mj->mi", unstretch, v) for v in (a, b))
+        for v in (a, b):
+            norm = np.linalg.norm(v, axis=1, keepdims=True)
+            np.divide(v, norm, out=v, where=norm > 0)
+        return n, a, b, np.eye(3) + (lam - 1) * dd
 
     def _dirichlet_dofs(self, facets, rollers, fixed):
         dofs = []
@@ -180,9 +195,16 @@ class GrowthMechanics:
 
     def _fill_growth(self, theta_q: np.ndarray) -> None:
         """Fg⁻¹, Jg and the grown fibre directions at the quadrature points from θ there."""
-        self._kernels.growth_fill(self._kind, theta_q, self._n, self._a0, self._b0,
-                                  self._G.reshape(-1, 3, 3), self._Jg.reshape(-1),
-                                  self._fa.reshape(-1, 3), self._fb.reshape(-1, 3))
+        self._grow(theta_q, self._n, self._a0, self._b0, self._Gp, self._G.reshape(-1, 3, 3),
+                   self._Jg.reshape(-1), self._fa.reshape(-1, 3), self._fb.reshape(-1, 3))
+
+    def _grow(self, theta, n, a0, b0, Gp, G, Jg, a, b) -> None:
+        """G = Gp Fg⁻¹ [M,3,3], Jg = det Fg / λ [M] and fibres a, b [M,3] (out) at M points
+        from θ, n, a0, b0 and Gp of `_directions`."""
+        self._kernels.growth_fill(self._kind, theta, n, a0, b0, G, Jg, a, b)
+        if Gp is not None:
+            G[:] = np.einsum("mij,mjk->mik", Gp, G)
+            Jg /= self._prestretch[0]
 
     # -- Newton -----------------------------------------------------------------------------
     def solve(self, theta_vertices, pressure: float = 0.0) -> SolveInfo:
@@ -301,9 +323,9 @@ class GrowthMechanics:
         G, Jg = np.empty((m, 3, 3)), np.empty(m)
         k = self._kernels
         X = np.einsum("eqk,ekd->eqd", phi, self._points[b1.element_dofs.T]).reshape(-1, 3)
-        n, a0, b0 = self._directions(X)
+        n, a0, b0, Gp = self._directions(X)
         fa, fb = np.empty_like(a0), np.empty_like(b0)
-        k.growth_fill(self._kind, np.ascontiguousarray(theta.ravel()), n, a0, b0, G, Jg, fa, fb)
+        self._grow(np.ascontiguousarray(theta.ravel()), n, a0, b0, Gp, G, Jg, fa, fb)
         Fm = np.ascontiguousarray(F.reshape(-1, 3, 3))
         P = np.empty_like(Fm)
         k.stress_fill(Fm, G, Jg, self._p, fa, fb, P)

@@ -51,7 +51,7 @@ BUILTIN = {
 }
 DEFAULT_MODEL = "neo-hookean"
 # keys of a [material] table that are not parameters
-RESERVED = ("model", "energy", "a0", "b0")
+RESERVED = ("model", "energy", "a0", "b0", "prestretch", "prestretch_direction")
 
 
 @dataclass(frozen=True)

@@ -216,7 +216,8 @@ def _times(scene: Scene) -> tuple[np.ndarray, list[int]]:
 
 
 def _material(scene: Scene):
-    """The scene's strain energy (None: today's neo-Hookean) and fibre direction fields."""
+    """The scene's strain energy (None: today's neo-Hookean), fibre direction fields and
+    prestretch (λ, DirectionField; None when λ = 1)."""
     m, file = scene["material"], str(scene.path)
     law = make_law(m, file=file)
     uses_a, uses_b = law.fibres
@@ -236,7 +237,11 @@ def _material(scene: Scene):
         fibres = (fa, parse_direction(b0, key="material.b0", file=file) if b0 is not None else None)
     if law.model == "neo-hookean":
         law = None
-    return law, fibres
+    prestretch = None
+    if m["prestretch"] != 1:
+        prestretch = (float(m["prestretch"]), parse_direction(
+            m["prestretch_direction"], key="material.prestretch_direction", file=file))
+    return law, fibres, prestretch
 
 
 def _growth_direction(scene: Scene):
@@ -283,7 +288,7 @@ def make_plan(scene: Scene) -> Plan:
     mechanics = None
     if growth is not None or pressure is not None:
         direction, field = _growth_direction(scene) if growth else (np.array([0.0, 0, 1]), None)
-        law, fibres = _material(scene)
+        law, fibres, prestretch = _material(scene)
         solver = scene["solver"]
         mechanics = MechanicsSettings(
             growth=scene["growth.tensor"] if growth else "volume",
@@ -295,7 +300,7 @@ def make_plan(scene: Scene) -> Plan:
             newton_rtol=solver["newton_rtol"],
             newton_max_iterations=solver["newton_max_iterations"],
             element_order=scene["mesh.element_order"],
-            law=law, fibres=fibres, direction_field=field)
+            law=law, fibres=fibres, direction_field=field, prestretch=prestretch)
     if mechanics is not None:
         _check_constrained(scene, mesh, mechanics)
     coupling = "none" if mechanics is None else ("two-way" if system.two_way else "one-way")

@@ -78,6 +78,11 @@ SCHEMA: dict[str, Any] = {
                   "expressions of X, Y, Z, or `circumferential`, `axial`, `radial`, "
                   "`helical:ANGLE` (degrees; b0 then defaults to `helical:-ANGLE`)"),
         "b0": Key((list, str), None, "", "second fibre direction (I6), as a0"),
+        "prestretch": Key(NUMBER, 1.0, "", "stretch of the tissue's natural state into the "
+                          "reference (mesh) configuration along `prestretch_direction`, e.g. an "
+                          "artery held at its in vivo axial stretch; 1: none, 0.2..5"),
+        "prestretch_direction": Key((list, str), [0.0, 0.0, 1.0], "", "direction of "
+                                    "`prestretch`, as growth.direction"),
         "c1": Key(NUMBER, 1.6667, "MPa", "neo-Hookean shear parameter (shear modulus / 2), "
                   "> 0"),
         "K": Key(NUMBER, 1.0, "MPa", "bulk modulus of the volumetric penalty, > 0"),
@@ -322,6 +327,8 @@ def _check_values(d: dict, file: str) -> None:
     for key in ("c1", "K"):
         if not d["material"][key] > 0:
             fail(f"material.{key}", "must be > 0")
+    if not 0.2 <= d["material"]["prestretch"] <= 5:
+        fail("material.prestretch", "must lie between 0.2 and 5 (1: no prestretch)")
     g = d["growth"]
     if g is not None:
         _check_tensor(g["tensor"], "growth.tensor", file)

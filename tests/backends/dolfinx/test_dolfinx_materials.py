@@ -91,3 +91,22 @@ def test_skfem_and_dolfinx_agree_on_an_hgo_tube_inflation():
     r_inner = np.hypot(*(mesh.points[:, :2] + us[:, :2]).T)
     assert r_inner.max() > 0.5 * (1 + 1e-3)        # the tube did inflate
     assert math.isfinite(dx.volume()) and abs(dx.volume() - sk.volume()) < 1e-8 * sk.volume()
+
+
+def test_ufl_prestretch_of_the_natural_state_at_a_homogeneous_state():
+    from tests.test_materials import FIBRE, _prestretched_state
+    st = _prestretched_state()
+    mesh_ = graft_mesh(1, 1, 1)
+    mesh = compat.create_tet_mesh(MPI.COMM_SELF, mesh_.points, mesh_.tets)
+    V = compat.function_space(mesh, 1, (3,))
+    V1 = compat.function_space(mesh, 1)
+    u = dolfinx.fem.Function(V)
+    u.interpolate(lambda x: (st["F"] - np.eye(3)) @ x)
+    theta = dolfinx.fem.Function(V1)
+    theta.x.array[:] = st["theta"]
+    k = kinematics(u, theta, ufl.as_vector([1.0, 0.0, 0.0]), "line", 0.0, 0.0, FIBRE,
+                   ufl.as_vector(list(st["a0"])), None,
+                   (st["lam"], ufl.as_vector([0.0, 0.0, 1.0])))
+    P = dolfinx.fem.Expression(k["P"], np.array([[0.25, 0.25, 0.25]]))
+    np.testing.assert_allclose(P.eval(np.array([0], np.int32)).reshape(3, 3), st["P"],
+                               rtol=1e-11, atol=1e-12)
