@@ -136,15 +136,18 @@ def final_fields(folder, names):
     return {n: np.asarray(fields[n], float) for n in names}
 
 
-@pytest.mark.parametrize("case,end", [("graft_case1", "2.0"), ("graft_case2", "1.0")])
-def test_scene_is_second_order_in_time_one_way_and_two_way(tmp_path, case, end):
+@pytest.mark.parametrize("case,end,extra", [
+    ("graft_case1", "2.0", ()), ("graft_case2", "1.0", ()),
+    # A, B, C diffusing (Strang splitting; D·dt/h² up to ~0.3 on this mesh)
+    ("graft_case1", "2.0", ("--set", "parameters.Dc=0.05"))])
+def test_scene_is_second_order_in_time_one_way_and_two_way(tmp_path, case, end, extra):
     """Max-norm errors over the vertices of theta, C and J at the end against dt = 0.0125."""
     names = ("theta", "C", "A", "J")
     runs = {}
     for dt in ("0.2", "0.1", "0.05", "0.0125"):
         _, report = simulate(tmp_path, case, f"{case}_{dt}", "--set", f"time.end={end}",
                              "--set", f"time.dt={dt}", "--set", f"time.output_every={end}",
-                             "--set", 'time.scheme="trbdf2"')
+                             "--set", 'time.scheme="trbdf2"', *extra)
         assert report["time_steps"]["scheme"] == "trbdf2"
         assert report["time_steps"]["rejected"] == 0
         runs[dt] = final_fields(tmp_path / f"{case}_{dt}", names)

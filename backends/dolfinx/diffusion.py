@@ -4,12 +4,13 @@ Backward Euler with zero-flux boundaries and a lumped P1 mass M_L:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^n      for each species i with D_i > 0,
 species with D_i = 0 are left unchanged. K is upwinded (`netdsl.chemistry.positivity`), so c stays >= 0
 on every mesh; 1ᵀ M_L c is conserved (K has zero row sums).
-One MUMPS Cholesky factorization per (D_i, dt), reused. Units: mm, year, mm²/year.
+One MUMPS Cholesky factorization per (D_i, dt), the latest reused. Units: mm, year, mm²/year.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections import OrderedDict
 
 import dolfinx
 import numpy as np
@@ -23,6 +24,7 @@ from . import compat
 from .vertices import VertexMap
 
 _instances = itertools.count()
+KEEP = 6        # factorizations kept per diffusivity (TR-BDF2 with diffusion uses 2 per step size)
 
 
 class Diffusion:
@@ -51,11 +53,14 @@ class Diffusion:
         self.mass_owned = ml.array.copy()
         self.mass = self.vmap.to_input(V, self.mass_owned)       # [nv], mm³
         self._rhs, self._sol = self.K.createVecs()
-        self._ksp: dict[tuple[float, float], PETSc.KSP] = {}
+        self._ksp: OrderedDict[tuple[float, float], PETSc.KSP] = OrderedDict()
 
     def _solver(self, D: float, dt: float) -> PETSc.KSP:
+        """The factored M_L + dt D K; the last `KEEP` per diffusivity are kept (collective)."""
         key = (D, dt)
-        if key not in self._ksp:
+        if key in self._ksp:
+            self._ksp.move_to_end(key)
+        else:
             A = self.K.copy()
             A.scale(dt * D)
             diag = A.createVecLeft()
@@ -65,6 +70,8 @@ class Diffusion:
             ksp.setOperators(A)
             compat.configure_direct(ksp, f"netdsl_diffusion_{next(_instances)}_", symmetric=True)
             self._ksp[key] = ksp
+            while len(self._ksp) > KEEP * len(set(self.D.tolist())):
+                self._ksp.popitem(last=False)[1].destroy()
         return self._ksp[key]
 
     def step(self, c: np.ndarray, dt: float) -> np.ndarray:

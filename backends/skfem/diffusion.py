@@ -3,10 +3,12 @@
 Backward Euler with zero-flux boundaries and a lumped P1 mass:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^*      for each diffusing species i.
 K is upwinded (`netdsl.chemistry.positivity`), so the update keeps c >= 0 on every mesh, and conserves
-1^T M_L c exactly (K has zero row sums). One sparse LU per (species, dt), reused.
+1^T M_L c exactly (K has zero row sums). One sparse LU per (species, dt), the latest reused.
 """
 
 from __future__ import annotations
+
+from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sps
@@ -15,6 +17,9 @@ from skfem import Basis, BilinearForm, ElementTetP1, MeshTet, asm
 from skfem.helpers import dot, grad
 
 from netdsl.chemistry.positivity import upwinded_stiffness
+
+
+KEEP = 6        # factorizations kept per species (TR-BDF2 with diffusion uses 2 per step size)
 
 
 @BilinearForm
@@ -39,13 +44,18 @@ class Diffusion:
                                 shape=K.shape)
         self.mass = np.asarray(asm(_mass, basis).sum(axis=1)).ravel()   # lumped, mm^3
         self.D = np.asarray(D, dtype=float)
-        self._lu: dict[tuple[int, float], object] = {}
+        self._lu: OrderedDict[tuple[int, float], object] = OrderedDict()
 
     def _factor(self, i: int, dt: float):
+        """The LU of M_L + dt D_i K; the last `KEEP` are kept (variable steps make new ones)."""
         key = (i, dt)
-        if key not in self._lu:
+        if key in self._lu:
+            self._lu.move_to_end(key)
+        else:
             A = sps.diags(self.mass) + self.K * (dt * self.D[i])
             self._lu[key] = spla.splu(A.tocsc())
+            while len(self._lu) > KEEP * len(self.D):
+                self._lu.popitem(last=False)
         return self._lu[key]
 
     def step(self, c: np.ndarray, dt: float) -> np.ndarray:

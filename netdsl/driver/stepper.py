@@ -22,6 +22,9 @@ two-way coupled) are extrapolated linearly from the last two states, so the coup
 lag at second order; with coupling.iterations > 1 the step is repeated with the mechanical
 fields interpolated to the freshly solved end state until they stop changing. The chemistry is
 netdsl's point kernels even when the backend has its own (backward Euler) reaction operator.
+Diffusing species are Strang-split around the step: half a step of diffusion (extrapolated
+backward Euler, second order), the TR-BDF2 step, half a step of diffusion; the error estimate
+is the chemistry's.
 
 Shapes: nv vertices, ns solved species, nf input columns (`OdeSystem.inputs`).
 """
@@ -243,10 +246,6 @@ class GrowthStepper:
 
     # ----- TR-BDF2 (time.scheme = "trbdf2") -----------------------------------------------------
     def _setup_trbdf2(self, backend: Backend) -> None:
-        if self.diffusion is not None:
-            raise SolverError(
-                f"time.scheme = 'trbdf2' does not treat diffusing species yet "
-                f"({', '.join(self.plan.diffusing)} have D > 0); use time.scheme = 'euler'")
         if self.reactions is not None and getattr(backend, "is_root", True):
             import sys
             print(f"time.scheme = 'trbdf2': the {getattr(backend, 'name', '?')} backend's "
@@ -310,8 +309,10 @@ class GrowthStepper:
         times = (t, t + GAMMA * h, t + h)
         fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end))
                   for s in times]
+        c0 = self._diffuse_half(self.c, h)
         with self.timer("chemistry"):
-            c_g, c1, est = trbdf2_points(self.compiled, self.c, *fields, self.p, h)
+            c_g, c1, est = trbdf2_points(self.compiled, c0, *fields, self.p, h)
+        c1 = self._diffuse_half(c1, h)
         law = self.plan.growth
         theta1 = self.theta
         err = error_norm(est, self.c, c1, self.rtol, self.atol) if self.rtol > 0 else 0.0
@@ -323,6 +324,21 @@ class GrowthStepper:
                 e_theta = np.abs(law.gain * law.k(theta1) * est[:, s])
                 err = max(err, float(np.max(e_theta / (self.atol + self.rtol * np.abs(theta1)))))
         return c1, theta1, err
+
+    def _diffuse_half(self, c: np.ndarray, h: float) -> np.ndarray:
+        """Strang splitting's half step of diffusion (docs/theory.md §8.6): the D > 0 columns
+        of c [nv, ns] over h/2 by extrapolated backward Euler, 2·BE(h/4)² − BE(h/2) (second
+        order, L-stable, conserves each species' total like BE itself); c unchanged without
+        diffusing species."""
+        if self.diffusion is None:
+            return c
+        x = c[:, self.diff_cols]
+        with self.timer("diffusion"):
+            two = self.diffusion.step(self.diffusion.step(x, h / 4), h / 4)
+            one = self.diffusion.step(x, h / 2)
+        out = c.copy()
+        out[:, self.diff_cols] = 2.0 * two - one
+        return out
 
     def _trbdf2_accept(self, t: float, h: float, c1: np.ndarray, theta1: np.ndarray) -> None:
         law = self.plan.growth
