@@ -9,7 +9,8 @@ neo-Hookean) alternately, `--repeat` times each, so both see the same load of th
 machine. Each row: the child's CPU time (user + system, from os.wait4), its wall time, the
 1-minute load average before and after, Newton iterations and the mechanics assembly and solve
 seconds of its run.json. The ratio row divides the median CPU times (issue 15: HGO at most
-1.3x the neo-Hookean). The kernels of both laws are compiled before the first timed run.
+1.3x the neo-Hookean). One short coarse run of each first fills the code caches (law,
+element, pressure and chemistry kernels), so no timed run compiles.
 Compile rows: a user energy in a new process, the imports (numba, the scikit-fem backend)
 and then the law: from parsing the energy to the first assembly, vertex fields and extremes of
 a small scikit-fem mechanics (sympy derivation, numba compilation of the
@@ -97,12 +98,10 @@ def main() -> None:
     ap.add_argument("--end", type=float, default=8.0, help="end time (year)")
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
-    subprocess.run([sys.executable, "-c", "from backends.skfem.assembly import kernels; "
-                    "from netdsl.mechanics import laws; kernels(laws.neo_hookean()); "
-                    "kernels(laws.builtin('holzapfel-gasser-ogden', k1=1.0, kappa=0.1))"],
-                   check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        for name, settings in (("neo-hookean", {}), ("hgo", HGO)):   # warm every code cache
+            run_case(name, settings, "coarse", 0.05, Path(tmp) / f"warm-{name}")
         for i in range(args.repeat):
             for name, settings in (("neo-hookean", {}), ("hgo", HGO)):
                 row = run_case(name, settings, args.resolution, args.end,
