@@ -88,9 +88,9 @@ def test_a_registered_third_party_backend_runs_a_scene_through_the_contract(toy,
     assert main(["simulate", "models/graft_case1.toml", "--out", str(tmp_path / "skfem"),
                  *common]) == 0
     assert summary(tmp_path / "toy") == summary(tmp_path / "skfem")
+    # (mechanics.restore is used only by --resume, tests/test_resume.py)
     assert toy.USED == {"mechanics.solve", "mechanics.vertex_fields", "mechanics.volume",
-                        "mechanics.state", "mechanics.restore", "mechanics.extremes",
-                        "diffusion.step"}
+                        "mechanics.state", "mechanics.extremes", "diffusion.step"}
 
 
 def test_the_built_in_operators_satisfy_the_protocols():
