@@ -141,3 +141,64 @@ def test_a_krylov_solve_over_its_budget_refactors():
     info = newton(s, replace(TIGHT, krylov=1, refactor_ratio=0.01))
     assert FRESH in s.kinds and s.kinds.index(FRESH) == s.kinds.index(KRYLOV) + 1
     assert info.factorizations >= 1 and np.linalg.norm(s.R(s.u)) < 1e-10
+
+
+class ReportingCubic(Cubic):
+    """Cubic whose Krylov directions report their iteration count (`krylov_iterations`)."""
+
+    krylov_iterations = 0
+
+    def direction(self, kind):
+        if kind != KRYLOV:
+            return super().direction(kind)
+        self.kinds.append(kind)
+        Kinv = np.linalg.inv(self.K)
+        du, self.krylov_iterations, ok = fgmres(lambda v: self.tangent(self.u) @ v,
+                                                lambda v: Kinv @ v, -self.R(self.u), 1e-12,
+                                                self.budget)
+        if not ok:
+            return None
+        self.du = du
+        return float(np.linalg.norm(self.du))
+
+
+def _moved(cls, budget):
+    s = cls(n=12)
+    newton(s, TIGHT)
+    s.b = s.b * 3.0                             # the kept factor is slow: Krylov takes 7 its
+    s.kinds.clear()
+    s.budget = budget
+    return s
+
+
+def test_a_krylov_solve_over_half_its_budget_refreshes_the_factor_next():
+    s = _moved(ReportingCubic, 12)              # 7 > 12/2 iterations: going stale
+    info = newton(s, replace(TIGHT, krylov=12, refactor_ratio=0.01))
+    assert np.linalg.norm(s.R(s.u)) < 1e-10
+    assert s.kinds[:3] == [KEPT, KRYLOV, FRESH] and info.factorizations == 1
+    s = _moved(ReportingCubic, 20)              # 7 <= 20/2: Krylov steps go on
+    info = newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01))
+    assert FRESH not in s.kinds and info.factorizations == 0
+    s = _moved(Cubic, 12)                       # a system that reports no count: as before
+    info = newton(s, replace(TIGHT, krylov=12, refactor_ratio=0.01))
+    assert FRESH not in s.kinds and info.factorizations == 0
+
+
+class ClosingCubic(ReportingCubic):
+    """Reports a slow Krylov solve (budget − 1 iterations) for every Krylov direction."""
+
+    def direction(self, kind):
+        step = super().direction(kind)
+        if kind == KRYLOV:
+            self.krylov_iterations = self.budget - 1
+        return step
+
+
+def test_a_slow_krylov_step_that_converges_leaves_a_fresh_factorization_for_the_next_solve():
+    s = _moved(ClosingCubic, 20)
+    newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01, rtol=1e-2, itol=0.0, atol=0.0))
+    assert s.kinds[-1] == KRYLOV and not s.factored
+    s.b = s.b * 1.01
+    s.kinds.clear()
+    newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01))
+    assert s.kinds[0] == FRESH

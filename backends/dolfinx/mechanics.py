@@ -379,6 +379,7 @@ class _NewtonSystem:
         self.b = dolfinx.fem.petsc.create_vector(mech._residual_form)
         self.b_trial = self.b.duplicate()
         self.time_assembly = self.time_solve = 0.0
+        self.krylov_iterations = 0
         self._started = False
 
     @property
@@ -429,6 +430,7 @@ class _NewtonSystem:
         else:
             mech._ksp.solve(self.b, self.du)
             reason = mech._ksp.getConvergedReason()
+            self.krylov_iterations = mech._ksp.getIterationNumber()
         self.time_solve += time.perf_counter() - t0
         if reason < 0:
             if kind == KRYLOV and reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT:

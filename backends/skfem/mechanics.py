@@ -351,6 +351,8 @@ class _NewtonSystem:
         self.du = np.zeros_like(mech.u)
         self.R = self.R_trial = None
         self.time_assembly = self.time_solve = 0.0
+        self.krylov_iterations = 0
+        self._K = None              # the tangent at u of a Krylov solve that ran out of budget
 
     @property
     def factored(self) -> bool:
@@ -372,8 +374,8 @@ class _NewtonSystem:
 
     def direction(self, kind: str) -> float | None:
         mech, solver = self.mech, self.mech._solver
-        K = None
-        if kind != KEPT or solver.needs_current_matrix:
+        K, self._K = self._K, None      # u has not moved since that solve: the same tangent
+        if K is None and (kind != KEPT or solver.needs_current_matrix):
             t0 = time.perf_counter()
             _, K, _ = mech.assemble(mech.u)
             self.time_assembly += time.perf_counter() - t0
@@ -384,12 +386,13 @@ class _NewtonSystem:
         else:
             solver.update(K)
         if kind == KRYLOV:
-            du, _, ok = fgmres(K.dot, solver.solve, -self.R, self.options.krylov_rtol,
-                               self.options.krylov)
+            du, self.krylov_iterations, ok = fgmres(K.dot, solver.solve, -self.R,
+                                                    self.options.krylov_rtol, self.options.krylov)
         else:
             du, ok = -solver.solve(self.R), True
         self.time_solve += time.perf_counter() - t0
         if not ok:
+            self._K = K
             return None
         self.du = du
         return float(np.linalg.norm(self.du))

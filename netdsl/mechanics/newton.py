@@ -12,8 +12,11 @@ direction is the cheapest that still converges:
   of a few back-substitutions); if that takes more than m iterations the factor is too stale.
 - ``FRESH``: assemble and factor the tangent at u (full Newton).
 A slow kept step escalates to Krylov (to a fresh factor with `krylov` = 0); a stale Krylov solve
-or a failed line search with a kept factor escalates to a fresh one. `reuse=False` factors at
-every iteration.
+or a failed line search with a kept factor escalates to a fresh one. A Krylov solve that converges
+but needs more than half its budget (> m/2 iterations, `NewtonSystem.krylov_iterations`) marks
+the factor as going stale: the next direction is a fresh factorization, in this solve or, if this
+one has converged, at the start of the next (every later Newton step would otherwise pay about as
+many back-substitutions again). `reuse=False` factors at every iteration.
 Convergence: ‖R‖ ≤ max(rtol·‖R₀‖, atol), or the error estimate ‖α Δu‖ (times ρ/(1−ρ) after a
 kept or Krylov step, ρ its residual ratio) ≤ itol·‖u‖.
 """
@@ -39,6 +42,7 @@ class NewtonSystem(Protocol):
     """
 
     factored: bool
+    krylov_iterations: int          # iterations of the last KRYLOV direction (0 if not reported)
 
     def residual_norm(self, alpha: float) -> float:
         """‖R(u + α Δu)‖ for the last direction Δu (α = 0: at u itself; Δu = 0 before the first
@@ -107,7 +111,12 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
         history.append(res)
         err = alpha * step * (1.0 if kind == FRESH else rho / (1.0 - rho))
         converged = res <= tol or err <= opts.itol * norm_u
+        slow = kind == KRYLOV and 2 * getattr(system, "krylov_iterations", 0) > opts.krylov
         kind = _next_kind(kind, rho, opts)
+        if slow:                                     # the kept factor is going stale
+            kind = FRESH
+            if converged:
+                system.factored = False              # the next solve starts with a fresh one
     return SolveInfo(iterations=it, factorizations=nfact, residuals=tuple(history))
 
 
