@@ -67,6 +67,7 @@ class MechanicsSettings:
     pressure_surface: str | None = None
     newton_rtol: float = 1e-10
     newton_max_iterations: int = 25
+    krylov: int = 0                               # GMRES iterations on a kept factor (0: none)
     element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
     # strain energy (netdsl.mechanics.laws.Law); None: neo-Hookean with c1, K
     law: Any = None
@@ -88,7 +89,7 @@ class MechanicsSettings:
                     else self.direction_field, c1=self.c1, K=self.K,
                     rollers=self.rollers, fixed=self.fixed,
                     pressure_surface=self.pressure_surface, rtol=self.newton_rtol,
-                    max_iterations=self.newton_max_iterations,
+                    max_iterations=self.newton_max_iterations, krylov=self.krylov,
                     element_order=self.element_order, **extra)
 
 

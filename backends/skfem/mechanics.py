@@ -57,7 +57,7 @@ class GrowthMechanics:
                  quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
                  max_line_search=8, element_order=2, law=None, fibres=None, predictor=True,
-                 krylov=10, krylov_rtol=1e-6, prestretch=None):
+                 krylov=0, krylov_rtol=1e-6, prestretch=None):
         self.law = law if law is not None else laws.neo_hookean(c1, K)
         self._field = direction if callable(direction) else None
         if self._field is None:

@@ -298,7 +298,7 @@ def make_plan(scene: Scene) -> Plan:
             fixed=tuple(b["fixed"]),
             pressure_surface=pressure["surface"] if pressure else None,
             newton_rtol=solver["newton_rtol"],
-            newton_max_iterations=solver["newton_max_iterations"],
+            newton_max_iterations=solver["newton_max_iterations"], krylov=solver["krylov"],
             element_order=scene["mesh.element_order"],
             law=law, fibres=fibres, direction_field=field, prestretch=prestretch)
     if mechanics is not None:

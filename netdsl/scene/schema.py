@@ -150,6 +150,9 @@ SCHEMA: dict[str, Any] = {
         "max_cuts": Key(int, 6, "", "halvings of a failed mechanics increment, 0..30"),
         "newton_rtol": Key(NUMBER, 1e-10, "", "Newton: relative residual tolerance, 0..1"),
         "newton_max_iterations": Key(int, 25, "", "Newton: iterations per solve, 1..1000"),
+        "krylov": Key(int, 0, "", "Newton: GMRES iterations allowed on the kept factorization "
+                      "of the tangent before a new one is made (0: none, modified Newton; pays "
+                      "when a factorization costs more than ~30 back-substitutions), 0..100"),
     },
 }
 SECTIONS = {
@@ -361,7 +364,7 @@ def _check_values(d: dict, file: str) -> None:
     if abs(ratio - round(ratio)) > 1e-9:
         fail("time.output_every", "must be a whole multiple of time.dt")
     limits = {"coupling.iterations": (1, 1000), "solver.max_cuts": (0, 30),
-              "solver.newton_max_iterations": (1, 1000)}
+              "solver.newton_max_iterations": (1, 1000), "solver.krylov": (0, 100)}
     if p is not None:
         limits["boundary.pressure.ramp_steps"] = (1, 10000)
     for key, (low, high) in limits.items():
