@@ -30,8 +30,8 @@ CASES = ["graft_case1", "graft_case2", "graft_case3", "graft_case4",
 
 
 def run_case(scene: str, out: Path, resolution: str, backend: str, extra: list[str]) -> dict:
-    cmd = [sys.executable, "-m", "netdsl", "simulate", f"models/{scene}.toml", "--out",
-           str(out), "--resolution", resolution, "--backend", backend, *extra]
+    cmd = [sys.executable, "-m", "netdsl", "simulate", f"models/{scene}.toml", "--overwrite",
+           "--out", str(out), "--resolution", resolution, "--backend", backend, *extra]
     start = time.perf_counter()
     with tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True)
