@@ -33,6 +33,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
+from netdsl.sweep import Sampler
+
 ROOT = Path(__file__).resolve().parents[1]
 
 SOBOL = ["sensitivity", str(ROOT / "models" / "aneurysm.net"), "--observe", "MMP",
@@ -62,29 +64,14 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-class LoadSampler:
+class LoadSampler(Sampler):
     """The 1-minute load average every 5 s while in the block: mean and max."""
 
     def __init__(self):
-        import threading
-
-        self.values, self._stop = [os.getloadavg()[0]], threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self):
-        while not self._stop.wait(5.0):
-            self.values.append(os.getloadavg()[0])
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
+        super().__init__(lambda: os.getloadavg()[0], 5.0)
 
     def __str__(self):
-        return f"{sum(self.values) / len(self.values):.1f} (max {max(self.values):.1f})"
+        return f"{self.mean:.1f} (max {self.peak:.1f})"
 
 
 def bench_sweep(resolution: str, t_end: float | None) -> None:

@@ -149,19 +149,52 @@ def fingerprint(scene_path: str | Path, settings: dict[str, str]) -> dict:
 
 # ----------------------------------------------------------------------------- worker
 
-class PeakMemory:
-    """Samples this process's resident memory (MB) every 50 ms while active."""
+class Sampler:
+    """Calls `read()` (a number) on entry, every `interval` s in a background thread while in
+    the block, and on exit; keeps the largest (`peak`) and the mean (`mean`) of the values."""
+
+    def __init__(self, read, interval: float):
+        self.read, self.interval = read, interval
+        self.peak = self._total = read()
+        self._count = 1
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _take(self) -> None:
+        value = self.read()
+        self.peak = max(self.peak, value)
+        self._total += value
+        self._count += 1
+
+    def _run(self):
+        while not self._stop.wait(self.interval):
+            self._take()
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self._take()
+
+    @property
+    def mean(self) -> float:
+        return self._total / self._count
+
+
+class PeakMemory(Sampler):
+    """Resident memory of this process and its children (an MPI launch's ranks), sampled every
+    50 ms while active; `mb` is the peak in MB."""
 
     def __init__(self, interval: float = 0.05):
         import psutil
 
-        self.process, self.interval = psutil.Process(), interval
-        self.peak = self.process.memory_info().rss
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self.process = psutil.Process()
+        super().__init__(self._rss, interval)
 
     def _rss(self) -> int:
-        """Resident memory of this process and its children (an MPI launch's ranks)."""
         total = self.process.memory_info().rss
         try:
             for child in self.process.children(recursive=True):
@@ -172,19 +205,6 @@ class PeakMemory:
         except Exception:  # noqa: BLE001
             pass
         return total
-
-    def _sample(self):
-        while not self._stop.wait(self.interval):
-            self.peak = max(self.peak, self._rss())
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        self.peak = max(self.peak, self._rss())
 
     @property
     def mb(self) -> float:
