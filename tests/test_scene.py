@@ -176,3 +176,10 @@ def test_readme_scene_reference_is_the_schema():
     for dotted, spec in keys(SCHEMA):
         assert spec.doc, f"{dotted} has no description"
         assert f"`{dotted.replace('*', 'NAME')}`" in body
+
+
+def test_the_plan_names_a_field_growth_direction_and_the_prestretch():
+    text = make_plan(load_scene("models/artery_hgo.toml",
+                                {"mesh.resolution": '"coarse"'})).describe()
+    assert "area growth along (X/sqrt(X^2 + Y^2), Y/sqrt(X^2 + Y^2), 0)" in text
+    assert "prestretch 1.3 along (0, 0, 1)" in text

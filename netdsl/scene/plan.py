@@ -97,9 +97,15 @@ class Plan:
             material = (f"neo-Hookean, c1 = {m.c1:g} MPa, K = {m.K:g} MPa" if m.law is None else
                         f"{m.law.model} " + ", ".join(f"{k} = {v:g}" for k, v in
                                                       zip(m.law.params, m.law.values)))
+            along = (m.direction if m.direction_field is None else
+                     "(" + ", ".join(m.direction_field.components) + ")")
             lines.append(f"  mechanics: P{m.element_order} {material}; "
-                         + (f"{m.growth} growth along {m.direction} driven by {g.species} "
+                         + (f"{m.growth} growth along {along} driven by {g.species} "
                             f"(gain {g.gain:g}, {g.update} update)" if g else "no growth"))
+            if m.prestretch is not None:
+                stretch, field = m.prestretch
+                lines.append(f"  prestretch {stretch:g} along ("
+                             + ", ".join(field.components) + ") from the natural state")
             if m.pressure_surface:
                 lines.append(f"  follower pressure {self.pressure:g} MPa on "
                              f"'{m.pressure_surface}', ramped in {self.ramp_steps} steps")
