@@ -222,21 +222,11 @@ def test_factorization_reuse_converges_to_same_solution(block):
 
 
 @pytest.mark.parametrize("pressure", [0.0, 0.02])
-def test_newton_krylov_on_a_kept_factor_reaches_the_modified_newton_solution(pressure):
+def test_newton_krylov_on_a_kept_factor_reaches_the_modified_newton_solution(
+        pressure, krylov_against_modified_newton):
     """solver.krylov: FGMRES preconditioned by the kept LDLᵀ factor of the tangent's symmetric
     part gives the same states as modified Newton (also with the nonsymmetric follower-pressure
     tangent), with fewer factorizations."""
-    from netdsl.meshes import tube_mesh
-    mesh = tube_mesh(2, 12, 2)
-    theta = 1 + 0.6 * np.exp(-20 * mesh.points[:, 2] ** 2)
-    runs = {}
-    for krylov in (0, 10):
-        mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="area",
-                               rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
-                               pressure_surface="inner", krylov=krylov, rtol=1e-12)
-        facts = 0
-        for s in (0.25, 0.5, 0.75, 1.0):
-            facts += mech.solve(1 + s * (theta - 1), pressure=pressure).factorizations
-        runs[krylov] = (mech.u.copy(), facts)
+    runs = krylov_against_modified_newton(GrowthMechanics, lambda m: m.u.copy(), pressure)
     np.testing.assert_allclose(runs[10][0], runs[0][0], rtol=0, atol=1e-9)
     assert runs[10][1] < runs[0][1], (runs[10][1], runs[0][1])
