@@ -27,3 +27,17 @@ def _krylov_against_modified_newton(GrowthMechanics, displacement, pressure: flo
             facts += mech.solve(1 + s * (theta - 1), pressure=pressure).factorizations
         runs[krylov] = (displacement(mech), facts)
     return runs
+
+
+@pytest.fixture
+def assert_homogeneous_extremes():
+    """`check(extremes, Jg, theta)`: the extremes of a stress-free homogeneous growth state
+    (J = Jg = Jg(θ) and θ everywhere, tr σ = 0), to round-off."""
+    return _assert_homogeneous_extremes
+
+
+def _assert_homogeneous_extremes(e: dict, Jg, theta: float) -> None:
+    assert set(e) == {"J", "Jg", "theta", "tr_sigma"}
+    for name, exact in (("J", Jg(theta)), ("Jg", Jg(theta)), ("theta", theta)):
+        np.testing.assert_allclose(e[name], (exact, exact), rtol=1e-11, err_msg=name)
+    assert max(abs(v) for v in e["tr_sigma"]) < 1e-9

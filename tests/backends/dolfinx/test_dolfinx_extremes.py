@@ -17,18 +17,14 @@ ROLLERS = {"x0": 0, "y0": 1, "z0": 2}
 
 
 @pytest.mark.parametrize("growth,Jg", [("line", lambda t: t), ("volume", lambda t: t**3)])
-def test_homogeneous_growth_extremes_are_exact(growth, Jg):
+def test_homogeneous_growth_extremes_are_exact(growth, Jg, assert_homogeneous_extremes):
     mesh = graft_mesh(2, 2, 3)
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth=growth,
                            rollers=ROLLERS, rtol=1e-13, itol=1e-13)
     assert isinstance(mech, MechanicsSolver)
     theta = 1.3
     mech.solve(np.full(mesh.num_vertices, theta))
-    e = mech.extremes()
-    assert set(e) == {"J", "Jg", "theta", "tr_sigma"}
-    for name, exact in (("J", Jg(theta)), ("Jg", Jg(theta)), ("theta", theta)):
-        np.testing.assert_allclose(e[name], (exact, exact), rtol=1e-11, err_msg=name)
-    assert max(abs(v) for v in e["tr_sigma"]) < 1e-9
+    assert_homogeneous_extremes(mech.extremes(), Jg, theta)
 
 
 def test_linearly_varying_theta_extremes_are_exact_where_the_projection_flattens_them():

@@ -22,18 +22,15 @@ def cube(n=3, size=1.0):
 @pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("growth,Jg", [("line", lambda t: t), ("area", lambda t: t),
                                        ("volume", lambda t: t**3)])
-def test_homogeneous_growth_extremes_are_exact(growth, Jg, order):
+def test_homogeneous_growth_extremes_are_exact(growth, Jg, order,
+                                                assert_homogeneous_extremes):
     points, tets, sets = cube()
     mech = GrowthMechanics(points, tets, sets, growth=growth, rollers=ROLLERS, rtol=1e-13,
                            itol=1e-13, element_order=order)
     assert isinstance(mech, MechanicsSolver)
     theta = 1.3
     mech.solve(np.full(len(points), theta))
-    e = mech.extremes()
-    assert set(e) == {"J", "Jg", "theta", "tr_sigma"}
-    for name, exact in (("J", Jg(theta)), ("Jg", Jg(theta)), ("theta", theta)):
-        np.testing.assert_allclose(e[name], (exact, exact), rtol=1e-11, err_msg=name)
-    assert max(abs(v) for v in e["tr_sigma"]) < 1e-9
+    assert_homogeneous_extremes(mech.extremes(), Jg, theta)
 
 
 def test_linearly_varying_theta_extremes_are_exact_where_the_projection_flattens_them():
