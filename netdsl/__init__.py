@@ -8,6 +8,14 @@ use, so ``import netdsl`` stays cheap (no numpy, sympy or numba)::
     run = model.simulate(t_end=10, dt=0.1, inputs={"TGFb": 0.5})
 """
 
+import os
+
+# OpenMP threads (numba's element loops and MKL PARDISO share libgomp) sleep as soon as a
+# parallel region ends instead of spinning: between two regions the main thread runs numpy code,
+# and a spinning worker would take the second core from it (graft case 1 at reference: 1.5 s of
+# 20 s). Must be set before libgomp loads; a value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 __version__ = "0.1.0"
 
 _API = ("load_model", "load_scene", "run_scene", "read_run", "Model", "Trajectory",

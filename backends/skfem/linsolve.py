@@ -55,11 +55,12 @@ def rigid_body_modes(coords: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 
 class PardisoSolver:
-    """MKL PARDISO: LDLᵀ with Bunch–Kaufman pivoting (mtype −2) of a symmetric matrix's upper
-    triangle when `symmetric`, else LU (mtype 11). The symbolic analysis (fill-reducing nested
-    dissection) is done once per sparsity pattern; later factorizations redo only the numeric
-    phase. Solves do no iterative refinement: the Newton–Krylov caller corrects any pivot
-    perturbation (and a symmetric factor of a nonsymmetric tangent) by its own iteration."""
+    """MKL PARDISO: LDLᵀ with Bunch–Kaufman pivoting (mtype −2) of the upper triangle of a
+    matrix's symmetric part when `symmetric`, else LU (mtype 11). The symbolic analysis
+    (fill-reducing nested dissection) is done once per sparsity pattern; later factorizations
+    redo only the numeric phase. Solves do no iterative refinement: the Newton–Krylov caller
+    corrects any pivot perturbation (and a symmetric factor of a nonsymmetric tangent) by its own
+    iteration."""
 
     needs_current_matrix = False
 
@@ -75,23 +76,64 @@ class PardisoSolver:
         s.iparm[10] = s.iparm[12] = 0 if symmetric else 1   # scaling and matching for LU
         s.iparm[20] = 1                     # Bunch–Kaufman pivoting (symmetric indefinite)
         self._pattern = None
-        self._A = None
+        self._maps = None                   # per pattern: gather indices and 1-based ia, ja
+        self._data = None                   # the factored values
 
     def factor(self, A: sps.csr_matrix) -> None:
-        """Factor A (CSR, sorted); for `symmetric`, A must be symmetric (its upper triangle is
-        used; a nonsymmetric A is factored as its symmetric part's upper triangle)."""
-        if self.symmetric:
-            A = sps.triu(A, format="csr") if _is_symmetric(A) else \
-                sps.triu((A + A.T) * 0.5, format="csr")
-        A.sort_indices()
-        pattern = (A.shape, A.nnz, A.indptr.tobytes().__hash__(), A.indices.tobytes().__hash__())
+        """Factor A (CSR with sorted indices and, for `symmetric`, a symmetric pattern: its
+        symmetric part's upper triangle, ½(A + Aᵀ), is factored; A itself if symmetric)."""
+        pattern = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
         if pattern != self._pattern:
-            self._solver.set_phase(11)
-            self._solver._call_pardiso(A, np.zeros((A.shape[0], 1)))
+            self._maps = self._gather_maps(A)
+        upper, transpose, _, _ = self._maps
+        self._data = 0.5 * (A.data[upper] + A.data[transpose]) if self.symmetric else \
+            np.array(A.data, float)
+        if pattern != self._pattern:
+            self._call(11, np.zeros(A.shape[0]))
             self._pattern = pattern
-        self._solver.set_phase(22)
-        self._solver._call_pardiso(A, np.zeros((A.shape[0], 1)))
-        self._A = A
+        self._call(22, np.zeros(A.shape[0]))
+
+    def _gather_maps(self, A: sps.csr_matrix):
+        """(positions of A's upper-triangle entries, positions of their transposes, ia, ja of the
+        factored matrix, 1-based int32) for A's pattern."""
+        n = A.shape[0]
+        if not self.symmetric:
+            return None, None, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32)
+        rows = np.repeat(np.arange(n), np.diff(A.indptr))
+        order = np.arange(A.nnz, dtype=np.float64)
+        T = sps.csr_matrix((order, A.indices, A.indptr), shape=A.shape).T.tocsr()
+        T.sort_indices()
+        if T.nnz != A.nnz or not (np.array_equal(T.indptr, A.indptr)
+                                  and np.array_equal(T.indices, A.indices)):
+            raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
+        upper = np.flatnonzero(A.indices >= rows)
+        transpose = T.data[upper].astype(np.int64)
+        ia = np.zeros(n + 1, np.int32)
+        np.cumsum(np.bincount(rows[upper], minlength=n), out=ia[1:])
+        return upper, transpose, ia + 1, (A.indices[upper] + 1).astype(np.int32)
+
+    def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
+        """One PARDISO phase (11 analysis, 22 numeric factorization, 33 solve) on the stored
+        values; b[n] the right-hand side, returns x[n]."""
+        import ctypes
+        s = self._solver
+        _, _, ia, ja = self._maps
+        b = np.ascontiguousarray(b, float)
+        x = np.zeros_like(b)
+        error = ctypes.c_int32(0)
+        i32, f64 = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_double)
+        s._mkl_pardiso(s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])),
+                       ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(1)),
+                       ctypes.byref(ctypes.c_int32(s.mtype)), ctypes.byref(ctypes.c_int32(phase)),
+                       ctypes.byref(ctypes.c_int32(b.shape[0])),
+                       self._data.ctypes.data_as(f64), ia.ctypes.data_as(i32),
+                       ja.ctypes.data_as(i32), s.perm.ctypes.data_as(i32),
+                       ctypes.byref(ctypes.c_int32(1)), s.iparm.ctypes.data_as(i32),
+                       ctypes.byref(ctypes.c_int32(0)), b.ctypes.data_as(f64),
+                       x.ctypes.data_as(f64), ctypes.byref(error))
+        if error.value != 0:
+            raise SolverError(f"PARDISO phase {phase} failed with error {error.value}")
+        return x
 
     def update(self, A) -> None:
         """Keep the old factorization (modified Newton)."""
@@ -106,8 +148,7 @@ class PardisoSolver:
             pass
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        self._solver.set_phase(33)
-        return self._solver._call_pardiso(self._A, np.asfortranarray(b[:, None]))[:, 0]
+        return self._call(33, b)
 
 
 class SuperLUSolver:
@@ -168,11 +209,6 @@ class AmgKrylovSolver:
             raise SolverError(f"AMG-{self.method} did not reach rtol={self.rtol:g} in "
                               f"{self.maxiter} iterations")
         return x
-
-
-def _is_symmetric(A: sps.csr_matrix) -> bool:
-    """A == Aᵀ to round-off (relative 1e-13 of the largest entry)."""
-    return abs(A - A.T).max() <= 1e-13 * abs(A).max()
 
 
 def make_linear_solver(name: str, near_null_space: np.ndarray | None = None,
