@@ -10,11 +10,15 @@ use, so ``import netdsl`` stays cheap (no numpy, sympy or numba)::
 
 import os
 
-# OpenMP threads (numba's element loops and MKL PARDISO share libgomp) sleep as soon as a
-# parallel region ends instead of spinning: between two regions the main thread runs numpy code,
-# and a spinning worker would take the second core from it (graft case 1 at reference: 1.5 s of
-# 20 s). Must be set before libgomp loads; a value the user set is kept.
+# Threads of the numerical libraries, set before they load (a value the user set is kept):
+# - OpenMP threads (numba's element loops and MKL PARDISO share libgomp) sleep as soon as a
+#   parallel region ends instead of spinning, so the main thread keeps the other core;
+# - numpy's and scipy's OpenBLAS run single-threaded: netdsl calls them only on small or
+#   vector operations, and their idle threads spin for milliseconds after every call, which on
+#   two cores halved the speed of each PARDISO back-substitution that followed (measured with
+#   perf on graft case 2: 30 % of all samples in OpenBLAS's thread server).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"
 
