@@ -124,7 +124,7 @@ def test_a_slow_kept_factor_escalates_to_krylov_steps_that_converge_like_newton(
     newton(s, TIGHT)
     s.b = s.b * 3.0                             # far enough that the kept factor is slow
     s.kinds.clear()
-    info = newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01))
+    info = newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01, factor_cost=0))
     assert s.kinds[0] == KEPT and KRYLOV in s.kinds and FRESH not in s.kinds
     assert info.factorizations == 0 and np.linalg.norm(s.R(s.u)) < 1e-10
     first = s.kinds.index(KRYLOV)               # Krylov steps are Newton steps: fast decrease
@@ -173,14 +173,14 @@ def _moved(cls, budget):
 
 def test_a_krylov_solve_over_half_its_budget_refreshes_the_factor_next():
     s = _moved(ReportingCubic, 12)              # 7 > 12/2 iterations: going stale
-    info = newton(s, replace(TIGHT, krylov=12, refactor_ratio=0.01))
+    info = newton(s, replace(TIGHT, krylov=12, refactor_ratio=0.01, factor_cost=0))
     assert np.linalg.norm(s.R(s.u)) < 1e-10
     assert s.kinds[:3] == [KEPT, KRYLOV, FRESH] and info.factorizations == 1
     s = _moved(ReportingCubic, 20)              # 7 <= 20/2: Krylov steps go on
-    info = newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01))
+    info = newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01, factor_cost=0))
     assert FRESH not in s.kinds and info.factorizations == 0
     s = _moved(Cubic, 12)                       # a system that reports no count: as before
-    info = newton(s, replace(TIGHT, krylov=12, refactor_ratio=0.01))
+    info = newton(s, replace(TIGHT, krylov=12, refactor_ratio=0.01, factor_cost=0))
     assert FRESH not in s.kinds and info.factorizations == 0
 
 
@@ -196,9 +196,44 @@ class ClosingCubic(ReportingCubic):
 
 def test_a_slow_krylov_step_that_converges_leaves_a_fresh_factorization_for_the_next_solve():
     s = _moved(ClosingCubic, 20)
-    newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01, rtol=1e-2, itol=0.0, atol=0.0))
+    newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01, factor_cost=0, rtol=1e-2, itol=0.0,
+                       atol=0.0))
     assert s.kinds[-1] == KRYLOV and not s.factored
     s.b = s.b * 1.01
     s.kinds.clear()
-    newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01))
+    newton(s, replace(TIGHT, krylov=20, refactor_ratio=0.01, factor_cost=0))
     assert s.kinds[0] == FRESH
+
+
+class StaleLinear(Cubic):
+    """R(u) = A u − b with a kept factor of A/(1 − ρ): every kept step multiplies R by ρ."""
+
+    def __init__(self, rho):
+        super().__init__(n=6)
+        self.K, self.factored = self.A / (1.0 - rho), True
+
+    def R(self, u):
+        return self.A @ u - self.b
+
+    def tangent(self, u):
+        return self.A
+
+
+@pytest.mark.parametrize("factor_cost, factorizations", [(20, 0), (5, 1), (0, 1)])
+def test_kept_steps_go_on_while_they_cost_less_than_a_factorization(factor_cost, factorizations):
+    # ρ = 0.2 from ‖R‖ to 1e-10 of it: about 14 kept steps, more than 0.2 > refactor_ratio allows
+    s = StaleLinear(0.2)
+    opts = NewtonOptions(rtol=1e-10, itol=0.0, atol=0.0, factor_cost=factor_cost)
+    info = newton(s, opts)
+    assert np.linalg.norm(s.R(s.u)) <= 1e-10 * np.linalg.norm(s.b)
+    assert info.factorizations == factorizations
+    if factorizations == 0:
+        assert info.iterations == 15 and set(s.kinds) == {KEPT}
+    else:
+        assert s.kinds[:2] == [KEPT, FRESH]
+
+
+def test_kept_steps_slower_than_max_kept_ratio_refactor_whatever_the_cost():
+    s = StaleLinear(0.6)
+    info = newton(s, NewtonOptions(rtol=1e-10, itol=0.0, atol=0.0, factor_cost=1000))
+    assert info.factorizations == 1 and s.kinds[:2] == [KEPT, FRESH]

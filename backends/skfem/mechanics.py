@@ -124,6 +124,7 @@ class GrowthMechanics:
         self._extremes_bases = None
         self.predictor = predictor
         self._previous = None       # (theta, pressure, u) of the converged state before this one
+        self._start = None          # (R, min det F) at the predicted u, for Newton's first residual
 
     def _directions(self, X: np.ndarray):
         """Growth direction n, fibre directions a0, b0 of the natural state [M,3] (zero: no
@@ -249,6 +250,9 @@ class GrowthMechanics:
         r1, rt = np.linalg.norm(R1), np.linalg.norm(Rt)
         if jt > 0 and np.isfinite(rt) and rt < r1:
             self.u = trial
+            self._start = (Rt, jt)
+        else:
+            self._start = (R1, j1)
         return replace(options, atol=max(options.atol, options.rtol * r1))
 
     def _newton(self, options: NewtonOptions | None = None) -> SolveInfo:
@@ -363,9 +367,13 @@ class _NewtonSystem:
         self.mech._factored = value
 
     def residual_norm(self, alpha: float) -> float:
-        t0 = time.perf_counter()
-        R, _, jmin = self.mech.assemble(self.mech.u + alpha * self.du, tangent=False)
-        self.time_assembly += time.perf_counter() - t0
+        start, self.mech._start = self.mech._start, None
+        if alpha == 0.0 and self.R is None and start is not None:
+            R, jmin = start                 # the predictor assembled it at this very u
+        else:
+            t0 = time.perf_counter()
+            R, _, jmin = self.mech.assemble(self.mech.u + alpha * self.du, tangent=False)
+            self.time_assembly += time.perf_counter() - t0
         self.R_trial = R
         if self.R is None:
             self.R = R

@@ -11,7 +11,12 @@ direction is the cheapest that still converges:
   method right-preconditioned by the kept factor to `krylov_rtol` (a Newton step for the price
   of a few back-substitutions); if that takes more than m iterations the factor is too stale.
 - ``FRESH``: assemble and factor the tangent at u (full Newton).
-A slow kept step escalates to Krylov (to a fresh factor with `krylov` = 0); a stale Krylov solve
+A slow kept step escalates to Krylov (to a fresh factor with `krylov` = 0), unless finishing with
+kept steps is cheaper: with ρ < ``max_kept_ratio``, the ⌈log(now / target) / log(1/ρ)⌉ kept
+steps still needed (for the residual or the error estimate, whichever is reached first) cost
+less than a fresh factorization and one kept step after it, a factorization costing
+``factor_cost`` kept steps (0: the ratio rule alone). The cost is a fixed number, not a timing,
+so that every run (and every MPI rank) takes the same path. A stale Krylov solve
 or a failed line search with a kept factor escalates to a fresh one. A Krylov solve that converges
 but needs more than half its budget (> m/2 iterations, `NewtonSystem.krylov_iterations`) marks
 the factor as going stale: the next direction is a fresh factorization, in this solve or, if this
@@ -23,6 +28,7 @@ kept or Krylov step, ρ its residual ratio) ≤ itol·‖u‖.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -69,6 +75,8 @@ class NewtonOptions:
     refactor_ratio: float = 0.1
     krylov: int = 0                 # Krylov iterations allowed on a kept factor (0: none)
     krylov_rtol: float = 1e-6       # relative residual of a Krylov direction
+    max_kept_ratio: float = 0.5     # kept steps reducing ‖R‖ by less never continue
+    factor_cost: float = 20.0       # a fresh factorization's cost in kept steps (0: not used)
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
@@ -112,12 +120,33 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
         err = alpha * step * (1.0 if kind == FRESH else rho / (1.0 - rho))
         converged = res <= tol or err <= opts.itol * norm_u
         slow = kind == KRYLOV and 2 * getattr(system, "krylov_iterations", 0) > opts.krylov
-        kind = _next_kind(kind, rho, opts)
+        if (kind == KEPT and opts.refactor_ratio < rho < opts.max_kept_ratio
+                and not converged and _kept_pays(rho, _over(res, tol), _over(err, opts.itol * norm_u),
+                                                 opts.factor_cost, opts.max_iterations - it)):
+            kind = KEPT
+        else:
+            kind = _next_kind(kind, rho, opts)
         if slow:                                     # the kept factor is going stale
             kind = FRESH
             if converged:
                 system.factored = False              # the next solve starts with a fresh one
     return SolveInfo(iterations=it, factorizations=nfact, residuals=tuple(history))
+
+
+def _over(value: float, tolerance: float) -> float:
+    return value / tolerance if tolerance > 0 else math.inf
+
+
+def _kept_pays(rho: float, residual_over_tol: float, error_over_tol: float,
+               factor_cost: float, iterations_left: int) -> bool:
+    """Whether the kept steps of ratio `rho` still needed (to the nearer of the two stopping
+    tests, given as current value / tolerance) cost less than a factorization (`factor_cost`
+    kept steps) and one kept step after it."""
+    if factor_cost <= 0:
+        return False
+    over = min(residual_over_tol, error_over_tol)
+    needed = max(1, math.ceil(math.log(max(over, 1.0)) / -math.log(rho)))
+    return needed <= iterations_left - 2 and needed < factor_cost + 1
 
 
 def _next_kind(kind: str, rho: float, opts: NewtonOptions) -> str:

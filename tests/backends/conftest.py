@@ -1,5 +1,7 @@
 """Checks shared by the backends' tests, which run in different environments (fixtures)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -14,7 +16,8 @@ def krylov_against_modified_newton():
 
 def _krylov_against_modified_newton(GrowthMechanics, displacement, pressure: float):
     """Four growth increments of a pressurised tube with solver.krylov = 0 and 10: the final
-    displacements (from `displacement(mech)`) and the factorization counts of each."""
+    displacements (from `displacement(mech)`) and the factorization counts of each. Kept steps
+    refactor by the ratio rule alone here (factor_cost = 0), which the Krylov steps replace."""
     mesh = tube_mesh(2, 12, 2)
     theta = 1 + 0.6 * np.exp(-20 * mesh.points[:, 2] ** 2)
     runs = {}
@@ -22,6 +25,7 @@ def _krylov_against_modified_newton(GrowthMechanics, displacement, pressure: flo
         mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="area",
                                rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
                                pressure_surface="inner", krylov=krylov, rtol=1e-12)
+        mech.newton_options = replace(mech.newton_options, factor_cost=0)
         facts = 0
         for s in (0.25, 0.5, 0.75, 1.0):
             facts += mech.solve(1 + s * (theta - 1), pressure=pressure).factorizations

@@ -1,6 +1,8 @@
 """The scikit-fem mechanics' predictor: Newton starts from u extrapolated along the growth path;
 fewer iterations, the same converged answer, carried through state()/restore()."""
 
+from dataclasses import replace
+
 import numpy as np
 from skfem import MeshTet
 
@@ -33,6 +35,9 @@ def test_predictor_saves_iterations_and_keeps_the_answer():
     runs = {}
     for predictor in (False, True):
         mech = GrowthMechanics(points, tets, sets, rollers=ROLLERS, predictor=predictor)
+        # iterations compared under the ratio rule alone (kept steps that pay would mix in
+        # the saving of factorizations)
+        mech.newton_options = replace(mech.newton_options, factor_cost=0)
         runs[predictor] = path(mech, points, steps)
     its_off, u_off = runs[False]
     its_on, u_on = runs[True]
