@@ -113,7 +113,8 @@ class GrowthMechanics:
                  quadrature_degree=2, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  element_order=2, comm=MPI.COMM_WORLD, law=None, fibres=None,
-                 prestretch=None, predictor=True, krylov=0, krylov_rtol=1e-6):
+                 prestretch=None, predictor=True, krylov=0, krylov_rtol=1e-6,
+                 factor_cost=20.0):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
         self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
@@ -179,7 +180,8 @@ class GrowthMechanics:
                                             max_line_search=max_line_search,
                                             reuse=reuse_factorization,
                                             refactor_ratio=refactor_ratio,
-                                            krylov=krylov, krylov_rtol=krylov_rtol)
+                                            krylov=krylov, krylov_rtol=krylov_rtol,
+                                            factor_cost=factor_cost)
         self._setup_output(k, dx)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):

@@ -43,7 +43,8 @@ class GrowthMechanics:
     linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
     reuse_factorization (default True), refactor_ratio, rtol, itol, max_iterations,
     max_line_search, krylov (FGMRES iterations allowed on a kept factor; 0: modified Newton
-    only), krylov_rtol: Newton with factorization reuse as in `netdsl.mechanics.newton`. PARDISO
+    only), krylov_rtol, factor_cost (a factorization in kept steps; 0: ratio rule only): Newton
+    with factorization reuse as in `netdsl.mechanics.newton`. PARDISO
     factors the tangent's symmetric part (LDLᵀ: the tangent is symmetric without a follower
     pressure, nearly so with one), FGMRES corrects for the rest.
     element_order 2 (default, P2) or 1 (P1) for the displacement. quadrature_degree 2 = 4-point
@@ -57,7 +58,7 @@ class GrowthMechanics:
                  quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
                  max_line_search=8, element_order=2, law=None, fibres=None, predictor=True,
-                 krylov=0, krylov_rtol=1e-6, prestretch=None):
+                 krylov=0, krylov_rtol=1e-6, prestretch=None, factor_cost=20.0):
         self.law = law if law is not None else laws.neo_hookean(c1, K)
         self._field = direction if callable(direction) else None
         if self._field is None:
@@ -85,7 +86,8 @@ class GrowthMechanics:
                                       max_iterations=max_iterations,
                                       max_line_search=max_line_search,
                                       reuse=reuse_factorization, refactor_ratio=refactor_ratio,
-                                      krylov=krylov, krylov_rtol=krylov_rtol)
+                                      krylov=krylov, krylov_rtol=krylov_rtol,
+                                      factor_cost=factor_cost)
         self._constrained = self._dirichlet_dofs(boundary_facets, rollers or {}, fixed)
         self._free = np.ones(sp_.ndof, bool)
         self._free[self._constrained] = False
