@@ -25,6 +25,7 @@ from netdsl.errors import SolverError
 from netdsl.codegen.ufl_law import energy_function, ufl_expression
 from netdsl.mechanics import laws, material
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
+from netdsl.mechanics.predictor import extrapolation_weights
 
 from . import compat
 from .vertices import VertexMap
@@ -141,7 +142,9 @@ class GrowthMechanics:
         self._pressure_converged = 0.0
         self._theta_input = np.ones(self.nv)
         self.predictor = predictor
-        self._previous = None    # (theta, pressure, u local arrays, theta input) before this one
+        # (theta, pressure, u local arrays, theta input) of the last converged states before
+        # the current one, oldest first (at most 2)
+        self._history = []
         self._quadrature_degree = quadrature_degree
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
         if prestretch is not None:
@@ -241,8 +244,8 @@ class GrowthMechanics:
         except SolverError:
             self._restore()
             raise
-        self._previous = (self._theta_converged, self._pressure_converged, self._u_converged,
-                          self._theta_input)
+        self._history = (self._history + [(self._theta_converged, self._pressure_converged,
+                                           self._u_converged, self._theta_input)])[-2:]
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self._pressure_converged = pressure
@@ -250,29 +253,39 @@ class GrowthMechanics:
         return replace(info, time_assembly=system.time_assembly, time_solve=system.time_solve)
 
     def _predict(self, pressure: float) -> NewtonOptions:
-        """Start Newton from u extrapolated along the growth path, u₁ + s (u₁ − u₀) with
-        s = ⟨θ − θ₁, θ₁ − θ₀⟩ / |θ₁ − θ₀|² from the last two converged states (same pressure),
-        when its residual is lower; the tolerance stays rtol·‖R(u₁)‖ as without the
-        predictor (the scikit-fem backend's rule). Collective."""
+        """Start Newton from u extrapolated along the growth path from the last converged
+        states at this pressure (`netdsl.mechanics.predictor`: quadratic from three, else
+        linear from two), when its residual is lower; the tolerance stays rtol·‖R(u₁)‖ as
+        without the predictor (the scikit-fem backend's rule). Collective."""
         options = self.newton_options
-        if self._previous is None or not self._previous[1] == self._pressure_converged == pressure:
+        if not self._pressure_converged == pressure:
             return options
-        theta0, _, u0, _ = self._previous
+        states = [(self._theta_converged, self._u_converged)]
+        for h in reversed(self._history):           # the last states at this same pressure
+            if h[1] != pressure:
+                break
+            states.insert(0, (h[0], h[2]))
+        if len(states) < 2:
+            return options
         n = self.V1.dofmap.index_map.size_local
-        d_old = self._theta_converged[:n] - theta0[:n]
-        d_new = self.theta.x.array[:n] - self._theta_converged[:n]
-        den = self.comm.allreduce(float(d_old @ d_old), op=MPI.SUM)
-        num = self.comm.allreduce(float(d_new @ d_old), op=MPI.SUM)
-        s = num / den if den > 0 else 0.0
-        if not 0.0 < s <= 4.0:
-            return options
+
+        def dot(a, b):
+            return self.comm.allreduce(float(a[:n] @ b[:n]), op=MPI.SUM)
+
         u1 = self.u.x.array.copy()
         r1 = _NewtonSystem(self).residual_norm(0.0)
-        self.u.x.array[:] = u1 + s * (u1 - u0)
-        self.u.x.scatter_forward()
-        rt = _NewtonSystem(self).residual_norm(0.0)
-        if not rt < r1:                               # also when not finite
-            self.u.x.array[:] = u1
+        for depth in (3, 2):
+            if len(states) < depth:
+                continue
+            w = extrapolation_weights([st[0] for st in states[-depth:]], self.theta.x.array,
+                                      dot=dot)
+            if w is None:
+                break
+            self.u.x.array[:] = sum(wk * st[1] for wk, st in zip(w, states[-depth:]))
+            self.u.x.scatter_forward()
+            if _NewtonSystem(self).residual_norm(0.0) < r1:
+                break
+            self.u.x.array[:] = u1                    # also when not finite
             self.u.x.scatter_forward()
         return replace(options, atol=max(options.atol, options.rtol * r1))
 
@@ -298,10 +311,10 @@ class GrowthMechanics:
         state = {"u_keys": keys[order], "u": gathered(self._u_converged),
                  "theta": self._theta_input.copy(),
                  "pressure": np.array([self._pressure_converged])}
-        if self._previous is not None:                # the predictor's previous state
-            state.update(previous_u=gathered(self._previous[2]),
-                         previous_theta=self._previous[3].copy(),
-                         previous_pressure=np.array([self._previous[1]]))
+        for k, (_, pressure, u, theta_input) in enumerate(reversed(self._history)):
+            key = "previous" if k == 0 else "previous2"      # the predictor's earlier states
+            state.update({f"{key}_u": gathered(u), f"{key}_theta": theta_input.copy(),
+                          f"{key}_pressure": np.array([pressure])})
         return state
 
     def restore(self, state: dict) -> None:
@@ -318,13 +331,14 @@ class GrowthMechanics:
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self.factored = False
-        self._previous = None
-        if "previous_u" in state:
-            theta_input = np.asarray(state["previous_theta"], np.float64).copy()
-            self._previous = (self.vmap.to_local(self.V1, theta_input),
-                              float(state["previous_pressure"][0]),
-                              np.asarray(state["previous_u"], np.float64)[pos].ravel(),
-                              theta_input)
+        self._history = []
+        for key in ("previous2", "previous"):
+            if f"{key}_u" in state:
+                theta_input = np.asarray(state[f"{key}_theta"], np.float64).copy()
+                self._history.append((self.vmap.to_local(self.V1, theta_input),
+                                      float(state[f"{key}_pressure"][0]),
+                                      np.asarray(state[f"{key}_u"], np.float64)[pos].ravel(),
+                                      theta_input))
 
     # -- output -----------------------------------------------------------------------------
     def vertex_fields(self) -> dict:

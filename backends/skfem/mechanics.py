@@ -18,6 +18,7 @@ from netdsl.mechanics import laws
 from netdsl.mechanics.material import GROWTH_KINDS
 from netdsl.mechanics.krylov import fgmres
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
+from netdsl.mechanics.predictor import extrapolation_weights
 
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
@@ -125,7 +126,8 @@ class GrowthMechanics:
         self._volume_basis = None
         self._extremes_bases = None
         self.predictor = predictor
-        self._previous = None       # (theta, pressure, u) of the converged state before this one
+        self._history = []          # (theta, pressure, u) of the last converged states before
+                                    # the current one, oldest first (at most 2)
         self._start = None          # (R, min det F) at the predicted u, for Newton's first residual
 
     def _directions(self, X: np.ndarray):
@@ -227,34 +229,42 @@ class GrowthMechanics:
             self.pressure = old[1]
             self.set_growth(old[0])
             raise
-        self._previous = (old[0], old[1], self._u_converged)
+        self._history = (self._history + [(old[0], old[1], self._u_converged)])[-2:]
         self._u_converged = self.u.copy()
         return info
 
     def _predict(self, current) -> NewtonOptions:
-        """Start Newton from u extrapolated along the growth path, u₁ + s (u₁ − u₀) with
-        s = ⟨θ − θ₁, θ₁ − θ₀⟩ / |θ₁ − θ₀|² from the last two converged states (same pressure),
-        when its residual is below that of u₁; the tolerance stays rtol·‖R(u₁)‖ as without
-        the predictor, so the converged answer does not depend on it."""
+        """Start Newton from u extrapolated along the growth path from the last converged
+        states at this pressure (`netdsl.mechanics.predictor`: quadratic from three, else
+        linear from two), when its residual is below that of u₁, the current state; the
+        tolerance stays rtol·‖R(u₁)‖ as without the predictor, so the converged answer does not
+        depend on it."""
         options = self.newton_options
-        if self._previous is None or not self._previous[1] == current[1] == self.pressure:
+        if current[1] != self.pressure:
             return options
-        theta0, _, u0 = self._previous
-        d_old, d_new = current[0] - theta0, self.theta_vertices - current[0]
-        den = float(d_old @ d_old)
-        s = float(d_new @ d_old) / den if den > 0 else 0.0
-        if not 0.0 < s <= 4.0:
+        states = [(*current, self.u)]
+        for h in reversed(self._history):           # the last states at this same pressure
+            if h[1] != self.pressure:
+                break
+            states.insert(0, h)
+        if len(states) < 2:
             return options
         u1 = self.u
         R1, _, j1 = self.assemble(u1, tangent=False)
-        trial = u1 + s * (u1 - u0)
-        Rt, _, jt = self.assemble(trial, tangent=False)
-        r1, rt = np.linalg.norm(R1), np.linalg.norm(Rt)
-        if jt > 0 and np.isfinite(rt) and rt < r1:
-            self.u = trial
-            self._start = (Rt, jt)
-        else:
-            self._start = (R1, j1)
+        r1 = np.linalg.norm(R1)
+        self._start = (R1, j1)
+        for depth in (3, 2):
+            if len(states) < depth:
+                continue
+            w = extrapolation_weights([st[0] for st in states[-depth:]], self.theta_vertices)
+            if w is None:
+                break
+            trial = sum(wk * st[2] for wk, st in zip(w, states[-depth:]))
+            Rt, _, jt = self.assemble(trial, tangent=False)
+            rt = np.linalg.norm(Rt)
+            if jt > 0 and np.isfinite(rt) and rt < r1:
+                self.u, self._start = trial, (Rt, jt)
+                break
         return replace(options, atol=max(options.atol, options.rtol * r1))
 
     def _newton(self, options: NewtonOptions | None = None) -> SolveInfo:
@@ -268,10 +278,10 @@ class GrowthMechanics:
         """The converged state as arrays: displacement dofs, vertex theta, pressure (MPa)."""
         state = {"u": self._u_converged.copy(), "theta": self.theta_vertices.copy(),
                  "pressure": np.array([self.pressure])}
-        if self._previous is not None:         # the predictor's previous state
-            state.update(previous_theta=self._previous[0].copy(),
-                         previous_pressure=np.array([self._previous[1]]),
-                         previous_u=self._previous[2].copy())
+        for k, (theta, pressure, u) in enumerate(reversed(self._history)):
+            key = "previous" if k == 0 else "previous2"      # the predictor's earlier states
+            state.update({f"{key}_theta": theta.copy(), f"{key}_pressure": np.array([pressure]),
+                          f"{key}_u": u.copy()})
         return state
 
     def restore(self, state: dict) -> None:
@@ -281,10 +291,10 @@ class GrowthMechanics:
         self.pressure = float(state["pressure"][0])
         self.set_growth(state["theta"])
         self._factored = False
-        self._previous = ((np.asarray(state["previous_theta"], float).copy(),
-                           float(state["previous_pressure"][0]),
-                           np.asarray(state["previous_u"], float).copy())
-                          if "previous_u" in state else None)
+        self._history = [(np.asarray(state[f"{key}_theta"], float).copy(),
+                          float(state[f"{key}_pressure"][0]),
+                          np.asarray(state[f"{key}_u"], float).copy())
+                         for key in ("previous2", "previous") if f"{key}_u" in state]
 
     # -- output -----------------------------------------------------------------------------
     def vertex_fields(self) -> dict:

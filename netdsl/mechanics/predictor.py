@@ -1,0 +1,43 @@
+"""Extrapolation of the displacement along the growth path, for Newton's starting point.
+
+The mechanics is quasi-static, so its converged states are a smooth function u(θ) of the growth
+field. Given the last converged states (θ_k, u_k), k = oldest … current, a new θ is placed on the
+path by its projection on the last increment, and u is extrapolated by Lagrange polynomials in
+that path coordinate (linear from two states, quadratic from three): the starting error is
+O(h²) or O(h³) in the step, against O(h) for the last state itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def extrapolation_weights(thetas: list[np.ndarray], theta_new: np.ndarray,
+                          max_step: float = 4.0, dot=np.dot) -> list[float] | None:
+    """Weights w_k with u(θ_new) ≈ Σ w_k u_k for the states θ_k of `thetas` (oldest first, the
+    last one current; [nv] arrays, 2 or 3 of them), or None when θ_new does not continue the
+    path forward (projection s on the last increment outside (0, max_step]). With three states
+    whose earlier increment does not point forward on the last one, the linear weights of the
+    last two. `dot(a, b)` is the inner product (a collective sum over ranks under MPI)."""
+    if len(thetas) < 2:
+        return None
+    d_last = thetas[-1] - thetas[-2]
+    den = float(dot(d_last, d_last))
+    if not den > 0:
+        return None
+    s = float(dot(theta_new - thetas[-1], d_last)) / den
+    if not 0.0 < s <= max_step:
+        return None
+    nodes = [-1.0, 0.0]                                  # path coordinate, unit = last increment
+    if len(thetas) >= 3:
+        q = float(dot(thetas[-2] - thetas[-3], d_last)) / den
+        if 0.0 < q <= max_step:
+            nodes = [-1.0 - q] + nodes
+    weights = []
+    for i, xi in enumerate(nodes):
+        w = 1.0
+        for j, xj in enumerate(nodes):
+            if j != i:
+                w *= (s - xj) / (xi - xj)
+        weights.append(w)
+    return [0.0] * (len(thetas) - len(nodes)) + weights

@@ -1,0 +1,52 @@
+"""netdsl.mechanics.predictor: Lagrange extrapolation along the growth path is exact for
+displacements polynomial in the path coordinate, and declines paths that do not go forward."""
+
+import numpy as np
+import pytest
+
+from netdsl.mechanics.predictor import extrapolation_weights
+
+rng = np.random.default_rng(5)
+G = rng.random(50)                       # a growth pattern
+U0, U1, U2 = (rng.standard_normal(30) for _ in range(3))
+
+
+def theta(f):
+    return 1.0 + f * G                   # separable growth: the path coordinate is f
+
+
+def u(f, degree):
+    return U0 + f * U1 + (f * f * U2 if degree == 2 else 0.0)
+
+
+@pytest.mark.parametrize("fs, degree", [((0.1, 0.25, 0.32), 2), ((0.25, 0.32), 1),
+                                        ((0.15, 0.3, 0.35), 2)])
+def test_exact_for_polynomial_paths(fs, degree):
+    f_new = fs[-1] + 0.11
+    w = extrapolation_weights([theta(f) for f in fs], theta(f_new))
+    assert w is not None and abs(sum(w) - 1.0) < 1e-12
+    predicted = sum(wk * u(f, degree) for wk, f in zip(w, fs))
+    np.testing.assert_allclose(predicted, u(f_new, degree), rtol=0, atol=1e-12)
+
+
+def test_quadratic_beats_linear_on_a_curved_path():
+    fs, f_new = (0.1, 0.2, 0.3), 0.4
+    exact = u(f_new, 2)
+    errors = []
+    for depth in (3, 2):
+        w = extrapolation_weights([theta(f) for f in fs[-depth:]], theta(f_new))
+        errors.append(np.abs(sum(wk * u(f, 2) for wk, f in zip(w, fs[-depth:])) - exact).max())
+    assert errors[0] < 1e-12 < errors[1]
+
+
+def test_no_prediction_backwards_or_standing_still():
+    thetas = [theta(0.1), theta(0.2)]
+    assert extrapolation_weights(thetas, theta(0.15)) is None        # reversing growth
+    assert extrapolation_weights(thetas, theta(0.2)) is None         # no change
+    assert extrapolation_weights([theta(0.2), theta(0.2)], theta(0.3)) is None
+    assert extrapolation_weights(thetas[:1], theta(0.3)) is None
+
+
+def test_an_earlier_backward_increment_falls_back_to_two_states():
+    w = extrapolation_weights([theta(0.3), theta(0.1), theta(0.2)], theta(0.3))
+    assert w[0] == 0.0 and w[1:] == pytest.approx([-1.0, 2.0])
