@@ -5,8 +5,8 @@ time goes, and the headline results. Each case runs in its own process (peak RSS
         [--backend skfem] [--scheme paper|trbdf2] [--out runs/bench]
 
 `--scheme paper` runs the scenes as written (the paper's first-order scheme, Δt = 0.05 year);
-`--scheme trbdf2` runs them with second-order error-controlled steps, `time.rtol = 1e-3`, the
-step bounded by the output interval (`time.dt = 0.5`). Each row also gives the process's CPU
+`--scheme trbdf2` adds `time.rtol = 1e-3` only, which selects second-order TR-BDF2 with error
+control (the scene's Δt the first step, the output interval the largest). Each row also gives the process's CPU
 time (user + system) and the load average when it ended, since this machine may be shared.
 
 Also measures the plan's saving for one-way coupling: graft case 1 solved the per-step way
@@ -79,8 +79,7 @@ def main() -> None:
     ap.add_argument("--no-plan-saving", action="store_true",
                     help="skip the one-way per-step vs planned comparison")
     args = ap.parse_args()
-    scheme = [] if args.scheme == "paper" else \
-        ["--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3", "--set", "time.dt=0.5"]
+    scheme = [] if args.scheme == "paper" else ["--set", "time.rtol=1e-3"]
     rows = []
     for case in args.cases:
         rows.append(run_case(case, Path(args.out) / case, args.resolution, args.backend,

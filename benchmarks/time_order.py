@@ -69,7 +69,7 @@ def main() -> None:
         s, rep, wall = simulate(args.scene, tmp / f"rtol_{rtol}", args.resolution,
                                 base + [f"time.dt={args.every}", 'time.scheme="trbdf2"',
                                         f"time.rtol={rtol}"])
-        rows.append(("trbdf2", f"rtol {rtol} (dt <= {args.every:g})", error(s, ref),
+        rows.append(("trbdf2", f"rtol {rtol} (steps <= {args.every:g})", error(s, ref),
                      rep.get("time_steps"), wall))
     print(f"{args.scene}, resolution {args.resolution}, t <= {args.end:g}, outputs every "
           f"{args.every:g}\n")

@@ -176,10 +176,19 @@ def test_error_control_hits_the_output_times_and_reports_its_steps(tmp_path):
     assert errors["1e-3"][1] < 1e-2 and errors["1e-4"][1] < errors["1e-3"][1]
 
 
-def test_the_paper_scheme_is_the_default_and_rtol_needs_trbdf2(tmp_path):
+def test_the_paper_scheme_is_the_default_and_an_error_target_selects_trbdf2(tmp_path):
     _, report = simulate(tmp_path, "graft_case1", "euler", "--set", "time.end=0.2", "--set",
                          "time.output_every=0.2")
     assert report["time_steps"] == {"scheme": "euler", "accepted": 4, "rejected": 0,
                                     "smallest_step": 0.05}
+    # time.rtol alone: TR-BDF2 with error control, the scene's dt (0.05) the first step and the
+    # output interval the largest
+    s, report = simulate(tmp_path, "graft_case1", "auto", "--set", "time.end=2.0", "--set",
+                         "time.output_every=1.0", "--set", "time.rtol=1e-3")
+    steps = report["time_steps"]
+    assert steps["scheme"] == "trbdf2" and steps["rtol"] == 1e-3
+    assert steps["smallest_step"] <= 0.05 + 1e-12 and steps["accepted"] < 40
+    np.testing.assert_array_equal(s["t"], [0.0, 1.0, 2.0])
     assert main(["simulate", "models/graft_case1.toml", "--resolution", "2", "--out",
-                 str(tmp_path / "bad"), "--set", "time.rtol=1e-3"]) != 0
+                 str(tmp_path / "bad"), "--set", "time.rtol=1e-3", "--set",
+                 'time.scheme="euler"']) == 2

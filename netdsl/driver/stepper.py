@@ -263,6 +263,8 @@ class GrowthStepper:
         self.reactions = None
         dt = float(self.plan.times[1] - self.plan.times[0])
         self.control = Controller(h_max=dt)
+        if self.plan.first_step > 0:
+            self.control.h = min(self.plan.first_step, dt)
         self.atol = 1e-3 * self.rtol if self.rtol > 0 else 0.0
         # history for the linear predictor of the inputs: (t, theta) before the current state,
         # and the last two mechanics solves (t, fields)

@@ -55,7 +55,8 @@ class Plan:
     pressure: float
     ramp_steps: int
     coupling: str                    # "none" (no mechanics) | "one-way" | "two-way"
-    times: np.ndarray                # every step time, including 0
+    times: np.ndarray                # every step time, including 0 (error control: the
+                                     # output times, each covered by controlled steps)
     output_steps: list[int]          # indices into `times` where output is written
     backend: str                     # registered backend name
     fixed_point: FixedPoint          # two-way coupling iteration
@@ -63,6 +64,7 @@ class Plan:
     force_mechanics: bool = False    # one-way, but mechanics every step anyway
     scheme: str = "euler"            # time.scheme: "euler" (the paper's) | "trbdf2"
     rtol: float = 0.0                # time.rtol: TR-BDF2 error target (0: fixed steps of dt)
+    first_step: float = 0.0          # error control: the first step (year), time.dt
 
     @property
     def mechanics_every_step(self) -> bool:
@@ -120,8 +122,13 @@ class Plan:
                                  "fixed-point iteration(s), relaxation "
                                  f"{self.fixed_point.relaxation})"}[self.coupling])
         dt = self.times[1] - self.times[0]
-        lines.append(f"  time: {len(self.times) - 1} steps of {dt:g} year to "
-                     f"{self.times[-1]:g}; {len(self.output_steps)} outputs")
+        if self.rtol > 0:
+            lines.append(f"  time: TR-BDF2 with error control (rtol {self.rtol:g}), first step "
+                         f"{self.first_step:g} year, steps up to {dt:g} year to "
+                         f"{self.times[-1]:g}; {len(self.output_steps)} outputs")
+        else:
+            lines.append(f"  time: {len(self.times) - 1} {self.scheme} steps of {dt:g} year to "
+                         f"{self.times[-1]:g}; {len(self.output_steps)} outputs")
         return "\n".join(lines)
 
 
@@ -314,7 +321,11 @@ def make_plan(scene: Scene) -> Plan:
         raise SceneError("the network reads " + ", ".join(m.name for m in system.mechanical_inputs)
                          + " but the scene has no mechanics (no [growth], no pressure)",
                          file=str(scene.path), key="growth")
+    scheme = _time_scheme(scene)
     times, outputs = _times(scene)
+    if scheme["rtol"] > 0:                 # controlled steps between the output times
+        times, outputs = times[outputs], list(range(len(outputs)))
+        scheme["first_step"] = float(scene["time.dt"])
     D = dict(zip(names, system.diffusivity))
     return Plan(scene, system, mesh,
                 nodal=[n for n in names if D[n] == 0],
@@ -331,15 +342,18 @@ def make_plan(scene: Scene) -> Plan:
                 max_cuts=scene["solver.max_cuts"],
                 force_mechanics=scene["coupling.mechanics_every_step"]
                 or bool(getattr(growth, "reads_mechanics", False)),
-                **_time_scheme(scene))
+                **scheme)
 
 
 def _time_scheme(scene: Scene) -> dict:
-    """time.scheme and time.rtol as the Plan's typed fields, checked."""
+    """time.scheme (`auto` resolved: `trbdf2` with an error target, else `euler`) and
+    time.rtol as the Plan's typed fields, checked."""
     scheme, rtol = scene["time.scheme"], float(scene["time.rtol"])
-    if scheme not in ("euler", "trbdf2"):
-        raise SceneError(f"time.scheme must be 'euler' or 'trbdf2', got {scheme!r}",
+    if scheme not in ("auto", "euler", "trbdf2"):
+        raise SceneError(f"time.scheme must be 'auto', 'euler' or 'trbdf2', got {scheme!r}",
                          file=str(scene.path), key="time.scheme")
+    if scheme == "auto":
+        scheme = "trbdf2" if rtol > 0 else "euler"
     if not 0.0 <= rtol < 1.0 or (rtol > 0 and scheme != "trbdf2"):
         raise SceneError("time.rtol must be >= 0 and < 1, and > 0 only with time.scheme = "
                          "'trbdf2'", file=str(scene.path), key="time.rtol")

@@ -127,14 +127,17 @@ SCHEMA: dict[str, Any] = {
     "time": {
         "end": Key(NUMBER, REQUIRED, "year", "end time, > 0"),
         "dt": Key(NUMBER, REQUIRED, "year", "time step, 0 < dt <= end, end a whole multiple "
-                  "of it, at most 1e6 steps"),
+                  "of it, at most 1e6 steps; with time.rtol > 0 the first step"),
         "output_every": Key(NUMBER, None, "year", "output interval, a whole multiple of dt "
-                            "(default: end; the last time is always written)"),
-        "scheme": Key(str, "euler", "", "`euler` (the paper's first-order scheme: backward-Euler "
-                      "chemistry, growth.update theta, fixed dt) or `trbdf2` (second-order "
-                      "TR-BDF2 chemistry and trapezoidal theta, D = 0 species only)"),
-        "rtol": Key(NUMBER, 0.0, "", "trbdf2: target local error (relative, on the species and "
-                    "theta) of each step, dt the largest step; 0: fixed steps of dt"),
+                            "(default: end; the last time is always written); with "
+                            "time.rtol > 0 also the largest step"),
+        "scheme": Key(str, "auto", "", "`euler` (the paper's first-order scheme: backward-Euler "
+                      "chemistry, growth.update theta, fixed dt), `trbdf2` (second-order "
+                      "TR-BDF2 chemistry, trapezoidal theta, Strang-split diffusion) or `auto` "
+                      "(`trbdf2` when time.rtol > 0, else `euler`)"),
+        "rtol": Key(NUMBER, 0.0, "", "target local error (relative, on the species and theta) "
+                    "of each TR-BDF2 step, which is then chosen by error control (first step "
+                    "dt, none longer than output_every); 0: fixed steps of dt"),
     },
     "coupling": {
         "iterations": Key(int, 1, "", "two-way: fixed-point iterations per step (1: plain "
