@@ -68,9 +68,6 @@ class MechanicsSettings:
     newton_rtol: float = 1e-10
     newton_max_iterations: int = 25
     krylov: int = 0                               # GMRES iterations on a kept factor (0: none)
-    # a factorization's cost in kept Newton steps, for finishing a solve with kept steps
-    # (netdsl.mechanics.newton; 0: the ratio rule alone)
-    factor_cost: float = 20.0
     element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
     # strain energy (netdsl.mechanics.laws.Law); None: neo-Hookean with c1, K
     law: Any = None
@@ -93,8 +90,7 @@ class MechanicsSettings:
                     rollers=self.rollers, fixed=self.fixed,
                     pressure_surface=self.pressure_surface, rtol=self.newton_rtol,
                     max_iterations=self.newton_max_iterations, krylov=self.krylov,
-                    factor_cost=self.factor_cost, element_order=self.element_order,
-                    **extra)
+                    element_order=self.element_order, **extra)
 
 
 @runtime_checkable

@@ -145,6 +145,7 @@ class GrowthMechanics:
         # (theta, pressure, u local arrays, theta input) of the last converged states before
         # the current one, oldest first (at most 2)
         self._history = []
+        self._factor_stats = {}
         self._quadrature_degree = quadrature_degree
         dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
         if prestretch is not None:
@@ -388,6 +389,7 @@ class _NewtonSystem:
 
     def __init__(self, mech: GrowthMechanics):
         self.mech = mech
+        self.factor_stats = mech._factor_stats     # kept across solves (newton's cost rule)
         self.x = compat.petsc_vector(mech.u)
         self.x0 = self.x.copy()
         self.du = self.x.duplicate()

@@ -107,6 +107,7 @@ class GrowthMechanics:
         B = rigid_body_modes(sp_.coords, self._free) if "amg" in self._solver_name else None
         self._solver = make_linear_solver(self._solver_name, near_null_space=B, symmetric=True)
         self._factored = False
+        self._factor_stats = {}
         ne, nq = sp_.wdx.shape
         nd = sp_.edofs.shape[1]
         self._re, self._ke = np.empty((ne, nd)), np.empty((ne, nd, nd))
@@ -368,6 +369,7 @@ class _NewtonSystem:
         self.R = self.R_trial = None
         self.time_assembly = self.time_solve = 0.0
         self.krylov_iterations = 0
+        self.factor_stats = mech._factor_stats     # kept across solves (newton's cost rule)
         self._K = None              # the tangent at u of a Krylov solve that ran out of budget
 
     @property

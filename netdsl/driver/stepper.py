@@ -31,8 +31,6 @@ Shapes: nv vertices, ns solved species, nf input columns (`OdeSystem.inputs`).
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from netdsl.backend import Backend, SolveInfo
@@ -80,11 +78,7 @@ class GrowthStepper:
         self.mechanics = None
         if plan.mechanics is not None:
             with timer("setup"):
-                # solved every step, a fresh factorization serves the steps that follow, which
-                # the per-solve cost rule of kept Newton steps does not see: ratio rule alone
-                settings = replace(plan.mechanics, factor_cost=0.0) \
-                    if plan.mechanics_every_step else plan.mechanics
-                self.mechanics = backend.mechanics(mesh, settings)
+                self.mechanics = backend.mechanics(mesh, plan.mechanics)
         self.scheme = getattr(plan, "scheme", "euler")
         self.rtol = float(getattr(plan, "rtol", 0.0) or 0.0)
         self.control = None

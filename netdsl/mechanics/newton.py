@@ -14,9 +14,13 @@ direction is the cheapest that still converges:
 A slow kept step escalates to Krylov (to a fresh factor with `krylov` = 0), unless finishing with
 kept steps is cheaper: with ρ < ``max_kept_ratio``, the ⌈log(now / target) / log(1/ρ)⌉ kept
 steps still needed (for the residual or the error estimate, whichever is reached first) cost
-less than a fresh factorization and one kept step after it, a factorization costing
-``factor_cost`` kept steps (0: the ratio rule alone). The cost is a fixed number, not a timing,
-so that every run (and every MPI rank) takes the same path. A stale Krylov solve
+less than a fresh factorization and one kept step after it. A factorization costs
+``factor_cost`` kept steps (0: the ratio rule alone), spread over the solves a factorization has
+served: divided by the number of solves the previous one was used for, when the system keeps
+``factor_stats`` across solves (two-way runs solve every step and a fresh factor serves many
+of them; one-way runs solve at output times, where the state has moved far and a factor serves
+one or two). Counts, not timings, so every run (and every MPI rank) takes the same path. A stale
+Krylov solve
 or a failed line search with a kept factor escalates to a fresh one. A Krylov solve that converges
 but needs more than half its budget (> m/2 iterations, `NewtonSystem.krylov_iterations`) marks
 the factor as going stale: the next direction is a fresh factorization, in this solve or, if this
@@ -49,6 +53,8 @@ class NewtonSystem(Protocol):
 
     factored: bool
     krylov_iterations: int          # iterations of the last KRYLOV direction (0 if not reported)
+    factor_stats: dict              # optional, kept across solves: {"age": solves that used the
+                                    # current factorization, "life": those of the previous one}
 
     def residual_norm(self, alpha: float) -> float:
         """‖R(u + α Δu)‖ for the last direction Δu (α = 0: at u itself; Δu = 0 before the first
@@ -90,6 +96,11 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
     tol = max(opts.rtol * res0, opts.atol)
     converged = res <= tol
     kind = KEPT if opts.reuse and system.factored else FRESH
+    stats = getattr(system, "factor_stats", None)
+    stats = {} if stats is None else stats
+    if system.factored:
+        stats["age"] = stats.get("age", 0) + 1
+    factor_cost = opts.factor_cost / max(1, stats.get("life", 1))
     while not converged:
         if it == opts.max_iterations:
             raise SolverError(f"Newton did not converge in {it} iterations "
@@ -100,6 +111,11 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
             kind = FRESH
             step = system.direction(kind)
         nfact += kind == FRESH
+        if kind == FRESH:
+            if stats.get("age"):
+                stats["life"] = stats["age"]
+                factor_cost = opts.factor_cost / stats["life"]
+            stats["age"] = 1
         alpha, accepted = 1.0, False
         for _ in range(opts.max_line_search + 1):
             res_t = system.residual_norm(alpha)
@@ -122,7 +138,7 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
         slow = kind == KRYLOV and 2 * getattr(system, "krylov_iterations", 0) > opts.krylov
         if (kind == KEPT and opts.refactor_ratio < rho < opts.max_kept_ratio
                 and not converged and _kept_pays(rho, _over(res, tol), _over(err, opts.itol * norm_u),
-                                                 opts.factor_cost, opts.max_iterations - it)):
+                                                 factor_cost, opts.max_iterations - it)):
             kind = KEPT
         else:
             kind = _next_kind(kind, rho, opts)
