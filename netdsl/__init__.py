@@ -10,15 +10,10 @@ use, so ``import netdsl`` stays cheap (no numpy, sympy or numba)::
 
 import os
 
-# Threads of the numerical libraries, set before they load (a value the user set is kept):
-# - OpenMP threads (numba's element loops and MKL PARDISO share libgomp) sleep as soon as a
-#   parallel region ends instead of spinning, so the main thread keeps the other core;
-# - numpy's and scipy's OpenBLAS run single-threaded: netdsl calls them only on small or
-#   vector operations, and their idle threads spin for milliseconds after every call, which on
-#   two cores halved the speed of each PARDISO back-substitution that followed (measured with
-#   perf on graft case 2: 30 % of all samples in OpenBLAS's thread server).
+# OpenMP threads (numba's element loops and MKL PARDISO share libgomp) sleep as soon as a
+# parallel region ends instead of spinning, so the main thread keeps the other core. Set before
+# libgomp loads; a value the user set is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"
 

@@ -66,6 +66,7 @@ class PardisoSolver:
 
     def __init__(self, symmetric: bool = False):
         import pypardiso
+        _single_threaded_openblas()
         self.symmetric = symmetric
         self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
         s.iparm[:] = 0
@@ -149,6 +150,19 @@ class PardisoSolver:
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         return self._call(33, b)
+
+
+def _single_threaded_openblas() -> None:
+    """Limit numpy's and scipy's OpenBLAS to one thread for the rest of the process: netdsl
+    calls them only on small or vector operations, and their idle threads spin for milliseconds
+    after each call, which on two cores halved the speed of each PARDISO back-substitution that
+    followed (perf on graft case 2: 30 % of all samples in OpenBLAS's thread server;
+    back-substitutions in a run 0.052 → 0.030 s). MKL's own threads are left alone."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:                 # a declared dependency; without it only slower
+        return
+    ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
 class SuperLUSolver:
