@@ -252,8 +252,9 @@ class GrowthStepper:
                   "reaction operator is backward Euler only; using netdsl's point kernels on "
                   "the vertices instead", file=sys.stderr)
         if self.plan.growth is not None and not hasattr(self.plan.growth, "advance_trapezoidal"):
-            raise SolverError("time.scheme = 'trbdf2' needs the band-pass growth law (its "
-                              "trapezoidal update); use time.scheme = 'euler' with this growth law")
+            raise SolverError("time.scheme = 'trbdf2' (also chosen by time.rtol > 0) needs the "
+                              "band-pass growth law (its trapezoidal update); with this growth "
+                              "law use time.scheme = 'euler' and no time.rtol")
         self.reactions = None
         dt = float(self.plan.times[1] - self.plan.times[0])
         self.control = Controller(h_max=dt)

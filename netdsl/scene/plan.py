@@ -354,7 +354,11 @@ def _time_scheme(scene: Scene) -> dict:
                          file=str(scene.path), key="time.scheme")
     if scheme == "auto":
         scheme = "trbdf2" if rtol > 0 else "euler"
-    if not 0.0 <= rtol < 1.0 or (rtol > 0 and scheme != "trbdf2"):
-        raise SceneError("time.rtol must be >= 0 and < 1, and > 0 only with time.scheme = "
-                         "'trbdf2'", file=str(scene.path), key="time.rtol")
+    if not 0.0 <= rtol < 1.0:
+        raise SceneError(f"time.rtol must be >= 0 and < 1, got {rtol:g}", file=str(scene.path),
+                         key="time.rtol")
+    if rtol > 0 and scheme != "trbdf2":
+        raise SceneError("time.rtol > 0 sets an error target, which the fixed steps of "
+                         "time.scheme = 'euler' do not have: use 'auto' or 'trbdf2', or drop "
+                         "time.rtol", file=str(scene.path), key="time.rtol")
     return {"scheme": scheme, "rtol": rtol}
