@@ -138,7 +138,7 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
 
 def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_path):
     out = tmp_path / "sweep"
-    settings = {**SHORT, "time.end": "1", "time.output_every": "0.5"}
+    settings = {**SHORT, "time.end": "2", "time.output_every": "0.5"}
     grid = {"kd": ["1", "-1", "0.5"]}
     killed = {}
 
@@ -154,11 +154,13 @@ def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_pa
             busy = [w for w, keys in executor.client.processing().items() if keys]
             partial = [p for p in out.glob(".*.partial")] if out.exists() else []
             if busy and partial:
-                time.sleep(0.5)               # well inside the run
+                time.sleep(0.2)               # well inside the run
+                running = [w for w, keys in executor.client.processing().items() if keys]
+                if not running:               # that run ended meanwhile: wait for the next
+                    continue
                 pids = executor.worker_pids()
-                worker = next(w for w, keys in executor.client.processing().items() if keys)
-                os.kill(pids[worker], signal.SIGKILL)
-                killed["worker"] = worker
+                os.kill(pids[running[0]], signal.SIGKILL)
+                killed["worker"] = running[0]
             time.sleep(0.05)
 
     finished = []
