@@ -1,0 +1,31 @@
+"""The Newton stopping rule is tied to what is reported: stopping at an error estimate of 1e-9
+of ‖u‖ (the default) instead of 1e-11 changes no summary column of a two-way run by more than
+1e-6 of that column's scale (graft case 2, where the feedback through the stress amplifies
+the mechanics error among the paper's cases)."""
+
+import csv
+from dataclasses import replace
+
+import numpy as np
+
+from netdsl.backends.skfem import mechanics
+from netdsl.cli.main import main
+
+
+def _summary(folder):
+    with open(folder / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def test_the_default_newton_stop_leaves_the_reported_numbers_unchanged(tmp_path, monkeypatch):
+    args = ["simulate", "models/graft_case2.toml", "--resolution", "coarse", "--set",
+            "time.end=4", "--set", "time.output_every=1"]
+    assert main([*args, "--out", str(tmp_path / "default")]) == 0
+    newton = mechanics.newton
+    monkeypatch.setattr(mechanics, "newton", lambda s, o: newton(s, replace(o, itol=1e-11)))
+    assert main([*args, "--out", str(tmp_path / "tight")]) == 0
+    default, tight = _summary(tmp_path / "default"), _summary(tmp_path / "tight")
+    worst = max(np.abs(default[k] - tight[k]).max() / np.abs(tight[k]).max()
+                for k in tight if k != "t" and np.abs(tight[k]).max() > 0)
+    assert 0 < worst < 1e-6
