@@ -50,3 +50,15 @@ def test_no_prediction_backwards_or_standing_still():
 def test_an_earlier_backward_increment_falls_back_to_two_states():
     w = extrapolation_weights([theta(0.3), theta(0.1), theta(0.2)], theta(0.3))
     assert w[0] == 0.0 and w[1:] == pytest.approx([-1.0, 2.0])
+
+
+def test_candidates_quadratic_then_linear_never_the_same_twice():
+    from netdsl.mechanics.predictor import candidate_weights
+    thetas = [theta(f) for f in (0.1, 0.2, 0.3)]
+    quad, lin = candidate_weights(thetas, theta(0.4))
+    assert quad == extrapolation_weights(thetas, theta(0.4))
+    assert lin[0] == 0.0 and lin[1:] == pytest.approx([-1.0, 2.0])
+    # the earlier increment goes backward: the three-state weights are the linear ones, once
+    assert len(candidate_weights([theta(0.3), theta(0.1), theta(0.2)], theta(0.3))) == 1
+    assert candidate_weights(thetas, theta(0.25)) == []            # growth reversing
+    assert candidate_weights(thetas[:1], theta(0.4)) == []

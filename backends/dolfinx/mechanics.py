@@ -25,7 +25,7 @@ from netdsl.errors import SolverError
 from netdsl.codegen.ufl_law import energy_function, ufl_expression
 from netdsl.mechanics import laws, material
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
-from netdsl.mechanics.predictor import extrapolation_weights
+from netdsl.mechanics.predictor import candidate_weights
 
 from . import compat
 from .vertices import VertexMap
@@ -114,8 +114,7 @@ class GrowthMechanics:
                  quadrature_degree=2, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  element_order=2, comm=MPI.COMM_WORLD, law=None, fibres=None,
-                 prestretch=None, predictor=True, krylov=0, krylov_rtol=1e-6,
-                 factor_cost=20.0):
+                 prestretch=None, predictor=True, krylov=0, krylov_rtol=1e-6):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
         self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
@@ -184,8 +183,7 @@ class GrowthMechanics:
                                             max_line_search=max_line_search,
                                             reuse=reuse_factorization,
                                             refactor_ratio=refactor_ratio,
-                                            krylov=krylov, krylov_rtol=krylov_rtol,
-                                            factor_cost=factor_cost)
+                                            krylov=krylov, krylov_rtol=krylov_rtol)
         self._setup_output(k, dx)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):
@@ -266,23 +264,18 @@ class GrowthMechanics:
             if h[1] != pressure:
                 break
             states.insert(0, (h[0], h[2]))
-        if len(states) < 2:
-            return options
         n = self.V1.dofmap.index_map.size_local
 
         def dot(a, b):
             return self.comm.allreduce(float(a[:n] @ b[:n]), op=MPI.SUM)
 
+        trials = candidate_weights([st[0] for st in states], self.theta.x.array, dot=dot)
+        if not trials:
+            return options
         u1 = self.u.x.array.copy()
         r1 = _NewtonSystem(self).residual_norm(0.0)
-        for depth in (3, 2):
-            if len(states) < depth:
-                continue
-            w = extrapolation_weights([st[0] for st in states[-depth:]], self.theta.x.array,
-                                      dot=dot)
-            if w is None:
-                break
-            self.u.x.array[:] = sum(wk * st[1] for wk, st in zip(w, states[-depth:]))
+        for w in trials:
+            self.u.x.array[:] = sum(wk * st[1] for wk, st in zip(w, states))
             self.u.x.scatter_forward()
             if _NewtonSystem(self).residual_norm(0.0) < r1:
                 break

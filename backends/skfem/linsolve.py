@@ -10,6 +10,9 @@
 
 from __future__ import annotations
 
+import ctypes
+import functools
+
 import numpy as np
 import scipy.sparse as sps
 import scipy.sparse.linalg as spla
@@ -116,7 +119,6 @@ class PardisoSolver:
     def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
         """One PARDISO phase (11 analysis, 22 numeric factorization, 33 solve) on the stored
         values; b[n] the right-hand side, returns x[n]."""
-        import ctypes
         s = self._solver
         _, _, ia, ja = self._maps
         b = np.ascontiguousarray(b, float)
@@ -152,6 +154,7 @@ class PardisoSolver:
         return self._call(33, b)
 
 
+@functools.cache
 def _single_threaded_openblas() -> None:
     """Limit numpy's and scipy's OpenBLAS to one thread for the rest of the process: netdsl
     calls them only on small or vector operations, and their idle threads spin for milliseconds

@@ -18,7 +18,7 @@ from netdsl.mechanics import laws
 from netdsl.mechanics.material import GROWTH_KINDS
 from netdsl.mechanics.krylov import fgmres
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
-from netdsl.mechanics.predictor import extrapolation_weights
+from netdsl.mechanics.predictor import candidate_weights
 
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
@@ -44,8 +44,7 @@ class GrowthMechanics:
     linear_solver: "pardiso" (default if installed), "superlu", "amg-cg", "amg-gmres".
     reuse_factorization (default True), refactor_ratio, rtol, itol, max_iterations,
     max_line_search, krylov (FGMRES iterations allowed on a kept factor; 0: modified Newton
-    only), krylov_rtol, factor_cost (a factorization in kept steps; 0: ratio rule only): Newton
-    with factorization reuse as in `netdsl.mechanics.newton`. PARDISO
+    only), krylov_rtol: Newton with factorization reuse as in `netdsl.mechanics.newton`. PARDISO
     factors the tangent's symmetric part (LDLᵀ: the tangent is symmetric without a follower
     pressure, nearly so with one), FGMRES corrects for the rest.
     element_order 2 (default, P2) or 1 (P1) for the displacement. quadrature_degree 2 = 4-point
@@ -59,7 +58,7 @@ class GrowthMechanics:
                  quadrature_degree=2, linear_solver=None, reuse_factorization=True,
                  refactor_ratio=0.1, rtol=1e-10, itol=1e-9, atol=None, max_iterations=30,
                  max_line_search=8, element_order=2, law=None, fibres=None, predictor=True,
-                 krylov=0, krylov_rtol=1e-6, prestretch=None, factor_cost=20.0):
+                 krylov=0, krylov_rtol=1e-6, prestretch=None):
         self.law = law if law is not None else laws.neo_hookean(c1, K)
         self._field = direction if callable(direction) else None
         if self._field is None:
@@ -87,8 +86,7 @@ class GrowthMechanics:
                                       max_iterations=max_iterations,
                                       max_line_search=max_line_search,
                                       reuse=reuse_factorization, refactor_ratio=refactor_ratio,
-                                      krylov=krylov, krylov_rtol=krylov_rtol,
-                                      factor_cost=factor_cost)
+                                      krylov=krylov, krylov_rtol=krylov_rtol)
         self._constrained = self._dirichlet_dofs(boundary_facets, rollers or {}, fixed)
         self._free = np.ones(sp_.ndof, bool)
         self._free[self._constrained] = False
@@ -248,19 +246,15 @@ class GrowthMechanics:
             if h[1] != self.pressure:
                 break
             states.insert(0, h)
-        if len(states) < 2:
+        trials = candidate_weights([st[0] for st in states], self.theta_vertices)
+        if not trials:
             return options
         u1 = self.u
         R1, _, j1 = self.assemble(u1, tangent=False)
         r1 = np.linalg.norm(R1)
         self._start = (R1, j1)
-        for depth in (3, 2):
-            if len(states) < depth:
-                continue
-            w = extrapolation_weights([st[0] for st in states[-depth:]], self.theta_vertices)
-            if w is None:
-                break
-            trial = sum(wk * st[2] for wk, st in zip(w, states[-depth:]))
+        for w in trials:
+            trial = sum(wk * st[2] for wk, st in zip(w, states))
             Rt, _, jt = self.assemble(trial, tangent=False)
             rt = np.linalg.norm(Rt)
             if jt > 0 and np.isfinite(rt) and rt < r1:

@@ -17,8 +17,8 @@ by one or more TR-BDF2 steps (`netdsl.chemistry.trbdf2`, second order, L-stable)
 chemistry with the trapezoidal θ update (`GrowthLaw.advance_trapezoidal`, second order);
 with ``time.rtol > 0`` the step size is controlled by the embedded error estimate on the
 species and θ (the plan's times are then the output times; time.dt is the first step, every
-plan time is hit exactly, rejected steps are retried smaller). The inputs at the stage times (θ, and the mechanical fields when
-two-way coupled) are extrapolated linearly from the last two states, so the coupling does not
+plan time is hit exactly, rejected steps are retried smaller). The inputs at the stage times
+(θ, and the mechanical fields when two-way coupled) are extrapolated linearly from the last two states, so the coupling does not
 lag at second order; with coupling.iterations > 1 the step is repeated with the mechanical
 fields interpolated to the freshly solved end state until they stop changing. The chemistry is
 netdsl's point kernels even when the backend has its own (backward Euler) reaction operator.

@@ -136,9 +136,9 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
         err = alpha * step * (1.0 if kind == FRESH else rho / (1.0 - rho))
         converged = res <= tol or err <= opts.itol * norm_u
         slow = kind == KRYLOV and 2 * getattr(system, "krylov_iterations", 0) > opts.krylov
-        if (kind == KEPT and opts.refactor_ratio < rho < opts.max_kept_ratio
-                and not converged and _kept_pays(rho, _over(res, tol), _over(err, opts.itol * norm_u),
-                                                 factor_cost, opts.max_iterations - it)):
+        if (kind == KEPT and opts.refactor_ratio < rho < opts.max_kept_ratio and not converged
+                and _kept_pays(rho, _over(res, tol), _over(err, opts.itol * norm_u),
+                               factor_cost, opts.max_iterations - it)):
             kind = KEPT
         else:
             kind = _next_kind(kind, rho, opts)

@@ -41,3 +41,22 @@ def extrapolation_weights(thetas: list[np.ndarray], theta_new: np.ndarray,
                 w *= (s - xj) / (xi - xj)
         weights.append(w)
     return [0.0] * (len(thetas) - len(nodes)) + weights
+
+
+def candidate_weights(thetas: list[np.ndarray], theta_new: np.ndarray, max_step: float = 4.0,
+                      dot=np.dot) -> list[list[float]]:
+    """The weight lists of `extrapolation_weights` worth trying, in order, each aligned with
+    `thetas` (oldest first, the last current; any number): quadratic through the last three
+    states when that is defined, then linear through the last two; none when θ_new does not
+    continue the path forward. The same list is never given twice."""
+    out: list[list[float]] = []
+    for depth in (3, 2):
+        if len(thetas) < depth:
+            continue
+        w = extrapolation_weights(thetas[-depth:], theta_new, max_step, dot)
+        if w is None:
+            break
+        w = [0.0] * (len(thetas) - depth) + w
+        if w not in out:
+            out.append(w)
+    return out
