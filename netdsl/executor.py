@@ -27,6 +27,12 @@ from netdsl.errors import NetdslError
 #: environment of every local worker process (set before numpy and numba are imported there)
 SINGLE_THREAD_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                      "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: the part the nanny must set in this process before it spawns a worker (the BLAS libraries
+#: read it when numpy loads, which a worker does on start). Not NUMBA_NUM_THREADS: numba reads
+#: it at import, in the worker's first task, after the worker's own environment is set; and
+#: numba in this process re-reads it at every compilation and fails if it differs from this
+#: process's running thread pool
+PRE_SPAWN_ENV = {k: v for k, v in SINGLE_THREAD_ENV.items() if k != "NUMBA_NUM_THREADS"}
 
 
 def default_workers() -> int:
@@ -69,7 +75,7 @@ class Executor:
                   # the worker's environment, also set in the nanny before it spawns the worker
                   "distributed.nanny.pre-spawn-environ": {
                       **dask.config.get("distributed.nanny.pre-spawn-environ", default={}),
-                      **SINGLE_THREAD_ENV},
+                      **PRE_SPAWN_ENV},
                   # a variant runs for minutes: keep the worker's own memory management from
                   # pausing it, the nanny still restarts a worker beyond its memory limit
                   "distributed.worker.memory.pause": False,
@@ -98,7 +104,7 @@ class Executor:
             n = self.workers or default_workers()
             self.cluster = LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                silence_logs=logging.ERROR, env=dict(SINGLE_THREAD_ENV))
+                silence_logs=logging.ERROR, env=dict(SINGLE_THREAD_ENV))   # in the worker
             self.client = Client(self.cluster, set_as_default=False)
         self._say(f"local Dask cluster: {n} worker processes x 1 thread; "
                   f"{self.dashboard()}")

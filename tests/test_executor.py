@@ -28,7 +28,8 @@ def test_workers_are_single_threaded_processes(executor):
     pids = executor.worker_pids()
     assert len(pids) == 2 and os.getpid() not in pids.values()
     for name, value in SINGLE_THREAD_ENV.items():
-        seen = executor.client.run(os.environ.get, name)
+        # a lambda, not os.environ.get: that bound method would carry this process's environ
+        seen = executor.client.run(lambda key: os.environ.get(key), name)
         assert set(seen.values()) == {value}, name
     threads = executor.client.run(lambda: __import__("numba").config.NUMBA_NUM_THREADS)
     assert set(threads.values()) == {1}
@@ -40,7 +41,8 @@ def test_closing_restores_this_process_environment():
     before = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
     ex = Executor(workers=1, quiet=True).start()
     try:
-        assert os.environ.get("NUMBA_NUM_THREADS") == "1"    # set by the nanny to spawn
+        assert os.environ.get("OMP_NUM_THREADS") == "1"      # set by the nanny to spawn
+        assert os.environ.get("NUMBA_NUM_THREADS") == before["NUMBA_NUM_THREADS"]
     finally:
         ex.close()
     assert {k: os.environ.get(k) for k in SINGLE_THREAD_ENV} == before

@@ -239,14 +239,15 @@ def test_kept_steps_slower_than_max_kept_ratio_refactor_whatever_the_cost():
     assert info.factorizations == 1 and s.kinds[:2] == [KEPT, FRESH]
 
 
-@pytest.mark.parametrize("life, factorizations", [(1, 0), (10, 1)])
-def test_a_factorization_that_served_many_solves_is_cheap_to_renew(life, factorizations):
-    # factor_cost 20 spread over the solves the previous factorization served: 20 kept steps
-    # when it served one, 2 when it served ten (then the ~14 kept steps at ρ = 0.2 do not pay)
+@pytest.mark.parametrize("life, age, factorizations", [(1, 0, 0), (10, 0, 1), (1, 9, 1)])
+def test_a_factorization_that_served_many_solves_is_cheap_to_renew(life, age, factorizations):
+    # factor_cost 20 spread over the solves a factorization serves, the previous one's or the
+    # current one's so far (whichever is more): 20 kept steps when both served one, 2 when
+    # either served ten (then the ~14 kept steps at ρ = 0.2 do not pay)
     s = StaleLinear(0.2)
-    s.factor_stats = {"age": 3, "life": life}
+    s.factor_stats = {"age": age, "life": life}
     info = newton(s, NewtonOptions(rtol=1e-10, itol=0.0, atol=0.0, factor_cost=20))
     assert info.factorizations == factorizations
-    assert s.factor_stats["age"] == (4 if factorizations == 0 else 1)
+    assert s.factor_stats["age"] == (age + 1 if factorizations == 0 else 1)
     if factorizations:
-        assert s.factor_stats["life"] == 4           # the old factor served this solve too
+        assert s.factor_stats["life"] == age + 1     # the old factor served this solve too

@@ -89,18 +89,6 @@ class Derivatives:
         return out
 
 
-def resolve_prescribed(system: OdeSystem) -> dict[sp.Symbol, sp.Expr]:
-    """Prescribed inputs rewritten in terms of non-prescribed inputs and params only."""
-    pending = dict(system.prescribed)
-    for _ in range(len(pending) + 1):
-        nested = {s: e.xreplace(pending) for s, e in pending.items()}
-        if nested == pending:
-            return pending
-        pending = nested
-    cyclic = sorted(s.name for s, e in pending.items() if e.free_symbols & set(pending))
-    raise NetdslError(f"prescribed inputs depend on each other in a cycle: {', '.join(cyclic)}")
-
-
 def _check_symbols(system: OdeSystem) -> None:
     known = set(system.states) | set(system.inputs) | set(system.params)
     for target, expr in zip(system.states, system.rhs):
@@ -200,7 +188,7 @@ def derive(system: OdeSystem, progress: bool | None = None) -> Derivatives:
     states, inputs, params = ([real.get(s, s) for s in group]
                               for group in (system.states, system.inputs, system.params))
     resolved = {real.get(s, s): e.xreplace(real)
-                for s, e in resolve_prescribed(system).items()}
+                for s, e in system.resolved_prescribed().items()}
     prescribed = [s for s in inputs if s in resolved]
     state_ix, input_ix, param_ix = _Index(states), _Index(inputs), _Index(params)
     prescribed_ix = _Index(prescribed)

@@ -265,11 +265,22 @@ class GrowthStepper:
         # and the last two mechanics solves (t, fields)
         self._theta_prev: tuple[float, np.ndarray] | None = None
         self._mech_hist: list[tuple[float, dict]] = []
+        # two-way: the stage's mechanical inputs respond to the local driving species
+        self.local = None
+        law, system = self.plan.growth, self.plan.system
+        if self.plan.coupling == "two-way" and law is not None:
+            self.responding = tuple(s.name for s in system.inputs if s.name in ("tr_sigma", "J"))
+            if self.responding:
+                with self.timer("compile"):
+                    self.local = compile_system(
+                        system.with_local_response(law.species, self.responding))
 
     def _mech_record(self, t: float) -> None:
         if self.mech_fields is None:
             return
         keep = {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")}
+        if self.plan.growth is not None:
+            keep["drive"] = self.c[:, self.names.index(self.plan.growth.species)].copy()
         self._mech_hist = (self._mech_hist + [(t, keep)])[-2:]
 
     def _mech_at(self, t: float, end: tuple[float, dict] | None) -> dict | None:
@@ -297,9 +308,29 @@ class GrowthStepper:
             self.mech_fields = mech
         try:
             self.update_inputs(t)
-            return self.inputs.copy()
+            columns = self.inputs.copy()
         finally:
             self.theta, self.mech_fields = saved
+        if self.local is None:
+            return columns
+        slopes = self._slopes()
+        if mech is None or "drive" not in mech:
+            return np.column_stack([columns] + [0.0 * columns[:, 0]] * (len(slopes) + 1))
+        return np.column_stack([columns] + [slopes[m] for m in self.responding]
+                               + [mech["drive"]])
+
+    def _slopes(self) -> dict[str, np.ndarray]:
+        """Per vertex, the response d m / d c_s of each mechanical input m to the driving
+        species, estimated from the last two mechanics states (a secant, regularized where c_s
+        hardly changed): m' = Δm Δc / (Δc² + ε²), ε the error scale of c_s."""
+        nv = self.plan.mesh.num_vertices
+        if len(self._mech_hist) < 2:
+            return {m: np.zeros(nv) for m in self.responding}
+        (_, f0), (_, f1) = self._mech_hist
+        dc = f1["drive"] - f0["drive"]
+        eps = self.atol + self.rtol * np.maximum(np.abs(f0["drive"]), np.abs(f1["drive"]))
+        w = dc / (dc * dc + eps * eps + 1e-300)
+        return {m: (f1[m] - f0[m]) * w for m in self.responding}
 
     def _theta_at(self, t: float, t_now: float) -> np.ndarray:
         if self._theta_prev is None:
@@ -314,7 +345,9 @@ class GrowthStepper:
                   for s in times]
         c0 = self._diffuse_half(self.c, h)
         with self.timer("chemistry"):
-            c_g, c1, est = trbdf2_points(self.compiled, c0, *fields, self.p, h)
+            if self.local is not None:
+                fields = self._stabilizing(c0, fields, h)
+            c_g, c1, est = trbdf2_points(self.local or self.compiled, c0, *fields, self.p, h)
         c1 = self._diffuse_half(c1, h)
         law = self.plan.growth
         theta1 = self.theta
@@ -327,6 +360,30 @@ class GrowthStepper:
                 e_theta = np.abs(law.gain * law.k(theta1) * est[:, s])
                 err = max(err, float(np.max(e_theta / (self.atol + self.rtol * np.abs(theta1)))))
         return c1, theta1, err
+
+    def _stabilizing(self, c0: np.ndarray, fields: list, h: float) -> list:
+        """The stage input columns with each slope m' kept only where the loop it closes is
+        a negative feedback over the step: m' · ∂c_s(t + h)/∂m < 0, the derivative by a
+        finite difference of the step with the slopes off (a positive feedback is no source
+        of instability for the staggered inputs, and a secant slope of the wrong sign would
+        make the stage solves nearly singular)."""
+        nf = self.compiled.nf
+        s = self.names.index(self.plan.growth.species)
+        off = [f.copy() for f in fields]
+        for f in off:
+            f[:, nf:nf + len(self.responding)] = 0.0
+        base = trbdf2_points(self.local, c0, *off, self.p, h)[1][:, s]
+        out = [f.copy() for f in fields]
+        for k, m in enumerate(self.responding):
+            j = self.compiled.input_names.index(m)
+            delta = 1e-6 * (1.0 + float(np.max(np.abs(off[-1][:, j]))))
+            bumped = [f.copy() for f in off]
+            for f in bumped:
+                f[:, j] += delta
+            gain = (trbdf2_points(self.local, c0, *bumped, self.p, h)[1][:, s] - base) / delta
+            for f in out:
+                f[:, nf + k] = np.where(f[:, nf + k] * gain < 0.0, f[:, nf + k], 0.0)
+        return out
 
     def _diffuse_half(self, c: np.ndarray, h: float) -> np.ndarray:
         """Strang splitting's half step of diffusion (docs/theory.md §8.6): the D > 0 columns
@@ -361,7 +418,7 @@ class GrowthStepper:
     def _step_trbdf2(self, n: int) -> None:
         t, t_end = float(self.plan.times[n - 1]), float(self.plan.times[n])
         ctl = self.control
-        fp = self.plan.fixed_point
+        fp, law = self.plan.fixed_point, self.plan.growth
         iterations = fp.iterations if self.plan.coupling == "two-way" else 1
         h = ctl.first()
         while t < t_end - 1e-12 * max(1.0, abs(t_end)):
@@ -384,6 +441,8 @@ class GrowthStepper:
                 self.solve_mechanics(t + h)
                 for _ in range(iterations - 1):       # corrector: fields interpolated to t + h
                     end = (t + h, {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")})
+                    if law is not None:
+                        end[1]["drive"] = self.c[:, self.names.index(law.species)].copy()
                     old_theta = self.theta
                     self.c, self.theta, self._theta_prev = state
                     c1, theta1, _ = self._trbdf2_trial(t, h, end)
@@ -450,10 +509,11 @@ class GrowthStepper:
             self._theta_prev = ((float(arrays["trbdf2_theta_prev_t"][0]),
                                  np.array(arrays["trbdf2_theta_prev"]))
                                 if "trbdf2_theta_prev" in arrays else None)
-            self._mech_hist = [(float(arrays[f"trbdf2_mech{i}_t"][0]),
-                                {k: np.array(arrays[f"trbdf2_mech{i}_{k}"])
-                                 for k in ("J", "tr_sigma")})
-                               for i in range(2) if f"trbdf2_mech{i}_t" in arrays]
+            self._mech_hist = [
+                (float(arrays[f"trbdf2_mech{i}_t"][0]),
+                 {k[len(f"trbdf2_mech{i}_"):]: np.array(v) for k, v in arrays.items()
+                  if k.startswith(f"trbdf2_mech{i}_") and k != f"trbdf2_mech{i}_t"})
+                for i in range(2) if f"trbdf2_mech{i}_t" in arrays]
 
     def summary_extremes(self) -> dict[str, float]:
         """The J, theta and trsig _min/_max summary columns from the discrete solution

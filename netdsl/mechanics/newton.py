@@ -15,9 +15,9 @@ A slow kept step escalates to Krylov (to a fresh factor with `krylov` = 0), unle
 kept steps is cheaper: with ρ < ``max_kept_ratio``, the ⌈log(now / target) / log(1/ρ)⌉ kept
 steps still needed (for the residual or the error estimate, whichever is reached first) cost
 less than a fresh factorization and one kept step after it. A factorization costs
-``factor_cost`` kept steps (0: the ratio rule alone), spread over the solves a factorization has
-served: divided by the number of solves the previous one was used for, when the system keeps
-``factor_stats`` across solves (two-way runs solve every step and a fresh factor serves many
+``factor_cost`` kept steps (0: the ratio rule alone), spread over the solves a factorization
+serves: divided by the number of solves the previous one was used for or the current one has
+been used for so far, whichever is more, when the system keeps ``factor_stats`` across solves (two-way runs solve every step and a fresh factor serves many
 of them; one-way runs solve at output times, where the state has moved far and a factor serves
 one or two). Counts, not timings, so every run (and every MPI rank) takes the same path. A stale
 Krylov solve
@@ -100,7 +100,7 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
     stats = {} if stats is None else stats
     if system.factored:
         stats["age"] = stats.get("age", 0) + 1
-    factor_cost = opts.factor_cost / max(1, stats.get("life", 1))
+    factor_cost = opts.factor_cost / max(1, stats.get("life", 1), stats.get("age", 1))
     while not converged:
         if it == opts.max_iterations:
             raise SolverError(f"Newton did not converge in {it} iterations "

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import sympy as sp
 
+from netdsl.errors import NetdslError
+
 COORDINATES = ("X", "Y", "Z")
 TIME = "t"
 MECHANICAL = ("tr_sigma", "J", "theta")
@@ -54,6 +56,35 @@ class OdeSystem:
         names = set(names)
         return replace(self, prescribed={s: e for s, e in self.prescribed.items()
                                          if s.name not in names})
+
+    def resolved_prescribed(self) -> dict[sp.Symbol, sp.Expr]:
+        """Prescribed inputs rewritten in terms of non-prescribed inputs and params only."""
+        pending = dict(self.prescribed)
+        for _ in range(len(pending) + 1):
+            nested = {s: e.xreplace(pending) for s, e in pending.items()}
+            if nested == pending:
+                return pending
+            pending = nested
+        cyclic = sorted(s.name for s, e in pending.items() if e.free_symbols & set(pending))
+        raise NetdslError(f"prescribed inputs depend on each other in a cycle: {', '.join(cyclic)}")
+
+    def with_local_response(self, species: str, names: tuple[str, ...]) -> "OdeSystem":
+        """The system in which each named input m responds at each point to the state
+        ``species`` (c_s): m -> m + m'·(c_s − c_s'), in every rate and through the prescribed
+        inputs the rates read. The slopes m' (one column per name, in order) and the
+        reference value c_s' (one column) are appended to the inputs; with m' = 0 the rates
+        are those of this system. The two-way TR-BDF2 step uses it to treat the response of
+        the stress to local growth implicitly (docs/theory.md §8.5)."""
+        state = next(s for s in self.states if s.name == species)
+        inputs = {s.name: s for s in self.inputs}
+        slopes = tuple(sp.Symbol(f"{m}'") for m in names)
+        reference = sp.Symbol(f"{species}'")
+        response = {inputs[m]: inputs[m] + d * (state - reference)
+                    for m, d in zip(names, slopes)}
+        reads = {q: e for q, e in self.resolved_prescribed().items()
+                 if e.free_symbols & set(response)}
+        rhs = tuple(e.xreplace(reads).xreplace(response) for e in self.rhs)
+        return replace(self, inputs=self.inputs + slopes + (reference,), rhs=rhs)
 
     def input_row(self, values: dict[str, float]) -> np.ndarray:
         """One row [nf] of input columns: given values, else X = Y = Z = t = 0, J = theta = 1."""

@@ -1,5 +1,5 @@
 """PARDISO wrapper: LDLᵀ of a matrix's symmetric part (gathered from the full CSR through a
-cached map) and LU, against dense solves."""
+cached map) and LU, in single (the default) and double precision, against dense solves."""
 
 import numpy as np
 import pytest
@@ -24,26 +24,49 @@ def _matrix(n, seed, symmetric):
     return A
 
 
+def _close(x, exact, single):
+    """Relative error in the 2-norm within the precision's rounding (the test matrices are
+    well conditioned)."""
+    tol = 1e-5 if single else 1e-11
+    assert x.dtype == np.float64
+    assert np.linalg.norm(x - exact) <= tol * np.linalg.norm(exact)
+
+
+@pytest.mark.parametrize("single", [True, False])
 @pytest.mark.parametrize("symmetric_matrix", [True, False])
-def test_ldlt_factors_the_symmetric_part(symmetric_matrix):
+def test_ldlt_factors_the_symmetric_part(symmetric_matrix, single):
     A = _matrix(60, 1, symmetric_matrix)
     b = np.arange(60, dtype=float)
-    s = PardisoSolver(symmetric=True)
+    s = PardisoSolver(symmetric=True, single=single)
     s.factor(A)
     S = 0.5 * (A + A.T).toarray()
-    assert np.allclose(s.solve(b), np.linalg.solve(S, b), rtol=1e-10, atol=1e-12)
+    _close(s.solve(b), np.linalg.solve(S, b), single)
     A2 = A.copy()
     A2.data *= 2.0                                     # same pattern: numeric phase only
     s.factor(A2)
-    assert np.allclose(s.solve(b), np.linalg.solve(2 * S, b), rtol=1e-10, atol=1e-12)
+    _close(s.solve(b), np.linalg.solve(2 * S, b), single)
 
 
-def test_lu_solves_the_matrix_itself():
+@pytest.mark.parametrize("single", [True, False])
+def test_lu_solves_the_matrix_itself(single):
     A = _matrix(60, 2, False)
     b = np.linspace(-1, 1, 60)
-    s = PardisoSolver(symmetric=False)
+    s = PardisoSolver(symmetric=False, single=single)
     s.factor(A)
-    assert np.allclose(s.solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-10, atol=1e-12)
+    _close(s.solve(b), np.linalg.solve(A.toarray(), b), single)
+
+
+def test_single_precision_is_not_double():
+    """The default really factors in single precision: its error is far above double's."""
+    A = _matrix(60, 3, True)
+    b = np.ones(60)
+    exact = np.linalg.solve(A.toarray(), b)
+    errors = []
+    for single in (True, False):
+        s = PardisoSolver(symmetric=True, single=single)
+        s.factor(A)
+        errors.append(np.linalg.norm(s.solve(b) - exact) / np.linalg.norm(exact))
+    assert errors[0] > 1e-9 > 1e3 * errors[1]
 
 
 def test_ldlt_rejects_a_nonsymmetric_pattern():
