@@ -23,7 +23,7 @@ from netdsl.mechanics.predictor import candidate_weights
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
 from .pressure import pressure_kernel, triangle_rule
-from .space import ELEMENTS, LagrangeSpace
+from .space import ELEMENTS, LagrangeSpace, det3
 
 
 class GrowthMechanics:
@@ -303,8 +303,8 @@ class GrowthMechanics:
         self._kernels.stress_fill(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3),
                                   self._Jg.reshape(-1), self._p, self._fa.reshape(-1, 3),
                                   self._fb.reshape(-1, 3), P.reshape(-1, 3, 3))
-        J = np.linalg.det(F)
-        sig = np.einsum("eqij,eqkj->eqik", P, F) / J[:, :, None, None]
+        J = det3(F)
+        sig = np.matmul(P, F.transpose(0, 1, 3, 2)) / J[:, :, None, None]
         voigt = np.stack([sig[..., 0, 0], sig[..., 1, 1], sig[..., 2, 2],
                           sig[..., 1, 2], sig[..., 0, 2], sig[..., 0, 1]], axis=-1)
         q = np.concatenate([np.stack([J, J / self._Jg, self._Jg,
@@ -340,7 +340,7 @@ class GrowthMechanics:
         Fm = np.ascontiguousarray(F.reshape(-1, 3, 3))
         P = np.empty_like(Fm)
         k.stress_fill(Fm, G, Jg, self._p, fa, fb, P)
-        J = np.linalg.det(Fm)
+        J = det3(Fm)
         tr_sigma = np.einsum("mij,mij->m", P, Fm) / J
         return {name: (float(v.min()), float(v.max())) for name, v in
                 (("J", J), ("Jg", Jg), ("theta", theta), ("tr_sigma", tr_sigma))}
@@ -351,7 +351,7 @@ class GrowthMechanics:
             self._volume_basis = Basis(self.space.mesh, ELEMENTS[self.space.order](),
                                        intorder=3)
         b = self._volume_basis
-        return float((np.linalg.det(self.space.gradient_at(b, self.u)) * b.dx).sum())
+        return float((det3(self.space.gradient_at(b, self.u)) * b.dx).sum())
 
 
 class _NewtonSystem:

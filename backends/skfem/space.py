@@ -12,6 +12,14 @@ from skfem import Basis, ElementTetP1, ElementTetP2, MeshTet
 ELEMENTS = {1: ElementTetP1, 2: ElementTetP2}
 
 
+def det3(F: np.ndarray) -> np.ndarray:
+    """det of each 3×3 matrix of F[..., 3, 3] (the cofactor expansion; several times faster
+    than numpy's batched LU for small matrices)."""
+    return (F[..., 0, 0] * (F[..., 1, 1] * F[..., 2, 2] - F[..., 1, 2] * F[..., 2, 1])
+            - F[..., 0, 1] * (F[..., 1, 0] * F[..., 2, 2] - F[..., 1, 2] * F[..., 2, 0])
+            + F[..., 0, 2] * (F[..., 1, 0] * F[..., 2, 1] - F[..., 1, 1] * F[..., 2, 0]))
+
+
 class LagrangeSpace:
     """Mesh, quadrature data and dof maps for vector Lagrange elements of `order` 1 or 2 on
     `points[nv,3]`, `tets[ne,4]`; n = 4 (P1) or 10 (P2) nodes per tetrahedron.
@@ -43,6 +51,7 @@ class LagrangeSpace:
         self.coords = self.basis.doflocs.T.copy()
         self.vertex_dofs = self.basis.nodal_dofs[0].copy()
         self._edge_keys = None
+        self._other_gradients: dict[int, tuple[Basis, np.ndarray]] = {}
 
     @staticmethod
     def _gradients(basis: Basis) -> np.ndarray:
@@ -50,10 +59,19 @@ class LagrangeSpace:
         return np.ascontiguousarray(g.transpose(2, 3, 0, 1))
 
     def gradient_at(self, basis: Basis, u: np.ndarray) -> np.ndarray:
-        """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]."""
+        """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]
+        (`basis` this space's or one on the same mesh and element; its gradients are kept)."""
         ue = u.reshape(-1, 3)[basis.element_dofs.T]           # [ne,n,3]
-        grad = np.einsum("eai,eqaj->eqij", ue, self._gradients(basis))
-        return grad + np.eye(3)
+        dN = self.dN if basis is self.basis else self._kept_gradients(basis)
+        grad = np.matmul(ue.transpose(0, 2, 1)[:, None], dN)  # [ne,1,3,n] @ [ne,nq,n,3]
+        grad += np.eye(3)
+        return grad
+
+    def _kept_gradients(self, basis: Basis) -> np.ndarray:
+        kept = self._other_gradients
+        if id(basis) not in kept:
+            kept[id(basis)] = (basis, self._gradients(basis))   # holding the basis keeps its id
+        return kept[id(basis)][1]
 
     def facet_ids(self, tris: np.ndarray) -> np.ndarray:
         """scikit-fem facet index of each vertex triple tris[nf,3]; raises ValueError if absent."""
