@@ -2,8 +2,10 @@
 
 P2 (or P1, `element_order`) vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL,
 tangent by `ufl.derivative`; Newton with line search and factorization reuse (`netdsl.mechanics.newton`, the same
-algorithm as the scikit-fem backend) on PETSc vectors, with a MUMPS factorization (Cholesky
-for the symmetric tangent, LU when a follower pressure makes it nonsymmetric).
+algorithm as the scikit-fem backend) on PETSc vectors. The tangent is factored by MKL PARDISO
+in one process (single precision, the symmetric part, as in the scikit-fem backend) and by
+MUMPS under MPI or with ``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU when
+a follower pressure makes it nonsymmetric).
 Units: mm, MPa, N. Same API as the scikit-fem backend (`netdsl.backends.skfem`).
 """
 
@@ -15,6 +17,7 @@ from dataclasses import replace
 
 import dolfinx
 import numpy as np
+import scipy.sparse as sps
 import sympy as sp
 import ufl
 from mpi4py import MPI
@@ -24,7 +27,10 @@ from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
 from netdsl.codegen.ufl_law import energy_function, ufl_expression
 from netdsl.mechanics import laws, material
+from netdsl.mechanics import pardiso
+from netdsl.mechanics.krylov import fgmres
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
+from netdsl.mechanics.pardiso import PardisoSolver
 from netdsl.mechanics.predictor import candidate_weights
 
 from . import compat
@@ -105,8 +111,10 @@ class GrowthMechanics:
     max_iterations, max_line_search: Newton as in `netdsl.mechanics.newton` (`newton_options` may be
     replaced between solves); atol (N) defaults to 1e-12·2c1·extent². quadrature_degree of the
     volume integrals: 2 (default), the 4-point rule of the scikit-fem backend, so both assemble
-    the same sums; the pressure uses a degree-4 triangle rule as there. Under MPI every method
-    is collective: call it on all ranks of `comm`.
+    the same sums; the pressure uses a degree-4 triangle rule as there. linear_solver:
+    "pardiso" (the default in one process when MKL is installed) or "mumps" (the default, and
+    the only choice, under MPI). Under MPI every method is collective: call it on all ranks of
+    `comm`.
     """
 
     def __init__(self, points, tets, boundary_facets, growth="line", direction=(0, 0, 1),
@@ -114,7 +122,8 @@ class GrowthMechanics:
                  quadrature_degree=2, reuse_factorization=True, refactor_ratio=0.1,
                  rtol=1e-10, itol=1e-9, atol=None, max_iterations=30, max_line_search=8,
                  element_order=2, comm=MPI.COMM_WORLD, law=None, fibres=None,
-                 prestretch=None, predictor=True, krylov=0, krylov_rtol=1e-6):
+                 prestretch=None, predictor=True, krylov=0, krylov_rtol=1e-6,
+                 linear_solver=None):
         points = np.asarray(points, np.float64)
         self.comm, self.nv = comm, len(points)
         self.mesh = mesh = compat.create_tet_mesh(comm, points, tets)
@@ -175,6 +184,16 @@ class GrowthMechanics:
         compat.configure_direct(self._ksp, f"netdsl_mechanics_{next(_instances)}_",
                                 symmetric=not self.has_pressure, krylov=krylov,
                                 rtol=krylov_rtol)
+        # one process: MKL PARDISO in single precision on the tangent's symmetric part, as in
+        # the scikit-fem backend (MUMPS refactors the graft reference tangent in 1.2 s against
+        # 0.41 s, back-substitutes in 0.042 s against 0.0098 s); under MPI, MUMPS
+        if linear_solver is None:
+            linear_solver = "pardiso" if comm.size == 1 and pardiso.available() else "mumps"
+        if linear_solver not in ("pardiso", "mumps") or (linear_solver == "pardiso"
+                                                         and comm.size > 1):
+            raise ValueError(f"linear_solver {linear_solver!r}: 'mumps', or 'pardiso' in one "
+                             "process")
+        self._pardiso = PardisoSolver(symmetric=True) if linear_solver == "pardiso" else None
         self.factored = False
         extent = np.ptp(points, axis=0).max()
         atol = 1e-12 * 2 * float(c1) * extent**2 if atol is None else atol
@@ -423,7 +442,8 @@ class _NewtonSystem:
     def direction(self, kind: str) -> float | None:
         """`NewtonSystem.direction`: the KSP is GMRES right-preconditioned by the MUMPS
         factorization, which PETSc keeps (``setReusePreconditioner``) unless `kind` is FRESH;
-        a KEPT direction is one application of that factor to −R."""
+        a KEPT direction is one application of that factor to −R. In one process the factor
+        is PARDISO's instead (`_pardiso_direction`)."""
         mech = self.mech
         self._set_u(0.0)
         if kind != KEPT:
@@ -432,6 +452,8 @@ class _NewtonSystem:
             dolfinx.fem.petsc.assemble_matrix(mech._A, mech._tangent_form, bcs=mech.bcs)
             mech._A.assemble()
             self.time_assembly += time.perf_counter() - t0
+        if mech._pardiso is not None:
+            return self._pardiso_direction(kind)
         t0 = time.perf_counter()
         pc = mech._ksp.getPC()
         pc.setReusePreconditioner(kind != FRESH)
@@ -452,6 +474,32 @@ class _NewtonSystem:
         if kind == FRESH:
             mech.factored = True
         self.du.scale(-1.0)
+        return self.du.norm()
+
+    def _pardiso_direction(self, kind: str) -> float | None:
+        """The direction with the PARDISO factor (one process): FRESH factors the assembled
+        tangent, KRYLOV runs FGMRES (`netdsl.mechanics.krylov`) on it preconditioned by the
+        kept factor, KEPT applies the factor; None when FGMRES needs more than its budget."""
+        mech, solver = self.mech, self.mech._pardiso
+        t0 = time.perf_counter()
+        R = self.b.array
+        if kind != KEPT:
+            indptr, indices, data = mech._A.getValuesCSR()
+            K = sps.csr_matrix((data, indices, indptr), shape=mech._A.getSize())
+        if kind == FRESH:
+            solver.factor(K)
+        if kind == KRYLOV:
+            du, self.krylov_iterations, ok = fgmres(K.dot, solver.solve, -R,
+                                                    mech.newton_options.krylov_rtol,
+                                                    mech.newton_options.krylov)
+        else:
+            du, ok = -solver.solve(R), True
+        self.time_solve += time.perf_counter() - t0
+        if not ok:
+            return None
+        if kind == FRESH:
+            mech.factored = True
+        self.du.array[:] = du
         return self.du.norm()
 
     def accept(self, alpha: float) -> float:

@@ -14,9 +14,11 @@ def krylov_against_modified_newton():
     return _krylov_against_modified_newton
 
 
-def _krylov_against_modified_newton(GrowthMechanics, displacement, pressure: float):
+def _krylov_against_modified_newton(GrowthMechanics, displacement, pressure: float,
+                                    **options):
     """Four growth increments of a pressurised tube with solver.krylov = 0 and 10: the final
-    displacements (from `displacement(mech)`) and the factorization counts of each. Kept steps
+    displacements (from `displacement(mech)`) and the factorization counts of each (`options`
+    go to GrowthMechanics). Kept steps
     refactor by the ratio rule alone here (factor_cost = 0), which the Krylov steps replace."""
     mesh = tube_mesh(2, 12, 2)
     theta = 1 + 0.6 * np.exp(-20 * mesh.points[:, 2] ** 2)
@@ -24,7 +26,8 @@ def _krylov_against_modified_newton(GrowthMechanics, displacement, pressure: flo
     for krylov in (0, 10):
         mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="area",
                                rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
-                               pressure_surface="inner", krylov=krylov, rtol=1e-12)
+                               pressure_surface="inner", krylov=krylov, rtol=1e-12,
+                               **options)
         mech.newton_options = replace(mech.newton_options, factor_cost=0)
         facts = 0
         for s in (0.25, 0.5, 0.75, 1.0):

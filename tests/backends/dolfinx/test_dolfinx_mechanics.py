@@ -168,8 +168,11 @@ def test_two_ranks_give_the_serial_volume_and_vertex_fields(tmp_path):
     parallel = np.load(out)
     serial = run_cases()
     assert set(parallel.files) == set(serial)
+    # one process factors by PARDISO, two by MUMPS: the same equilibria to Newton's tolerance
+    # (error estimate 1e-9 of |u|), so compared against each field's scale
     for key, value in serial.items():
-        assert np.allclose(parallel[key], value, rtol=1e-8, atol=1e-12), key
+        scale = max(np.abs(value).max(), 1e-300)
+        assert np.abs(parallel[key] - value).max() <= 1e-7 * scale, key
 
 
 def test_backend_builds_the_driver_operators_from_settings():
@@ -248,12 +251,28 @@ def test_p1_displacement_matches_skfem_and_its_state_round_trips():
     np.testing.assert_array_equal(again.vertex_fields()["u"], a["u"])
 
 
+@pytest.mark.parametrize("solver", ["pardiso", "mumps"])
 @pytest.mark.parametrize("pressure", [0.0, 0.02])
 def test_newton_krylov_on_a_kept_factor_reaches_the_modified_newton_solution(
-        pressure, krylov_against_modified_newton):
-    """solver.krylov: GMRES preconditioned by the kept MUMPS factor (LU with a follower
-    pressure) gives the same states as modified Newton, with fewer factorizations."""
+        pressure, solver, krylov_against_modified_newton):
+    """solver.krylov: GMRES preconditioned by the kept factor (PARDISO's LDLᵀ of the symmetric
+    part and FGMRES in one process; MUMPS, LU with a follower pressure, and PETSc's GMRES)
+    gives the same states as modified Newton, with fewer factorizations."""
     runs = krylov_against_modified_newton(GrowthMechanics, lambda m: m.vertex_fields()["u"],
-                                          pressure)
+                                          pressure, linear_solver=solver)
     np.testing.assert_allclose(runs[10][0], runs[0][0], rtol=0, atol=1e-9)
     assert runs[10][1] < runs[0][1], (runs[10][1], runs[0][1])
+
+
+def test_one_process_factors_by_pardiso_unless_mumps_is_asked_for():
+    mesh = graft_mesh(2, 2, 2)
+    kinds = {}
+    for solver in (None, "mumps"):
+        mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS,
+                               linear_solver=solver)
+        mech.solve(np.full(mesh.num_vertices, 1.2))
+        kinds[solver] = (mech._pardiso is not None, mech.vertex_fields()["u"])
+    assert kinds[None][0] and not kinds["mumps"][0]
+    np.testing.assert_allclose(kinds[None][1], kinds["mumps"][1], rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match="'mumps', or 'pardiso' in one process"):
+        GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, linear_solver="umfpack")

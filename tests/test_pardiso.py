@@ -7,7 +7,7 @@ import scipy.sparse as sps
 
 pytest.importorskip("pypardiso")
 
-from netdsl.backends.skfem.linsolve import PardisoSolver  # noqa: E402
+from netdsl.mechanics.pardiso import PardisoSolver  # noqa: E402
 
 
 def _matrix(n, seed, symmetric):

@@ -1,0 +1,143 @@
+"""MKL PARDISO (through pypardiso's library handle) for the Newton tangent of both mechanics
+backends: LDLᵀ of a matrix's symmetric part or LU, in single or double precision, with the
+symbolic analysis done once per sparsity pattern (docs/theory.md §7.2)."""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+
+import numpy as np
+import scipy.sparse as sps
+
+from netdsl.errors import SolverError
+
+
+class PardisoSolver:
+    """MKL PARDISO: LDLᵀ with Bunch–Kaufman pivoting (mtype −2) of the upper triangle of a
+    matrix's symmetric part when `symmetric`, else LU (mtype 11). The symbolic analysis
+    (fill-reducing nested dissection) is done once per sparsity pattern; later factorizations
+    redo only the numeric phase. Solves do no iterative refinement: the Newton–Krylov caller
+    corrects any pivot perturbation (and a symmetric factor of a nonsymmetric tangent) by its own
+    iteration.
+
+    With `single` (the default) the factorization and the back-substitutions are done in
+    single precision (PARDISO's iparm(28)): half the memory traffic, so both take about half
+    the time (graft mesh at reference, 43,659 unknowns: refactorization 0.76 → 0.41 s,
+    back-substitution 0.021 → 0.0098 s), and a solve is exact to ~1e-6 relative. Newton uses
+    the factor only for its directions; the residuals, and so the converged answer, stay in
+    double precision (a kept factor is a far larger approximation than its rounding)."""
+
+    needs_current_matrix = False
+
+    def __init__(self, symmetric: bool = False, single: bool = True):
+        import pypardiso
+        _single_threaded_openblas()
+        self.symmetric = symmetric
+        self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
+        s.iparm[:] = 0
+        s.iparm[0] = 1                      # iparm given here, not PARDISO's defaults
+        s.iparm[1] = 2                      # METIS nested dissection
+        s.iparm[7] = 0                      # no iterative refinement in the solve phase
+        s.iparm[9] = 8 if symmetric else 13  # pivot perturbation 1e-8 / 1e-13
+        s.iparm[10] = s.iparm[12] = 0 if symmetric else 1   # scaling and matching for LU
+        s.iparm[20] = 1                     # Bunch–Kaufman pivoting (symmetric indefinite)
+        s.iparm[27] = int(single)           # single-precision factor and solves
+        self.dtype = np.float32 if single else np.float64
+        self._pattern = None
+        self._maps = None                   # per pattern: gather indices and 1-based ia, ja
+        self._data = None                   # the factored values
+
+    def factor(self, A: sps.csr_matrix) -> None:
+        """Factor A (CSR with sorted indices and, for `symmetric`, a symmetric pattern: its
+        symmetric part's upper triangle, ½(A + Aᵀ), is factored; A itself if symmetric)."""
+        pattern = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
+        if pattern != self._pattern:
+            self._maps = self._gather_maps(A)
+        upper, transpose, _, _ = self._maps
+        data = 0.5 * (A.data[upper] + A.data[transpose]) if self.symmetric else A.data
+        self._data = np.array(data, self.dtype)
+        if pattern != self._pattern:
+            self._call(11, np.zeros(A.shape[0]))
+            self._pattern = pattern
+        self._call(22, np.zeros(A.shape[0]))
+
+    def _gather_maps(self, A: sps.csr_matrix):
+        """(positions of A's upper-triangle entries, positions of their transposes, ia, ja of the
+        factored matrix, 1-based int32) for A's pattern."""
+        n = A.shape[0]
+        if not self.symmetric:
+            return None, None, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32)
+        rows = np.repeat(np.arange(n), np.diff(A.indptr))
+        order = np.arange(A.nnz, dtype=np.float64)
+        T = sps.csr_matrix((order, A.indices, A.indptr), shape=A.shape).T.tocsr()
+        T.sort_indices()
+        if T.nnz != A.nnz or not (np.array_equal(T.indptr, A.indptr)
+                                  and np.array_equal(T.indices, A.indices)):
+            raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
+        upper = np.flatnonzero(A.indices >= rows)
+        transpose = T.data[upper].astype(np.int64)
+        ia = np.zeros(n + 1, np.int32)
+        np.cumsum(np.bincount(rows[upper], minlength=n), out=ia[1:])
+        return upper, transpose, ia + 1, (A.indices[upper] + 1).astype(np.int32)
+
+    def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
+        """One PARDISO phase (11 analysis, 22 numeric factorization, 33 solve) on the stored
+        values; b[n] the right-hand side, returns x[n] (float64)."""
+        s = self._solver
+        _, _, ia, ja = self._maps
+        b = np.ascontiguousarray(b, self.dtype)
+        x = np.zeros_like(b)
+        error = ctypes.c_int32(0)
+        i32 = ctypes.POINTER(ctypes.c_int32)
+        f64 = ctypes.POINTER(ctypes.c_double)      # the address of a float32 or float64 array
+        s._mkl_pardiso(s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])),
+                       ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(1)),
+                       ctypes.byref(ctypes.c_int32(s.mtype)), ctypes.byref(ctypes.c_int32(phase)),
+                       ctypes.byref(ctypes.c_int32(b.shape[0])),
+                       self._data.ctypes.data_as(f64), ia.ctypes.data_as(i32),
+                       ja.ctypes.data_as(i32), s.perm.ctypes.data_as(i32),
+                       ctypes.byref(ctypes.c_int32(1)), s.iparm.ctypes.data_as(i32),
+                       ctypes.byref(ctypes.c_int32(0)), b.ctypes.data_as(f64),
+                       x.ctypes.data_as(f64), ctypes.byref(error))
+        if error.value != 0:
+            raise SolverError(f"PARDISO phase {phase} failed with error {error.value}")
+        return x.astype(np.float64, copy=False)
+
+    def update(self, A) -> None:
+        """Keep the old factorization (modified Newton)."""
+
+    def __del__(self):
+        """Release MKL's memory for this handle (else it stays allocated for the process: a
+        worker that runs many variants grows by a factorization per run)."""
+        try:
+            if self._pattern is not None:
+                self._solver.free_memory(everything=True)
+        except Exception:  # noqa: BLE001 - never raise from a finalizer (interpreter exit)
+            pass
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self._call(33, b)
+
+
+@functools.cache
+def _single_threaded_openblas() -> None:
+    """Limit numpy's and scipy's OpenBLAS to one thread for the rest of the process: netdsl
+    calls them only on small or vector operations, and their idle threads spin for milliseconds
+    after each call, which on two cores halved the speed of each PARDISO back-substitution that
+    followed (perf on graft case 2: 30 % of all samples in OpenBLAS's thread server;
+    back-substitutions in a run 0.052 → 0.030 s). MKL's own threads are left alone."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:                 # a declared dependency; without it only slower
+        return
+    ThreadpoolController().select(internal_api="openblas").limit(limits=1)
+
+
+def available() -> bool:
+    """Whether MKL PARDISO (pypardiso) can be loaded here."""
+    try:
+        import pypardiso  # noqa: F401
+    except ImportError:
+        return False
+    return True
