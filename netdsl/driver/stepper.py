@@ -42,6 +42,10 @@ from netdsl.errors import SolverError
 from netdsl.network.odesystem import COORDINATES
 from netdsl.scene.plan import Plan
 
+#: repeats of a two-way TR-BDF2 step with the solved mechanical inputs while the coupling's
+#: error estimate exceeds the tolerance (time.rtol > 0), beyond coupling.iterations − 1
+AUTO_CORRECTIONS = 2
+
 
 class GrowthStepper:
     """State (c [nv, ns], theta [nv], mechanics) of one scene run and its time steps."""
@@ -267,6 +271,7 @@ class GrowthStepper:
         self._mech_hist: list[tuple[float, dict]] = []
         # two-way: the stage's mechanical inputs respond to the local driving species
         self.local = None
+        self._coupling = None        # (end-time input columns, ∂c_s/∂m) of the last trial
         law, system = self.plan.growth, self.plan.system
         if self.plan.coupling == "two-way" and law is not None:
             self.responding = tuple(s.name for s in system.inputs if s.name in ("tr_sigma", "J"))
@@ -373,7 +378,7 @@ class GrowthStepper:
         for f in off:
             f[:, nf:nf + len(self.responding)] = 0.0
         base = trbdf2_points(self.local, c0, *off, self.p, h)[1][:, s]
-        out = [f.copy() for f in fields]
+        out, gains = [f.copy() for f in fields], {}
         for k, m in enumerate(self.responding):
             j = self.compiled.input_names.index(m)
             delta = 1e-6 * (1.0 + float(np.max(np.abs(off[-1][:, j]))))
@@ -383,6 +388,9 @@ class GrowthStepper:
             gain = (trbdf2_points(self.local, c0, *bumped, self.p, h)[1][:, s] - base) / delta
             for f in out:
                 f[:, nf + k] = np.where(f[:, nf + k] * gain < 0.0, f[:, nf + k], 0.0)
+            slope = out[-1][:, nf + k]
+            gains[m] = gain / (1.0 - slope * gain)     # with the kept slope: the implicit loop
+        self._coupling = (out[-1], gains)
         return out
 
     def _diffuse_half(self, c: np.ndarray, h: float) -> np.ndarray:
@@ -439,22 +447,53 @@ class GrowthStepper:
             self._trbdf2_accept(t, h, c1, theta1)
             if self.plan.mechanics_every_step:
                 self.solve_mechanics(t + h)
-                for _ in range(iterations - 1):       # corrector: fields interpolated to t + h
-                    end = (t + h, {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")})
-                    if law is not None:
-                        end[1]["drive"] = self.c[:, self.names.index(law.species)].copy()
-                    old_theta = self.theta
-                    self.c, self.theta, self._theta_prev = state
-                    c1, theta1, _ = self._trbdf2_trial(t, h, end)
-                    self._trbdf2_accept(t, h, c1, theta1)
-                    change = np.max(np.abs(theta1 - old_theta)) / np.max(np.abs(theta1))
-                    self.solve_mechanics(t + h)
-                    if change < fp.tolerance:
+                coupling, passes, limit = self._coupling_error(), 0, iterations - 1
+                while passes < limit + (AUTO_CORRECTIONS if coupling > 1.0 else 0):
+                    change = self._correct(t, h, state)
+                    passes += 1
+                    coupling = self._coupling_error()
+                    if change < fp.tolerance or (passes >= limit and coupling <= 1.0):
                         break
                 self._mech_record(t + h)
+                err = max(err, coupling)
             ctl.accept(h, err)
             t += h
             h = ctl.h
+
+    def _correct(self, t: float, h: float, state: tuple) -> float:
+        """Repeat the step from `state` (c, θ, θ history at t) with the mechanical inputs
+        interpolated to the state just solved at t + h, and solve the mechanics again; returns
+        the relative change of θ."""
+        law = self.plan.growth
+        end = (t + h, {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")})
+        if law is not None:
+            end[1]["drive"] = self.c[:, self.names.index(law.species)].copy()
+        old_theta = self.theta
+        self.c, self.theta, self._theta_prev = state
+        c1, theta1, _ = self._trbdf2_trial(t, h, end)
+        self._trbdf2_accept(t, h, c1, theta1)
+        self.solve_mechanics(t + h)
+        return float(np.max(np.abs(theta1 - old_theta)) / np.max(np.abs(theta1)))
+
+    def _coupling_error(self) -> float:
+        """The coupling's share of the local error, in the units of the step's error norm:
+        per vertex |∂c_s(t + h)/∂m · (m solved − m used at t + h)| / (atol + rtol |c_s|) for
+        each mechanical input m (the change of the driving species a repeat of the step with
+        the solved inputs would make, to first order), the largest; 0 without error control or
+        a mechanical input."""
+        if self.local is None or self.rtol <= 0 or self._coupling is None:
+            return 0.0
+        end, gains = self._coupling
+        nf, s = self.compiled.nf, self.names.index(self.plan.growth.species)
+        c = self.c[:, s]
+        scale = self.atol + self.rtol * np.abs(c)
+        worst = 0.0
+        for k, m in enumerate(self.responding):
+            j = self.compiled.input_names.index(m)
+            used = end[:, j] + end[:, nf + k] * (c - end[:, -1])
+            worst = max(worst, float(np.max(np.abs(gains[m] * (self.mech_fields[m] - used))
+                                            / scale)))
+        return worst
 
     def time_steps(self) -> dict:
         """Accepted and rejected steps so far and the smallest step (year), for run.json and
