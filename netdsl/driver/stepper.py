@@ -46,6 +46,10 @@ from netdsl.scene.plan import Plan
 #: error estimate exceeds the tolerance (time.rtol > 0), beyond coupling.iterations − 1
 AUTO_CORRECTIONS = 2
 
+#: mechanics states the two-way TR-BDF2 inputs are extrapolated from (linear in time; three,
+#: quadratic, took 117 → 135 steps on graft case 4, coarse, and 61 → 56 on graft case 2)
+MECH_HISTORY = 2
+
 
 class GrowthStepper:
     """State (c [nv, ns], theta [nv], mechanics) of one scene run and its time steps."""
@@ -286,25 +290,22 @@ class GrowthStepper:
         keep = {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")}
         if self.plan.growth is not None:
             keep["drive"] = self.c[:, self.names.index(self.plan.growth.species)].copy()
-        self._mech_hist = (self._mech_hist + [(t, keep)])[-2:]
+        self._mech_hist = (self._mech_hist + [(t, keep)])[-MECH_HISTORY:]
 
     def _mech_at(self, t: float, end: tuple[float, dict] | None) -> dict | None:
-        """Mechanical input fields at time t: interpolated between the last solve and `end`
-        (a corrector pass), else extrapolated linearly from the last two solves."""
-        if not self._mech_hist:
+        """Mechanical input fields at time t: the Lagrange polynomial in time through the last
+        `MECH_HISTORY` mechanics states (with `end`, a corrector pass, ending with `end`): linear
+        through two, constant from one."""
+        points = self._mech_hist + ([end] if end is not None else [])
+        points = points[-MECH_HISTORY:]
+        if not points:
             return self.mech_fields
-        t1, f1 = self._mech_hist[-1]
-        if end is not None:
-            t0, f0 = t1, f1
-            t1, f1 = end
-        elif len(self._mech_hist) == 2:
-            t0, f0 = self._mech_hist[0]
-        else:
-            return f1
-        if t1 == t0:
-            return f1
-        w = (t - t0) / (t1 - t0)
-        return {k: f0[k] + w * (f1[k] - f0[k]) for k in f1}
+        times = [p[0] for p in points]
+        if len(set(times)) < len(times):
+            return points[-1][1]
+        weights = [float(np.prod([(t - tj) / (ti - tj) for tj in times if tj != ti]))
+                   for ti in times]
+        return {k: sum(w * p[1][k] for w, p in zip(weights, points)) for k in points[-1][1]}
 
     def _inputs_at(self, t: float, theta: np.ndarray, mech: dict | None) -> np.ndarray:
         saved = self.theta, self.mech_fields
@@ -331,7 +332,7 @@ class GrowthStepper:
         nv = self.plan.mesh.num_vertices
         if len(self._mech_hist) < 2:
             return {m: np.zeros(nv) for m in self.responding}
-        (_, f0), (_, f1) = self._mech_hist
+        (_, f0), (_, f1) = self._mech_hist[-2:]
         dc = f1["drive"] - f0["drive"]
         eps = self.atol + self.rtol * np.maximum(np.abs(f0["drive"]), np.abs(f1["drive"]))
         w = dc / (dc * dc + eps * eps + 1e-300)
@@ -552,7 +553,7 @@ class GrowthStepper:
                 (float(arrays[f"trbdf2_mech{i}_t"][0]),
                  {k[len(f"trbdf2_mech{i}_"):]: np.array(v) for k, v in arrays.items()
                   if k.startswith(f"trbdf2_mech{i}_") and k != f"trbdf2_mech{i}_t"})
-                for i in range(2) if f"trbdf2_mech{i}_t" in arrays]
+                for i in range(MECH_HISTORY) if f"trbdf2_mech{i}_t" in arrays]
 
     def summary_extremes(self) -> dict[str, float]:
         """The J, theta and trsig _min/_max summary columns from the discrete solution

@@ -1,0 +1,122 @@
+"""Two-way TR-BDF2: the stage's mechanical inputs respond to the local driving species
+(`OdeSystem.with_local_response`, docs/theory.md §8.6), and with error control the coupling's
+own error is estimated and corrected."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from netdsl.api import load_model
+from netdsl.cli import main
+from netdsl.codegen import compile_system
+from netdsl.driver import stepper
+
+from codegen.test_kernels import check_all_derivatives
+from test_stability import FEEDBACK_NET, FEEDBACK_SCENE
+
+# tr_sigma enters directly (A) and through a prescribed species (S, as TGFb in the aneurysm)
+NET = """
+species S [prescribed = 1 + 2*tr_sigma + J]
+species A, C
+param k = 3
+-> A @ k*exp(-tr_sigma)
+S => C
+A -> C @ 1
+C -> @ 2
+"""
+
+
+@pytest.fixture(scope="module")
+def systems():
+    base = load_model(NET).network.to_ode_system()
+    return base, base.with_local_response("C", ("tr_sigma", "J"))
+
+
+def test_the_response_columns_come_last_and_zero_slopes_give_the_same_rates(systems):
+    base, local = systems
+    names = [s.name for s in local.inputs]
+    assert names[:len(base.inputs)] == [s.name for s in base.inputs]
+    assert names[len(base.inputs):] == ["tr_sigma'", "J'", "C'"]
+    cb, cl = compile_system(base), compile_system(local)
+    rng = np.random.default_rng(0)
+    c = rng.uniform(0.1, 2.0, (5, cb.ns))
+    f = cb.prescribe(rng.uniform(-0.2, 0.5, (5, cb.nf)), None)
+    extra = np.column_stack([np.zeros((5, 2)), rng.uniform(0, 1, 5)])
+    np.testing.assert_allclose(cl.rates(c, np.column_stack([f, extra]), None),
+                               cb.rates(c, f, None), rtol=1e-14)
+
+
+def test_the_rates_see_the_response_and_every_derivative_is_the_finite_difference(systems):
+    base, local = systems
+    cb, cl = compile_system(base), compile_system(local)
+    names = list(cl.input_names)
+    c = np.array([0.7, 1.3])               # A, C
+    f = np.zeros(cl.nf)
+    f[names.index("tr_sigma")], f[names.index("J")] = 0.2, 1.1
+    f[names.index("tr_sigma'")], f[names.index("J'")], f[names.index("C'")] = -0.8, 0.3, 1.0
+    p = np.asarray(local.param_values, float)
+    # m -> m + m'(C - C'): the base rates at tr_sigma = 0.2 - 0.8*0.3, J = 1.1 + 0.3*0.3, with
+    # the prescribed S evaluated there
+    g = np.zeros(cb.nf)
+    base_names = list(cb.input_names)
+    g[base_names.index("tr_sigma")], g[base_names.index("J")] = 0.2 - 0.8 * 0.3, 1.1 + 0.09
+    g = cb.prescribe(g[None], p)
+    np.testing.assert_allclose(cl.rates(c[None], f[None], p), cb.rates(c[None], g, p),
+                               rtol=1e-13)
+    check_all_derivatives(cl, c, f, p)
+
+
+def _summary(folder):
+    with open(folder / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _feedback(tmp_path, name, *settings):
+    (tmp_path / "feedback.net").write_text(FEEDBACK_NET)
+    scene = tmp_path / "feedback.toml"
+    scene.write_text(FEEDBACK_SCENE)
+    out = tmp_path / name
+    args = ["simulate", str(scene), "--resolution", "coarse", "--out", str(out)]
+    for s in settings:
+        args += ["--set", s]
+    assert main(args) == 0
+    return _summary(out)["C_max"]
+
+
+def test_the_local_response_settles_where_extrapolated_inputs_saw(tmp_path, monkeypatch):
+    """The feedback scene of tests/test_stability.py (compression shuts off production) with
+    TR-BDF2 at fixed steps of 0.5 year: both overshoot in the first step (no history yet); then
+    the extrapolated stress saws about the steady state and does not settle, while the local
+    response decays to the fixed point of the fully coupled (Aitken) scheme."""
+    coupled = _feedback(tmp_path, "aitken", "coupling.iterations=30")[-1]
+    local = _feedback(tmp_path, "local", 'time.scheme="trbdf2"')
+    assert local[-1] == pytest.approx(coupled, rel=2e-3)
+    assert np.all(np.diff(local[1:]) < 0)                     # monotone decay after step 1
+    slopes = stepper.GrowthStepper._slopes
+    monkeypatch.setattr(stepper.GrowthStepper, "_slopes",
+                        lambda self: {m: 0 * v for m, v in slopes(self).items()})
+    explicit = _feedback(tmp_path, "explicit", 'time.scheme="trbdf2"')
+    d = np.diff(explicit[6:])
+    assert np.all(d[1:] * d[:-1] < 0)                         # sawtooth from t = 3 year
+    assert abs(explicit[-1] - coupled) > 0.3 * coupled
+
+
+def test_error_control_of_a_two_way_case_meets_its_tolerance(tmp_path):
+    """Graft case 4 (stress switch, coarse): the summary's extremes at time.rtol = 1e-3 and
+    1e-4 against 1e-6 — without the coupling's estimate 1e-3 gave 7.7e-3 in C_max."""
+    runs = {}
+    for rtol in ("1e-6", "1e-3", "1e-4"):
+        out = tmp_path / rtol
+        assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
+                     str(out), "--set", f"time.rtol={rtol}"]) == 0
+        runs[rtol] = (_summary(out), json.loads((out / "run.json").read_text()))
+    ref = runs["1e-6"][0]
+    for rtol, bound in (("1e-3", 2e-3), ("1e-4", 2e-4)):
+        s = runs[rtol][0]
+        worst = max(np.max(np.abs(s[k] - ref[k])) / np.abs(ref[k]).max()
+                    for k in ("C_max", "theta_max", "J_max", "trsig_max"))
+        assert worst < bound, (rtol, worst)
+    assert runs["1e-3"][1]["time_steps"]["accepted"] < runs["1e-4"][1]["time_steps"]["accepted"]
