@@ -235,3 +235,15 @@ def test_end_to_end_coarse_graft_runs(tmp_path, capsys):
         assert r["t"] == 1.0 and 0 <= r["p5"] <= r["p50"] <= r["p95"] <= r["max"]
     for name in ("J", "theta", "A", "C"):  # smooth fields: coarse meshes agree to ~ 10 % of range
         assert rows[name]["range"] > 0 and rows[name]["p95_pct"] < 25, rows[name]
+
+
+def test_a_uniform_field_is_measured_against_its_magnitude():
+    from netdsl.output.compare import difference_stats
+
+    uniform = np.full(50, 0.39) + 1e-17 * np.arange(50)    # ptp at round-off
+    row = difference_stats(np.full(50, 3.3e-8), uniform)
+    assert row["range"] == pytest.approx(0.39)
+    assert row["p95_pct"] == pytest.approx(100 * 3.3e-8 / 0.39)
+    row = difference_stats(np.full(50, 1e-3), np.linspace(0.0, 2.0, 50))
+    assert row["range"] == 2.0 and row["max_pct"] == pytest.approx(0.05)
+    assert np.isnan(difference_stats(np.zeros(3), np.zeros(3))["p95_pct"])

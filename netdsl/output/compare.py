@@ -134,10 +134,15 @@ def common_times(ta: np.ndarray, tb: np.ndarray,
 
 def difference_stats(diff: np.ndarray, reference: np.ndarray) -> dict[str, float]:
     """5/50/95th percentiles and max of ``diff`` [n] (>= 0), ``range`` = ptp(reference), and
-    each statistic in percent of the range (nan when the range is 0)."""
+    each statistic in percent of the range (nan when the range is 0). A uniform field (ptp
+    within round-off, ≤ 1e-9 of its magnitude) has its magnitude as the range instead: its
+    ptp is rounding noise, and a percentage of that says nothing."""
     diff = np.asarray(diff, dtype=np.float64)
     p5, p50, p95 = np.percentile(diff, [5, 50, 95])
-    row = {"p5": p5, "p50": p50, "p95": p95, "max": diff.max(), "range": np.ptp(reference)}
+    spread = float(np.ptp(reference))
+    magnitude = float(np.max(np.abs(reference))) if np.size(reference) else 0.0
+    scale = spread if spread > 1e-9 * magnitude else magnitude
+    row = {"p5": p5, "p50": p50, "p95": p95, "max": diff.max(), "range": scale}
     for s in STATS:
         row[f"{s}_pct"] = 100.0 * row[s] / row["range"] if row["range"] > 0 else np.nan
     return {k: float(v) for k, v in row.items()}
