@@ -18,10 +18,15 @@ chemistry with the trapezoidal θ update (`GrowthLaw.advance_trapezoidal`, secon
 with ``time.rtol > 0`` the step size is controlled by the embedded error estimate on the
 species and θ (the plan's times are then the output times; time.dt is the first step, every
 plan time is hit exactly, rejected steps are retried smaller). The inputs at the stage times
-(θ, and the mechanical fields when two-way coupled) are extrapolated linearly from the last two states, so the coupling does not
-lag at second order; with coupling.iterations > 1 the step is repeated with the mechanical
-fields interpolated to the freshly solved end state until they stop changing. The chemistry is
-netdsl's point kernels even when the backend has its own (backward Euler) reaction operator.
+(θ, and the mechanical fields when two-way coupled) are extrapolated linearly from the last two
+states, so the coupling does not lag at second order. Two-way, tr σ and J of the stages also
+respond at each vertex to the species that drives growth (`OdeSystem.with_local_response`, a
+secant slope kept where it damps the loop), and with time.rtol > 0 the coupling's own error is
+estimated after the mechanics solve; the step is repeated with the mechanical fields
+interpolated to the freshly solved end state while that estimate exceeds the tolerance (up to
+`AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case (docs/theory.md §8.6).
+The chemistry is netdsl's point kernels even when the backend has its own (backward Euler)
+reaction operator.
 Diffusing species are Strang-split around the step: half a step of diffusion (extrapolated
 backward Euler, second order), the TR-BDF2 step, half a step of diffusion; the error estimate
 is the chemistry's.
@@ -427,7 +432,7 @@ class GrowthStepper:
     def _step_trbdf2(self, n: int) -> None:
         t, t_end = float(self.plan.times[n - 1]), float(self.plan.times[n])
         ctl = self.control
-        fp, law = self.plan.fixed_point, self.plan.growth
+        fp = self.plan.fixed_point
         iterations = fp.iterations if self.plan.coupling == "two-way" else 1
         h = ctl.first()
         while t < t_end - 1e-12 * max(1.0, abs(t_end)):

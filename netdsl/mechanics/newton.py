@@ -17,11 +17,11 @@ steps still needed (for the residual or the error estimate, whichever is reached
 less than a fresh factorization and one kept step after it. A factorization costs
 ``factor_cost`` kept steps (0: the ratio rule alone), spread over the solves a factorization
 serves: divided by the number of solves the previous one was used for or the current one has
-been used for so far, whichever is more, when the system keeps ``factor_stats`` across solves (two-way runs solve every step and a fresh factor serves many
-of them; one-way runs solve at output times, where the state has moved far and a factor serves
-one or two). Counts, not timings, so every run (and every MPI rank) takes the same path. A stale
-Krylov solve
-or a failed line search with a kept factor escalates to a fresh one. A Krylov solve that converges
+been used for so far, whichever is more, when the system keeps ``factor_stats`` across solves
+(two-way runs solve every step and a fresh factor serves many of them; one-way runs solve at
+output times, where the state has moved far and a factor serves one or two). Counts, not
+timings, so every run (and every MPI rank) takes the same path. A stale Krylov solve or a
+failed line search with a kept factor escalates to a fresh one. A Krylov solve that converges
 but needs more than half its budget (> m/2 iterations, `NewtonSystem.krylov_iterations`) marks
 the factor as going stale: the next direction is a fresh factorization, in this solve or, if this
 one has converged, at the start of the next (every later Newton step would otherwise pay about as
