@@ -457,8 +457,9 @@ class GrowthStepper:
                 while passes < limit + (AUTO_CORRECTIONS if coupling > 1.0 else 0):
                     change = self._correct(t, h, state)
                     passes += 1
-                    coupling = self._coupling_error()
-                    if change < fp.tolerance or (passes >= limit and coupling <= 1.0):
+                    before, coupling = coupling, self._coupling_error()
+                    if change < fp.tolerance or (passes >= limit and (coupling <= 1.0
+                                                                       or coupling > before)):
                         break
                 self._mech_record(t + h)
                 err = max(err, coupling)
