@@ -70,3 +70,35 @@ def test_kill_and_resume_matches_an_uninterrupted_run(tmp_path):
         a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
         assert np.abs(a - b).max() <= 1e-7 * max(np.abs(b).max(), 1e-30), k
     assert readable_steps(broken) == readable_steps(reference)
+
+
+def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, monkeypatch):
+    """TR-BDF2 with error control (the controller's state, the mechanics history with the
+    driving species for the local response) goes through the checkpoint: interrupted after the
+    8th output and resumed, graft case 2 matches the uninterrupted run to far below the
+    tolerance (the resumed mechanics starts from a fresh factorization, so the step sizes
+    differ in the last bits)."""
+    from netdsl.driver import manager
+    from netdsl.errors import Interrupted
+
+    args = ARGS + ["--set", "time.rtol=1e-3"]
+    reference, broken = tmp_path / "reference", tmp_path / "broken"
+    assert main(["simulate", *args, "--out", str(reference)]) == 0
+    saved, save = [], manager.Checkpoint.save
+
+    def interrupting_save(self, stepper, step, write):
+        save(self, stepper, step, write)
+        saved.append(step)
+        if len(saved) == 8:
+            raise Interrupted("interrupted by the test", signum=signal.SIGTERM)
+
+    monkeypatch.setattr(manager.Checkpoint, "save", interrupting_save)
+    assert main(["simulate", *args, "--out", str(broken)]) != 0
+    monkeypatch.undo()
+    assert len(rows(broken)) == 8
+    assert main(["simulate", *args, "--out", str(broken), "--resume"]) == 0
+    got, expected = rows(broken), rows(reference)
+    assert [r["t"] for r in got] == [r["t"] for r in expected]
+    for k in expected[0]:
+        a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
+        assert np.abs(a - b).max() <= 1e-6 * max(np.abs(b).max(), 1e-30), k
