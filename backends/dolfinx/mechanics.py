@@ -257,8 +257,8 @@ class GrowthMechanics:
         self.p.value = pressure
         try:
             options = self._predict(float(pressure)) if self.predictor else self.newton_options
-            system = _NewtonSystem(self)
-            info = newton(system, options)
+            with _NewtonSystem(self) as system:
+                info = newton(system, options)
         except SolverError:
             self._restore()
             raise
@@ -292,11 +292,14 @@ class GrowthMechanics:
         if not trials:
             return options
         u1 = self.u.x.array.copy()
-        r1 = _NewtonSystem(self).residual_norm(0.0)
+        with _NewtonSystem(self) as system:
+            r1 = system.residual_norm(0.0)
         for w in trials:
             self.u.x.array[:] = sum(wk * st[1] for wk, st in zip(w, states))
             self.u.x.scatter_forward()
-            if _NewtonSystem(self).residual_norm(0.0) < r1:
+            with _NewtonSystem(self) as system:
+                lower = system.residual_norm(0.0) < r1
+            if lower:
                 break
             self.u.x.array[:] = u1                    # also when not finite
             self.u.x.scatter_forward()
@@ -411,6 +414,16 @@ class _NewtonSystem:
         self.time_assembly = self.time_solve = 0.0
         self.krylov_iterations = 0
         self._started = False
+
+    def __enter__(self) -> "_NewtonSystem":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        """Free the PETSc vectors of this solve now (left to the garbage collector, about
+        10 vectors' worth of memory per solve was never returned: 3.5 MB per solve on the
+        graft reference mesh)."""
+        for vec in (self.x0, self.du, self.b, self.b_trial):
+            vec.destroy()
 
     @property
     def factored(self) -> bool:

@@ -276,3 +276,27 @@ def test_one_process_factors_by_pardiso_unless_mumps_is_asked_for():
     np.testing.assert_allclose(kinds[None][1], kinds["mumps"][1], rtol=0, atol=1e-10)
     with pytest.raises(ValueError, match="'mumps', or 'pardiso' in one process"):
         GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, linear_solver="umfpack")
+
+
+def test_a_solve_frees_its_petsc_vectors(monkeypatch):
+    """Each Newton solve's work vectors are destroyed when it ends (left to the garbage
+    collector they were not returned: 3.5 MB per solve on the graft reference mesh, 1.07 GB
+    peak for two-way graft case 2 to t = 5 against 0.67 GB now)."""
+    from netdsl.backends.dolfinx import mechanics as module
+
+    mesh = graft_mesh(2, 2, 2)
+    mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
+    systems = []
+    real = module._NewtonSystem
+
+    def recorded(m):
+        systems.append(real(m))
+        return systems[-1]
+
+    monkeypatch.setattr(module, "_NewtonSystem", recorded)
+    for s in (1.1, 1.2, 1.3):
+        mech.solve(np.full(mesh.num_vertices, s))
+    assert len(systems) >= 3
+    for system in systems:
+        assert not any(bool(v) for v in (system.x0, system.du, system.b, system.b_trial))
+    assert bool(module.compat.petsc_vector(mech.u))          # the solution's own vector lives
