@@ -45,6 +45,37 @@ def _scatter(pos, values, data):
         data[pos[m]] += values[m]
 
 
+@numba.njit(cache=True)
+def _fill_block_positions(b, keys, nptr, free, nnodes, spare, out):
+    """`CsrPattern._block_positions` for blocks b [nb, m]: the neighbour t of node s is found by
+    bisection in s's sorted row of `keys` (s·nnodes + t)."""
+    nb, m = b.shape
+    n = 0
+    for e in range(nb):
+        for a in range(m):
+            s = b[e, a]
+            lo0, hi0 = nptr[s], nptr[s + 1]
+            count = hi0 - lo0
+            for i in range(3):
+                for c in range(m):
+                    t = b[e, c]
+                    key = s * nnodes + t
+                    lo, hi = lo0, hi0
+                    while lo < hi:
+                        mid = (lo + hi) // 2
+                        if keys[mid] < key:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    base = 9 * lo0 + 3 * count * i + 3 * (lo - lo0)
+                    for k in range(3):
+                        if free[3 * s + i] and free[3 * t + k]:
+                            out[n] = base + k
+                        else:
+                            out[n] = spare
+                        n += 1
+
+
 class CsrPattern:
     """Fixed CSR pattern of the 3N x 3N vector matrix, built from the scalar-node pattern.
 
@@ -83,14 +114,13 @@ class CsrPattern:
         return 9 * self._nptr[s] + 3 * self._m[s] * i + 3 * (q - self._nptr[s]) + k
 
     def _block_positions(self, b, nnodes):
-        nb, m = b.shape
-        s = b[:, :, None, None, None]
-        t = b[:, None, None, :, None]
-        i = np.arange(3)[None, None, :, None, None]
-        k = np.arange(3)[None, None, None, None, :]
-        pos = self._positions(s, i, t, k, nnodes)
-        keep = self._free[3 * s + i] & self._free[3 * t + k]
-        return np.where(keep, pos, self.nnz).ravel()
+        """Positions in `data` of every entry of blocks b [nb, m], flattened in the order
+        [nb, m, 3, m, 3] of the block values; constrained rows or columns point to the spare
+        slot `nnz`."""
+        out = np.empty(b.shape[0] * (3 * b.shape[1]) ** 2, np.int64)
+        _fill_block_positions(np.ascontiguousarray(b, np.int64), self._keys, self._nptr,
+                              self._free, nnodes, self.nnz, out)
+        return out
 
     def matrix(self, values: list[np.ndarray]) -> sps.csr_matrix:
         """CSR matrix from block values (same order as `blocks`, each [nb, 3m, 3m])."""

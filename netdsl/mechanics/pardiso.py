@@ -7,6 +7,7 @@ from __future__ import annotations
 import ctypes
 import functools
 
+import numba
 import numpy as np
 import scipy.sparse as sps
 
@@ -69,14 +70,11 @@ class PardisoSolver:
         if not self.symmetric:
             return None, None, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32)
         rows = np.repeat(np.arange(n), np.diff(A.indptr))
-        order = np.arange(A.nnz, dtype=np.float64)
-        T = sps.csr_matrix((order, A.indices, A.indptr), shape=A.shape).T.tocsr()
-        T.sort_indices()
-        if T.nnz != A.nnz or not (np.array_equal(T.indptr, A.indptr)
-                                  and np.array_equal(T.indices, A.indices)):
-            raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
         upper = np.flatnonzero(A.indices >= rows)
-        transpose = T.data[upper].astype(np.int64)
+        transpose = _transposed(A.indptr.astype(np.int64), A.indices.astype(np.int64),
+                                rows[upper], upper)
+        if (transpose < 0).any():
+            raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
         ia = np.zeros(n + 1, np.int32)
         np.cumsum(np.bincount(rows[upper], minlength=n), out=ia[1:])
         return upper, transpose, ia + 1, (A.indices[upper] + 1).astype(np.int32)
@@ -132,6 +130,25 @@ def _single_threaded_openblas() -> None:
     except ImportError:                 # a declared dependency; without it only slower
         return
     ThreadpoolController().select(internal_api="openblas").limit(limits=1)
+
+
+@numba.njit(cache=True)
+def _transposed(indptr, indices, rows, entries):
+    """For each CSR entry p of `entries` (at row rows[k], column indices[p]), the position of the
+    transposed entry (row indices[p], column rows[k]), by bisection in that row's sorted
+    indices; −1 where the pattern has none."""
+    out = np.empty(entries.size, np.int64)
+    for k in range(entries.size):
+        r, c = rows[k], indices[entries[k]]
+        lo, hi = indptr[c], indptr[c + 1]
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if indices[mid] < r:
+                lo = mid + 1
+            else:
+                hi = mid
+        out[k] = lo if lo < indptr[c + 1] and indices[lo] == r else -1
+    return out
 
 
 def available() -> bool:
