@@ -46,33 +46,21 @@ def _scatter(pos, values, data):
 
 
 @numba.njit(cache=True)
-def _fill_block_positions(b, keys, nptr, free, nnodes, spare, out):
-    """`CsrPattern._block_positions` for blocks b [nb, m]: the neighbour t of node s is found by
-    bisection in s's sorted row of `keys` (s·nnodes + t)."""
+def _fill_block_positions(b, q, nptr, free, spare, out):
+    """`CsrPattern._block_positions` for blocks b [nb, m], given q [nb, m, m]: the index in the
+    pattern's sorted node pairs of each (b[e, a], b[e, c])."""
     nb, m = b.shape
     n = 0
     for e in range(nb):
         for a in range(m):
             s = b[e, a]
-            lo0, hi0 = nptr[s], nptr[s + 1]
-            count = hi0 - lo0
+            count = nptr[s + 1] - nptr[s]
             for i in range(3):
                 for c in range(m):
                     t = b[e, c]
-                    key = s * nnodes + t
-                    lo, hi = lo0, hi0
-                    while lo < hi:
-                        mid = (lo + hi) // 2
-                        if keys[mid] < key:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    base = 9 * lo0 + 3 * count * i + 3 * (lo - lo0)
+                    base = 9 * nptr[s] + 3 * count * i + 3 * (q[e, a, c] - nptr[s])
                     for k in range(3):
-                        if free[3 * s + i] and free[3 * t + k]:
-                            out[n] = base + k
-                        else:
-                            out[n] = spare
+                        out[n] = base + k if free[3 * s + i] and free[3 * t + k] else spare
                         n += 1
 
 
@@ -117,9 +105,10 @@ class CsrPattern:
         """Positions in `data` of every entry of blocks b [nb, m], flattened in the order
         [nb, m, 3, m, 3] of the block values; constrained rows or columns point to the spare
         slot `nnz`."""
+        b = np.ascontiguousarray(b, np.int64)
+        q = np.searchsorted(self._keys, b[:, :, None] * nnodes + b[:, None, :])
         out = np.empty(b.shape[0] * (3 * b.shape[1]) ** 2, np.int64)
-        _fill_block_positions(np.ascontiguousarray(b, np.int64), self._keys, self._nptr,
-                              self._free, nnodes, self.nnz, out)
+        _fill_block_positions(b, q, self._nptr, self._free, self.nnz, out)
         return out
 
     def matrix(self, values: list[np.ndarray]) -> sps.csr_matrix:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import ctypes
 import functools
 
-import numba
 import numpy as np
 import scipy.sparse as sps
 
@@ -71,8 +70,7 @@ class PardisoSolver:
             return None, None, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32)
         rows = np.repeat(np.arange(n), np.diff(A.indptr))
         upper = np.flatnonzero(A.indices >= rows)
-        transpose = _transposed(A.indptr.astype(np.int64), A.indices.astype(np.int64),
-                                rows[upper], upper)
+        transpose = _transposed(A.indptr, A.indices, rows[upper], upper)
         if (transpose < 0).any():
             raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
         ia = np.zeros(n + 1, np.int32)
@@ -132,23 +130,16 @@ def _single_threaded_openblas() -> None:
     ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
-@numba.njit(cache=True)
 def _transposed(indptr, indices, rows, entries):
-    """For each CSR entry p of `entries` (at row rows[k], column indices[p]), the position of the
-    transposed entry (row indices[p], column rows[k]), by bisection in that row's sorted
-    indices; −1 where the pattern has none."""
-    out = np.empty(entries.size, np.int64)
-    for k in range(entries.size):
-        r, c = rows[k], indices[entries[k]]
-        lo, hi = indptr[c], indptr[c + 1]
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if indices[mid] < r:
-                lo = mid + 1
-            else:
-                hi = mid
-        out[k] = lo if lo < indptr[c + 1] and indices[lo] == r else -1
-    return out
+    """For each CSR entry p of `entries` (at row rows[k], column indices[p]) of a matrix with
+    sorted indices, the position of the transposed entry (row indices[p], column rows[k]); −1
+    where the pattern has none. The entries' keys row·n + column are sorted in CSR order, so
+    one bisection over all of them finds each."""
+    n = indptr.size - 1
+    keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr)) * n + indices
+    wanted = indices[entries].astype(np.int64) * n + rows
+    q = np.minimum(np.searchsorted(keys, wanted), keys.size - 1)
+    return np.where(keys[q] == wanted, q, -1)
 
 
 def available() -> bool:
