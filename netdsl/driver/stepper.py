@@ -312,7 +312,10 @@ class GrowthStepper:
                    for ti in times]
         return {k: sum(w * p[1][k] for w, p in zip(weights, points)) for k in points[-1][1]}
 
-    def _inputs_at(self, t: float, theta: np.ndarray, mech: dict | None) -> np.ndarray:
+    def _inputs_at(self, t: float, theta: np.ndarray, mech: dict | None,
+                   slopes: dict | None = None) -> np.ndarray:
+        """The input columns [nv, nf] at time t for θ and the mechanical fields `mech`, with
+        the local-response columns (`slopes`, then the driving species) when two-way."""
         saved = self.theta, self.mech_fields
         self.theta = theta
         if mech is not None:
@@ -324,7 +327,6 @@ class GrowthStepper:
             self.theta, self.mech_fields = saved
         if self.local is None:
             return columns
-        slopes = self._slopes()
         if mech is None or "drive" not in mech:
             return np.column_stack([columns] + [0.0 * columns[:, 0]] * (len(slopes) + 1))
         return np.column_stack([columns] + [slopes[m] for m in self.responding]
@@ -352,7 +354,8 @@ class GrowthStepper:
     def _trbdf2_trial(self, t: float, h: float, end: tuple[float, dict] | None):
         """One TR-BDF2 step from the current state: (c1, theta1, err)."""
         times = (t, t + GAMMA * h, t + h)
-        fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end))
+        slopes = self._slopes() if self.local is not None else None
+        fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end), slopes)
                   for s in times]
         c0 = self._diffuse_half(self.c, h)
         with self.timer("chemistry"):
