@@ -17,6 +17,7 @@ are collective says which rank writes files through ``is_root`` (True on exactly
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
@@ -66,6 +67,7 @@ class MechanicsSettings:
     fixed: tuple[str, ...] = ()
     pressure_surface: str | None = None
     newton_rtol: float = 1e-10
+    newton_itol: float = 1e-9                     # stop at an error estimate of itol·‖u‖
     newton_max_iterations: int = 25
     krylov: int = 0                               # GMRES iterations on a kept factor (0: none)
     element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
@@ -89,7 +91,8 @@ class MechanicsSettings:
                     else self.direction_field, c1=self.c1, K=self.K,
                     rollers=self.rollers, fixed=self.fixed,
                     pressure_surface=self.pressure_surface, rtol=self.newton_rtol,
-                    max_iterations=self.newton_max_iterations, krylov=self.krylov,
+                    itol=self.newton_itol, max_iterations=self.newton_max_iterations,
+                    krylov=self.krylov,
                     element_order=self.element_order, **extra)
 
 
@@ -108,8 +111,10 @@ class MechanicsSolver(Protocol):
     def restore(self, state: dict[str, np.ndarray]) -> None:
         """Continue exactly from a `state()`."""
 
-    def vertex_fields(self) -> dict[str, np.ndarray]:
-        """The fields of `VERTEX_FIELDS` at the vertices."""
+    def vertex_fields(self, names: Collection[str] | None = None) -> dict[str, np.ndarray]:
+        """The fields of `VERTEX_FIELDS` at the vertices: all of them, or (`names`) at least
+        those (the driver asks for the coupling's inputs "J" and "tr_sigma" alone between
+        output times; a backend may return more)."""
 
     def volume(self) -> float:
         """Deformed volume (mm^3)."""

@@ -7,6 +7,7 @@ import csv
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from netdsl.backends.skfem import mechanics
 from netdsl.cli.main import main
@@ -29,3 +30,26 @@ def test_the_default_newton_stop_leaves_the_reported_numbers_unchanged(tmp_path,
     worst = max(np.abs(default[k] - tight[k]).max() / np.abs(tight[k]).max()
                 for k in tight if k != "t" and np.abs(tight[k]).max() > 0)
     assert 0 < worst < 1e-6
+
+
+def test_with_error_control_newton_stops_far_below_the_time_error(tmp_path, monkeypatch):
+    """With time.rtol > 0 Newton stops at an error estimate of 1e-4·rtol of ‖u‖ (the plan's
+    choice); against a 1e-11 stop, no summary column of the two-way graft case 4 (the stress
+    switch) moves by more than 3 % of rtol of its scale (measured 1.4 %, the step sizes
+    following the mechanics; the time error itself is about rtol)."""
+    from netdsl.scene.plan import make_plan
+    from netdsl.scene.schema import load_scene
+
+    args = ["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--set",
+            "time.end=3", "--set", "time.output_every=1", "--set", "time.rtol=1e-3"]
+    scene = load_scene("models/graft_case4.toml", {"time.rtol": "1e-3"})
+    assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-7)
+    assert make_plan(load_scene("models/graft_case4.toml")).mechanics.newton_itol == 1e-9
+    assert main([*args, "--out", str(tmp_path / "default")]) == 0
+    newton = mechanics.newton
+    monkeypatch.setattr(mechanics, "newton", lambda s, o: newton(s, replace(o, itol=1e-11)))
+    assert main([*args, "--out", str(tmp_path / "tight")]) == 0
+    default, tight = _summary(tmp_path / "default"), _summary(tmp_path / "tight")
+    worst = max(np.abs(default[k] - tight[k]).max() / np.abs(tight[k]).max()
+                for k in tight if k != "t" and np.abs(tight[k]).max() > 0)
+    assert 0 < worst < 3e-5

@@ -357,10 +357,11 @@ class GrowthMechanics:
                                       theta_input))
 
     # -- output -----------------------------------------------------------------------------
-    def vertex_fields(self) -> dict:
+    def vertex_fields(self, names=None) -> dict:
         """Vertex fields in input order on every rank: "u"[nv,3] (mm, nodal values) and, by
         lumped-mass L2 projection onto P1 (∫fφᵢ / ∫φᵢ), "J", "Je", "Jg", "tr_sigma" [nv] and
-        "sigma" [nv,6] (MPa; Voigt order xx, yy, zz, yz, xz, xy)."""
+        "sigma" [nv,6] (MPa; Voigt order xx, yy, zz, yz, xz, xy). All of them whatever `names`
+        asks for (one projection form)."""
         q = self.vmap.to_input(self.Q, self._assemble_owned(self._project) / self._lumped)
         self._u1.interpolate(self.u)
         n_owned = self.U1.dofmap.index_map.size_local

@@ -292,18 +292,22 @@ class GrowthMechanics:
                          for key in ("previous2", "previous") if f"{key}_u" in state]
 
     # -- output -----------------------------------------------------------------------------
-    def vertex_fields(self) -> dict:
+    def vertex_fields(self, names=None) -> dict:
         """Vertex fields: "u"[nv,3] (mm, nodal values), and by lumped-mass L2 projection onto P1
         of quadrature values: "J", "Je", "Jg", "tr_sigma" [nv] and "sigma" [nv,6] (MPa; Voigt
-        order xx, yy, zz, yz, xz, xy)."""
+        order xx, yy, zz, yz, xz, xy). With `names` within {"J", "tr_sigma"} only those two (the
+        coupling's inputs at the steps between outputs)."""
         sp_ = self.space
         F = sp_.gradient_at(sp_.basis, self.u)                       # [ne,nq,3,3]
-        ne, nq = F.shape[:2]
         P = np.empty_like(F)
         self._kernels.stress_fill(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3),
                                   self._Jg.reshape(-1), self._p, self._fa.reshape(-1, 3),
                                   self._fb.reshape(-1, 3), P.reshape(-1, 3, 3))
         J = det3(F)
+        if names is not None and set(names) <= {"J", "tr_sigma"}:
+            tr_sigma = np.einsum("eqij,eqij->eq", P, F) / J
+            v = sp_.lumped_projection(np.stack([J, tr_sigma], axis=-1))
+            return {"J": v[:, 0], "tr_sigma": v[:, 1]}
         sig = np.matmul(P, F.transpose(0, 1, 3, 2)) / J[:, :, None, None]
         voigt = np.stack([sig[..., 0, 0], sig[..., 1, 1], sig[..., 2, 2],
                           sig[..., 1, 2], sig[..., 0, 2], sig[..., 0, 1]], axis=-1)

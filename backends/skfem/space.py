@@ -7,6 +7,7 @@ numbered by scikit-fem) and component i.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sps
 from skfem import Basis, ElementTetP1, ElementTetP2, MeshTet
 
 ELEMENTS = {1: ElementTetP1, 2: ElementTetP2}
@@ -51,6 +52,7 @@ class LagrangeSpace:
         self.coords = self.basis.doflocs.T.copy()
         self.vertex_dofs = self.basis.nodal_dofs[0].copy()
         self._edge_keys = None
+        self._projector = None
         self._other_gradients: dict[int, tuple[Basis, np.ndarray]] = {}
 
     @staticmethod
@@ -121,12 +123,15 @@ class LagrangeSpace:
 
     def lumped_projection(self, values_q: np.ndarray) -> np.ndarray:
         """Vertex values [nv, ...] of quadrature values [ne,nq,...] by lumped-mass L2 projection
-        onto P1: v_i = ∫ φ_i f dV / ∫ φ_i dV."""
+        onto P1: v_i = ∫ φ_i f dV / ∫ φ_i dV (one sparse product with the operator built on
+        first use)."""
         nv = self.mesh.p.shape[1]
-        w = self.phi1 * self.wdx[:, :, None]                  # [ne,nq,4]
-        mass = np.bincount(self.tets.ravel(), w.sum(axis=1).ravel(), minlength=nv)
-        flat = values_q.reshape(values_q.shape[0], values_q.shape[1], -1)
-        contrib = np.einsum("eqk,eqc->ekc", w, flat)          # [ne,4,C]
-        out = np.stack([np.bincount(self.tets.ravel(), contrib[:, :, c].ravel(), minlength=nv)
-                        for c in range(flat.shape[2])], axis=1) / mass[:, None]
-        return out.reshape((nv,) + values_q.shape[2:])
+        if self._projector is None:
+            w = self.phi1 * self.wdx[:, :, None]                        # [ne,nq,4]
+            ne, nq = w.shape[:2]
+            rows = np.broadcast_to(self.tets[:, None, :], w.shape).ravel()
+            cols = np.broadcast_to(np.arange(ne * nq).reshape(ne, nq, 1), w.shape).ravel()
+            op = sps.csr_matrix((w.ravel(), (rows, cols)), shape=(nv, ne * nq))
+            self._projector = sps.diags(1.0 / np.asarray(op.sum(axis=1)).ravel()) @ op
+        flat = values_q.reshape(values_q.shape[0] * values_q.shape[1], -1)
+        return (self._projector @ flat).reshape((nv,) + values_q.shape[2:])

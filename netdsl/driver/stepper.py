@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from netdsl.backend import Backend, SolveInfo
+from netdsl.backend import VERTEX_FIELDS, Backend, SolveInfo
 from netdsl.chemistry.stepper import step_points
 from netdsl.chemistry.trbdf2 import GAMMA, Controller, error_norm, trbdf2_points
 from netdsl.codegen import compile_system
@@ -54,6 +54,9 @@ AUTO_CORRECTIONS = 2
 #: mechanics states the two-way TR-BDF2 inputs are extrapolated from (linear in time; three,
 #: quadratic, took 117 → 135 steps on graft case 4, coarse, and 61 → 56 on graft case 2)
 MECH_HISTORY = 2
+
+#: the mechanical fields the network and the growth law can read (the rest only at outputs)
+COUPLING_FIELDS = ("J", "tr_sigma")
 
 
 class GrowthStepper:
@@ -118,7 +121,7 @@ class GrowthStepper:
                 self.inputs[:, j] = t
             elif name == "theta":
                 self.inputs[:, j] = self.theta
-            elif name in ("tr_sigma", "J") and self.mech_fields is not None:
+            elif name in COUPLING_FIELDS and self.mech_fields is not None:
                 self.inputs[:, j] = self.mech_fields[name]
         if self.plan.prescribed:
             self.inputs = self.compiled.prescribe(self.inputs, self.p)
@@ -157,8 +160,10 @@ class GrowthStepper:
         return theta1
 
     # ----- mechanics --------------------------------------------------------------------------
-    def solve_mechanics(self, t: float) -> None:
-        """Equilibrium at the current theta; on failure cut the theta increment in halves."""
+    def solve_mechanics(self, t: float, all_fields: bool = False) -> None:
+        """Equilibrium at the current theta; on failure cut the theta increment in halves.
+        `mech_fields` then holds the coupling's fields "J" and "tr_sigma" (all of them with
+        `all_fields`; `output_fields` completes them)."""
         theta, pressure = self.theta, self.plan.pressure
         start, fraction, done = self.theta_mech, 1.0, 0.0
         cuts = 0
@@ -179,7 +184,8 @@ class GrowthStepper:
                 self._account(info)
                 done = target
                 self.theta_mech = trial
-            self.mech_fields = self.mechanics.vertex_fields()
+            self.mech_fields = self.mechanics.vertex_fields(None if all_fields
+                                                            else COUPLING_FIELDS)
 
     def ramp_pressure(self) -> None:
         """Apply the pressure load in `plan.ramp_steps` equal increments at theta = 1."""
@@ -283,7 +289,7 @@ class GrowthStepper:
         self._coupling = None        # (end-time input columns, ∂c_s/∂m) of the last trial
         law, system = self.plan.growth, self.plan.system
         if self.plan.coupling == "two-way" and law is not None:
-            self.responding = tuple(s.name for s in system.inputs if s.name in ("tr_sigma", "J"))
+            self.responding = tuple(s.name for s in system.inputs if s.name in COUPLING_FIELDS)
             if self.responding:
                 with self.timer("compile"):
                     self.local = compile_system(
@@ -292,7 +298,7 @@ class GrowthStepper:
     def _mech_record(self, t: float) -> None:
         if self.mech_fields is None:
             return
-        keep = {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")}
+        keep = {k: self.mech_fields[k].copy() for k in COUPLING_FIELDS}
         if self.plan.growth is not None:
             keep["drive"] = self.c[:, self.names.index(self.plan.growth.species)].copy()
         self._mech_hist = (self._mech_hist + [(t, keep)])[-MECH_HISTORY:]
@@ -475,7 +481,7 @@ class GrowthStepper:
         interpolated to the state just solved at t + h, and solve the mechanics again; returns
         the relative change of θ."""
         law = self.plan.growth
-        end = (t + h, {k: self.mech_fields[k].copy() for k in ("J", "tr_sigma")})
+        end = (t + h, {k: self.mech_fields[k].copy() for k in COUPLING_FIELDS})
         if law is not None:
             end[1]["drive"] = self.c[:, self.names.index(law.species)].copy()
         old_theta = self.theta
@@ -518,7 +524,7 @@ class GrowthStepper:
     def at_output(self, n: int) -> None:
         """Bring the mechanics up to date for output at times[n] (one-way: solved only here)."""
         if self.mechanics is not None and not self.plan.mechanics_every_step:
-            self.solve_mechanics(self.plan.times[n])
+            self.solve_mechanics(self.plan.times[n], all_fields=True)
 
     # ----- state ------------------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:
@@ -527,7 +533,7 @@ class GrowthStepper:
         if self.mechanics is not None:
             arrays.update({f"mech_{k}": v for k, v in self.mechanics.state().items()})
         if self.mech_fields is not None:
-            arrays.update({f"field_{k}": v for k, v in self.mech_fields.items()})
+            arrays.update({f"field_{k}": v for k, v in self._all_mech_fields().items()})
         if self.control is not None:
             ctl = self.control
             arrays["trbdf2_control"] = np.array([ctl.h, ctl.accepted, ctl.rejected, ctl.h_min,
@@ -578,12 +584,19 @@ class GrowthStepper:
                 for column, name in (("J", "J"), ("theta", "theta"), ("trsig", "tr_sigma"))
                 for i, which in enumerate(("min", "max"))}
 
+    def _all_mech_fields(self) -> dict[str, np.ndarray]:
+        """Every vertex field of the last mechanics solve (computed now if it gave the coupling's
+        fields only)."""
+        if set(self.mech_fields) < set(VERTEX_FIELDS):
+            self.mech_fields = self.mechanics.vertex_fields()
+        return self.mech_fields
+
     def output_fields(self) -> dict[str, np.ndarray]:
         """The vertex fields written at an output time (names as in the README)."""
         nv = self.plan.mesh.num_vertices
         fields = {}
         if self.mech_fields is not None:
-            m = self.mech_fields
+            m = self._all_mech_fields()
             fields.update(u=m["u"], J=m["J"], Je=m["Je"], Jg=m["Jg"], sigma=m["sigma"],
                           trsig=m["tr_sigma"])
         else:

@@ -298,6 +298,7 @@ def make_plan(scene: Scene) -> Plan:
     pressure = b["pressure"]
     if pressure is not None:
         _check_surface(scene, mesh, pressure["surface"], "boundary.pressure.surface")
+    scheme = _time_scheme(scene)
     mechanics = None
     if growth is not None or pressure is not None:
         direction, field = _growth_direction(scene) if growth else (np.array([0.0, 0, 1]), None)
@@ -310,7 +311,7 @@ def make_plan(scene: Scene) -> Plan:
             rollers={s: AXES[a] for s, a in b["rollers"].items()},
             fixed=tuple(b["fixed"]),
             pressure_surface=pressure["surface"] if pressure else None,
-            newton_rtol=solver["newton_rtol"],
+            newton_rtol=solver["newton_rtol"], newton_itol=_newton_itol(scheme["rtol"]),
             newton_max_iterations=solver["newton_max_iterations"], krylov=solver["krylov"],
             element_order=scene["mesh.element_order"],
             law=law, fibres=fibres, direction_field=field, prestretch=prestretch)
@@ -321,7 +322,6 @@ def make_plan(scene: Scene) -> Plan:
         raise SceneError("the network reads " + ", ".join(m.name for m in system.mechanical_inputs)
                          + " but the scene has no mechanics (no [growth], no pressure)",
                          file=str(scene.path), key="growth")
-    scheme = _time_scheme(scene)
     times, outputs = _times(scene)
     if scheme["rtol"] > 0:                 # controlled steps between the output times
         times, outputs = times[outputs], list(range(len(outputs)))
@@ -343,6 +343,14 @@ def make_plan(scene: Scene) -> Plan:
                 force_mechanics=scene["coupling.mechanics_every_step"]
                 or bool(getattr(growth, "reads_mechanics", False)),
                 **scheme)
+
+
+def _newton_itol(rtol: float) -> float:
+    """Newton's stop on its error estimate, relative to ‖u‖: 1e-9 with fixed steps (measured
+    to change no summary column by more than 1e-8 of its scale, tests/test_newton_stop.py);
+    with error control 1e-4·time.rtol, so the mechanics' error stays a hundredth of the time
+    error the steps are chosen for (not looser than 1e-6, not tighter than 1e-12)."""
+    return 1e-9 if rtol <= 0 else min(1e-6, max(1e-12, 1e-4 * rtol))
 
 
 def _time_scheme(scene: Scene) -> dict:

@@ -230,3 +230,17 @@ def test_newton_krylov_on_a_kept_factor_reaches_the_modified_newton_solution(
     runs = krylov_against_modified_newton(GrowthMechanics, lambda m: m.u.copy(), pressure)
     np.testing.assert_allclose(runs[10][0], runs[0][0], rtol=0, atol=1e-9)
     assert runs[10][1] < runs[0][1], (runs[10][1], runs[0][1])
+
+
+def test_the_coupling_fields_alone_equal_those_of_the_full_set(block):
+    """vertex_fields(("J", "tr_sigma")) (the driver's request between outputs) returns those
+    two fields, equal to the full set's, on an incompatibly grown (stressed) block."""
+    points, tets, sets = block
+    mech = GrowthMechanics(points, tets, sets, growth="line", direction=(0, 0, 1),
+                           rollers=ROLLERS)
+    mech.solve(1.0 + 0.3 * np.exp(-4 * (points[:, 0] + points[:, 1]) ** 2))
+    full, part = mech.vertex_fields(), mech.vertex_fields(("J", "tr_sigma"))
+    assert set(part) == {"J", "tr_sigma"}
+    assert np.ptp(full["tr_sigma"]) > 1e-2
+    for name in part:
+        np.testing.assert_allclose(part[name], full[name], rtol=1e-13, atol=1e-15)
