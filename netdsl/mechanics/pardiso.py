@@ -70,9 +70,10 @@ class PardisoSolver:
             return None, None, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32)
         rows = np.repeat(np.arange(n), np.diff(A.indptr))
         upper = np.flatnonzero(A.indices >= rows)
-        transpose = _transposed(A.indptr, A.indices, rows[upper], upper)
-        if (transpose < 0).any():
+        transpose = _transposed(A)
+        if transpose is None:
             raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
+        transpose = transpose[upper]
         ia = np.zeros(n + 1, np.int32)
         np.cumsum(np.bincount(rows[upper], minlength=n), out=ia[1:])
         return upper, transpose, ia + 1, (A.indices[upper] + 1).astype(np.int32)
@@ -130,16 +131,17 @@ def _single_threaded_openblas() -> None:
     ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
-def _transposed(indptr, indices, rows, entries):
-    """For each CSR entry p of `entries` (at row rows[k], column indices[p]) of a matrix with
-    sorted indices, the position of the transposed entry (row indices[p], column rows[k]); −1
-    where the pattern has none. The entries' keys row·n + column are sorted in CSR order, so
-    one bisection over all of them finds each."""
-    n = indptr.size - 1
-    keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr)) * n + indices
-    wanted = indices[entries].astype(np.int64) * n + rows
-    q = np.minimum(np.searchsorted(keys, wanted), keys.size - 1)
-    return np.where(keys[q] == wanted, q, -1)
+def _transposed(A: sps.csr_matrix) -> np.ndarray | None:
+    """For each CSR entry p of A (sorted indices), the CSR position of its transposed entry;
+    None when A's pattern is not symmetric. CSC order is the CSR order of Aᵀ, so converting the
+    entry numbers 0..nnz−1 to CSC lists, at each position, the entry whose transpose sits there
+    (one O(nnz) pass)."""
+    numbers = sps.csr_matrix((np.arange(A.nnz, dtype=np.int64), A.indices, A.indptr),
+                             shape=A.shape).tocsc()
+    if not (np.array_equal(numbers.indptr, A.indptr)
+            and np.array_equal(numbers.indices, A.indices)):
+        return None
+    return numbers.data
 
 
 def available() -> bool:
