@@ -9,6 +9,8 @@ time goes, and the headline results. Each case runs in its own process (peak RSS
 control (the scene's Δt the first step, the output interval the largest). Each row also gives the process's CPU
 time (user + system) and the load average when it ended, since this machine may be shared.
 
+A coarse run of the first case warms the disk caches first (not reported).
+
 Also measures the plan's saving for one-way coupling: graft case 1 solved the per-step way
 (`coupling.mechanics_every_step = true`) against the planned way (mechanics at outputs only).
 """
@@ -80,6 +82,9 @@ def main() -> None:
                     help="skip the one-way per-step vs planned comparison")
     args = ap.parse_args()
     scheme = [] if args.scheme == "paper" else ["--set", "time.rtol=1e-3"]
+    # warm-up (not reported): the first netdsl process after a while loads its libraries and
+    # numba caches from disk, 1.5-3 s that would otherwise fall on the first case
+    run_case(args.cases[0], Path(args.out) / "warm-up", "coarse", args.backend, scheme)
     rows = []
     for case in args.cases:
         rows.append(run_case(case, Path(args.out) / case, args.resolution, args.backend,
