@@ -19,17 +19,23 @@ def _summary(folder):
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-def test_the_default_newton_stop_leaves_the_reported_numbers_unchanged(tmp_path, monkeypatch):
-    args = ["simulate", "models/graft_case2.toml", "--resolution", "coarse", "--set",
-            "time.end=4", "--set", "time.output_every=1"]
+def _change_against_a_tight_stop(tmp_path, monkeypatch, args) -> float:
+    """Largest change of a summary column (relative to its scale) between a run with the
+    plan's Newton stop and one stopping at 1e-11 of ‖u‖."""
     assert main([*args, "--out", str(tmp_path / "default")]) == 0
     newton = mechanics.newton
     monkeypatch.setattr(mechanics, "newton", lambda s, o: newton(s, replace(o, itol=1e-11)))
     assert main([*args, "--out", str(tmp_path / "tight")]) == 0
+    monkeypatch.undo()
     default, tight = _summary(tmp_path / "default"), _summary(tmp_path / "tight")
-    worst = max(np.abs(default[k] - tight[k]).max() / np.abs(tight[k]).max()
-                for k in tight if k != "t" and np.abs(tight[k]).max() > 0)
-    assert 0 < worst < 1e-6
+    return max(np.abs(default[k] - tight[k]).max() / np.abs(tight[k]).max()
+               for k in tight if k != "t" and np.abs(tight[k]).max() > 0)
+
+
+def test_the_default_newton_stop_leaves_the_reported_numbers_unchanged(tmp_path, monkeypatch):
+    args = ["simulate", "models/graft_case2.toml", "--resolution", "coarse", "--set",
+            "time.end=4", "--set", "time.output_every=1"]
+    assert 0 < _change_against_a_tight_stop(tmp_path, monkeypatch, args) < 1e-6
 
 
 def test_with_error_control_newton_stops_far_below_the_time_error(tmp_path, monkeypatch):
@@ -40,16 +46,9 @@ def test_with_error_control_newton_stops_far_below_the_time_error(tmp_path, monk
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
-    args = ["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--set",
-            "time.end=3", "--set", "time.output_every=1", "--set", "time.rtol=1e-3"]
     scene = load_scene("models/graft_case4.toml", {"time.rtol": "1e-3"})
     assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-7)
     assert make_plan(load_scene("models/graft_case4.toml")).mechanics.newton_itol == 1e-9
-    assert main([*args, "--out", str(tmp_path / "default")]) == 0
-    newton = mechanics.newton
-    monkeypatch.setattr(mechanics, "newton", lambda s, o: newton(s, replace(o, itol=1e-11)))
-    assert main([*args, "--out", str(tmp_path / "tight")]) == 0
-    default, tight = _summary(tmp_path / "default"), _summary(tmp_path / "tight")
-    worst = max(np.abs(default[k] - tight[k]).max() / np.abs(tight[k]).max()
-                for k in tight if k != "t" and np.abs(tight[k]).max() > 0)
-    assert 0 < worst < 3e-5
+    args = ["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--set",
+            "time.end=3", "--set", "time.output_every=1", "--set", "time.rtol=1e-3"]
+    assert 0 < _change_against_a_tight_stop(tmp_path, monkeypatch, args) < 3e-5
