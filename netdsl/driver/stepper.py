@@ -587,7 +587,7 @@ class GrowthStepper:
     def _all_mech_fields(self) -> dict[str, np.ndarray]:
         """Every vertex field of the last mechanics solve (computed now if it gave the coupling's
         fields only)."""
-        if set(self.mech_fields) < set(VERTEX_FIELDS):
+        if not set(VERTEX_FIELDS) <= set(self.mech_fields):
             self.mech_fields = self.mechanics.vertex_fields()
         return self.mech_fields
 
