@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
 
 import numpy as np
 import scipy.sparse as sps
@@ -31,6 +32,7 @@ class PardisoSolver:
     needs_current_matrix = False
 
     def __init__(self, symmetric: bool = False, single: bool = True):
+        _name_mkl_runtime()
         import pypardiso
         _single_threaded_openblas()
         self.symmetric = symmetric
@@ -115,6 +117,25 @@ class PardisoSolver:
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         return self._call(33, b)
+
+
+@functools.cache
+def _name_mkl_runtime() -> None:
+    """Tell pypardiso where MKL's runtime library is (PYPARDISO_MKL_RT, unless already set), read
+    from the installed `mkl` distribution's file list. Without it each solver searches with
+    ctypes' find_library and then globs the environment's whole lib tree, 0.15 s with a warm
+    directory cache and about 0.6 s per solver in a run started cold (two solvers per run)."""
+    if os.environ.get("PYPARDISO_MKL_RT"):
+        return
+    from importlib.metadata import PackageNotFoundError, files
+    try:
+        found = [f for f in files("mkl") or () if f.name.startswith("libmkl_rt.so")]
+    except PackageNotFoundError:
+        return                          # another MKL install: pypardiso's own search
+    paths = [p for p in (f.locate() for f in sorted(found, key=lambda f: len(f.name)))
+             if os.path.exists(p)]
+    if paths:
+        os.environ["PYPARDISO_MKL_RT"] = os.path.realpath(paths[0])
 
 
 @functools.cache
