@@ -73,3 +73,22 @@ def test_ldlt_rejects_a_nonsymmetric_pattern():
     A = sps.csr_matrix(np.array([[2.0, 1.0], [0.0, 3.0]]))
     with pytest.raises(ValueError, match="symmetric sparsity pattern"):
         PardisoSolver(symmetric=True).factor(A)
+
+
+def test_mkl_runtime_is_named_for_pypardiso(monkeypatch):
+    """The solver names MKL's runtime (PYPARDISO_MKL_RT) from the installed mkl distribution,
+    so pypardiso skips its search of the environment's whole lib tree; a user's setting wins."""
+    import os
+
+    from netdsl.mechanics import pardiso
+
+    monkeypatch.delenv("PYPARDISO_MKL_RT", raising=False)
+    pardiso._name_mkl_runtime.cache_clear()
+    pardiso.PardisoSolver(symmetric=True)
+    path = os.environ["PYPARDISO_MKL_RT"]
+    assert os.path.isfile(path) and "mkl_rt" in os.path.basename(path)
+    monkeypatch.setenv("PYPARDISO_MKL_RT", "/chosen/by/the/user")
+    pardiso._name_mkl_runtime.cache_clear()
+    pardiso._name_mkl_runtime()
+    assert os.environ["PYPARDISO_MKL_RT"] == "/chosen/by/the/user"
+    pardiso._name_mkl_runtime.cache_clear()
