@@ -17,10 +17,11 @@ from netdsl.errors import SolverError
 class PardisoSolver:
     """MKL PARDISO: LDLᵀ with Bunch–Kaufman pivoting (mtype −2) of the upper triangle of a
     matrix's symmetric part when `symmetric`, else LU (mtype 11). The symbolic analysis
-    (fill-reducing nested dissection) is done once per sparsity pattern; later factorizations
-    redo only the numeric phase. Solves do no iterative refinement: the Newton–Krylov caller
-    corrects any pivot perturbation (and a symmetric factor of a nonsymmetric tangent) by its own
-    iteration.
+    (fill-reducing nested dissection by METIS's parallel version: the aneurysm reference
+    tangent's first factorization 3.2–4.8 → 1.9–3.7 s) is done once per sparsity pattern;
+    later factorizations redo only the numeric phase. Solves do no iterative refinement: the
+    Newton–Krylov caller corrects any pivot perturbation (and a symmetric factor of a
+    nonsymmetric tangent) by its own iteration.
 
     With `single` (the default) the factorization and the back-substitutions are done in
     single precision (PARDISO's iparm(28)): half the memory traffic, so both take about half
@@ -39,7 +40,7 @@ class PardisoSolver:
         self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
         s.iparm[:] = 0
         s.iparm[0] = 1                      # iparm given here, not PARDISO's defaults
-        s.iparm[1] = 2                      # METIS nested dissection
+        s.iparm[1] = 3                      # METIS nested dissection, parallel (OpenMP)
         s.iparm[7] = 0                      # no iterative refinement in the solve phase
         s.iparm[9] = 8 if symmetric else 13  # pivot perturbation 1e-8 / 1e-13
         s.iparm[10] = s.iparm[12] = 0 if symmetric else 1   # scaling and matching for LU
