@@ -107,7 +107,8 @@ class CsrPattern:
         slot `nnz`."""
         b = np.ascontiguousarray(b, np.int64)
         q = np.searchsorted(self._keys, b[:, :, None] * nnodes + b[:, None, :])
-        out = np.empty(b.shape[0] * (3 * b.shape[1]) ** 2, np.int64)
+        out = np.empty(b.shape[0] * (3 * b.shape[1]) ** 2,   # int32 halves the largest map
+                       np.int32 if self.nnz < np.iinfo(np.int32).max else np.int64)
         _fill_block_positions(b, q, self._nptr, self._free, self.nnz, out)
         return out
 
