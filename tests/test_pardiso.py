@@ -92,3 +92,20 @@ def test_mkl_runtime_is_named_for_pypardiso(monkeypatch):
     pardiso._name_mkl_runtime()
     assert os.environ["PYPARDISO_MKL_RT"] == "/chosen/by/the/user"
     pardiso._name_mkl_runtime.cache_clear()
+
+
+def test_an_unloadable_mkl_runtime_is_one_located_line(tmp_path):
+    """A PYPARDISO_MKL_RT naming no library: exit 2 and one line naming the variable (in a
+    fresh process: this one has loaded pypardiso already), not a silent fallback to SuperLU."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYPARDISO_MKL_RT=str(tmp_path / "libmkl_rt.so"))
+    proc = subprocess.run([sys.executable, "-m", "netdsl", "simulate", "models/graft_case1.toml",
+                           "--resolution", "coarse", "--out", str(tmp_path / "run")],
+                          env=env, capture_output=True, text=True)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"PYPARDISO_MKL_RT={tmp_path / 'libmkl_rt.so'}: cannot load MKL")
+    assert "Traceback" not in proc.stderr

@@ -15,17 +15,13 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 from netdsl.errors import SolverError
+from netdsl.mechanics import pardiso
 from netdsl.mechanics.pardiso import PardisoSolver
 
 
 def available_solvers() -> list[str]:
     """Names accepted by `make_linear_solver` that can run in this environment."""
-    names = ["superlu"]
-    try:
-        import pypardiso  # noqa: F401
-        names.insert(0, "pardiso")
-    except ImportError:
-        pass
+    names = ["pardiso", "superlu"] if pardiso.available() else ["superlu"]
     try:
         import pyamg  # noqa: F401
         names += ["amg-cg", "amg-gmres"]
@@ -35,7 +31,8 @@ def available_solvers() -> list[str]:
 
 
 def default_solver_name() -> str:
-    """"pardiso" when pypardiso imports, else "superlu"."""
+    """"pardiso" when MKL PARDISO loads (`netdsl.mechanics.pardiso.available`), else
+    "superlu"."""
     return available_solvers()[0]
 
 

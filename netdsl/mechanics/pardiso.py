@@ -11,6 +11,7 @@ import os
 import numpy as np
 import scipy.sparse as sps
 
+from netdsl.backend import BackendUnavailable
 from netdsl.errors import SolverError
 
 
@@ -34,10 +35,13 @@ class PardisoSolver:
 
     def __init__(self, symmetric: bool = False, single: bool = True):
         _name_mkl_runtime()
-        import pypardiso
+        try:                            # (importing pypardiso already loads the library)
+            import pypardiso
+            self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
+        except OSError as err:          # a PYPARDISO_MKL_RT that names no loadable library
+            raise _unloadable(err) from None
         _single_threaded_openblas()
         self.symmetric = symmetric
-        self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
         s.iparm[:] = 0
         s.iparm[0] = 1                      # iparm given here, not PARDISO's defaults
         s.iparm[1] = 3                      # METIS nested dissection, parallel (OpenMP)
@@ -167,9 +171,19 @@ def _transposed(A: sps.csr_matrix) -> np.ndarray | None:
 
 
 def available() -> bool:
-    """Whether MKL PARDISO (pypardiso) can be loaded here."""
+    """Whether MKL PARDISO (pypardiso) can be loaded here (MKL's runtime named first: importing
+    pypardiso makes a solver, which loads it). BackendUnavailable when PYPARDISO_MKL_RT names
+    no loadable library (a setting of the user's, not to be passed over silently)."""
+    _name_mkl_runtime()
     try:
         import pypardiso  # noqa: F401
     except ImportError:
         return False
+    except OSError as err:
+        raise _unloadable(err) from None
     return True
+
+
+def _unloadable(err: OSError) -> BackendUnavailable:
+    return BackendUnavailable(f"PYPARDISO_MKL_RT={os.environ.get('PYPARDISO_MKL_RT')}: cannot "
+                              f"load MKL's runtime library ({err})")
