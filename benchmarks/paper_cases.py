@@ -74,13 +74,15 @@ def table(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", default="reference")
-    ap.add_argument("--cases", nargs="*", default=CASES)
+    ap.add_argument("--cases", nargs="*", default=CASES, choices=CASES, metavar="CASE")
     ap.add_argument("--backend", default="skfem")
     ap.add_argument("--scheme", choices=("paper", "trbdf2"), default="paper")
     ap.add_argument("--out", default="runs/bench")
     ap.add_argument("--no-plan-saving", action="store_true",
                     help="skip the one-way per-step vs planned comparison")
     args = ap.parse_args()
+    if not args.cases:
+        ap.error("argument --cases: name at least one case")
     scheme = [] if args.scheme == "paper" else ["--set", "time.rtol=1e-3"]
     # warm-up (not reported): the first netdsl process after a while loads its libraries and
     # numba caches from disk, 1.5-3 s that would otherwise fall on the first case
