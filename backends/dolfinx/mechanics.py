@@ -28,7 +28,7 @@ from netdsl.errors import SolverError
 from netdsl.codegen.ufl_law import energy_function, ufl_expression
 from netdsl.mechanics import laws, material
 from netdsl.mechanics import pardiso
-from netdsl.mechanics.krylov import fgmres
+from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 from netdsl.mechanics.pardiso import PardisoSolver
 from netdsl.mechanics.predictor import candidate_weights
@@ -497,17 +497,12 @@ class _NewtonSystem:
         mech, solver = self.mech, self.mech._pardiso
         t0 = time.perf_counter()
         R = self.b.array
+        K = None
         if kind != KEPT:
             indptr, indices, data = mech._A.getValuesCSR()
             K = sps.csr_matrix((data, indices, indptr), shape=mech._A.getSize())
-        if kind == FRESH:
-            solver.factor(K)
-        if kind == KRYLOV:
-            du, self.krylov_iterations, ok = fgmres(K.dot, solver.solve, -R,
-                                                    mech.newton_options.krylov_rtol,
-                                                    mech.newton_options.krylov)
-        else:
-            du, ok = -solver.solve(R), True
+        du, self.krylov_iterations, ok = factor_direction(
+            kind, K, R, solver, mech.newton_options.krylov_rtol, mech.newton_options.krylov)
         self.time_solve += time.perf_counter() - t0
         if not ok:
             return None

@@ -16,7 +16,7 @@ from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
 from netdsl.mechanics import laws
 from netdsl.mechanics.material import GROWTH_KINDS
-from netdsl.mechanics.krylov import fgmres
+from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 from netdsl.mechanics.predictor import candidate_weights
 
@@ -400,16 +400,10 @@ class _NewtonSystem:
             _, K, _ = mech.assemble(mech.u)
             self.time_assembly += time.perf_counter() - t0
         t0 = time.perf_counter()
+        du, self.krylov_iterations, ok = factor_direction(
+            kind, K, self.R, solver, self.options.krylov_rtol, self.options.krylov)
         if kind == FRESH:
-            solver.factor(K)
             mech._factored = True
-        else:
-            solver.update(K)
-        if kind == KRYLOV:
-            du, self.krylov_iterations, ok = fgmres(K.dot, solver.solve, -self.R,
-                                                    self.options.krylov_rtol, self.options.krylov)
-        else:
-            du, ok = -solver.solve(self.R), True
         self.time_solve += time.perf_counter() - t0
         if not ok:
             self._K = K

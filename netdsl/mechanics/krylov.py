@@ -11,7 +11,26 @@ from typing import Callable
 
 import numpy as np
 
+from netdsl.mechanics.newton import FRESH, KRYLOV
+
 Vector = np.ndarray
+
+
+def factor_direction(kind: str, K, R: Vector, solver, rtol: float,
+                     budget: int) -> tuple[Vector, int, bool]:
+    """Δu = −K⁻¹R for a Newton direction of `kind` (`netdsl.mechanics.newton`) with a direct
+    `solver` (factor, update, solve; both backends' PARDISO): FRESH factors K, otherwise the
+    factor is kept (`update` hands K to solvers that iterate on the current matrix; K is None
+    for a KEPT direction that needs none), KRYLOV runs `fgmres` on K preconditioned by it to
+    `rtol` within `budget` iterations. Returns (Δu, FGMRES iterations (0 without), ok: False
+    when FGMRES needed more than `budget`)."""
+    if kind == FRESH:
+        solver.factor(K)
+    else:
+        solver.update(K)
+    if kind == KRYLOV:
+        return fgmres(K.dot, solver.solve, -R, rtol, budget)
+    return -solver.solve(R), 0, True
 
 
 def fgmres(matvec: Callable[[Vector], Vector], precondition: Callable[[Vector], Vector],
