@@ -296,12 +296,16 @@ class GrowthStepper:
                         system.with_local_response(law.species, self.responding))
 
     def _mech_record(self, t: float) -> None:
-        if self.mech_fields is None:
-            return
-        keep = {k: self.mech_fields[k].copy() for k in COUPLING_FIELDS}
+        if self.mech_fields is not None:
+            self._mech_hist = (self._mech_hist + [(t, self._coupling_state())])[-MECH_HISTORY:]
+
+    def _coupling_state(self) -> dict[str, np.ndarray]:
+        """Copies of the last mechanics solve's coupling fields and of the species that drives
+        growth ("drive"), the state the two-way inputs are interpolated through."""
+        state = {k: self.mech_fields[k].copy() for k in COUPLING_FIELDS}
         if self.plan.growth is not None:
-            keep["drive"] = self.c[:, self.names.index(self.plan.growth.species)].copy()
-        self._mech_hist = (self._mech_hist + [(t, keep)])[-MECH_HISTORY:]
+            state["drive"] = self.c[:, self.names.index(self.plan.growth.species)].copy()
+        return state
 
     def _mech_at(self, t: float, end: tuple[float, dict] | None) -> dict | None:
         """Mechanical input fields at time t: the Lagrange polynomial in time through the last
@@ -480,10 +484,7 @@ class GrowthStepper:
         """Repeat the step from `state` (c, θ, θ history at t) with the mechanical inputs
         interpolated to the state just solved at t + h, and solve the mechanics again; returns
         the relative change of θ."""
-        law = self.plan.growth
-        end = (t + h, {k: self.mech_fields[k].copy() for k in COUPLING_FIELDS})
-        if law is not None:
-            end[1]["drive"] = self.c[:, self.names.index(law.species)].copy()
+        end = (t + h, self._coupling_state())
         old_theta = self.theta
         self.c, self.theta, self._theta_prev = state
         c1, theta1, _ = self._trbdf2_trial(t, h, end)
