@@ -80,6 +80,8 @@ def test_growth_type_is_the_older_spelling_of_growth_tensor(scene_file):
     (lambda s: s + '\n[parameters]\nbogus = 1\n', None),
     (lambda s: s.replace('[mesh]\n', '[mesh]\nelement_order = 3\n'), "mesh.element_order"),
     (lambda s: s + '\n[coupling]\nrelaxation = "magic"\n', "coupling.relaxation"),
+    (lambda s: s.replace("end = 1.0\n", "end = 1.0\nrtol = 1e-3\n")
+     + '\n[coupling]\nrelaxation = "none"\n', "coupling.relaxation"),   # TR-BDF2 has none
 ])
 def test_bad_scenes_name_the_key(scene_file, edit, key):
     from netdsl.errors import NetdslError

@@ -78,6 +78,18 @@ class Plan:
         model = hashlib.sha256(self.scene.model_path.read_bytes()).hexdigest()
         return {"scene": self.scene.data, "model_sha256": model}
 
+    def _iteration(self) -> str:
+        """How a two-way step is iterated, for `describe`."""
+        fp = self.fixed_point
+        if self.scheme == "trbdf2":
+            parts = ([f"each step repeated {fp.iterations - 1} time(s) with the solved stress"]
+                     if fp.iterations > 1 else [])
+            if self.rtol > 0:
+                parts.append("a step repeated while the coupling's error estimate exceeds the "
+                             "tolerance")
+            return "; ".join(parts) or "plain stagger"
+        return f"up to {fp.iterations} fixed-point iteration(s), relaxation {fp.relaxation}"
+
     def describe(self) -> str:
         s = self.system
         D = dict(zip((x.name for x in s.states), s.diffusivity))
@@ -118,9 +130,7 @@ class Plan:
                                  if not self.mechanics_every_step else
                                  "  coupling: one-way, mechanics every step (forced)",
                       "two-way": f"  coupling: two-way (network reads {reads}; mechanics every "
-                                 f"step, up to {self.fixed_point.iterations} "
-                                 "fixed-point iteration(s), relaxation "
-                                 f"{self.fixed_point.relaxation})"}[self.coupling])
+                                 f"step, {self._iteration()})"}[self.coupling])
         dt = self.times[1] - self.times[0]
         if self.rtol > 0:
             lines.append(f"  time: TR-BDF2 with error control (rtol {self.rtol:g}), first step "
@@ -365,6 +375,11 @@ def _time_scheme(scene: Scene) -> dict:
     if not 0.0 <= rtol < 1.0:
         raise SceneError(f"time.rtol must be >= 0 and < 1, got {rtol:g}", file=str(scene.path),
                          key="time.rtol")
+    if scheme == "trbdf2" and scene["coupling.relaxation"] != "aitken":
+        raise SceneError("coupling.relaxation applies to the fixed-point iteration of "
+                         "time.scheme = 'euler'; TR-BDF2 repeats a two-way step with the solved "
+                         "stress instead (docs/theory.md §8.6): drop coupling.relaxation",
+                         file=str(scene.path), key="coupling.relaxation")
     if rtol > 0 and scheme != "trbdf2":
         raise SceneError("time.rtol > 0 sets an error target, which the fixed steps of "
                          "time.scheme = 'euler' do not have: use 'auto' or 'trbdf2', or drop "

@@ -145,8 +145,9 @@ SCHEMA: dict[str, Any] = {
                           "error estimate exceeds the tolerance), 1..1000"),
         "tolerance": Key(NUMBER, 1e-6, "", "two-way: relative change of c that ends the "
                          "iteration, > 0"),
-        "relaxation": Key(str, "aitken", "", "two-way: `aitken` (Aitken's delta-squared) or "
-                          "`none` (plain Picard)"),
+        "relaxation": Key(str, "aitken", "", "two-way, time.scheme = `euler`: `aitken` "
+                          "(Aitken's delta-squared) or `none` (plain Picard); other than "
+                          "`aitken` with `trbdf2` is an error"),
         "mechanics_every_step": Key(bool, False, "", "one-way: solve the mechanics every "
                                     "step, not only at output times"),
     },
