@@ -104,19 +104,26 @@ def test_the_local_response_settles_where_extrapolated_inputs_saw(tmp_path, monk
     assert abs(explicit[-1] - coupled) > 0.3 * coupled
 
 
-def test_error_control_of_a_two_way_case_meets_its_tolerance(tmp_path):
-    """Graft case 4 (stress switch, coarse): the summary's extremes at time.rtol = 1e-3 and
-    1e-4 against 1e-6 — without the coupling's estimate 1e-3 gave 7.7e-3 in C_max."""
+@pytest.mark.parametrize("case", ["graft_case4", "graft_case2"])
+def test_error_control_of_a_two_way_case_meets_its_tolerance(tmp_path, case):
+    """Coarse mesh, every summary column at time.rtol = 1e-3 and 1e-4 against 1e-6 (largest
+    difference over times, relative to the column's largest value): within 2e-3 and 3e-4
+    (rtol is a per-step target; measured 5.3e-4, 2.5e-4 for graft case 4 and 8.5e-4, 2.4e-4
+    for graft case 2). Graft case 4 has the stress switch on the growth species C (without the
+    coupling's estimate 1e-3 gave 7.7e-3 in C_max); in graft case 2 the stress acts on A,
+    which is not the growth species (with the coupling's estimate on C alone 1e-3 gave 3.7e-3
+    in A_min and 1e-4 1.4e-3)."""
     runs = {}
     for rtol in ("1e-6", "1e-3", "1e-4"):
         out = tmp_path / rtol
-        assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
+        assert main(["simulate", f"models/{case}.toml", "--resolution", "coarse", "--out",
                      str(out), "--set", f"time.rtol={rtol}"]) == 0
         runs[rtol] = (_summary(out), json.loads((out / "run.json").read_text()))
     ref = runs["1e-6"][0]
-    for rtol, bound in (("1e-3", 2e-3), ("1e-4", 2e-4)):
+    columns = [k for k in ref if k != "t" and np.abs(ref[k]).max() > 0]
+    assert {"A_min", "B_max", "C_mean", "theta_max", "J_max", "trsig_max"} <= set(columns)
+    for rtol, bound in (("1e-3", 2e-3), ("1e-4", 3e-4)):
         s = runs[rtol][0]
-        worst = max(np.max(np.abs(s[k] - ref[k])) / np.abs(ref[k]).max()
-                    for k in ("C_max", "theta_max", "J_max", "trsig_max"))
+        worst = max(np.max(np.abs(s[k] - ref[k])) / np.abs(ref[k]).max() for k in columns)
         assert worst < bound, (rtol, worst)
     assert runs["1e-3"][1]["time_steps"]["accepted"] < runs["1e-4"][1]["time_steps"]["accepted"]

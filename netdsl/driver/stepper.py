@@ -18,13 +18,15 @@ chemistry with the trapezoidal θ update (`GrowthLaw.advance_trapezoidal`, secon
 with ``time.rtol > 0`` the step size is controlled by the embedded error estimate on the
 species and θ (the plan's times are then the output times; time.dt is the first step, every
 plan time is hit exactly, rejected steps are retried smaller). The inputs at the stage times
-(θ, and the mechanical fields when two-way coupled) are extrapolated linearly from the last two
-states, so the coupling does not lag at second order. Two-way, tr σ and J of the stages also
+are extrapolated, so the coupling does not lag at second order: θ linearly from the last two
+states, the mechanical fields (two-way) through the last two or three mechanics states
+(`_choose_order`). Two-way, tr σ and J of the stages also
 respond at each vertex to the species that drives growth (`OdeSystem.with_local_response`, a
 secant slope kept where it damps the loop), and with time.rtol > 0 the coupling's own error is
-estimated after the mechanics solve; the step is repeated with the mechanical fields
-interpolated to the freshly solved end state while that estimate exceeds the tolerance (up to
-`AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case (docs/theory.md §8.6).
+estimated after the mechanics solve, on every solved species; the step is repeated with the
+mechanical fields interpolated to the freshly solved end state while that estimate exceeds the
+tolerance (up to `AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case
+(docs/theory.md §8.6).
 The chemistry is netdsl's point kernels even when the backend has its own (backward Euler)
 reaction operator.
 Diffusing species are Strang-split around the step: half a step of diffusion (extrapolated
@@ -51,9 +53,9 @@ from netdsl.scene.plan import Plan
 #: error estimate exceeds the tolerance (time.rtol > 0), beyond coupling.iterations − 1
 AUTO_CORRECTIONS = 2
 
-#: mechanics states the two-way TR-BDF2 inputs are extrapolated from (linear in time; three,
-#: quadratic, took 117 → 135 steps on graft case 4, coarse, and 61 → 56 on graft case 2)
-MECH_HISTORY = 2
+#: mechanics states kept for the two-way TR-BDF2 inputs, extrapolated in time through the last
+#: two (linear) or three (quadratic), whichever predicted the latest solve better
+MECH_HISTORY = 3
 
 #: the mechanical fields the network and the growth law can read (the rest only at outputs)
 COUPLING_FIELDS = ("J", "tr_sigma")
@@ -284,6 +286,7 @@ class GrowthStepper:
         # and the last two mechanics solves (t, fields)
         self._theta_prev: tuple[float, np.ndarray] | None = None
         self._mech_hist: list[tuple[float, dict]] = []
+        self._order = 2                  # mechanics states the inputs are extrapolated through
         # two-way: the stage's mechanical inputs respond to the local driving species
         self.local = None
         self._coupling = None        # (end-time input columns, ∂c_s/∂m) of the last trial
@@ -309,19 +312,22 @@ class GrowthStepper:
 
     def _mech_at(self, t: float, end: tuple[float, dict] | None) -> dict | None:
         """Mechanical input fields at time t: the Lagrange polynomial in time through the last
-        `MECH_HISTORY` mechanics states (with `end`, a corrector pass, ending with `end`): linear
-        through two, constant from one."""
+        `_order` mechanics states (with `end`, a corrector pass, ending with `end`), constant
+        from one."""
         points = self._mech_hist + ([end] if end is not None else [])
-        points = points[-MECH_HISTORY:]
         if not points:
             return self.mech_fields
-        times = [p[0] for p in points]
-        if len(set(times)) < len(times):
-            return points[-1][1]
-        weights = [float(np.prod([(t - tj) / (ti - tj) for tj in times if tj != ti]))
-                   for ti in times]
-        return {k: sum(w * p[1][k] for w, p in zip(weights, points)) for k in points[-1][1]}
+        return _lagrange(points[-self._order:], t)
 
+    def _choose_order(self, t1: float) -> None:
+        """After the first mechanics solve of the step ending at t1: extrapolate the next steps'
+        inputs through two states or three, whichever would have predicted this solve with the
+        smaller coupling error (`_coupling_error`); linear extrapolation suits a field that
+        turns or oscillates from step to step, quadratic a smooth one."""
+        if len(self._mech_hist) < 3 or self._coupling is None:
+            return
+        errors = {n: self._coupling_error(_lagrange(self._mech_hist[-n:], t1)) for n in (2, 3)}
+        self._order = min(errors, key=errors.get)
     def _inputs_at(self, t: float, theta: np.ndarray, mech: dict | None,
                    slopes: dict | None = None) -> np.ndarray:
         """The input columns [nv, nf] at time t for θ and the mechanical fields `mech`, with
@@ -390,13 +396,14 @@ class GrowthStepper:
         a negative feedback over the step: m' · ∂c_s(t + h)/∂m < 0, the derivative by a
         finite difference of the step with the slopes off (a positive feedback is no source
         of instability for the staggered inputs, and a secant slope of the wrong sign would
-        make the stage solves nearly singular)."""
+        make the stage solves nearly singular). Every species' sensitivity ∂c(t + h)/∂m
+        [nv, ns], with the kept slope, is stored for `_coupling_error`."""
         nf = self.compiled.nf
         s = self.names.index(self.plan.growth.species)
         off = [f.copy() for f in fields]
         for f in off:
             f[:, nf:nf + len(self.responding)] = 0.0
-        base = trbdf2_points(self.local, c0, *off, self.p, h)[1][:, s]
+        base = trbdf2_points(self.local, c0, *off, self.p, h)[1]
         out, gains = [f.copy() for f in fields], {}
         for k, m in enumerate(self.responding):
             j = self.compiled.input_names.index(m)
@@ -404,11 +411,13 @@ class GrowthStepper:
             bumped = [f.copy() for f in off]
             for f in bumped:
                 f[:, j] += delta
-            gain = (trbdf2_points(self.local, c0, *bumped, self.p, h)[1][:, s] - base) / delta
+            gain = (trbdf2_points(self.local, c0, *bumped, self.p, h)[1] - base) / delta
             for f in out:
-                f[:, nf + k] = np.where(f[:, nf + k] * gain < 0.0, f[:, nf + k], 0.0)
+                f[:, nf + k] = np.where(f[:, nf + k] * gain[:, s] < 0.0, f[:, nf + k], 0.0)
             slope = out[-1][:, nf + k]
-            gains[m] = gain / (1.0 - slope * gain)     # with the kept slope: the implicit loop
+            # with the kept slope, the implicit loop through the driving species:
+            # δc = gain δm / (1 − slope gain_s) for every species
+            gains[m] = gain / (1.0 - slope * gain[:, s])[:, None]
         self._coupling = (out[-1], gains)
         return out
 
@@ -467,6 +476,7 @@ class GrowthStepper:
             if self.plan.mechanics_every_step:
                 self.solve_mechanics(t + h)
                 coupling, passes, limit = self._coupling_error(), 0, iterations - 1
+                self._choose_order(t + h)
                 while passes < limit + (AUTO_CORRECTIONS if coupling > 1.0 else 0):
                     change = self._correct(t, h, state)
                     passes += 1
@@ -492,24 +502,26 @@ class GrowthStepper:
         self.solve_mechanics(t + h)
         return float(np.max(np.abs(theta1 - old_theta)) / np.max(np.abs(theta1)))
 
-    def _coupling_error(self) -> float:
+    def _coupling_error(self, predicted: dict | None = None) -> float:
         """The coupling's share of the local error, in the units of the step's error norm:
-        per vertex |∂c_s(t + h)/∂m · (m solved − m used at t + h)| / (atol + rtol |c_s|) for
-        each mechanical input m (the change of the driving species a repeat of the step with
+        per vertex and solved species i, |∂c_i(t + h)/∂m · (m solved − m used at t + h)| /
+        (atol + rtol |c_i|) for each mechanical input m (the change a repeat of the step with
         the solved inputs would make, to first order), the largest; 0 without error control or
-        a mechanical input."""
+        a mechanical input. With `predicted` (fields m and "drive"), for those inputs instead
+        of the ones the step used."""
         if self.local is None or self.rtol <= 0 or self._coupling is None:
             return 0.0
         end, gains = self._coupling
         nf, s = self.compiled.nf, self.names.index(self.plan.growth.species)
-        c = self.c[:, s]
-        scale = self.atol + self.rtol * np.abs(c)
+        scale = self.atol + self.rtol * np.abs(self.c)
         worst = 0.0
         for k, m in enumerate(self.responding):
             j = self.compiled.input_names.index(m)
-            used = end[:, j] + end[:, nf + k] * (c - end[:, -1])
-            worst = max(worst, float(np.max(np.abs(gains[m] * (self.mech_fields[m] - used))
-                                            / scale)))
+            value, drive = ((end[:, j], end[:, -1]) if predicted is None
+                            else (predicted[m], predicted["drive"]))
+            used = value + end[:, nf + k] * (self.c[:, s] - drive)
+            change = gains[m] * (self.mech_fields[m] - used)[:, None]
+            worst = max(worst, float(np.max(np.abs(change) / scale)))
         return worst
 
     def time_steps(self) -> dict:
@@ -538,7 +550,7 @@ class GrowthStepper:
         if self.control is not None:
             ctl = self.control
             arrays["trbdf2_control"] = np.array([ctl.h, ctl.accepted, ctl.rejected, ctl.h_min,
-                                                 float(ctl._just_rejected)])
+                                                 float(ctl._just_rejected), self._order])
             if self._theta_prev is not None:
                 arrays["trbdf2_theta_prev_t"] = np.array([self._theta_prev[0]])
                 arrays["trbdf2_theta_prev"] = self._theta_prev[1]
@@ -558,7 +570,8 @@ class GrowthStepper:
         self.mech_fields = fields or None
         self.newton_total = newton_total
         if self.control is not None and "trbdf2_control" in arrays:
-            h, acc, rej, hmin, jr = (float(v) for v in arrays["trbdf2_control"])
+            h, acc, rej, hmin, jr, order = (float(v) for v in arrays["trbdf2_control"])
+            self._order = int(order)
             ctl = self.control
             ctl.h, ctl.accepted, ctl.rejected, ctl.h_min = h, int(acc), int(rej), hmin
             ctl._just_rejected = bool(jr)
@@ -610,3 +623,14 @@ class GrowthStepper:
             if s.name in self.plan.prescribed:
                 fields[s.name] = self.inputs[:, j].copy()
         return fields
+
+
+def _lagrange(points: list[tuple[float, dict]], t: float) -> dict:
+    """The fields of the (time, fields) `points` interpolated or extrapolated to time t by the
+    Lagrange polynomial through them (the last point's fields when two times coincide)."""
+    times = [p[0] for p in points]
+    if len(set(times)) < len(times):
+        return points[-1][1]
+    weights = [float(np.prod([(t - tj) / (ti - tj) for tj in times if tj != ti]))
+               for ti in times]
+    return {k: sum(w * p[1][k] for w, p in zip(weights, points)) for k in points[-1][1]}
