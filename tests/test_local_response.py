@@ -127,3 +127,22 @@ def test_error_control_of_a_two_way_case_meets_its_tolerance(tmp_path, case):
         worst = max(np.max(np.abs(s[k] - ref[k])) / np.abs(ref[k]).max() for k in columns)
         assert worst < bound, (rtol, worst)
     assert runs["1e-3"][1]["time_steps"]["accepted"] < runs["1e-4"][1]["time_steps"]["accepted"]
+
+
+def test_a_two_way_step_whose_coupling_error_stays_above_tolerance_is_rejected(tmp_path,
+                                                                               monkeypatch):
+    """Graft case 4, coarse, rtol 1e-3: the repeats do not bring every step's coupling
+    estimate below 1 (they diverge near the switch); such a step is retried smaller, so every
+    accepted step's error is within the tolerance (before: 8 of 122 steps accepted above 1,
+    up to 4.4)."""
+    from netdsl.chemistry import trbdf2
+
+    errors = []
+    accept = trbdf2.Controller.accept
+    monkeypatch.setattr(trbdf2.Controller, "accept",
+                        lambda self, h, err: (errors.append(err), accept(self, h, err))[1])
+    out = tmp_path / "run"
+    assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
+                 str(out), "--set", "time.rtol=1e-3"]) == 0
+    steps = json.loads((out / "run.json").read_text())["time_steps"]
+    assert len(errors) == steps["accepted"] and max(errors) <= 1.0

@@ -58,7 +58,9 @@ def test_kill_and_resume_matches_an_uninterrupted_run(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
     done = len(rows(broken))
-    assert len(readable_steps(broken)) == done
+    # SIGKILL cannot be deferred: it may land between the fields' append and the summary's,
+    # so the fields may hold one output more (each file complete; --resume rewinds both)
+    assert len(readable_steps(broken)) in (done, done + 1)
 
     assert main(["simulate", *ARGS, "--out", str(broken), "--resume"]) == 0
     got = rows(broken)

@@ -283,13 +283,16 @@ def _loop(plan, stepper, series, summary, checkpoint, timer, show, hooks, specie
             t = float(plan.times[n])
             with signals.critical(), timer("output"):
                 fields = stepper.output_fields()
-                series.write(t, fields)
                 volume = stepper.mechanics.volume() if stepper.mechanics is not None \
                     else plan.mesh.volume()
                 extra = {k: v for h in hooks for k, v in h.row(fields).items()}
                 extra.update(stepper.summary_extremes())   # J/theta/trsig of the discrete solution
-                summary.write(summary_row(t, fields, volume, species_out, extra=extra or None,
-                                          weights=weights))
+                row = summary_row(t, fields, volume, species_out, extra=extra or None,
+                                  weights=weights)
+                # everything computed first, so a kill that no handler can defer (SIGKILL)
+                # falls between the two files' appends only in a short window
+                series.write(t, fields)
+                summary.write(row)
                 checkpoint.save(stepper, n, write=root)
             show.show(t, stepper.newton_total, stepper.time_steps(),
                       final=n == len(plan.times) - 1)

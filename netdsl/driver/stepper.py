@@ -25,7 +25,8 @@ respond at each vertex to the species that drives growth (`OdeSystem.with_local_
 secant slope kept where it damps the loop), and with time.rtol > 0 the coupling's own error is
 estimated after the mechanics solve, on every solved species; the step is repeated with the
 mechanical fields interpolated to the freshly solved end state while that estimate exceeds the
-tolerance (up to `AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case
+tolerance (up to `AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case, and
+rejected (retried smaller, from the mechanics state it left) if the estimate still exceeds it
 (docs/theory.md §8.6).
 The chemistry is netdsl's point kernels even when the backend has its own (backward Euler)
 reaction operator.
@@ -484,6 +485,13 @@ class GrowthStepper:
                     if change < fp.tolerance or (passes >= limit and (coupling <= 1.0
                                                                        or coupling > before)):
                         break
+                if self.rtol > 0 and not coupling <= 1.0:
+                    self.c, self.theta, self._theta_prev = state      # retried smaller
+                    h = ctl.reject(h, coupling)
+                    if h < 1e-10 * ctl.h_max:
+                        raise SolverError(f"TR-BDF2 step size fell below {h:.3g} year at "
+                                          f"t = {t:g} (the two-way coupling's error)")
+                    continue
                 self._mech_record(t + h)
                 err = max(err, coupling)
             ctl.accept(h, err)
