@@ -284,13 +284,13 @@ class GrowthStepper:
             self.control.h = min(self.plan.first_step, dt)
         self.atol = 1e-3 * self.rtol if self.rtol > 0 else 0.0
         # history for the linear predictor of the inputs: (t, theta) before the current state,
-        # and the last two mechanics solves (t, fields)
+        # and the last `MECH_HISTORY` mechanics solves (t, fields)
         self._theta_prev: tuple[float, np.ndarray] | None = None
         self._mech_hist: list[tuple[float, dict]] = []
         self._order = 2                  # mechanics states the inputs are extrapolated through
         # two-way: the stage's mechanical inputs respond to the local driving species
         self.local = None
-        self._coupling = None        # (end-time input columns, ∂c_s/∂m) of the last trial
+        self._coupling = None        # (end-time input columns, ∂c/∂m) of the last trial
         law, system = self.plan.growth, self.plan.system
         if self.plan.coupling == "two-way" and law is not None:
             self.responding = tuple(s.name for s in system.inputs if s.name in COUPLING_FIELDS)
@@ -329,6 +329,7 @@ class GrowthStepper:
             return
         errors = {n: self._coupling_error(_lagrange(self._mech_hist[-n:], t1)) for n in (2, 3)}
         self._order = min(errors, key=errors.get)
+
     def _inputs_at(self, t: float, theta: np.ndarray, mech: dict | None,
                    slopes: dict | None = None) -> np.ndarray:
         """The input columns [nv, nf] at time t for θ and the mechanical fields `mech`, with
@@ -578,8 +579,9 @@ class GrowthStepper:
         self.mech_fields = fields or None
         self.newton_total = newton_total
         if self.control is not None and "trbdf2_control" in arrays:
-            h, acc, rej, hmin, jr, order = (float(v) for v in arrays["trbdf2_control"])
-            self._order = int(order)
+            values = [float(v) for v in arrays["trbdf2_control"]]
+            h, acc, rej, hmin, jr = values[:5]
+            self._order = int(values[5]) if len(values) > 5 else 2   # older checkpoints: linear
             ctl = self.control
             ctl.h, ctl.accepted, ctl.rejected, ctl.h_min = h, int(acc), int(rej), hmin
             ctl._just_rejected = bool(jr)
