@@ -105,3 +105,38 @@ def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, mon
     for k in expected[0]:
         a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
         assert np.abs(a - b).max() <= 1e-5 * max(np.abs(b).max(), 1e-30), k
+
+
+def test_a_checkpoint_without_the_extrapolation_order_resumes(tmp_path, monkeypatch):
+    """A two-way error-controlled checkpoint written before the mechanics' extrapolation order
+    was saved (five controller values, not six) resumes with linear extrapolation; the
+    answer is that of the uninterrupted run to the tolerance's order."""
+    from netdsl.driver import manager
+    from netdsl.errors import Interrupted
+
+    args = ARGS + ["--set", "time.rtol=1e-3", "--set", "time.end=3.0"]
+    reference, broken = tmp_path / "reference", tmp_path / "broken"
+    assert main(["simulate", *args, "--out", str(reference)]) == 0
+    saved, save = [], manager.Checkpoint.save
+
+    def interrupting_save(self, stepper, step, write):
+        save(self, stepper, step, write)
+        saved.append(step)
+        if len(saved) == 6:
+            raise Interrupted("interrupted by the test", signum=signal.SIGTERM)
+
+    monkeypatch.setattr(manager.Checkpoint, "save", interrupting_save)
+    assert main(["simulate", *args, "--out", str(broken)]) != 0
+    monkeypatch.undo()
+    path = broken / "checkpoint.npz"
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    assert arrays["trbdf2_control"].shape == (6,)
+    arrays["trbdf2_control"] = arrays["trbdf2_control"][:5]
+    np.savez(path, **arrays)
+    assert main(["simulate", *args, "--out", str(broken), "--resume"]) == 0
+    got, expected = rows(broken), rows(reference)
+    assert [r["t"] for r in got] == [r["t"] for r in expected]
+    for k in expected[0]:
+        a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
+        assert np.abs(a - b).max() <= 2e-3 * max(np.abs(b).max(), 1e-30), k
