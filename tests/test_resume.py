@@ -74,6 +74,38 @@ def test_kill_and_resume_matches_an_uninterrupted_run(tmp_path):
     assert readable_steps(broken) == readable_steps(reference)
 
 
+def _interrupted_run(tmp_path, monkeypatch, args, outputs):
+    """An uninterrupted run of `args` and one interrupted (SIGTERM) after `outputs` outputs:
+    (reference folder, broken folder)."""
+    from netdsl.driver import manager
+    from netdsl.errors import Interrupted
+
+    reference, broken = tmp_path / "reference", tmp_path / "broken"
+    assert main(["simulate", *args, "--out", str(reference)]) == 0
+    saved, save = [], manager.Checkpoint.save
+
+    def interrupting_save(self, stepper, step, write):
+        save(self, stepper, step, write)
+        saved.append(step)
+        if len(saved) == outputs:
+            raise Interrupted("interrupted by the test", signum=signal.SIGTERM)
+
+    monkeypatch.setattr(manager.Checkpoint, "save", interrupting_save)
+    assert main(["simulate", *args, "--out", str(broken)]) != 0
+    monkeypatch.undo()
+    assert len(rows(broken)) == outputs
+    return reference, broken
+
+
+def _resumed_matches(args, reference, broken, tolerance):
+    assert main(["simulate", *args, "--out", str(broken), "--resume"]) == 0
+    got, expected = rows(broken), rows(reference)
+    assert [r["t"] for r in got] == [r["t"] for r in expected]
+    for k in expected[0]:
+        a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
+        assert np.abs(a - b).max() <= tolerance * max(np.abs(b).max(), 1e-30), k
+
+
 def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, monkeypatch):
     """TR-BDF2 with error control (the controller's state, the mechanics history with the
     driving species for the local response) goes through the checkpoint: interrupted after the
@@ -81,62 +113,21 @@ def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, mon
     tolerance (the resumed mechanics starts from a fresh factorization, so its Newton iterates
     stop elsewhere within Newton's error target of 1e-4·rtol of ‖u‖, and the step sizes differ
     in the last bits)."""
-    from netdsl.driver import manager
-    from netdsl.errors import Interrupted
-
     args = ARGS + ["--set", "time.rtol=1e-3"]
-    reference, broken = tmp_path / "reference", tmp_path / "broken"
-    assert main(["simulate", *args, "--out", str(reference)]) == 0
-    saved, save = [], manager.Checkpoint.save
-
-    def interrupting_save(self, stepper, step, write):
-        save(self, stepper, step, write)
-        saved.append(step)
-        if len(saved) == 8:
-            raise Interrupted("interrupted by the test", signum=signal.SIGTERM)
-
-    monkeypatch.setattr(manager.Checkpoint, "save", interrupting_save)
-    assert main(["simulate", *args, "--out", str(broken)]) != 0
-    monkeypatch.undo()
-    assert len(rows(broken)) == 8
-    assert main(["simulate", *args, "--out", str(broken), "--resume"]) == 0
-    got, expected = rows(broken), rows(reference)
-    assert [r["t"] for r in got] == [r["t"] for r in expected]
-    for k in expected[0]:
-        a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
-        assert np.abs(a - b).max() <= 1e-5 * max(np.abs(b).max(), 1e-30), k
+    reference, broken = _interrupted_run(tmp_path, monkeypatch, args, 8)
+    _resumed_matches(args, reference, broken, 1e-5)
 
 
 def test_a_checkpoint_without_the_extrapolation_order_resumes(tmp_path, monkeypatch):
     """A two-way error-controlled checkpoint written before the mechanics' extrapolation order
     was saved (five controller values, not six) resumes with linear extrapolation; the
     answer is that of the uninterrupted run to the tolerance's order."""
-    from netdsl.driver import manager
-    from netdsl.errors import Interrupted
-
     args = ARGS + ["--set", "time.rtol=1e-3", "--set", "time.end=3.0"]
-    reference, broken = tmp_path / "reference", tmp_path / "broken"
-    assert main(["simulate", *args, "--out", str(reference)]) == 0
-    saved, save = [], manager.Checkpoint.save
-
-    def interrupting_save(self, stepper, step, write):
-        save(self, stepper, step, write)
-        saved.append(step)
-        if len(saved) == 6:
-            raise Interrupted("interrupted by the test", signum=signal.SIGTERM)
-
-    monkeypatch.setattr(manager.Checkpoint, "save", interrupting_save)
-    assert main(["simulate", *args, "--out", str(broken)]) != 0
-    monkeypatch.undo()
+    reference, broken = _interrupted_run(tmp_path, monkeypatch, args, 6)
     path = broken / "checkpoint.npz"
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
     assert arrays["trbdf2_control"].shape == (6,)
     arrays["trbdf2_control"] = arrays["trbdf2_control"][:5]
     np.savez(path, **arrays)
-    assert main(["simulate", *args, "--out", str(broken), "--resume"]) == 0
-    got, expected = rows(broken), rows(reference)
-    assert [r["t"] for r in got] == [r["t"] for r in expected]
-    for k in expected[0]:
-        a, b = np.array([r[k] for r in got]), np.array([r[k] for r in expected])
-        assert np.abs(a - b).max() <= 2e-3 * max(np.abs(b).max(), 1e-30), k
+    _resumed_matches(args, reference, broken, 2e-3)
