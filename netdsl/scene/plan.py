@@ -85,8 +85,9 @@ class Plan:
             parts = ([f"each step repeated {fp.iterations - 1} time(s) with the solved stress"]
                      if fp.iterations > 1 else [])
             if self.rtol > 0:
-                parts.append("a step repeated while the coupling's error estimate exceeds the "
-                             "tolerance")
+                parts.append("a step repeated while the coupling's error estimate (on every "
+                             "species) exceeds the tolerance, and retried smaller if it still "
+                             "does")
             return "; ".join(parts) or "plain stagger"
         return f"up to {fp.iterations} fixed-point iteration(s), relaxation {fp.relaxation}"
 
