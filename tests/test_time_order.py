@@ -192,3 +192,24 @@ def test_the_paper_scheme_is_the_default_and_an_error_target_selects_trbdf2(tmp_
     assert main(["simulate", "models/graft_case1.toml", "--resolution", "2", "--out",
                  str(tmp_path / "bad"), "--set", "time.rtol=1e-3", "--set",
                  'time.scheme="euler"']) == 2
+
+
+def test_error_control_with_diffusing_species_meets_its_tolerance(tmp_path):
+    """Graft case 1 with A, B and C diffusing (Dc = 0.05 mm²/year, coarse): every summary column
+    at time.rtol = 1e-3 and 1e-4 within 2e-3 and 3e-4 of 1e-6 (largest difference over times,
+    relative to the column's largest value; measured 5.4e-4 and 1.0e-4). The Strang splitting's
+    error is estimated by the swapped composition; with the chemistry's estimate alone 1e-3 gave
+    4.8e-3 (A_min) in 69 steps."""
+    runs = {}
+    for rtol in ("1e-6", "1e-3", "1e-4"):
+        out = tmp_path / rtol
+        assert main(["simulate", "models/graft_case1.toml", "--resolution", "coarse", "--out",
+                     str(out), "--set", "parameters.Dc=0.05", "--set", f"time.rtol={rtol}"]) == 0
+        runs[rtol] = summary(out)
+    ref = runs["1e-6"]
+    columns = [k for k in ref if k != "t" and np.abs(ref[k]).max() > 0]
+    assert "A_min" in columns
+    for rtol, bound in (("1e-3", 2e-3), ("1e-4", 3e-4)):
+        worst = max(np.max(np.abs(runs[rtol][k] - ref[k])) / np.abs(ref[k]).max()
+                    for k in columns)
+        assert worst < bound, (rtol, worst)

@@ -24,7 +24,7 @@ from . import compat
 from .vertices import VertexMap
 
 _instances = itertools.count()
-KEEP = 6        # factorizations kept per diffusivity (TR-BDF2 with diffusion uses 2 per step size)
+KEEP = 6        # factorizations kept per diffusivity (TR-BDF2 with error control: 3 per step size)
 
 
 class Diffusion:

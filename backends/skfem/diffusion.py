@@ -19,7 +19,7 @@ from skfem.helpers import dot, grad
 from netdsl.chemistry.positivity import upwinded_stiffness
 
 
-KEEP = 6        # factorizations kept per species (TR-BDF2 with diffusion uses 2 per step size)
+KEEP = 6        # factorizations kept per species (TR-BDF2 with error control: 3 per step size)
 
 
 @BilinearForm

@@ -31,8 +31,9 @@ rejected (retried smaller, from the mechanics state it left) if the estimate sti
 The chemistry is netdsl's point kernels even when the backend has its own (backward Euler)
 reaction operator.
 Diffusing species are Strang-split around the step: half a step of diffusion (extrapolated
-backward Euler, second order), the TR-BDF2 step, half a step of diffusion; the error estimate
-is the chemistry's.
+backward Euler, second order), the TR-BDF2 step, half a step of diffusion; with error control
+the splitting's error is estimated by the swapped composition (`_swapped_strang`) and the larger
+of it and the chemistry's estimate counts, per vertex and species.
 
 Shapes: nv vertices, ns solved species, nf input columns (`OdeSystem.inputs`).
 """
@@ -375,12 +376,18 @@ class GrowthStepper:
         slopes = self._slopes() if self.local is not None else None
         fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end), slopes)
                   for s in times]
-        c0 = self._diffuse_half(self.c, h)
+        c0 = self._diffuse(self.c, h / 2)
         with self.timer("chemistry"):
             if self.local is not None:
                 fields = self._stabilizing(c0, fields, h)
             c_g, c1, est = trbdf2_points(self.local or self.compiled, c0, *fields, self.p, h)
-        c1 = self._diffuse_half(c1, h)
+        c1 = self._diffuse(c1, h / 2)
+        if self.diffusion is not None and self.rtol > 0:
+            nf = self.compiled.nf
+            used = None if self.local is None else {
+                m: fields[-1][:, nf + k] for k, m in enumerate(self.responding)}
+            split = c1 - self._swapped_strang(t, h, end, used)
+            est = np.where(np.abs(split) > np.abs(est), split, est)
         law = self.plan.growth
         theta1 = self.theta
         err = error_norm(est, self.c, c1, self.rtol, self.atol) if self.rtol > 0 else 0.0
@@ -423,20 +430,38 @@ class GrowthStepper:
         self._coupling = (out[-1], gains)
         return out
 
-    def _diffuse_half(self, c: np.ndarray, h: float) -> np.ndarray:
-        """Strang splitting's half step of diffusion (docs/theory.md §8.6): the D > 0 columns
-        of c [nv, ns] over h/2 by extrapolated backward Euler, 2·BE(h/4)² − BE(h/2) (second
-        order, L-stable, conserves each species' total like BE itself); c unchanged without
-        diffusing species."""
+    def _diffuse(self, c: np.ndarray, tau: float) -> np.ndarray:
+        """Diffusion of the D > 0 columns of c [nv, ns] over tau (year) by extrapolated
+        backward Euler, 2·BE(tau/2)² − BE(tau) (second order, L-stable, conserves each
+        species' total like BE itself; docs/theory.md §8.6); c unchanged without diffusing
+        species. Strang splitting's half step is tau = h/2."""
         if self.diffusion is None:
             return c
         x = c[:, self.diff_cols]
         with self.timer("diffusion"):
-            two = self.diffusion.step(self.diffusion.step(x, h / 4), h / 4)
-            one = self.diffusion.step(x, h / 2)
+            two = self.diffusion.step(self.diffusion.step(x, tau / 2), tau / 2)
+            one = self.diffusion.step(x, tau)
         out = c.copy()
         out[:, self.diff_cols] = 2.0 * two - one
         return out
+
+    def _swapped_strang(self, t: float, h: float, end: tuple[float, dict] | None,
+                        slopes: dict | None) -> np.ndarray:
+        """The step from the current state by the other Strang composition, chemistry over
+        h/2, diffusion over h, chemistry over h/2 (TR-BDF2 half steps with the same inputs as
+        the step: θ and the mechanical fields at their stage times, the slopes the step kept):
+        c [nv, ns] at t + h. Both compositions are second order with different error
+        constants, so their difference estimates the splitting error (O(h³))."""
+        system, half = self.local or self.compiled, h / 2
+        c = self.c
+        for k, start in enumerate((t, t + half)):
+            fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end), slopes)
+                      for s in (start, start + GAMMA * half, start + half)]
+            with self.timer("chemistry"):
+                c = trbdf2_points(system, c, *fields, self.p, half)[1]
+            if k == 0:
+                c = self._diffuse(c, h)
+        return c
 
     def _trbdf2_accept(self, t: float, h: float, c1: np.ndarray, theta1: np.ndarray) -> None:
         law = self.plan.growth
