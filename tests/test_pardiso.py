@@ -69,6 +69,32 @@ def test_single_precision_is_not_double():
     assert errors[0] > 1e-9 > 1e3 * errors[1]
 
 
+def test_the_upper_triangle_maps_match_scipy():
+    """`_symmetric_upper` (one numba pass) against scipy: the upper triangle's positions, the
+    positions of their transposes, and its 1-based ia/ja; a pattern whose transpose differs in
+    one entry only is refused."""
+    from netdsl.mechanics.pardiso import _symmetric_upper
+
+    A = _matrix(80, 5, False)
+    upper, transpose, ia, ja, ok = _symmetric_upper(A.indptr, A.indices)
+    assert ok
+    rows = np.repeat(np.arange(80), np.diff(A.indptr))
+    np.testing.assert_array_equal(upper, np.flatnonzero(A.indices >= rows))
+    numbers = sps.csr_matrix((np.arange(A.nnz), A.indices, A.indptr), shape=A.shape)
+    np.testing.assert_array_equal(transpose, numbers.T.tocsr().data[upper])
+    U = sps.triu(A).tocsr()
+    U.sort_indices()
+    np.testing.assert_array_equal(ia, U.indptr + 1)
+    np.testing.assert_array_equal(ja, U.indices + 1)
+    B = A.tolil()
+    i, j = next((i, j) for i, j in zip(*A.nonzero()) if i != j)
+    B[i, j] = 0.0
+    B = B.tocsr()
+    B.eliminate_zeros()
+    B.sort_indices()
+    assert not _symmetric_upper(B.indptr, B.indices)[4]
+
+
 def test_ldlt_rejects_a_nonsymmetric_pattern():
     A = sps.csr_matrix(np.array([[2.0, 1.0], [0.0, 3.0]]))
     with pytest.raises(ValueError, match="symmetric sparsity pattern"):

@@ -46,6 +46,20 @@ def _scatter(pos, values, data):
 
 
 @numba.njit(cache=True)
+def _fill_indices(nptr, cols, out):
+    """`CsrPattern.indices`: node row s's j-th neighbour t = cols[nptr[s] + j] gives, in dof
+    row 3s+i, the columns 3t+k at 9·nptr[s] + 3·m_s·i + 3j + k (m_s = the row's neighbours)."""
+    for s in range(nptr.size - 1):
+        m = nptr[s + 1] - nptr[s]
+        for j in range(m):
+            t = cols[nptr[s] + j]
+            for i in range(3):
+                base = 9 * nptr[s] + 3 * m * i + 3 * j
+                for k in range(3):
+                    out[base + k] = 3 * t + k
+
+
+@numba.njit(cache=True)
 def _fill_block_positions(b, q, nptr, free, spare, out):
     """`CsrPattern._block_positions` for blocks b [nb, m], given q [nb, m, m]: the index in the
     pattern's sorted node pairs of each (b[e, a], b[e, c])."""
@@ -86,11 +100,8 @@ class CsrPattern:
         self.nnz = 9 * keys.size
         start = 9 * self._nptr[:-1, None] + 3 * self._m[:, None] * np.arange(3)    # [N, 3]
         self.indptr = np.append(start.ravel(), self.nnz).astype(np.int32)
-        j = np.arange(keys.size) - self._nptr[rows]
-        pos = (start[rows][:, :, None] + 3 * j[:, None, None] + np.arange(3)).ravel()
         self.indices = np.empty(self.nnz, np.int32)
-        cols = 3 * (keys % nnodes)[:, None, None] + np.arange(3)[None, None, :]
-        self.indices[pos] = np.broadcast_to(cols, (keys.size, 3, 3)).ravel()
+        _fill_indices(self._nptr, keys % nnodes, self.indices)
         self._free = np.ones(ndof, bool)
         self._free[constrained] = False
         self.positions = [self._block_positions(b.astype(np.int64), nnodes) for b in blocks]

@@ -8,6 +8,7 @@ import ctypes
 import functools
 import os
 
+import numba
 import numpy as np
 import scipy.sparse as sps
 
@@ -72,18 +73,12 @@ class PardisoSolver:
     def _gather_maps(self, A: sps.csr_matrix):
         """(positions of A's upper-triangle entries, positions of their transposes, ia, ja of the
         factored matrix, 1-based int32) for A's pattern."""
-        n = A.shape[0]
         if not self.symmetric:
             return None, None, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32)
-        rows = np.repeat(np.arange(n), np.diff(A.indptr))
-        upper = np.flatnonzero(A.indices >= rows)
-        transpose = _transposed(A)
-        if transpose is None:
+        upper, transpose, ia, ja, ok = _symmetric_upper(A.indptr, A.indices)
+        if not ok:
             raise ValueError("PARDISO LDLᵀ needs a matrix with a symmetric sparsity pattern")
-        transpose = transpose[upper]
-        ia = np.zeros(n + 1, np.int32)
-        np.cumsum(np.bincount(rows[upper], minlength=n), out=ia[1:])
-        return upper, transpose, ia + 1, (A.indices[upper] + 1).astype(np.int32)
+        return upper, transpose, ia, ja
 
     def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
         """One PARDISO phase (11 analysis, 22 numeric factorization, 33 solve) on the stored
@@ -157,17 +152,40 @@ def _single_threaded_openblas() -> None:
     ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
-def _transposed(A: sps.csr_matrix) -> np.ndarray | None:
-    """For each CSR entry p of A (sorted indices), the CSR position of its transposed entry;
-    None when A's pattern is not symmetric. CSC order is the CSR order of Aᵀ, so converting the
-    entry numbers 0..nnz−1 to CSC lists, at each position, the entry whose transpose sits there
-    (one O(nnz) pass)."""
-    numbers = sps.csr_matrix((np.arange(A.nnz, dtype=np.int64), A.indices, A.indptr),
-                             shape=A.shape).tocsc()
-    if not (np.array_equal(numbers.indptr, A.indptr)
-            and np.array_equal(numbers.indices, A.indices)):
-        return None
-    return numbers.data
+@numba.njit(cache=True)
+def _symmetric_upper(indptr, indices):
+    """For a CSR pattern (sorted indices, n rows): the positions of its upper-triangle entries
+    (column ≥ row) in CSR order, the positions of their transposed entries, and the 1-based
+    ia [n + 1], ja of the upper triangle (int32); ok False when the pattern is not symmetric.
+    One O(nnz) pass: the entries are dealt into columns in row order, which is the CSR order
+    of the transpose, so with a symmetric pattern column j's slots are row j's positions."""
+    n, nnz = indptr.size - 1, indices.size
+    transposed = np.empty(nnz, np.int64)
+    slot = indptr[:-1].astype(np.int64)          # next free slot of each column (= row) j
+    ia = np.ones(n + 1, np.int32)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            q = slot[j]
+            if q >= indptr[j + 1] or indices[q] != i:
+                return transposed[:0], transposed[:0], ia, ia[:0], False
+            slot[j] = q + 1
+            transposed[q] = p
+            if j >= i:
+                ia[i + 1] += 1
+    for i in range(n):
+        ia[i + 1] += ia[i] - 1
+    count = ia[n] - 1
+    upper = np.empty(count, np.int64)
+    transpose = np.empty(count, np.int64)
+    ja = np.empty(count, np.int32)
+    k = 0
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] >= i:
+                upper[k], transpose[k], ja[k] = p, transposed[p], indices[p] + 1
+                k += 1
+    return upper, transpose, ia, ja, True
 
 
 def available() -> bool:
