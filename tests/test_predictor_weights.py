@@ -62,3 +62,24 @@ def test_candidates_quadratic_then_linear_never_the_same_twice():
     assert len(candidate_weights([theta(0.3), theta(0.1), theta(0.2)], theta(0.3))) == 1
     assert candidate_weights(thetas, theta(0.25)) == []            # growth reversing
     assert candidate_weights(thetas[:1], theta(0.4)) == []
+
+
+def test_path_weights_follow_the_growth_path_or_the_load_ramp():
+    """At a fixed pressure the growth path (states at that pressure only); a pressure change at
+    a fixed θ is the load ramp, extrapolated in the pressure (states at that θ only); a change
+    of both continues neither path."""
+    from netdsl.mechanics.predictor import path_weights
+
+    one, grown = np.ones(4), np.full(4, 1.2)
+    ramp = [(one, 0.0), (one, 0.1), (one, 0.2)]
+    first, weights = path_weights(ramp, one, 0.3)
+    assert first == 0 and np.allclose(weights[0], [1.0, -3.0, 3.0])     # quadratic, equal steps
+    assert np.allclose(weights[1], [0.0, -1.0, 2.0])                     # then linear
+    first, weights = path_weights(ramp, one, 0.25)
+    assert np.allclose(weights[0], [0.375, -1.25, 1.875])                # half a step
+    # growth after the ramp: only the last state is at this pressure, nothing to extrapolate
+    assert path_weights(ramp, grown, 0.2) == (2, [])
+    growth = ramp + [(np.full(4, 1.1), 0.2)]
+    first, weights = path_weights(growth, grown, 0.2)
+    assert first == 2 and np.allclose(weights[0], [-1.0, 2.0])
+    assert path_weights(growth, np.full(4, 1.3), 0.3)[1] == []

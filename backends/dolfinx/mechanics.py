@@ -31,7 +31,7 @@ from netdsl.mechanics import pardiso
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 from netdsl.mechanics.pardiso import PardisoSolver
-from netdsl.mechanics.predictor import candidate_weights
+from netdsl.mechanics.predictor import path_weights
 
 from . import compat
 from .vertices import VertexMap
@@ -271,26 +271,24 @@ class GrowthMechanics:
         return replace(info, time_assembly=system.time_assembly, time_solve=system.time_solve)
 
     def _predict(self, pressure: float) -> NewtonOptions:
-        """Start Newton from u extrapolated along the growth path from the last converged
-        states at this pressure (`netdsl.mechanics.predictor`: quadratic from three, else
+        """Start Newton from u extrapolated from the last converged states
+        (`netdsl.mechanics.predictor.path_weights`: along the growth path at this pressure, or
+        along the load path at this θ during the pressure ramp; quadratic from three, else
         linear from two), when its residual is lower; the tolerance stays rtol·‖R(u₁)‖ as
         without the predictor (the scikit-fem backend's rule). Collective."""
         options = self.newton_options
-        if not self._pressure_converged == pressure:
-            return options
-        states = [(self._theta_converged, self._u_converged)]
-        for h in reversed(self._history):           # the last states at this same pressure
-            if h[1] != pressure:
-                break
-            states.insert(0, (h[0], h[2]))
+        states = [(h[0], h[1], h[2]) for h in self._history] + [
+            (self._theta_converged, self._pressure_converged, self._u_converged)]
         n = self.V1.dofmap.index_map.size_local
 
         def dot(a, b):
             return self.comm.allreduce(float(a[:n] @ b[:n]), op=MPI.SUM)
 
-        trials = candidate_weights([st[0] for st in states], self.theta.x.array, dot=dot)
+        first, trials = path_weights([st[:2] for st in states], self.theta.x.array, pressure,
+                                     dot=dot)
         if not trials:
             return options
+        states = [(st[0], st[2]) for st in states[first:]]
         u1 = self.u.x.array.copy()
         with _NewtonSystem(self) as system:
             r1 = system.residual_norm(0.0)

@@ -18,7 +18,7 @@ from netdsl.mechanics import laws
 from netdsl.mechanics.material import GROWTH_KINDS
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
-from netdsl.mechanics.predictor import candidate_weights
+from netdsl.mechanics.predictor import path_weights
 
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
@@ -233,22 +233,19 @@ class GrowthMechanics:
         return info
 
     def _predict(self, current) -> NewtonOptions:
-        """Start Newton from u extrapolated along the growth path from the last converged
-        states at this pressure (`netdsl.mechanics.predictor`: quadratic from three, else
+        """Start Newton from u extrapolated from the last converged states
+        (`netdsl.mechanics.predictor.path_weights`: along the growth path at this pressure, or
+        along the load path at this θ during the pressure ramp; quadratic from three, else
         linear from two), when its residual is below that of u₁, the current state; the
         tolerance stays rtol·‖R(u₁)‖ as without the predictor, so the converged answer does not
         depend on it."""
         options = self.newton_options
-        if current[1] != self.pressure:
-            return options
-        states = [(*current, self.u)]
-        for h in reversed(self._history):           # the last states at this same pressure
-            if h[1] != self.pressure:
-                break
-            states.insert(0, h)
-        trials = candidate_weights([st[0] for st in states], self.theta_vertices)
+        states = [*self._history, (*current, self.u)]
+        first, trials = path_weights([st[:2] for st in states], self.theta_vertices,
+                                     self.pressure)
         if not trials:
             return options
+        states = states[first:]
         u1 = self.u
         R1, _, j1 = self.assemble(u1, tangent=False)
         r1 = np.linalg.norm(R1)

@@ -1,10 +1,12 @@
-"""Extrapolation of the displacement along the growth path, for Newton's starting point.
+"""Extrapolation of the displacement along the growth or load path, for Newton's starting point.
 
 The mechanics is quasi-static, so its converged states are a smooth function u(θ) of the growth
 field. Given the last converged states (θ_k, u_k), k = oldest … current, a new θ is placed on the
 path by its projection on the last increment, and u is extrapolated by Lagrange polynomials in
 that path coordinate (linear from two states, quadratic from three): the starting error is
-O(h²) or O(h³) in the step, against O(h) for the last state itself.
+O(h²) or O(h³) in the step, against O(h) for the last state itself. During a pressure ramp
+(θ fixed, the load raised) the same extrapolation runs along the load path, with the pressure
+as the path coordinate (`path_weights`).
 """
 
 from __future__ import annotations
@@ -60,3 +62,29 @@ def candidate_weights(thetas: list[np.ndarray], theta_new: np.ndarray, max_step:
         if w not in out:
             out.append(w)
     return out
+
+
+def path_weights(states: list[tuple[np.ndarray, float]], theta_new: np.ndarray,
+                 pressure_new: float, dot=np.dot) -> tuple[int, list[list[float]]]:
+    """Extrapolation weights for u at (θ_new, pressure_new) from converged states (θ_k,
+    pressure_k), oldest first, the last current: along the growth path through the last states
+    at this pressure (`candidate_weights`), or, when the pressure changes at a fixed θ (the load
+    ramp), along the load path through the last states at this θ, the pressure as the path
+    coordinate. Returns (first, weight lists aligned with states[first:]); no lists when neither
+    path continues. `dot` is the global inner product of θ arrays (collective under MPI)."""
+    def same(a, b) -> bool:
+        d = a - b
+        return float(dot(d, d)) == 0.0
+
+    first = len(states) - 1
+    if states[-1][1] == pressure_new:
+        while first > 0 and states[first - 1][1] == pressure_new:
+            first -= 1
+        return first, candidate_weights([st[0] for st in states[first:]], theta_new,
+                                        dot=dot)
+    if not same(states[-1][0], theta_new):
+        return first, []
+    while first > 0 and same(states[first - 1][0], theta_new):
+        first -= 1
+    loads = [np.array([st[1]], float) for st in states[first:]]
+    return first, candidate_weights(loads, np.array([pressure_new], float))
