@@ -19,8 +19,10 @@ UNIT = st.floats(1e-7, 1.0)
 N_VALUES = st.sampled_from([0.5, 1.0, 1.2, 4.0, 8.0])
 
 
-def central(fun, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """d fun / d x by central differences with relative steps, and each entry's rounding noise."""
+def central(fun, x: np.ndarray, terms=0.0) -> tuple[np.ndarray, np.ndarray]:
+    """d fun / d x by central differences with relative steps, and each entry's rounding noise:
+    that of the values and of `terms`, a bound on the size of the terms each output sums (a
+    rate that cancels to nearly zero still carries its terms' rounding)."""
     cols, noise = [], []
     for k in range(x.size):
         h = H_REL * abs(x[k]) if abs(x[k]) > 1e-9 else 1e-8
@@ -29,7 +31,7 @@ def central(fun, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xm[k] -= h
         fp, fm = fun(xp), fun(xm)
         cols.append((fp - fm) / (2 * h))
-        noise.append(50 * np.finfo(float).eps * (np.abs(fp) + np.abs(fm)) / (2 * h))
+        noise.append(50 * np.finfo(float).eps * (np.abs(fp) + np.abs(fm) + 2 * terms) / (2 * h))
     return np.stack(cols, axis=-1), np.stack(noise, axis=-1)
 
 
@@ -42,12 +44,16 @@ def assert_matches_fd(analytic, fd_and_noise):
 
 def check_all_derivatives(cs, c, f, p):
     c2, f2 = c[None], f[None]
-    assert_matches_fd(cs.jacobian(c2, f2, p)[0], central(lambda x: cs.rates(x[None], f2, p)[0], c))
+    J = cs.jacobian(c2, f2, p)[0]
+    # the terms of rate i are at most about Σ_k |∂f_i/∂c_k| |c_k| (e.g. a decay k_d c_i next to a
+    # supply of nearly the same size)
+    terms = np.abs(J) @ np.abs(c)
+    assert_matches_fd(J, central(lambda x: cs.rates(x[None], f2, p)[0], c, terms))
     assert_matches_fd(cs.d_params(c2, f2, p)[0],
-                      central(lambda q: cs.rates(c2, cs.prescribe(f2, q), q)[0], p))
+                      central(lambda q: cs.rates(c2, cs.prescribe(f2, q), q)[0], p, terms))
     if cs.nf:  # ordinary columns act through prescribe; prescribed ones are set directly
-        fd, noise = central(lambda g: cs.rates(c2, cs.prescribe(g[None], p), p)[0], f)
-        direct = central(lambda g: cs.rates(c2, g[None], p)[0], f)
+        fd, noise = central(lambda g: cs.rates(c2, cs.prescribe(g[None], p), p)[0], f, terms)
+        direct = central(lambda g: cs.rates(c2, g[None], p)[0], f, terms)
         cols = list(cs.prescribed_columns)
         fd[:, cols], noise[:, cols] = direct[0][:, cols], direct[1][:, cols]
         assert_matches_fd(cs.d_inputs(c2, f2, p)[0], (fd, noise))
