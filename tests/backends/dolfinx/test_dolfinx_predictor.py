@@ -50,18 +50,12 @@ def test_predictor_saves_iterations_keeps_the_answer_and_survives_a_checkpoint()
 
 def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
     """A follower-pressure ramp at θ = 1: Newton starts each load step from u extrapolated in
-    the pressure (as the scikit-fem backend); fewer iterations, the same states."""
+    the pressure (as the scikit-fem backend); fewer iterations (measured 16 against 44 after
+    the first two steps), the same states."""
+    from load_ramp import check_ramp
+
     mesh = graft_mesh(2, 2, 3)
-    runs = {}
-    for predictor in (False, True):
-        mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS,
-                               pressure_surface="x1", predictor=predictor)
-        its, us = [], []
-        for p in np.linspace(0.02, 0.2, 10):
-            its.append(mech.solve(np.ones(len(mesh.points)), pressure=p).iterations)
-            us.append(mech.state()["u"])
-        runs[predictor] = its, us
-    (its_off, u_off), (its_on, u_on) = runs[False], runs[True]
-    assert sum(its_on[2:]) < 0.8 * sum(its_off[2:]), (its_on, its_off)
-    for a, b in zip(u_on, u_off):
-        np.testing.assert_allclose(a, b, atol=1e-8 * np.abs(b).max())
+    check_ramp(lambda predictor: GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries,
+                                                 rollers=ROLLERS, pressure_surface="x1",
+                                                 predictor=predictor),
+               len(mesh.points), np.linspace(0.02, 0.2, 10), 0.8)

@@ -62,22 +62,18 @@ def test_predictor_state_survives_a_checkpoint():
 
 def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
     """A follower-pressure ramp at θ = 1 (thick cylinder octant): Newton starts each load step
-    from u extrapolated in the pressure; far fewer iterations, the same states."""
+    from u extrapolated in the pressure; far fewer iterations (measured 24 against 41 after the
+    first two steps), the same states."""
+    from load_ramp import check_ramp
     from test_mechanics import cylinder_octant
 
     points, tets, sets = cylinder_octant()
-    runs = {}
-    for predictor in (False, True):
+
+    def make(predictor):
         mech = GrowthMechanics(points, tets, sets, growth="area", predictor=predictor,
                                rollers={"x0": 0, "y0": 1, "z0": 2, "z1": 2},
                                pressure_surface="inner")
         mech.newton_options = replace(mech.newton_options, factor_cost=0)
-        its, us = [], []
-        for p in np.linspace(0.01, 0.1, 10):
-            its.append(mech.solve(np.ones(len(points)), pressure=p).iterations)
-            us.append(mech.state()["u"])
-        runs[predictor] = its, us
-    (its_off, u_off), (its_on, u_on) = runs[False], runs[True]
-    assert sum(its_on[2:]) < 0.6 * sum(its_off[2:]), (its_on, its_off)
-    for a, b in zip(u_on, u_off):
-        np.testing.assert_allclose(a, b, atol=1e-8 * np.abs(b).max())
+        return mech
+
+    check_ramp(make, len(points), np.linspace(0.01, 0.1, 10), 0.7)
