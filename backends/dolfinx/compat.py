@@ -63,18 +63,19 @@ def configure_direct(ksp, prefix: str, symmetric: bool, krylov: int = 0,
     """Make a KSP a MUMPS factorization, Cholesky (LDLᵀ) for symmetric matrices else LU, set
     through the PETSc options under the KSP's own `prefix`: applied alone (`krylov` = 0) or as
     the right preconditioner of GMRES with at most `krylov` iterations to relative residual
-    `rtol` (a kept factorization of an earlier operator then still gives the current solve)."""
+    `rtol` (a kept factorization of an earlier operator then still gives the current solve).
+    The options are removed from PETSc's database once the KSP has read them: the database holds
+    512 entries, and a run with variable steps makes a diffusion solver per step size (it
+    overflowed after about 60 of them)."""
     ksp.setOptionsPrefix(prefix)
+    values = ({"ksp_type": "gmres", "ksp_pc_side": "right", "ksp_gmres_restart": krylov,
+               "ksp_max_it": krylov, "ksp_rtol": rtol, "ksp_atol": 0.0} if krylov
+              else {"ksp_type": "preonly"})
+    values.update(pc_type="cholesky" if symmetric else "lu",
+                  pc_factor_mat_solver_type="mumps")
     opts = PETSc.Options()
-    if krylov:
-        opts[f"{prefix}ksp_type"] = "gmres"
-        opts[f"{prefix}ksp_pc_side"] = "right"
-        opts[f"{prefix}ksp_gmres_restart"] = krylov
-        opts[f"{prefix}ksp_max_it"] = krylov
-        opts[f"{prefix}ksp_rtol"] = rtol
-        opts[f"{prefix}ksp_atol"] = 0.0
-    else:
-        opts[f"{prefix}ksp_type"] = "preonly"
-    opts[f"{prefix}pc_type"] = "cholesky" if symmetric else "lu"
-    opts[f"{prefix}pc_factor_mat_solver_type"] = "mumps"
+    for name, value in values.items():
+        opts[prefix + name] = value
     ksp.setFromOptions()
+    for name in values:
+        opts.delValue(prefix + name)

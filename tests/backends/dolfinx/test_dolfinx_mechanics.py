@@ -155,6 +155,18 @@ def test_diffusion_conserves_mass_and_spreads_with_variance_2Dt():
     assert np.allclose(growth, 2 * D[0] * dt * steps, rtol=0.03)
 
 
+def test_diffusion_with_many_step_sizes_does_not_fill_petscs_options():
+    """Error-controlled runs make a factorization per step size; the solver options go out of
+    PETSc's 512-entry database once read (before, a run with diffusion stopped with 'Number of
+    options 512 < max number of options 512' after about 60 step sizes)."""
+    mesh = graft_mesh(2, 2, 3)
+    op = Diffusion(mesh.points, mesh.tets, np.array([1e-2]))
+    c = np.ones((len(mesh.points), 1))
+    for dt in np.linspace(0.01, 0.5, 300):
+        c = op.step(c, float(dt))
+    assert np.allclose(c, 1.0)
+
+
 @pytest.mark.skipif(shutil.which("mpirun") is None and not os.environ.get("CI"),
                     reason="mpirun not found (in CI this fails instead)")
 def test_two_ranks_give_the_serial_volume_and_vertex_fields(tmp_path):
