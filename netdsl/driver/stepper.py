@@ -364,6 +364,13 @@ class GrowthStepper:
         w = dc / (dc * dc + eps * eps + 1e-300)
         return {m: (f1[m] - f0[m]) * w for m in self.responding}
 
+    def _stage_inputs(self, times, t_now: float, end: tuple[float, dict] | None,
+                      slopes: dict | None) -> list[np.ndarray]:
+        """The input columns [nv, nf(+)] at each of `times` (the stages of a step from t_now):
+        θ extrapolated, the mechanical fields through `_mech_at`, the kept slopes."""
+        return [self._inputs_at(s, self._theta_at(s, t_now), self._mech_at(s, end), slopes)
+                for s in times]
+
     def _theta_at(self, t: float, t_now: float) -> np.ndarray:
         if self._theta_prev is None:
             return self.theta
@@ -374,8 +381,7 @@ class GrowthStepper:
         """One TR-BDF2 step from the current state: (c1, theta1, err)."""
         times = (t, t + GAMMA * h, t + h)
         slopes = self._slopes() if self.local is not None else None
-        fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end), slopes)
-                  for s in times]
+        fields = self._stage_inputs(times, t, end, slopes)
         c0 = self._diffuse(self.c, h / 2)
         with self.timer("chemistry"):
             if self.local is not None:
@@ -455,8 +461,8 @@ class GrowthStepper:
         system, half = self.local or self.compiled, h / 2
         c = self.c
         for k, start in enumerate((t, t + half)):
-            fields = [self._inputs_at(s, self._theta_at(s, t), self._mech_at(s, end), slopes)
-                      for s in (start, start + GAMMA * half, start + half)]
+            fields = self._stage_inputs((start, start + GAMMA * half, start + half), t, end,
+                                        slopes)
             with self.timer("chemistry"):
                 c = trbdf2_points(system, c, *fields, self.p, half)[1]
             if k == 0:
@@ -494,9 +500,7 @@ class GrowthStepper:
                     raise
                 c1, theta1, err = None, None, np.inf
             if self.rtol > 0 and not err <= 1.0:
-                h = ctl.reject(h, err)
-                if h < 1e-10 * ctl.h_max:
-                    raise SolverError(f"TR-BDF2 step size fell below {h:.3g} year at t = {t:g}")
+                h = self._reject(h, err, t, "")
                 continue
             state = (self.c, self.theta, self._theta_prev)
             self._trbdf2_accept(t, h, c1, theta1)
@@ -513,16 +517,21 @@ class GrowthStepper:
                         break
                 if self.rtol > 0 and not coupling <= 1.0:
                     self.c, self.theta, self._theta_prev = state      # retried smaller
-                    h = ctl.reject(h, coupling)
-                    if h < 1e-10 * ctl.h_max:
-                        raise SolverError(f"TR-BDF2 step size fell below {h:.3g} year at "
-                                          f"t = {t:g} (the two-way coupling's error)")
+                    h = self._reject(h, coupling, t, " (the two-way coupling's error)")
                     continue
                 self._mech_record(t + h)
                 err = max(err, coupling)
             ctl.accept(h, err)
             t += h
             h = ctl.h
+
+    def _reject(self, h: float, err: float, t: float, why: str) -> float:
+        """The step to retry after one of h (year) with error `err` > 1 from t; a SolverError
+        when it falls below 1e-10 of the largest step."""
+        h = self.control.reject(h, err)
+        if h < 1e-10 * self.control.h_max:
+            raise SolverError(f"TR-BDF2 step size fell below {h:.3g} year at t = {t:g}{why}")
+        return h
 
     def _correct(self, t: float, h: float, state: tuple) -> float:
         """Repeat the step from `state` (c, θ, θ history at t) with the mechanical inputs
