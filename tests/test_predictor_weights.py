@@ -83,3 +83,23 @@ def test_path_weights_follow_the_growth_path_or_the_load_ramp():
     first, weights = path_weights(growth, grown, 0.2)
     assert first == 2 and np.allclose(weights[0], [-1.0, 2.0])
     assert path_weights(growth, np.full(4, 1.3), 0.3)[1] == []
+
+
+def test_a_revised_state_replaces_the_current_one():
+    """advance_history: a re-solve of the current state (a two-way step's correction: θ within
+    a quarter of the last increment) leaves the past states as they are, so the path's last
+    increment stays a whole step; a state that continues the path is appended."""
+    from netdsl.mechanics.predictor import advance_history
+    past = [(theta(0.1), 0.0, "u0.1")]
+    current = (theta(0.2), 0.0, "u0.2")
+    revised = (theta(0.2) + 0.01 * G * G, 0.0)
+    def labels(states):
+        return [st[2] for st in states]
+
+    assert labels(advance_history(past, current, revised)) == ["u0.1"]
+    assert labels(advance_history(past, current, (theta(0.3), 0.0))) == ["u0.1", "u0.2"]
+    assert labels(advance_history([past[0], current], (theta(0.3), 0.0, "u0.3"),
+                                  (theta(0.4), 0.0))) == ["u0.2", "u0.3"]
+    # a change of pressure (the load ramp) and the first state always continue the path
+    assert labels(advance_history(past, current, (theta(0.2), 0.1))) == ["u0.1", "u0.2"]
+    assert labels(advance_history([], current, revised)) == ["u0.2"]

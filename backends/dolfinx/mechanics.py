@@ -31,7 +31,7 @@ from netdsl.mechanics import pardiso
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 from netdsl.mechanics.pardiso import PardisoSolver
-from netdsl.mechanics.predictor import path_weights
+from netdsl.mechanics.predictor import advance_history, path_weights
 
 from . import compat
 from .vertices import VertexMap
@@ -262,13 +262,19 @@ class GrowthMechanics:
         except SolverError:
             self._restore()
             raise
-        self._history = (self._history + [(self._theta_converged, self._pressure_converged,
-                                           self._u_converged, self._theta_input)])[-2:]
+        self._history = advance_history(
+            self._history, (self._theta_converged, self._pressure_converged, self._u_converged,
+                            self._theta_input), (self.theta.x.array, pressure), dot=self._dot)
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self._pressure_converged = pressure
         self._theta_input = theta.copy()
         return replace(info, time_assembly=system.time_assembly, time_solve=system.time_solve)
+
+    def _dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        """The global inner product of two local θ arrays (owned entries; collective)."""
+        n = self.V1.dofmap.index_map.size_local
+        return self.comm.allreduce(float(a[:n] @ b[:n]), op=MPI.SUM)
 
     def _predict(self, pressure: float) -> NewtonOptions:
         """Start Newton from u extrapolated from the last converged states
@@ -279,13 +285,8 @@ class GrowthMechanics:
         options = self.newton_options
         states = [(h[0], h[1], h[2]) for h in self._history] + [
             (self._theta_converged, self._pressure_converged, self._u_converged)]
-        n = self.V1.dofmap.index_map.size_local
-
-        def dot(a, b):
-            return self.comm.allreduce(float(a[:n] @ b[:n]), op=MPI.SUM)
-
         first, trials = path_weights([st[:2] for st in states], self.theta.x.array, pressure,
-                                     dot=dot)
+                                     dot=self._dot)
         if not trials:
             return options
         states = [(st[0], st[2]) for st in states[first:]]

@@ -37,6 +37,35 @@ def stress_fill(F, G, Jg, p, fa, fb, P):
 
 
 @numba.njit(parallel=True, cache=True)
+def coupling_fill(dN, ue, G, Jg, p, fa, fb, out):
+    """out[ne,nq,2]: J = det F and tr σ = P : F / J (MPa) at the quadrature points, from the
+    arguments of `element_kernel` (F from ue and dN; tr σ = 0 where det F <= 0)."""
+    ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
+    for e in numba.prange(ne):
+        F = np.empty((3, 3))
+        P = np.empty((3, 3))
+        for q in range(nq):
+            for i in range(3):
+                for j in range(3):
+                    s = 1.0 if i == j else 0.0
+                    for a in range(nn):
+                        s += ue[e, a, i] * dN[e, q, a, j]
+                    F[i, j] = s
+            det = (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
+                   - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
+                   + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
+            out[e, q, 0] = det
+            out[e, q, 1] = 0.0
+            if det > 0.0:
+                stress(F, G[e, q], Jg[e, q], p, fa[e, q], fb[e, q], P)  # noqa: F821
+                s = 0.0
+                for i in range(3):
+                    for j in range(3):
+                        s += P[i, j] * F[i, j]
+                out[e, q, 1] = s / det
+
+
+@numba.njit(parallel=True, cache=True)
 def element_kernel(dN, wdx, ue, G, Jg, p, fa, fb, tangent, re, ke, jmin):
     """Element residual re[ne,3n] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,3n,3n] =
     ∫ ∇δu : A : ∇du dV; jmin[ne] = smallest det F at the element's quadrature points (the law is

@@ -18,7 +18,7 @@ from netdsl.mechanics import laws
 from netdsl.mechanics.material import GROWTH_KINDS
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
-from netdsl.mechanics.predictor import path_weights
+from netdsl.mechanics.predictor import advance_history, path_weights
 
 from .assembly import CsrPattern, kernels
 from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
@@ -228,7 +228,8 @@ class GrowthMechanics:
             self.pressure = old[1]
             self.set_growth(old[0])
             raise
-        self._history = (self._history + [(old[0], old[1], self._u_converged)])[-2:]
+        self._history = advance_history(self._history, (*old, self._u_converged),
+                                        (self.theta_vertices, self.pressure))
         self._u_converged = self.u.copy()
         return info
 
@@ -295,16 +296,19 @@ class GrowthMechanics:
         order xx, yy, zz, yz, xz, xy). With `names` within {"J", "tr_sigma"} only those two (the
         coupling's inputs at the steps between outputs)."""
         sp_ = self.space
+        if names is not None and set(names) <= {"J", "tr_sigma"}:
+            q = np.empty((*self._Jg.shape, 2))
+            ue = np.ascontiguousarray(self.u.reshape(-1, 3)[sp_.sdofs])
+            self._kernels.coupling_fill(sp_.dN, ue, self._G, self._Jg, self._p, self._fa,
+                                        self._fb, q)
+            v = sp_.lumped_projection(q)
+            return {"J": v[:, 0], "tr_sigma": v[:, 1]}
         F = sp_.gradient_at(sp_.basis, self.u)                       # [ne,nq,3,3]
         P = np.empty_like(F)
         self._kernels.stress_fill(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3),
                                   self._Jg.reshape(-1), self._p, self._fa.reshape(-1, 3),
                                   self._fb.reshape(-1, 3), P.reshape(-1, 3, 3))
         J = det3(F)
-        if names is not None and set(names) <= {"J", "tr_sigma"}:
-            tr_sigma = np.einsum("eqij,eqij->eq", P, F) / J
-            v = sp_.lumped_projection(np.stack([J, tr_sigma], axis=-1))
-            return {"J": v[:, 0], "tr_sigma": v[:, 1]}
         sig = np.matmul(P, F.transpose(0, 1, 3, 2)) / J[:, :, None, None]
         voigt = np.stack([sig[..., 0, 0], sig[..., 1, 1], sig[..., 2, 2],
                           sig[..., 1, 2], sig[..., 0, 2], sig[..., 0, 1]], axis=-1)

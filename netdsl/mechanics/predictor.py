@@ -88,3 +88,19 @@ def path_weights(states: list[tuple[np.ndarray, float]], theta_new: np.ndarray,
         first -= 1
     loads = [np.array([st[1]], float) for st in states[first:]]
     return first, candidate_weights(loads, np.array([pressure_new], float))
+
+
+def advance_history(past: list[tuple], current: tuple, new: tuple, dot=np.dot,
+                    keep: int = 2) -> list[tuple]:
+    """The states before `new` once it has converged: `past` (oldest first) with `current`
+    appended (the last `keep`), or `past` unchanged when `new` revises `current` rather than
+    continuing the path — the same pressure and a θ within a quarter of the last increment
+    (previous → current) of it, as when a two-way step re-solves its end state with corrected
+    inputs. Kept, such a near-duplicate would become the path's last increment and the next
+    extrapolation would project a whole step onto it (s far beyond `max_step`: no predictor).
+    States are tuples (θ [nv], pressure, ...); `dot` as in `path_weights`."""
+    if past and past[-1][1] == current[1] == new[1]:
+        d, e = current[0] - past[-1][0], new[0] - current[0]
+        if float(dot(e, e)) < 0.0625 * float(dot(d, d)):
+            return past
+    return (past + [current])[-keep:]

@@ -59,3 +59,18 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
                                                  rollers=ROLLERS, pressure_surface="x1",
                                                  predictor=predictor),
                len(mesh.points), np.linspace(0.02, 0.2, 10), 0.8)
+
+
+def test_a_re_solved_state_keeps_the_predictor():
+    from dataclasses import replace
+
+    from re_solve import check_re_solve
+
+    mesh = graft_mesh(2, 2, 3)
+
+    def make():
+        mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
+        mech.newton_options = replace(mech.newton_options, factor_cost=0)
+        return mech
+
+    check_re_solve(make, mesh.points)

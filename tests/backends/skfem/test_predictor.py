@@ -77,3 +77,17 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
         return mech
 
     check_ramp(make, len(points), np.linspace(0.01, 0.1, 10), 0.7)
+
+
+
+def test_a_re_solved_state_keeps_the_predictor():
+    from re_solve import check_re_solve
+
+    points, tets, sets = cube(2)
+
+    def make():
+        mech = GrowthMechanics(points, tets, sets, rollers=ROLLERS)
+        mech.newton_options = replace(mech.newton_options, factor_cost=0)
+        return mech
+
+    check_re_solve(make, points)
