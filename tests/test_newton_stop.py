@@ -39,16 +39,16 @@ def test_the_default_newton_stop_leaves_the_reported_numbers_unchanged(tmp_path,
 
 
 def test_with_error_control_newton_stops_far_below_the_time_error(tmp_path, monkeypatch):
-    """With time.rtol > 0 Newton stops at an error estimate of 1e-4·rtol of ‖u‖ (the plan's
+    """With time.rtol > 0 Newton stops at an error estimate of 1e-3·rtol of ‖u‖ (the plan's
     choice); against a 1e-11 stop, no summary column of the two-way graft case 4 (the stress
-    switch) moves by more than 3 % of rtol of its scale (measured 1.4 %, the step sizes
+    switch) moves by more than 10 % of rtol of its scale (measured 5.2 %, the step sizes
     following the mechanics; the time error itself is about rtol)."""
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
     scene = load_scene("models/graft_case4.toml", {"time.rtol": "1e-3"})
-    assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-7)
+    assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-6)
     assert make_plan(load_scene("models/graft_case4.toml")).mechanics.newton_itol == 1e-9
     args = ["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--set",
             "time.end=3", "--set", "time.output_every=1", "--set", "time.rtol=1e-3"]
-    assert 0 < _change_against_a_tight_stop(tmp_path, monkeypatch, args) < 3e-5
+    assert 0 < _change_against_a_tight_stop(tmp_path, monkeypatch, args) < 1e-4

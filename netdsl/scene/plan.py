@@ -359,9 +359,11 @@ def make_plan(scene: Scene) -> Plan:
 def _newton_itol(rtol: float) -> float:
     """Newton's stop on its error estimate, relative to ‖u‖: 1e-9 with fixed steps (measured
     to change no summary column by more than 1e-8 of its scale, tests/test_newton_stop.py);
-    with error control 1e-4·time.rtol, so the mechanics' error stays a hundredth of the time
-    error the steps are chosen for (not looser than 1e-6, not tighter than 1e-12)."""
-    return 1e-9 if rtol <= 0 else min(1e-6, max(1e-12, 1e-4 * rtol))
+    with error control 1e-3·time.rtol, which moves no summary column by more than about 5 % of
+    the time error the steps are chosen for (graft case 4, the stress switch: 5.2e-5 at rtol
+    1e-3, against 9.8e-6 with 1e-4·rtol, which cost 18-22 % more Newton iterations in the
+    two-way graft cases); not looser than 1e-6, not tighter than 1e-12."""
+    return 1e-9 if rtol <= 0 else min(1e-6, max(1e-12, 1e-3 * rtol))
 
 
 def _time_scheme(scene: Scene) -> dict:
