@@ -332,21 +332,20 @@ class GrowthMechanics:
             self._extremes_bases = (Basis(mesh, ELEMENTS[self.space.order](), quadrature=rule),
                                     Basis(mesh, ELEMENTS[1](), quadrature=rule))
         b, b1 = self._extremes_bases
-        F = self.space.gradient_at(b, self.u)                         # [ne,nm,3,3]
         phi = np.stack([np.asarray(b1.basis[k][0]) for k in range(4)], axis=-1)
         theta = np.einsum("eqk,ek->eq", phi, self.theta_vertices[b1.element_dofs.T])
-        m = theta.size
-        G, Jg = np.empty((m, 3, 3)), np.empty(m)
-        k = self._kernels
+        ne, nm = theta.shape
+        G, Jg = np.empty((ne, nm, 3, 3)), np.empty((ne, nm))
         X = np.einsum("eqk,ekd->eqd", phi, self._points[b1.element_dofs.T]).reshape(-1, 3)
         n, a0, b0, Gp = self._directions(X)
         fa, fb = np.empty_like(a0), np.empty_like(b0)
-        self._grow(np.ascontiguousarray(theta.ravel()), n, a0, b0, Gp, G, Jg, fa, fb)
-        Fm = np.ascontiguousarray(F.reshape(-1, 3, 3))
-        P = np.empty_like(Fm)
-        k.stress_fill(Fm, G, Jg, self._p, fa, fb, P)
-        J = det3(Fm)
-        tr_sigma = np.einsum("mij,mij->m", P, Fm) / J
+        self._grow(np.ascontiguousarray(theta.ravel()), n, a0, b0, Gp, G.reshape(-1, 3, 3),
+                   Jg.reshape(-1), fa, fb)
+        q = np.empty((ne, nm, 2))
+        ue = np.ascontiguousarray(self.u.reshape(-1, 3)[b.element_dofs.T])
+        self._kernels.coupling_fill(self.space.kept_gradients(b), ue, G, Jg, self._p,
+                                    fa.reshape(ne, nm, 3), fb.reshape(ne, nm, 3), q)
+        J, tr_sigma = q[..., 0], q[..., 1]
         return {name: (float(v.min()), float(v.max())) for name, v in
                 (("J", J), ("Jg", Jg), ("theta", theta), ("tr_sigma", tr_sigma))}
 

@@ -64,12 +64,13 @@ class LagrangeSpace:
         """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]
         (`basis` this space's or one on the same mesh and element; its gradients are kept)."""
         ue = u.reshape(-1, 3)[basis.element_dofs.T]           # [ne,n,3]
-        dN = self.dN if basis is self.basis else self._kept_gradients(basis)
+        dN = self.dN if basis is self.basis else self.kept_gradients(basis)
         grad = np.matmul(ue.transpose(0, 2, 1)[:, None], dN)  # [ne,1,3,n] @ [ne,nq,n,3]
         grad += np.eye(3)
         return grad
 
-    def _kept_gradients(self, basis: Basis) -> np.ndarray:
+    def kept_gradients(self, basis: Basis) -> np.ndarray:
+        """dN[ne,nq,n,3] (1/mm) of `basis` (one on this space's mesh and element), built once."""
         kept = self._other_gradients
         if id(basis) not in kept:
             kept[id(basis)] = (basis, self._gradients(basis))   # holding the basis keeps its id

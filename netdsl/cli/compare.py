@@ -5,10 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from netdsl.output.compare import (CompareError, compare_runs, failures, format_table,
-                                   plot_histograms, write_csv)
-from netdsl.output.reader import read_run
-
 HELP = ("Compare two runs field by field (the finer mesh is the reference; difference quantiles "
         "vs field range).")
 EXAMPLE = ("netdsl compare runs/aneurysm_case1 runs/aneurysm_case1_dolfinx --rtol 0.01 "
@@ -30,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """1 when ``--rtol`` is exceeded, else 0."""
+    from netdsl.output.compare import (CompareError, compare_runs, failures, format_table,
+                                       plot_histograms, write_csv)    # scipy.spatial: 0.7 s
+    from netdsl.output.reader import read_run
+
     if args.rtol is not None and not args.rtol >= 0:
         raise CompareError(f"--rtol {args.rtol}: must be >= 0")
     c = compare_runs(read_run(args.run_a), read_run(args.run_b), args.time, args.all_times)
