@@ -15,6 +15,7 @@ from netdsl.chemistry.damping import (MAX_HALVINGS, accept, converged, project,
 from netdsl.chemistry.linalg import lu_factor, lu_solve
 
 _JIT = dict(cache=True, error_model="numpy")
+_NOGIL = dict(_JIT, nogil=True)       # the point steps: run by several Python threads at once
 
 
 @njit(**_JIT)
@@ -72,8 +73,8 @@ def _stage(x, rhs, fl, p, a, start, w, rtol, atol, max_iter, r, J, A, piv, d, tr
     return False
 
 
-@njit(**_JIT)
-def trbdf2_step(c0, fl0, flg, fl1, p, h, gamma, rtol, atol, max_iter, c_g, c1, est):
+@njit(**_NOGIL)
+def trbdf2_step(c0, fl0, flg, fl1, p, h, gamma, rtol, atol, max_iter, c_g, c1, est, lo, hi):
     """One TR-BDF2 step of length h per point (Bank et al. 1985; Hosea & Shampine 1996).
 
     Stage 1, trapezoidal rule to t + γh: c_g = c0 + (γh/2) (f(c0) + f(c_g)) with inputs fl0 at
@@ -82,9 +83,10 @@ def trbdf2_step(c0, fl0, flg, fl1, p, h, gamma, rtol, atol, max_iter, c_g, c1, e
     backward-Euler-like solves. est [N, ns]: the embedded local error estimate
     2 k h (f0/γ - f_g/(γ(1-γ)) + f1/(1-γ)), k = (-3γ² + 4γ - 2) / (12 (2-γ)), filtered by
     (I - h (1-γ)/(2-γ) J(c1))⁻¹ so that stiff components are not overestimated.
-    Returns -1, or the first point whose Newton iteration failed.
+    Points lo <= i < hi only (`netdsl.chemistry.points.over_points` shares them among
+    threads). Returns -1, or the first point whose Newton iteration failed.
     """
-    n, ns = c0.shape
+    ns = c0.shape[1]
     x = np.empty((1, ns))
     trial = np.empty((1, ns))
     r = np.empty((1, ns))
@@ -101,7 +103,7 @@ def trbdf2_step(c0, fl0, flg, fl1, p, h, gamma, rtol, atol, max_iter, c_g, c1, e
     b0 = (1.0 - gamma) ** 2 / (gamma * (2.0 - gamma))
     bg = 1.0 / (gamma * (2.0 - gamma))
     kc = (-3.0 * gamma ** 2 + 4.0 * gamma - 2.0) / (12.0 * (2.0 - gamma))
-    for i in range(n):
+    for i in range(lo, hi):
         for k in range(ns):
             x[0, k] = c0[i, k]
             w[k] = 1.0 / (atol + rtol * abs(c0[i, k]))
@@ -134,16 +136,17 @@ def trbdf2_step(c0, fl0, flg, fl1, p, h, gamma, rtol, atol, max_iter, c_g, c1, e
     return -1
 
 
-@njit(**_JIT)
-def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
+@njit(**_NOGIL)
+def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new, lo, hi):
     """Backward Euler c_new = c_old + dt rates(c_new) per point by damped projected Newton.
 
     c_old, c_new [N, ns]; fields [N, nf]. The rules of ``netdsl.chemistry.damping``: projection
     onto c >= 0 for species with c_old >= 0, halving on the merit ‖w (c - c_old - dt rates)‖²
     with w = 1 / (atol + rtol |c_old|), bounded full steps, converged when a full Newton update
-    is below atol + rtol |c| in every species. Returns -1, or the first point that failed.
+    is below atol + rtol |c| in every species. Points lo <= i < hi only (as `trbdf2_step`).
+    Returns -1, or the first point that failed.
     """
-    n, ns = c_old.shape
+    ns = c_old.shape[1]
     x = np.empty((1, ns))
     trial = np.empty((1, ns))
     r = np.empty((1, ns))
@@ -152,7 +155,7 @@ def be_step(c_old, fields, p, dt, rtol, atol, max_iter, c_new):
     piv = np.empty(ns, dtype=np.int64)
     d = np.empty(ns)
     w = np.empty(ns)
-    for i in range(n):
+    for i in range(lo, hi):
         for k in range(ns):
             x[0, k] = c_old[i, k]
             w[k] = 1.0 / (atol + rtol * abs(c_old[i, k]))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from netdsl.chemistry.drivers import drivers
+from netdsl.chemistry.points import over_points
 from netdsl.codegen import CompiledSystem
 from netdsl.errors import SolverError
 
@@ -23,7 +24,8 @@ def step_points(kernels: CompiledSystem, c, fields, p, dt: float, *, rtol: float
     fields = np.ascontiguousarray(fields, dtype=np.float64).reshape(c.shape[0], kernels.nf)
     p = kernels.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
     c_new = np.empty_like(c)
-    failed = drivers(kernels).be_step(c, fields, p, float(dt), rtol, atol, max_iter, c_new)
+    failed = over_points(drivers(kernels).be_step, c.shape[0], c, fields, p, float(dt), rtol,
+                         atol, max_iter, c_new)
     if failed >= 0:
         raise SolverError(
             f"backward Euler Newton did not converge at point {failed} (dt = {dt:g} year, "

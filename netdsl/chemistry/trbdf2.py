@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from netdsl.chemistry.drivers import drivers
+from netdsl.chemistry.points import over_points
 from netdsl.codegen import CompiledSystem
 from netdsl.errors import SolverError
 
@@ -35,8 +36,8 @@ def trbdf2_points(compiled: CompiledSystem, c0, fields0, fields_g, fields1, p, h
                   for f in (fields0, fields_g, fields1))
     p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
     c_g, c1, est = np.empty_like(c0), np.empty_like(c0), np.empty_like(c0)
-    failed = drivers(compiled).trbdf2_step(c0, f0, fg, f1, p, float(h), GAMMA, rtol, atol,
-                                          max_iter, c_g, c1, est)
+    failed = over_points(drivers(compiled).trbdf2_step, n, c0, f0, fg, f1, p, float(h), GAMMA,
+                         rtol, atol, max_iter, c_g, c1, est)
     if failed >= 0:
         raise SolverError(f"TR-BDF2 Newton did not converge at point {failed} (h = {h:g} year, "
                           f"c = {c0[failed].tolist()}, inputs = {f1[failed].tolist()}) after "
