@@ -36,24 +36,31 @@ def stress_fill(F, G, Jg, p, fa, fb, P):
         stress(F[m], G[m], Jg[m], p, fa[m], fb[m], P[m])  # noqa: F821
 
 
+@numba.njit(cache=True)
+def _deformation(ue, dN, F):
+    """F = I + Σ_a ue[a] ⊗ dN[a] (out, 3×3) of one point from an element's nodal displacements
+    ue[n,3] (mm) and shape-function gradients dN[n,3] (1/mm); returns det F."""
+    for i in range(3):
+        for j in range(3):
+            s = 1.0 if i == j else 0.0
+            for a in range(ue.shape[0]):
+                s += ue[a, i] * dN[a, j]
+            F[i, j] = s
+    return (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
+            - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
+            + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
+
+
 @numba.njit(parallel=True, cache=True)
 def coupling_fill(dN, ue, G, Jg, p, fa, fb, out):
     """out[ne,nq,2]: J = det F and tr σ = P : F / J (MPa) at the quadrature points, from the
     arguments of `element_kernel` (F from ue and dN; tr σ = 0 where det F <= 0)."""
-    ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
+    ne, nq = dN.shape[0], dN.shape[1]
     for e in numba.prange(ne):
         F = np.empty((3, 3))
         P = np.empty((3, 3))
         for q in range(nq):
-            for i in range(3):
-                for j in range(3):
-                    s = 1.0 if i == j else 0.0
-                    for a in range(nn):
-                        s += ue[e, a, i] * dN[e, q, a, j]
-                    F[i, j] = s
-            det = (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
-                   - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
-                   + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
+            det = _deformation(ue[e], dN[e, q], F)
             out[e, q, 0] = det
             out[e, q, 1] = 0.0
             if det > 0.0:
@@ -86,15 +93,7 @@ def element_kernel(dN, wdx, ue, G, Jg, p, fa, fb, tangent, re, ke, jmin):
                     ke[e, r, c] = 0.0
         jm = np.inf
         for q in range(nq):
-            for i in range(3):
-                for j in range(3):
-                    s = 1.0 if i == j else 0.0
-                    for a in range(nn):
-                        s += ue[e, a, i] * dN[e, q, a, j]
-                    F[i, j] = s
-            det = (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
-                   - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
-                   + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
+            det = _deformation(ue[e], dN[e, q], F)
             jm = min(jm, det)
             if det <= 0.0:
                 continue
