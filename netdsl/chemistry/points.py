@@ -17,7 +17,7 @@ import numba
 #: (a block handed to a thread costs ~50 µs, a point of a small network ~2 µs)
 MIN_BLOCK = 256
 
-_pool: ThreadPoolExecutor | None = None
+_pool: tuple[int, ThreadPoolExecutor | None] = (0, None)   # (workers, pool), made on first use
 
 
 def over_points(step, n: int, *args) -> int:
@@ -27,9 +27,11 @@ def over_points(step, n: int, *args) -> int:
     if k == 1:
         return step(*args, 0, n)
     global _pool
-    if _pool is None or _pool._max_workers < k - 1:
-        _pool = ThreadPoolExecutor(max_workers=k - 1, thread_name_prefix="netdsl-points")
+    if _pool[0] < k - 1:
+        if _pool[1] is not None:
+            _pool[1].shutdown(wait=False)
+        _pool = (k - 1, ThreadPoolExecutor(max_workers=k - 1, thread_name_prefix="netdsl-points"))
     bounds = [b * n // k for b in range(k + 1)]
-    others = [_pool.submit(step, *args, bounds[b], bounds[b + 1]) for b in range(1, k)]
+    others = [_pool[1].submit(step, *args, bounds[b], bounds[b + 1]) for b in range(1, k)]
     failed = [step(*args, bounds[0], bounds[1])] + [f.result() for f in others]
     return next((f for f in failed if f >= 0), -1)
