@@ -90,9 +90,11 @@ def test_a_revised_state_replaces_the_current_one():
     a quarter of the last increment) leaves the past states as they are, so the path's last
     increment stays a whole step; a state that continues the path is appended."""
     from netdsl.mechanics.predictor import advance_history
+
     past = [(theta(0.1), 0.0, "u0.1")]
     current = (theta(0.2), 0.0, "u0.2")
     revised = (theta(0.2) + 0.01 * G * G, 0.0)
+
     def labels(states):
         return [st[2] for st in states]
 

@@ -60,10 +60,15 @@ class LagrangeSpace:
         g = np.stack([basis.basis[a][0].grad for a in range(len(basis.basis))])  # [n,3,ne,nq]
         return np.ascontiguousarray(g.transpose(2, 3, 0, 1))
 
+    def element_displacements(self, u: np.ndarray) -> np.ndarray:
+        """ue[ne,n,3] (C-contiguous): the vector dofs u[3N] element by element, in the element's
+        node order (the same for every basis on this mesh and element)."""
+        return np.ascontiguousarray(u.reshape(-1, 3)[self.sdofs])
+
     def gradient_at(self, basis: Basis, u: np.ndarray) -> np.ndarray:
         """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]
         (`basis` this space's or one on the same mesh and element; its gradients are kept)."""
-        ue = u.reshape(-1, 3)[basis.element_dofs.T]           # [ne,n,3]
+        ue = self.element_displacements(u)                    # [ne,n,3]
         dN = self.dN if basis is self.basis else self.kept_gradients(basis)
         grad = np.matmul(ue.transpose(0, 2, 1)[:, None], dN)  # [ne,1,3,n] @ [ne,nq,n,3]
         grad += np.eye(3)

@@ -79,7 +79,6 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
     check_ramp(make, len(points), np.linspace(0.01, 0.1, 10), 0.7)
 
 
-
 def test_a_re_solved_state_keeps_the_predictor():
     from re_solve import check_re_solve
 
