@@ -146,3 +146,52 @@ def test_a_two_way_step_whose_coupling_error_stays_above_tolerance_is_rejected(t
                  str(out), "--set", "time.rtol=1e-3"]) == 0
     steps = json.loads((out / "run.json").read_text())["time_steps"]
     assert len(errors) == steps["accepted"] and max(errors) <= 1.0
+
+
+def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypatch):
+    """Graft case 4, coarse, rtol 1e-3: a plain repeat (the solved fields as the new end
+    values) multiplies the coupling's estimate by about the loop's gain over the step, an
+    Anderson repeat (the second on) solves the loop's dominant part: measured median factors
+    0.61 and 0.71 for the first two plain repeats, 0.053 for the first Anderson one; and with
+    the Anderson repeats the step grows (measured 75 against 128 accepted steps)."""
+    from netdsl.driver import acceleration, stepper
+
+    def run(name):
+        estimates = []
+        error = stepper.GrowthStepper._coupling_error
+
+        def logged(self, predicted=None):
+            value = error(self, predicted)
+            if predicted is None:
+                estimates.append((self._trial_count, value))
+            return value
+
+        trial = stepper.GrowthStepper._trbdf2_trial
+
+        def counted(self, t, h, end):
+            self._trial_count = 0 if end is None else self._trial_count + 1
+            return trial(self, t, h, end)
+
+        with monkeypatch.context() as m:
+            m.setattr(stepper.GrowthStepper, "_coupling_error", logged)
+            m.setattr(stepper.GrowthStepper, "_trbdf2_trial", counted)
+            if name == "plain":
+                m.setattr(acceleration.Anderson, "next", lambda self, x, g, w: g.copy())
+            out = tmp_path / name
+            assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse",
+                         "--out", str(out), "--set", "time.rtol=1e-3"]) == 0
+        steps = json.loads((out / "run.json").read_text())["time_steps"]["accepted"]
+        passes = {}
+        for k, value in estimates:
+            if k == 0:
+                passes = {}
+                chains.setdefault(name, []).append(passes)
+            passes[k] = value
+        return steps
+
+    chains = {}
+    plain, accelerated = run("plain"), run("anderson")
+    ratio = lambda name, k: np.median([p[k] / p[k - 1] for p in chains[name] if k in p])  # noqa
+    assert ratio("anderson", 1) > 0.4 and ratio("plain", 2) > 0.4
+    assert ratio("anderson", 2) < 0.2
+    assert accelerated < 0.8 * plain

@@ -37,14 +37,15 @@ def stress_fill(F, G, Jg, p, fa, fb, P):
 
 
 @numba.njit(cache=True)
-def _deformation(ue, dN, F):
-    """F = I + Σ_a ue[a] ⊗ dN[a] (out, 3×3) of one point from an element's nodal displacements
-    ue[n,3] (mm) and shape-function gradients dN[n,3] (1/mm); returns det F."""
+def _deformation(u3, dofs, dN, F):
+    """F = I + Σ_a u3[dofs[a]] ⊗ dN[a] (out, 3×3) of one point from the nodal displacements
+    u3[N,3] (mm), an element's scalar dofs dofs[n] and its shape-function gradients dN[n,3]
+    (1/mm); returns det F."""
     for i in range(3):
         for j in range(3):
             s = 1.0 if i == j else 0.0
-            for a in range(ue.shape[0]):
-                s += ue[a, i] * dN[a, j]
+            for a in range(dofs.shape[0]):
+                s += u3[dofs[a], i] * dN[a, j]
             F[i, j] = s
     return (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
             - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
@@ -52,15 +53,15 @@ def _deformation(ue, dN, F):
 
 
 @numba.njit(parallel=True, cache=True)
-def coupling_fill(dN, ue, G, Jg, p, fa, fb, out):
+def coupling_fill(dN, u3, sdofs, G, Jg, p, fa, fb, out):
     """out[ne,nq,2]: J = det F and tr σ = P : F / J (MPa) at the quadrature points, from the
-    arguments of `element_kernel` (F from ue and dN; tr σ = 0 where det F <= 0)."""
+    arguments of `element_kernel` (F from u3, sdofs and dN; tr σ = 0 where det F <= 0)."""
     ne, nq = dN.shape[0], dN.shape[1]
     for e in numba.prange(ne):
         F = np.empty((3, 3))
         P = np.empty((3, 3))
         for q in range(nq):
-            det = _deformation(ue[e], dN[e, q], F)
+            det = _deformation(u3, sdofs[e], dN[e, q], F)
             out[e, q, 0] = det
             out[e, q, 1] = 0.0
             if det > 0.0:
@@ -73,11 +74,11 @@ def coupling_fill(dN, ue, G, Jg, p, fa, fb, out):
 
 
 @numba.njit(parallel=True, cache=True)
-def element_kernel(dN, wdx, ue, G, Jg, p, fa, fb, tangent, re, ke, jmin):
+def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin):
     """Element residual re[ne,3n] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,3n,3n] =
     ∫ ∇δu : A : ∇du dV; jmin[ne] = smallest det F at the element's quadrature points (the law is
-    skipped where det F ≤ 0). dN[ne,nq,n,3] (1/mm; n = 4 or 10 nodes), wdx[ne,nq] (mm³), ue[ne,n,3] (mm),
-    G[ne,nq,3,3] = Fg⁻¹, Jg[ne,nq]; p the law's parameters (MPa, ...), fa, fb [ne,nq,3] the
+    skipped where det F ≤ 0). dN[ne,nq,n,3] (1/mm; n = 4 or 10 nodes), wdx[ne,nq] (mm³),
+    u3[N,3] (mm) the nodal displacements, sdofs[ne,n] the elements' scalar dofs, G[ne,nq,3,3] = Fg⁻¹, Jg[ne,nq]; p the law's parameters (MPa, ...), fa, fb [ne,nq,3] the
     fibre directions at the quadrature points."""
     ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
     for e in numba.prange(ne):
@@ -93,7 +94,7 @@ def element_kernel(dN, wdx, ue, G, Jg, p, fa, fb, tangent, re, ke, jmin):
                     ke[e, r, c] = 0.0
         jm = np.inf
         for q in range(nq):
-            det = _deformation(ue[e], dN[e, q], F)
+            det = _deformation(u3, sdofs[e], dN[e, q], F)
             jm = min(jm, det)
             if det <= 0.0:
                 continue

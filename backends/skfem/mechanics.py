@@ -169,9 +169,9 @@ class GrowthMechanics:
     def assemble(self, u: np.ndarray, tangent: bool = True):
         """Residual R[3N] (N, zero on constrained dofs), tangent CSR (or None), min det F."""
         sp_ = self.space
-        ue = sp_.element_displacements(u)
-        self._kernels.element_kernel(sp_.dN, sp_.wdx, ue, self._G, self._Jg, self._p, self._fa,
-                                     self._fb, tangent, self._re, self._ke, self._jmin)
+        self._kernels.element_kernel(sp_.dN, sp_.wdx, u.reshape(-1, 3), sp_.sdofs, self._G,
+                                     self._Jg, self._p, self._fa, self._fb, tangent, self._re,
+                                     self._ke, self._jmin)
         R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
         blocks = [self._ke]
         if self._pdofs is not None and self.pressure != 0.0:
@@ -298,9 +298,8 @@ class GrowthMechanics:
         sp_ = self.space
         if names is not None and set(names) <= {"J", "tr_sigma"}:
             q = np.empty((*self._Jg.shape, 2))
-            ue = sp_.element_displacements(self.u)
-            self._kernels.coupling_fill(sp_.dN, ue, self._G, self._Jg, self._p, self._fa,
-                                        self._fb, q)
+            self._kernels.coupling_fill(sp_.dN, self.u.reshape(-1, 3), sp_.sdofs, self._G,
+                                        self._Jg, self._p, self._fa, self._fb, q)
             v = sp_.lumped_projection(q)
             return {"J": v[:, 0], "tr_sigma": v[:, 1]}
         F = sp_.gradient_at(sp_.basis, self.u)                       # [ne,nq,3,3]
@@ -342,8 +341,8 @@ class GrowthMechanics:
         self._grow(np.ascontiguousarray(theta.ravel()), n, a0, b0, Gp, G.reshape(-1, 3, 3),
                    Jg.reshape(-1), fa, fb)
         q = np.empty((ne, nm, 2))
-        ue = self.space.element_displacements(self.u)
-        self._kernels.coupling_fill(self.space.kept_gradients(b), ue, G, Jg, self._p,
+        self._kernels.coupling_fill(self.space.kept_gradients(b), self.u.reshape(-1, 3),
+                                    self.space.sdofs, G, Jg, self._p,
                                     fa.reshape(ne, nm, 3), fb.reshape(ne, nm, 3), q)
         J, tr_sigma = q[..., 0], q[..., 1]
         return {name: (float(v.min()), float(v.max())) for name, v in

@@ -46,6 +46,7 @@ from netdsl.backend import VERTEX_FIELDS, Backend, SolveInfo
 from netdsl.chemistry.stepper import step_points
 from netdsl.chemistry.trbdf2 import GAMMA, Controller, error_norm, trbdf2_points
 from netdsl.codegen import compile_system
+from netdsl.driver.acceleration import Anderson
 from netdsl.driver.timing import Timer
 from netdsl.errors import SolverError
 from netdsl.network.odesystem import COORDINATES
@@ -53,11 +54,14 @@ from netdsl.scene.plan import Plan
 
 #: repeats of a two-way TR-BDF2 step with the solved mechanical inputs while the coupling's
 #: error estimate exceeds the tolerance (time.rtol > 0), beyond coupling.iterations − 1
-AUTO_CORRECTIONS = 2
+AUTO_CORRECTIONS = 3
 
 #: mechanics states kept for the two-way TR-BDF2 inputs, extrapolated in time through the last
 #: two (linear) or three (quadratic), whichever predicted the latest solve better
 MECH_HISTORY = 3
+
+#: secant pairs kept by the Anderson acceleration of a two-way step's repeats
+ANDERSON_MEMORY = 3
 
 #: the mechanical fields the network and the growth law can read (the rest only at outputs)
 COUPLING_FIELDS = ("J", "tr_sigma")
@@ -505,15 +509,21 @@ class GrowthStepper:
             state = (self.c, self.theta, self._theta_prev)
             self._trbdf2_accept(t, h, c1, theta1)
             if self.plan.mechanics_every_step:
+                used = self._mech_at(t + h, None)         # the end inputs the step used
                 self.solve_mechanics(t + h)
                 coupling, passes, limit = self._coupling_error(), 0, iterations - 1
                 self._choose_order(t + h)
+                repeats = weights = None
                 while passes < limit + (AUTO_CORRECTIONS if coupling > 1.0 else 0):
-                    change = self._correct(t, h, state)
+                    if repeats is None:
+                        repeats = Anderson(ANDERSON_MEMORY)
+                        weights = self._coupling_weights()
+                    used = self._end_inputs(repeats, used, weights)
+                    change = self._correct(t, h, state, used)
                     passes += 1
                     before, coupling = coupling, self._coupling_error()
-                    if change < fp.tolerance or (passes >= limit and (coupling <= 1.0
-                                                                       or coupling > before)):
+                    if change < fp.tolerance or (passes >= limit and (
+                            coupling <= 1.0 or (passes > 1 and coupling > before))):
                         break
                 if self.rtol > 0 and not coupling <= 1.0:
                     self.c, self.theta, self._theta_prev = state      # retried smaller
@@ -533,11 +543,38 @@ class GrowthStepper:
             raise SolverError(f"TR-BDF2 step size fell below {h:.3g} year at t = {t:g}{why}")
         return h
 
-    def _correct(self, t: float, h: float, state: tuple) -> float:
+    def _coupling_weights(self) -> np.ndarray:
+        """Per vertex and coupling field (`COUPLING_FIELDS` order, concatenated [nf·nv]), the
+        largest |∂c_i(t + h)/∂m| / (atol + rtol |c_i|) over the solved species i of the last
+        trial (0 for a field no species responds to): a change of m there by 1/weight is one
+        unit of the coupling's error (`_coupling_error`). Without that estimate (no error
+        control or no local response), 1 / the field's largest magnitude."""
+        nv = self.plan.mesh.num_vertices
+        if self._coupling is None or self.rtol <= 0:
+            return np.concatenate([np.full(nv, 1.0 / (np.max(np.abs(self.mech_fields[m]))
+                                                      + 1e-300)) for m in COUPLING_FIELDS])
+        _, gains = self._coupling
+        scale = self.atol + self.rtol * np.abs(self.c)
+        return np.concatenate([np.max(np.abs(gains[m]) / scale, axis=1) if m in gains
+                               else np.zeros(nv) for m in COUPLING_FIELDS])
+
+    def _end_inputs(self, repeats: Anderson, used: dict, weights: np.ndarray) -> dict:
+        """The mechanical fields at the step's end for its next repeat: the Anderson iterate
+        (`repeats`, `weights` of `_coupling_weights`) from the fields the last pass `used` and
+        those it solved; the driving species as the last pass left it."""
+        solved = self._coupling_state()
+        x = repeats.next(np.concatenate([used[m] for m in COUPLING_FIELDS]),
+                               np.concatenate([solved[m] for m in COUPLING_FIELDS]), weights)
+        end = dict(zip(COUPLING_FIELDS, np.split(x, len(COUPLING_FIELDS))))
+        if "drive" in solved:
+            end["drive"] = solved["drive"]
+        return end
+
+    def _correct(self, t: float, h: float, state: tuple, end_fields: dict) -> float:
         """Repeat the step from `state` (c, θ, θ history at t) with the mechanical inputs
-        interpolated to the state just solved at t + h, and solve the mechanics again; returns
-        the relative change of θ."""
-        end = (t + h, self._coupling_state())
+        interpolated to `end_fields` at t + h, and solve the mechanics again; returns the
+        relative change of θ."""
+        end = (t + h, end_fields)
         old_theta = self.theta
         self.c, self.theta, self._theta_prev = state
         c1, theta1, _ = self._trbdf2_trial(t, h, end)

@@ -88,6 +88,8 @@ class Plan:
                 parts.append("a step repeated while the coupling's error estimate (on every "
                              "species) exceeds the tolerance, and retried smaller if it still "
                              "does")
+            if parts:
+                parts.append("the repeats Anderson-accelerated from the second on")
             return "; ".join(parts) or "plain stagger"
         return f"up to {fp.iterations} fixed-point iteration(s), relaxation {fp.relaxation}"
 

@@ -1,0 +1,59 @@
+"""Anderson acceleration (netdsl.driver.acceleration): converges where plain iteration
+diverges, and with weights of zero leaves components out of the least squares."""
+
+import numpy as np
+import pytest
+
+from netdsl.driver.acceleration import Anderson
+
+
+def _affine(n=6, radius=1.6, seed=3):
+    """g(x) = A x + b with a spectral radius above 1 (plain iteration diverges) and the fixed
+    point x* = (I − A)⁻¹ b."""
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    eig = np.linspace(-radius, 0.5, n)
+    A = Q @ np.diag(eig) @ Q.T
+    b = rng.standard_normal(n)
+    return (lambda x: A @ x + b), np.linalg.solve(np.eye(n) - A, b)
+
+
+def test_plain_iteration_diverges_and_anderson_converges():
+    g, star = _affine()
+    x = np.zeros_like(star)
+    for _ in range(8):
+        x = g(x)
+    assert np.linalg.norm(x - star) > 10 * np.linalg.norm(star)      # the map is expanding
+    acc, x = Anderson(memory=6), np.zeros_like(star)
+    for _ in range(8):                     # n + 2 images: a Krylov method ends in n + 1
+        x = acc.next(x, g(x), np.ones_like(x))
+    assert np.linalg.norm(x - star) < 1e-8 * np.linalg.norm(star)
+
+
+def test_first_iterate_is_the_image_and_one_secant_solves_a_scalar_loop():
+    acc = Anderson(memory=1)
+    g = lambda x: -2.0 * x + 3.0                                        # noqa: E731, x* = 1
+    x1 = acc.next(np.array([0.0]), g(np.array([0.0])), np.ones(1))
+    assert x1 == pytest.approx([3.0])                                   # plain at first
+    x2 = acc.next(x1, g(x1), np.ones(1))
+    assert x2 == pytest.approx([1.0], abs=1e-14)                        # the secant is exact
+
+
+def test_zero_weights_leave_components_out():
+    """γ comes from the weighted components only: with the second (a far larger, different
+    loop) weighted 0 the first is solved by one secant; weighted 1 it is not."""
+    g = lambda x: np.array([-2.0 * x[0] + 3.0, 100.0 * x[1] + 5.0])     # noqa: E731
+
+    def second_iterate(w):
+        acc, x = Anderson(memory=2), np.zeros(2)
+        for _ in range(2):
+            x = acc.next(x, g(x), np.asarray(w, float))
+        return x
+
+    assert second_iterate([1.0, 0.0])[0] == pytest.approx(1.0, abs=1e-14)
+    assert abs(second_iterate([1.0, 1.0])[0] - 1.0) > 0.1
+
+
+def test_memory_must_be_positive():
+    with pytest.raises(ValueError, match="memory"):
+        Anderson(memory=0)
