@@ -2,7 +2,7 @@
 time goes, and the headline results. Each case runs in its own process (peak RSS is its own).
 
     .venv/bin/python benchmarks/paper_cases.py [--resolution reference] [--cases graft_case1 ...]
-        [--backend skfem] [--scheme paper|trbdf2] [--out runs/bench]
+        [--backend skfem] [--scheme paper|trbdf2] [--repeat N] [--out runs/bench]
 
 `--scheme paper` runs the scenes as written (the paper's first-order scheme, Δt = 0.05 year);
 `--scheme trbdf2` adds `time.rtol = 1e-3` only, which selects second-order TR-BDF2 with error
@@ -21,11 +21,16 @@ import argparse
 import csv
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+#: each two-way case and its one-way sibling (the same network and scene without the feedback)
+SIBLINGS = {"graft_case2": "graft_case1", "graft_case4": "graft_case3",
+            "aneurysm_case2": "aneurysm_case1"}
 
 CASES = ["graft_case1", "graft_case2", "graft_case3", "graft_case4",
          "aneurysm_case1", "aneurysm_case2", "aneurysm_case3"]
@@ -62,6 +67,19 @@ def run_case(scene: str, out: Path, resolution: str, backend: str, extra: list[s
             "trsig_max_abs": max(abs(float(last["trsig_min"])), abs(float(last["trsig_max"])))}
 
 
+def median_row(rows: list[dict]) -> dict:
+    """One case's rounds as one row: the last run's figures with wall_s the median of the
+    rounds and wall_min, wall_max their range (several rounds); the first failure if any."""
+    failed = [r for r in rows if "error" in r]
+    if failed:
+        return failed[0]
+    if len(rows) == 1:
+        return rows[0]
+    walls = sorted(r["wall_s"] for r in rows)
+    return dict(rows[-1], wall_s=float(statistics.median(walls)), wall_min=walls[0],
+                wall_max=walls[-1])
+
+
 def table(rows: list[dict]) -> str:
     keys = list(dict.fromkeys(k for r in rows for k in r))
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
@@ -80,19 +98,32 @@ def main() -> None:
     ap.add_argument("--out", default="runs/bench")
     ap.add_argument("--no-plan-saving", action="store_true",
                     help="skip the one-way per-step vs planned comparison")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds over the cases, interleaved (a slow minute of a shared "
+                         "machine then falls on every case); wall_s is then the median and "
+                         "wall_min, wall_max the range")
     args = ap.parse_args()
     if not args.cases:
         ap.error("argument --cases: name at least one case")
+    if args.repeat < 1:
+        ap.error(f"argument --repeat: must be >= 1, got {args.repeat}")
     scheme = [] if args.scheme == "paper" else ["--set", "time.rtol=1e-3"]
     # warm-up (not reported): the first netdsl process after a while loads its libraries and
     # numba caches from disk, 1.5-3 s that would otherwise fall on the first case
     run_case(args.cases[0], Path(args.out) / "warm-up", "coarse", args.backend, scheme)
-    rows = []
-    for case in args.cases:
-        rows.append(run_case(case, Path(args.out) / case, args.resolution, args.backend,
-                             scheme))
-        print(json.dumps(rows[-1]), file=sys.stderr)
+    runs: dict[str, list[dict]] = {case: [] for case in args.cases}
+    for _ in range(args.repeat):
+        for case in args.cases:
+            runs[case].append(run_case(case, Path(args.out) / case, args.resolution,
+                                       args.backend, scheme))
+            print(json.dumps(runs[case][-1]), file=sys.stderr)
+    rows = [median_row(runs[case]) for case in args.cases]
     print(table(rows))
+    walls = {r["case"]: r["wall_s"] for r in rows if "error" not in r}
+    ratios = [f"{two} / {one} {walls[two] / walls[one]:.2f}" for two, one in SIBLINGS.items()
+              if two in walls and one in walls]
+    if ratios:
+        print("\ntwo-way / one-way sibling, wall time: " + ", ".join(ratios))
     if not args.no_plan_saving:
         planned = next((r for r in rows if r["case"] == "graft_case1"), None) or \
             run_case("graft_case1", Path(args.out) / "graft_case1", args.resolution,
