@@ -78,7 +78,8 @@ def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin):
     """Element residual re[ne,3n] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,3n,3n] =
     ∫ ∇δu : A : ∇du dV; jmin[ne] = smallest det F at the element's quadrature points (the law is
     skipped where det F ≤ 0). dN[ne,nq,n,3] (1/mm; n = 4 or 10 nodes), wdx[ne,nq] (mm³),
-    u3[N,3] (mm) the nodal displacements, sdofs[ne,n] the elements' scalar dofs, G[ne,nq,3,3] = Fg⁻¹, Jg[ne,nq]; p the law's parameters (MPa, ...), fa, fb [ne,nq,3] the
+    u3[N,3] (mm) the nodal displacements, sdofs[ne,n] the elements' scalar dofs,
+    G[ne,nq,3,3] = Fg⁻¹, Jg[ne,nq]; p the law's parameters (MPa, ...), fa, fb [ne,nq,3] the
     fibre directions at the quadrature points."""
     ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
     for e in numba.prange(ne):

@@ -5,8 +5,8 @@ also known in partitioned coupling as interface quasi-Newton with least squares)
 
 ΔR, ΔG the columns of differences of successive residuals and images (the last `memory`).
 For an affine map it is a Krylov method on the coupled problem, so it converges where the
-plain iteration diverges (a contraction factor above 1). Used by the two-way TR-BDF2 step's repeats (docs/theory.md §8.6), on the
-mechanical fields at the step's end.
+plain iteration diverges (a contraction factor above 1). Used by the two-way TR-BDF2 step's
+repeats (docs/theory.md §8.6), on the mechanical fields at the step's end.
 """
 
 from __future__ import annotations

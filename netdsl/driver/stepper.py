@@ -24,10 +24,11 @@ states, the mechanical fields (two-way) through the last two or three mechanics 
 respond at each vertex to the species that drives growth (`OdeSystem.with_local_response`, a
 secant slope kept where it damps the loop), and with time.rtol > 0 the coupling's own error is
 estimated after the mechanics solve, on every solved species; the step is repeated with the
-mechanical fields interpolated to the freshly solved end state while that estimate exceeds the
-tolerance (up to `AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case, and
-rejected (retried smaller, from the mechanics state it left) if the estimate still exceeds it
-(docs/theory.md §8.6).
+mechanical fields interpolated to new end values while that estimate exceeds the tolerance (up
+to `AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case — the first repeat's
+end values the freshly solved fields, the later ones Anderson's iterate
+(`netdsl.driver.acceleration`) — and rejected (retried smaller, from the mechanics state it
+left) if the estimate still exceeds it (docs/theory.md §8.6).
 The chemistry is netdsl's point kernels even when the backend has its own (backward Euler)
 reaction operator.
 Diffusing species are Strang-split around the step: half a step of diffusion (extrapolated
@@ -52,8 +53,9 @@ from netdsl.errors import SolverError
 from netdsl.network.odesystem import COORDINATES
 from netdsl.scene.plan import Plan
 
-#: repeats of a two-way TR-BDF2 step with the solved mechanical inputs while the coupling's
-#: error estimate exceeds the tolerance (time.rtol > 0), beyond coupling.iterations − 1
+#: repeats of a two-way TR-BDF2 step (the first with the solved mechanical inputs, the later
+#: ones Anderson-accelerated) while the coupling's error estimate exceeds the tolerance
+#: (time.rtol > 0), beyond coupling.iterations − 1
 AUTO_CORRECTIONS = 3
 
 #: mechanics states kept for the two-way TR-BDF2 inputs, extrapolated in time through the last
@@ -564,7 +566,7 @@ class GrowthStepper:
         those it solved; the driving species as the last pass left it."""
         solved = self._coupling_state()
         x = repeats.next(np.concatenate([used[m] for m in COUPLING_FIELDS]),
-                               np.concatenate([solved[m] for m in COUPLING_FIELDS]), weights)
+                         np.concatenate([solved[m] for m in COUPLING_FIELDS]), weights)
         end = dict(zip(COUPLING_FIELDS, np.split(x, len(COUPLING_FIELDS))))
         if "drive" in solved:
             end["drive"] = solved["drive"]
