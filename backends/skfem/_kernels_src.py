@@ -11,12 +11,12 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True)
+@numba.njit(parallel=True, cache=True)
 def growth_fill(kind, theta_q, n, a0, b0, G, Jg, a, b):
     """Fg⁻¹ G[M,3,3], Jg[M] and the grown unit fibre directions a = Fg a0/|Fg a0|, b [M,3] at
     M points from θ[M], unit directions n[M,3] and reference fibres a0, b0 [M,3] (zero: no
     family); kind indexes GROWTH_KINDS."""
-    for m in range(theta_q.shape[0]):
+    for m in numba.prange(theta_q.shape[0]):
         if kind == 0:
             Jg[m] = growth_line(theta_q[m], n[m], a0[m], b0[m], G[m], a[m], b[m])  # noqa: F821
         elif kind == 1:
@@ -74,10 +74,11 @@ def coupling_fill(dN, u3, sdofs, G, Jg, p, fa, fb, out):
 
 
 @numba.njit(parallel=True, cache=True)
-def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin):
+def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin, qc):
     """Element residual re[ne,3n] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,3n,3n] =
     ∫ ∇δu : A : ∇du dV; jmin[ne] = smallest det F at the element's quadrature points (the law is
-    skipped where det F ≤ 0). dN[ne,nq,n,3] (1/mm; n = 4 or 10 nodes), wdx[ne,nq] (mm³),
+    skipped where det F ≤ 0); qc[ne,nq,2] the values of `coupling_fill` on the way (J and
+    tr σ, MPa). dN[ne,nq,n,3] (1/mm; n = 4 or 10 nodes), wdx[ne,nq] (mm³),
     u3[N,3] (mm) the nodal displacements, sdofs[ne,n] the elements' scalar dofs,
     G[ne,nq,3,3] = Fg⁻¹, Jg[ne,nq]; p the law's parameters (MPa, ...), fa, fb [ne,nq,3] the
     fibre directions at the quadrature points."""
@@ -97,6 +98,8 @@ def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin):
         for q in range(nq):
             det = _deformation(u3, sdofs[e], dN[e, q], F)
             jm = min(jm, det)
+            qc[e, q, 0] = det
+            qc[e, q, 1] = 0.0
             if det <= 0.0:
                 continue
             w = wdx[e, q]
@@ -104,6 +107,11 @@ def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin):
                 stress_tangent(F, G[e, q], Jg[e, q], p, fa[e, q], fb[e, q], P, A)  # noqa: F821
             else:
                 stress(F, G[e, q], Jg[e, q], p, fa[e, q], fb[e, q], P)  # noqa: F821
+            s = 0.0
+            for i in range(3):
+                for j in range(3):
+                    s += P[i, j] * F[i, j]
+            qc[e, q, 1] = s / det
             for a in range(nn):
                 for i in range(3):
                     s = 0.0

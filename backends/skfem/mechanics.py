@@ -110,6 +110,8 @@ class GrowthMechanics:
         nd = sp_.edofs.shape[1]
         self._re, self._ke = np.empty((ne, nd)), np.empty((ne, nd, nd))
         self._jmin = np.empty(ne)
+        self._qc = np.empty((ne, nq, 2))   # J, tr σ at the quadrature points of the last assembly
+        self._qc_at = None                  # the displacement array they belong to
         self._G, self._Jg = np.empty((ne, nq, 3, 3)), np.ones((ne, nq))
         if growth not in GROWTH_KINDS:
             raise ValueError(f"growth must be one of {GROWTH_KINDS}, got {growth!r}")
@@ -171,7 +173,8 @@ class GrowthMechanics:
         sp_ = self.space
         self._kernels.element_kernel(sp_.dN, sp_.wdx, u.reshape(-1, 3), sp_.sdofs, self._G,
                                      self._Jg, self._p, self._fa, self._fb, tangent, self._re,
-                                     self._ke, self._jmin)
+                                     self._ke, self._jmin, self._qc)
+        self._qc_at = u
         R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
         blocks = [self._ke]
         if self._pdofs is not None and self.pressure != 0.0:
@@ -195,6 +198,7 @@ class GrowthMechanics:
             raise SolverError(f"growth stretch theta must be finite and > 0 (min {theta.min():g})")
         sp_ = self.space
         self._fill_growth(np.einsum("eqk,ek->eq", sp_.phi1, theta[sp_.tets]).ravel())
+        self._qc_at = None
         self.theta_vertices = theta.copy()
 
     def _fill_growth(self, theta_q: np.ndarray) -> None:
@@ -294,12 +298,15 @@ class GrowthMechanics:
         """Vertex fields: "u"[nv,3] (mm, nodal values), and by lumped-mass L2 projection onto P1
         of quadrature values: "J", "Je", "Jg", "tr_sigma" [nv] and "sigma" [nv,6] (MPa; Voigt
         order xx, yy, zz, yz, xz, xy). With `names` within {"J", "tr_sigma"} only those two (the
-        coupling's inputs at the steps between outputs)."""
+        coupling's inputs at the steps between outputs), projected from the quadrature values
+        the last assembly left when it was at this u (Newton's last residual), else computed."""
         sp_ = self.space
         if names is not None and set(names) <= {"J", "tr_sigma"}:
-            q = np.empty((*self._Jg.shape, 2))
-            self._kernels.coupling_fill(sp_.dN, self.u.reshape(-1, 3), sp_.sdofs, self._G,
-                                        self._Jg, self._p, self._fa, self._fb, q)
+            q = self._qc
+            if self._qc_at is not self.u:         # not the state of the last assembly
+                q = np.empty_like(self._qc)
+                self._kernels.coupling_fill(sp_.dN, self.u.reshape(-1, 3), sp_.sdofs, self._G,
+                                            self._Jg, self._p, self._fa, self._fb, q)
             v = sp_.lumped_projection(q)
             return {"J": v[:, 0], "tr_sigma": v[:, 1]}
         F = sp_.gradient_at(sp_.basis, self.u)                       # [ne,nq,3,3]
@@ -364,6 +371,7 @@ class _NewtonSystem:
         self.mech, self.options = mech, options
         self.du = np.zeros_like(mech.u)
         self.R = self.R_trial = None
+        self.u_trial = mech.u
         self.time_assembly = self.time_solve = 0.0
         self.krylov_iterations = 0
         self.factor_stats = mech._factor_stats     # kept across solves (newton's cost rule)
@@ -379,11 +387,12 @@ class _NewtonSystem:
 
     def residual_norm(self, alpha: float) -> float:
         start, self.mech._start = self.mech._start, None
+        self.u_trial = self.mech.u + alpha * self.du if alpha != 0.0 else self.mech.u
         if alpha == 0.0 and self.R is None and start is not None:
             R, jmin = start                 # the predictor assembled it at this very u
         else:
             t0 = time.perf_counter()
-            R, _, jmin = self.mech.assemble(self.mech.u + alpha * self.du, tangent=False)
+            R, _, jmin = self.mech.assemble(self.u_trial, tangent=False)
             self.time_assembly += time.perf_counter() - t0
         self.R_trial = R
         if self.R is None:
@@ -411,6 +420,6 @@ class _NewtonSystem:
         return float(np.linalg.norm(self.du))
 
     def accept(self, alpha: float) -> float:
-        self.mech.u = self.mech.u + alpha * self.du
+        self.mech.u = self.u_trial         # the array the last residual was assembled at
         self.R = self.R_trial
         return float(np.linalg.norm(self.mech.u))

@@ -242,8 +242,28 @@ def test_the_coupling_fields_alone_equal_those_of_the_full_set(block):
     mech = GrowthMechanics(points, tets, sets, growth="line", direction=(0, 0, 1),
                            rollers=ROLLERS)
     mech.solve(1.0 + 0.3 * np.exp(-4 * (points[:, 0] + points[:, 1]) ** 2))
-    full, part = mech.vertex_fields(), mech.vertex_fields(("J", "tr_sigma"))
+    assert mech._qc_at is mech.u          # the last assembly was at the converged state
+    part = mech.vertex_fields(("J", "tr_sigma"))           # its quadrature values, kept
+    full = mech.vertex_fields()
+    mech.u = mech.u.copy()                                 # same state, values computed anew
+    again = mech.vertex_fields(("J", "tr_sigma"))
     assert set(part) == {"J", "tr_sigma"}
     assert np.ptp(full["tr_sigma"]) > 1e-2
     for name in part:
         np.testing.assert_allclose(part[name], full[name], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(again[name], full[name], rtol=1e-13, atol=1e-15)
+
+
+def test_new_growth_invalidates_the_kept_coupling_values(block):
+    """After set_growth at the same displacement the kept J, tr σ of the last assembly are
+    stale (Fg changed): vertex_fields computes them for the new growth."""
+    points, tets, sets = block
+    mech = GrowthMechanics(points, tets, sets, growth="line", direction=(0, 0, 1),
+                           rollers=ROLLERS)
+    mech.solve(1.0 + 0.3 * np.exp(-4 * (points[:, 0] + points[:, 1]) ** 2))
+    before = mech.vertex_fields(("J", "tr_sigma"))["tr_sigma"]
+    mech.set_growth(mech.theta_vertices * 1.1)
+    after = mech.vertex_fields(("J", "tr_sigma"))["tr_sigma"]
+    full = mech.vertex_fields()["tr_sigma"]
+    np.testing.assert_allclose(after, full, rtol=1e-13, atol=1e-15)
+    assert np.max(np.abs(after - before)) > 1e-2
