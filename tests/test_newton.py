@@ -138,7 +138,7 @@ def test_a_krylov_solve_over_its_budget_refactors():
     s.b = s.b * 3.0
     s.kinds.clear()
     s.budget = 1                                # one iteration cannot solve a changed tangent
-    info = newton(s, replace(TIGHT, krylov=1, refactor_ratio=0.01))
+    info = newton(s, replace(TIGHT, krylov=1, refactor_ratio=0.01, factor_cost=0))
     assert FRESH in s.kinds and s.kinds.index(FRESH) == s.kinds.index(KRYLOV) + 1
     assert info.factorizations >= 1 and np.linalg.norm(s.R(s.u)) < 1e-10
 

@@ -82,7 +82,7 @@ class NewtonOptions:
     krylov: int = 0                 # Krylov iterations allowed on a kept factor (0: none)
     krylov_rtol: float = 1e-6       # relative residual of a Krylov direction
     max_kept_ratio: float = 0.5     # kept steps reducing ‖R‖ by less never continue
-    factor_cost: float = 20.0       # a fresh factorization's cost in kept steps (0: not used)
+    factor_cost: float = 30.0       # a fresh factorization's cost in kept steps (0: not used)
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
