@@ -38,17 +38,28 @@ def test_the_default_newton_stop_leaves_the_reported_numbers_unchanged(tmp_path,
     assert 0 < _change_against_a_tight_stop(tmp_path, monkeypatch, args) < 1e-6
 
 
-def test_with_error_control_newton_stops_far_below_the_time_error(tmp_path, monkeypatch):
-    """With time.rtol > 0 Newton stops at an error estimate of 1e-3·rtol of ‖u‖ (the plan's
-    choice); against a 1e-11 stop, no summary column of the two-way graft case 4 (the stress
-    switch) moves by more than 10 % of rtol of its scale (measured 5.2 %, the step sizes
-    following the mechanics; the time error itself is about rtol)."""
+def test_with_error_control_the_newton_stop_adds_nothing_to_the_time_error(tmp_path,
+                                                                          monkeypatch):
+    """With time.rtol > 0 Newton stops at an error estimate of 1e-2·rtol of ‖u‖ (the plan's
+    choice). On the two-way graft case 4 (the stress switch, the step sizes following the
+    mechanics) the run's error against a time.rtol = 1e-6 run is no larger than with a 1e-11
+    stop (measured 9.0e-4 against 1.05e-3 of a column's scale, the time error of rtol 1e-3)."""
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
     scene = load_scene("models/graft_case4.toml", {"time.rtol": "1e-3"})
-    assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-6)
+    assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-5)
     assert make_plan(load_scene("models/graft_case4.toml")).mechanics.newton_itol == 1e-9
     args = ["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--set",
-            "time.end=3", "--set", "time.output_every=1", "--set", "time.rtol=1e-3"]
-    assert 0 < _change_against_a_tight_stop(tmp_path, monkeypatch, args) < 1e-4
+            "time.end=3", "--set", "time.output_every=1"]
+    assert main([*args, "--set", "time.rtol=1e-6", "--out", str(tmp_path / "reference")]) == 0
+    _change_against_a_tight_stop(tmp_path, monkeypatch, [*args, "--set", "time.rtol=1e-3"])
+    reference = _summary(tmp_path / "reference")
+
+    def error(name):
+        run = _summary(tmp_path / name)
+        return max(np.abs(run[k] - reference[k]).max() / np.abs(reference[k]).max()
+                   for k in reference if k != "t" and np.abs(reference[k]).max() > 0)
+
+    assert 2e-4 < error("tight") < 2e-3
+    assert error("default") <= 1.25 * error("tight")

@@ -109,14 +109,14 @@ def _resumed_matches(args, reference, broken, tolerance):
 def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, monkeypatch):
     """TR-BDF2 with error control (the controller's state, the mechanics history with the
     driving species for the local response) goes through the checkpoint: interrupted after the
-    8th output and resumed, graft case 2 matches the uninterrupted run to half the tolerance
-    (the resumed mechanics starts from a fresh factorization, so its Newton iterates stop
-    elsewhere within Newton's error target of 1e-3·rtol of ‖u‖, and the step sizes, chosen
-    from error estimates that see those iterates, follow another sequence: measured 1.5e-4 of
-    A_min's scale; with a 1e-4·rtol target, under 1e-5)."""
+    8th output and resumed, graft case 2 matches the uninterrupted run to the tolerance (the
+    resumed mechanics starts from a fresh factorization, so its Newton iterates stop elsewhere
+    within Newton's error target of 1e-2·rtol of ‖u‖, and the step sizes, chosen from error
+    estimates that see those iterates, follow another sequence: measured 4.5e-4 of A_min's
+    scale; 1.5e-4 with a 1e-3·rtol target, under 1e-5 with 1e-4·rtol)."""
     args = ARGS + ["--set", "time.rtol=1e-3"]
     reference, broken = _interrupted_run(tmp_path, monkeypatch, args, 8)
-    _resumed_matches(args, reference, broken, 5e-4)
+    _resumed_matches(args, reference, broken, 1e-3)
 
 
 def test_a_checkpoint_without_the_extrapolation_order_resumes(tmp_path, monkeypatch):

@@ -361,11 +361,14 @@ def make_plan(scene: Scene) -> Plan:
 def _newton_itol(rtol: float) -> float:
     """Newton's stop on its error estimate, relative to ‖u‖: 1e-9 with fixed steps (measured
     to change no summary column by more than 1e-8 of its scale, tests/test_newton_stop.py);
-    with error control 1e-3·time.rtol, which moves no summary column by more than about 5 % of
-    the time error the steps are chosen for (graft case 4, the stress switch: 5.2e-5 at rtol
-    1e-3, against 9.8e-6 with 1e-4·rtol, which cost 18-22 % more Newton iterations in the
-    two-way graft cases); not looser than 1e-6, not tighter than 1e-12."""
-    return 1e-9 if rtol <= 0 else min(1e-6, max(1e-12, 1e-3 * rtol))
+    with error control 1e-2·time.rtol, not looser than 1e-5, not tighter than 1e-12. Measured
+    on the coarse meshes (every summary column's largest difference over its largest value):
+    against a time.rtol = 1e-6 run the two-way cases' errors at rtol 1e-3 are those of
+    1e-3·rtol (graft 4 4.4e-4 against 5.2e-4, graft 2 8.2e-4 / 8.5e-4, aneurysm 2 1.40e-3 /
+    1.41e-3) for 21-24 % fewer Newton iterations, and at rtol 1e-4 the same (2.5e-4 / 2.7e-4,
+    2.4e-4 / 2.4e-4, 4.0e-4 / 3.9e-4; 17-27 % fewer). One-way runs, whose steps do not depend
+    on the mechanics, move by at most 8.5e-5 from a 1e-11 stop (aneurysm case 3's tr σ max)."""
+    return 1e-9 if rtol <= 0 else min(1e-5, max(1e-12, 1e-2 * rtol))
 
 
 def _time_scheme(scene: Scene) -> dict:
