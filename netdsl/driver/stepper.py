@@ -298,6 +298,7 @@ class GrowthStepper:
         # two-way: the stage's mechanical inputs respond to the local driving species
         self.local = None
         self._coupling = None        # (end-time input columns, ∂c/∂m) of the last trial
+        self._raw_gains = {}         # ∂c(t + h)/∂m with the slopes off, of the step's first trial
         law, system = self.plan.growth, self.plan.system
         if self.plan.coupling == "two-way" and law is not None:
             self.responding = tuple(s.name for s in system.inputs if s.name in COUPLING_FIELDS)
@@ -391,7 +392,7 @@ class GrowthStepper:
         c0 = self._diffuse(self.c, h / 2)
         with self.timer("chemistry"):
             if self.local is not None:
-                fields = self._stabilizing(c0, fields, h)
+                fields = self._stabilizing(c0, fields, h, repeat=end is not None)
             c_g, c1, est = trbdf2_points(self.local or self.compiled, c0, *fields, self.p, h)
         c1 = self._diffuse(c1, h / 2)
         if self.diffusion is not None and self.rtol > 0:
@@ -412,27 +413,35 @@ class GrowthStepper:
                 err = max(err, float(np.max(e_theta / (self.atol + self.rtol * np.abs(theta1)))))
         return c1, theta1, err
 
-    def _stabilizing(self, c0: np.ndarray, fields: list, h: float) -> list:
+    def _stabilizing(self, c0: np.ndarray, fields: list, h: float, repeat: bool = False
+                     ) -> list:
         """The stage input columns with each slope m' kept only where the loop it closes is
         a negative feedback over the step: m' · ∂c_s(t + h)/∂m < 0, the derivative by a
         finite difference of the step with the slopes off (a positive feedback is no source
         of instability for the staggered inputs, and a secant slope of the wrong sign would
         make the stage solves nearly singular). Every species' sensitivity ∂c(t + h)/∂m
-        [nv, ns], with the kept slope, is stored for `_coupling_error`."""
+        [nv, ns], with the kept slope, is stored for `_coupling_error`. A `repeat` of the step
+        (the same state, h and slopes; only the end inputs moved, by the coupling's error)
+        keeps the derivatives of its first trial instead of differencing again."""
         nf = self.compiled.nf
         s = self.names.index(self.plan.growth.species)
-        off = [f.copy() for f in fields]
-        for f in off:
-            f[:, nf:nf + len(self.responding)] = 0.0
-        base = trbdf2_points(self.local, c0, *off, self.p, h)[1]
+        if not (repeat and self._raw_gains):
+            off = [f.copy() for f in fields]
+            for f in off:
+                f[:, nf:nf + len(self.responding)] = 0.0
+            base = trbdf2_points(self.local, c0, *off, self.p, h)[1]
+            self._raw_gains = {}
         out, gains = [f.copy() for f in fields], {}
         for k, m in enumerate(self.responding):
-            j = self.compiled.input_names.index(m)
-            delta = 1e-6 * (1.0 + float(np.max(np.abs(off[-1][:, j]))))
-            bumped = [f.copy() for f in off]
-            for f in bumped:
-                f[:, j] += delta
-            gain = (trbdf2_points(self.local, c0, *bumped, self.p, h)[1] - base) / delta
+            if m not in self._raw_gains:
+                j = self.compiled.input_names.index(m)
+                delta = 1e-6 * (1.0 + float(np.max(np.abs(off[-1][:, j]))))
+                bumped = [f.copy() for f in off]
+                for f in bumped:
+                    f[:, j] += delta
+                self._raw_gains[m] = (trbdf2_points(self.local, c0, *bumped, self.p, h)[1]
+                                      - base) / delta
+            gain = self._raw_gains[m]
             for f in out:
                 f[:, nf + k] = np.where(f[:, nf + k] * gain[:, s] < 0.0, f[:, nf + k], 0.0)
             slope = out[-1][:, nf + k]
