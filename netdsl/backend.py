@@ -100,10 +100,14 @@ class MechanicsSettings:
 class MechanicsSolver(Protocol):
     """Quasi-static growth mechanics on one mesh (collective under MPI)."""
 
-    def solve(self, theta: np.ndarray, pressure: float = 0.0) -> SolveInfo:
+    def solve(self, theta: np.ndarray, pressure: float = 0.0, revision: bool = False
+              ) -> SolveInfo:
         """Equilibrium at vertex growth stretch theta [nv] and pressure (MPa), by Newton from
-        the current state. Raises netdsl.errors.SolverError, with the last converged state
-        kept, when it does not converge."""
+        the current state. `revision` True: this solve re-solves the step that gave the
+        current state, with corrected theta (a two-way step's repeat), so a predictor that
+        extrapolates along the path of converged states replaces that state instead of
+        adding one. Raises netdsl.errors.SolverError, with the last converged state kept,
+        when it does not converge."""
 
     def state(self) -> dict[str, np.ndarray]:
         """The converged state as named arrays (saved in checkpoints)."""

@@ -86,9 +86,11 @@ def test_path_weights_follow_the_growth_path_or_the_load_ramp():
 
 
 def test_a_revised_state_replaces_the_current_one():
-    """advance_history: a re-solve of the current state (a two-way step's correction: θ within
-    a quarter of the last increment) leaves the past states as they are, so the path's last
-    increment stays a whole step; a state that continues the path is appended."""
+    """advance_history: a re-solve of the current state (`revision`, a two-way step's repeat)
+    leaves the past states as they are, so the path's last increment stays a whole step; a
+    state that continues the path is appended, however small its step (a step after a
+    rejected one: taken for a revision, it froze the path's last state for the rest of a
+    run)."""
     from netdsl.mechanics.predictor import advance_history
 
     past = [(theta(0.1), 0.0, "u0.1")]
@@ -98,10 +100,16 @@ def test_a_revised_state_replaces_the_current_one():
     def labels(states):
         return [st[2] for st in states]
 
-    assert labels(advance_history(past, current, revised)) == ["u0.1"]
+    assert labels(advance_history(past, current, revised, revision=True)) == ["u0.1"]
+    assert labels(advance_history(past, current, revised)) == ["u0.1", "u0.2"]
     assert labels(advance_history(past, current, (theta(0.3), 0.0))) == ["u0.1", "u0.2"]
     assert labels(advance_history([past[0], current], (theta(0.3), 0.0, "u0.3"),
                                   (theta(0.4), 0.0))) == ["u0.2", "u0.3"]
+    # a small step after a large one continues the path, and so does the next one
+    small = (theta(0.21), 0.0, "u0.21")
+    history = advance_history(past, current, small[:2])
+    assert labels(advance_history(history, small, (theta(0.22), 0.0))) == ["u0.2", "u0.21"]
     # a change of pressure (the load ramp) and the first state always continue the path
-    assert labels(advance_history(past, current, (theta(0.2), 0.1))) == ["u0.1", "u0.2"]
-    assert labels(advance_history([], current, revised)) == ["u0.2"]
+    assert labels(advance_history(past, current, (theta(0.2), 0.1), revision=True)) == \
+        ["u0.1", "u0.2"]
+    assert labels(advance_history([], current, revised, revision=True)) == ["u0.2"]

@@ -240,9 +240,11 @@ class GrowthMechanics:
         return b.array.copy()
 
     # -- Newton -----------------------------------------------------------------------------
-    def solve(self, theta_vertices, pressure: float = 0.0) -> SolveInfo:
+    def solve(self, theta_vertices, pressure: float = 0.0, revision: bool = False
+              ) -> SolveInfo:
         """Equilibrium for vertex θ[nv] and pressure (MPa), Newton from the current state
-        (times in the SolveInfo are this rank's). Raises SolverError, with u and θ
+        (times in the SolveInfo are this rank's); `revision`: it re-solves the step that gave
+        the current state (`MechanicsSolver`). Raises SolverError, with u and θ
         restored to the last converged state, on θ ≤ 0, non-convergence or a failed line
         search.
         """
@@ -264,7 +266,7 @@ class GrowthMechanics:
             raise
         self._history = advance_history(
             self._history, (self._theta_converged, self._pressure_converged, self._u_converged,
-                            self._theta_input), (self.theta.x.array, pressure), dot=self._dot)
+                            self._theta_input), (self.theta.x.array, pressure), revision)
         self._u_converged = self.u.x.array.copy()
         self._theta_converged = self.theta.x.array.copy()
         self._pressure_converged = pressure

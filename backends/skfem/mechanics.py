@@ -215,8 +215,10 @@ class GrowthMechanics:
             Jg /= self._prestretch[0]
 
     # -- Newton -----------------------------------------------------------------------------
-    def solve(self, theta_vertices, pressure: float = 0.0) -> SolveInfo:
-        """Equilibrium for vertex θ[nv] and pressure (MPa), Newton from the current state.
+    def solve(self, theta_vertices, pressure: float = 0.0, revision: bool = False
+              ) -> SolveInfo:
+        """Equilibrium for vertex θ[nv] and pressure (MPa), Newton from the current state;
+        `revision`: it re-solves the step that gave the current state (`MechanicsSolver`).
 
         Raises SolverError (state restored to the last converged one) on non-convergence, NaN,
         or det F ≤ 0 in every line-search trial.
@@ -233,7 +235,7 @@ class GrowthMechanics:
             self.set_growth(old[0])
             raise
         self._history = advance_history(self._history, (*old, self._u_converged),
-                                        (self.theta_vertices, self.pressure))
+                                        (self.theta_vertices, self.pressure), revision)
         self._u_converged = self.u.copy()
         return info
 

@@ -170,10 +170,12 @@ class GrowthStepper:
         return theta1
 
     # ----- mechanics --------------------------------------------------------------------------
-    def solve_mechanics(self, t: float, all_fields: bool = False) -> None:
+    def solve_mechanics(self, t: float, all_fields: bool = False, revision: bool = False
+                        ) -> None:
         """Equilibrium at the current theta; on failure cut the theta increment in halves.
         `mech_fields` then holds the coupling's fields "J" and "tr_sigma" (all of them with
-        `all_fields`; `output_fields` completes them)."""
+        `all_fields`; `output_fields` completes them). `revision`: the solve re-solves the
+        step of the last one with corrected theta (`MechanicsSolver.solve`)."""
         theta, pressure = self.theta, self.plan.pressure
         start, fraction, done = self.theta_mech, 1.0, 0.0
         cuts = 0
@@ -182,7 +184,7 @@ class GrowthStepper:
                 target = min(1.0, done + fraction)
                 trial = start + target * (theta - start)
                 try:
-                    info = self.mechanics.solve(trial, pressure)
+                    info = self.mechanics.solve(trial, pressure, revision=revision and not done)
                 except SolverError as err:
                     cuts += 1
                     if cuts > self.plan.max_cuts:
@@ -268,7 +270,7 @@ class GrowthStepper:
                     c, r_old = c + omega * (g - c), r
             self.theta = self._grow(theta0, c0, c, t1, dt)
             if self.plan.mechanics_every_step:
-                self.solve_mechanics(t1)
+                self.solve_mechanics(t1, revision=k > 0)
             if converged:
                 break
         self.c = c
@@ -505,6 +507,7 @@ class GrowthStepper:
         fp = self.plan.fixed_point
         iterations = fp.iterations if self.plan.coupling == "two-way" else 1
         h = ctl.first()
+        retry = False                   # the last trial's mechanics state was rejected
         while t < t_end - 1e-12 * max(1.0, abs(t_end)):
             if t + 1.05 * h >= t_end:
                 h = t_end - t
@@ -521,7 +524,8 @@ class GrowthStepper:
             self._trbdf2_accept(t, h, c1, theta1)
             if self.plan.mechanics_every_step:
                 used = self._mech_at(t + h, None)         # the end inputs the step used
-                self.solve_mechanics(t + h)
+                self.solve_mechanics(t + h, revision=retry)   # a retry replaces that state
+                retry = False
                 coupling, passes, limit = self._coupling_error(), 0, iterations - 1
                 self._choose_order(t + h)
                 repeats = weights = None
@@ -539,6 +543,7 @@ class GrowthStepper:
                 if self.rtol > 0 and not coupling <= 1.0:
                     self.c, self.theta, self._theta_prev = state      # retried smaller
                     h = self._reject(h, coupling, t, " (the two-way coupling's error)")
+                    retry = True
                     continue
                 self._mech_record(t + h)
                 err = max(err, coupling)
@@ -590,7 +595,7 @@ class GrowthStepper:
         self.c, self.theta, self._theta_prev = state
         c1, theta1, _ = self._trbdf2_trial(t, h, end)
         self._trbdf2_accept(t, h, c1, theta1)
-        self.solve_mechanics(t + h)
+        self.solve_mechanics(t + h, revision=True)
         return float(np.max(np.abs(theta1 - old_theta)) / np.max(np.abs(theta1)))
 
     def _coupling_error(self, predicted: dict | None = None) -> float:

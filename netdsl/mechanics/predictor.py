@@ -90,17 +90,19 @@ def path_weights(states: list[tuple[np.ndarray, float]], theta_new: np.ndarray,
     return first, candidate_weights(loads, np.array([pressure_new], float))
 
 
-def advance_history(past: list[tuple], current: tuple, new: tuple, dot=np.dot,
+def advance_history(past: list[tuple], current: tuple, new: tuple, revision: bool = False,
                     keep: int = 2) -> list[tuple]:
     """The states before `new` once it has converged: `past` (oldest first) with `current`
-    appended (the last `keep`), or `past` unchanged when `new` revises `current` rather than
-    continuing the path — the same pressure and a θ within a quarter of the last increment
-    (previous → current) of it, as when a two-way step re-solves its end state with corrected
-    inputs. Kept, such a near-duplicate would become the path's last increment and the next
-    extrapolation would project a whole step onto it (s far beyond `max_step`: no predictor).
-    States are tuples (θ [nv], pressure, ...); `dot` as in `path_weights`."""
-    if past and past[-1][1] == current[1] == new[1]:
-        d, e = current[0] - past[-1][0], new[0] - current[0]
-        if float(dot(e, e)) < 0.0625 * float(dot(d, d)):
-            return past
+    appended (the last `keep`), or `past` unchanged when `new` is a `revision` of `current`
+    at the same pressure: the caller re-solved the step that gave `current` with corrected
+    inputs (a two-way step's repeat), so `new` replaces it. Kept, such a near-duplicate would
+    become the path's last increment and the next extrapolation would project a whole step
+    onto it (s far beyond `max_step`: no predictor). The caller says so because the states
+    cannot: a small step after a rejected one looks like a revision (θ close to the current
+    one), and treating it as one froze the path's last state for the rest of a run (graft
+    case 4: every later step was projected on a growing old increment, s ≈ 0.03-0.18, and the
+    predictor removed a third of the starting residual instead of most of it). States are
+    tuples (θ [nv], pressure, ...)."""
+    if revision and past and past[-1][1] == current[1] == new[1]:
+        return past
     return (past + [current])[-keep:]

@@ -90,3 +90,33 @@ def test_a_re_solved_state_keeps_the_predictor():
         return mech
 
     check_re_solve(make, points)
+
+
+def test_the_predictor_follows_a_two_way_run_through_rejections_and_repeats(tmp_path,
+                                                                            monkeypatch):
+    """Graft case 4, coarse, time.rtol = 1e-3, to t = 1: steps rejected (h cut 4-fold),
+    repeated (the end state re-solved with corrected inputs) and grown again. The driver tells
+    the mechanics which solves revise the last state, so the path's last increment is always
+    one step, and the extrapolated start removes most of the starting residual ‖R(u₁)‖ of the
+    last converged state u₁ (measured median 0.02 of it; 0.93 when a small step after the
+    first rejection was taken for a revision and froze the path's last state)."""
+    from netdsl.backends.skfem import mechanics
+    from netdsl.cli.main import main
+
+    ratios = []
+    predict = mechanics.GrowthMechanics._predict
+
+    def logged(self, current):
+        options = predict(self, current)
+        if self._start is not None:         # an extrapolated start was taken
+            r1 = np.linalg.norm(self.assemble(self._u_converged, tangent=False)[0])
+            if r1 > 0:
+                ratios.append(np.linalg.norm(self._start[0]) / r1)
+        return options
+
+    monkeypatch.setattr(mechanics.GrowthMechanics, "_predict", logged)
+    assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
+                 str(tmp_path / "run"), "--set", "time.rtol=1e-3", "--set", "time.end=1",
+                 "--set", "time.output_every=0.5"]) == 0
+    assert len(ratios) > 20
+    assert np.median(ratios) < 0.1
