@@ -282,29 +282,26 @@ class GrowthMechanics:
         """Start Newton from u extrapolated from the last converged states
         (`netdsl.mechanics.predictor.path_weights`: along the growth path at this pressure, or
         along the load path at this θ during the pressure ramp; quadratic from three, else
-        linear from two), when its residual is lower; the tolerance stays rtol·‖R(u₁)‖ as
-        without the predictor (the scikit-fem backend's rule). Collective."""
+        linear from two): the first of them that is admissible, else the current state u₁,
+        whose residual is not assembled; the residual tolerance is rtol·‖R‖ at the start
+        (the scikit-fem backend's rule). Collective."""
         options = self.newton_options
         states = [(h[0], h[1], h[2]) for h in self._history] + [
             (self._theta_converged, self._pressure_converged, self._u_converged)]
         first, trials = path_weights([st[:2] for st in states], self.theta.x.array, pressure,
                                      dot=self._dot)
-        if not trials:
-            return options
         states = [(st[0], st[2]) for st in states[first:]]
         u1 = self.u.x.array.copy()
-        with _NewtonSystem(self) as system:
-            r1 = system.residual_norm(0.0)
         for w in trials:
             self.u.x.array[:] = sum(wk * st[1] for wk, st in zip(w, states))
             self.u.x.scatter_forward()
             with _NewtonSystem(self) as system:
-                lower = system.residual_norm(0.0) < r1
-            if lower:
-                break
-            self.u.x.array[:] = u1                    # also when not finite
+                start = system.residual_norm(0.0)
+            if np.isfinite(start):
+                return replace(options, atol=max(options.atol, options.rtol * start))
+            self.u.x.array[:] = u1
             self.u.x.scatter_forward()
-        return replace(options, atol=max(options.atol, options.rtol * r1))
+        return options
 
     def _restore(self):
         self.u.x.array[:] = self._u_converged

@@ -243,28 +243,24 @@ class GrowthMechanics:
         """Start Newton from u extrapolated from the last converged states
         (`netdsl.mechanics.predictor.path_weights`: along the growth path at this pressure, or
         along the load path at this θ during the pressure ramp; quadratic from three, else
-        linear from two), when its residual is below that of u₁, the current state; the
-        tolerance stays rtol·‖R(u₁)‖ as without the predictor, so the converged answer does not
-        depend on it."""
+        linear from two): the first of them that is admissible (det F > 0, a finite
+        residual), else the current state u₁. The residual at u₁ is not assembled (one
+        assembly per solve saved): the extrapolated start removes most of it (median 98 % in
+        the two-way graft case 4) and was worse than u₁ in 6 of 133 solves there, none in the
+        other paper cases. The residual tolerance is rtol·‖R‖ at the start."""
         options = self.newton_options
         states = [*self._history, (*current, self.u)]
         first, trials = path_weights([st[:2] for st in states], self.theta_vertices,
                                      self.pressure)
-        if not trials:
-            return options
         states = states[first:]
-        u1 = self.u
-        R1, _, j1 = self.assemble(u1, tangent=False)
-        r1 = np.linalg.norm(R1)
-        self._start = (R1, j1)
         for w in trials:
             trial = sum(wk * st[2] for wk, st in zip(w, states))
             Rt, _, jt = self.assemble(trial, tangent=False)
             rt = np.linalg.norm(Rt)
-            if jt > 0 and np.isfinite(rt) and rt < r1:
+            if jt > 0 and np.isfinite(rt):
                 self.u, self._start = trial, (Rt, jt)
-                break
-        return replace(options, atol=max(options.atol, options.rtol * r1))
+                return replace(options, atol=max(options.atol, options.rtol * rt))
+        return options
 
     def _newton(self, options: NewtonOptions | None = None) -> SolveInfo:
         options = options or self.newton_options
