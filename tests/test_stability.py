@@ -390,12 +390,12 @@ class _FlakyBackend:
             def __getattr__(self, name):
                 return getattr(real, name)
 
-            def solve(self, theta, pressure=0.0):
+            def solve(self, theta, pressure=0.0, revision=False):
                 if np.max(np.abs(theta - self.last)) > outer.limit:
                     outer.failures += 1
                     raise SolverError("injected: increment too large")
                 outer.solves += 1
-                info = real.solve(theta, pressure)
+                info = real.solve(theta, pressure, revision)
                 self.last = np.array(theta)
                 return info
 
