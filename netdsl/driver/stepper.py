@@ -17,7 +17,8 @@ by one or more TR-BDF2 steps (`netdsl.chemistry.trbdf2`, second order, L-stable)
 chemistry with the trapezoidal θ update (`GrowthLaw.advance_trapezoidal`, second order);
 with ``time.rtol > 0`` the step size is controlled by the embedded error estimate on the
 species and θ (the plan's times are then the output times; time.dt is the first step, every
-plan time is hit exactly, rejected steps are retried smaller). The inputs at the stage times
+plan time is hit exactly, by two even steps where the controller's step would leave a
+sliver before it, rejected steps are retried smaller). The inputs at the stage times
 are extrapolated, so the coupling does not lag at second order: θ linearly from the last two
 states, the mechanical fields (two-way) through the last two or three mechanics states
 (`_choose_order`). Two-way, tr σ and J of the stages also
@@ -511,6 +512,8 @@ class GrowthStepper:
         while t < t_end - 1e-12 * max(1.0, abs(t_end)):
             if t + 1.05 * h >= t_end:
                 h = t_end - t
+            elif self.rtol > 0 and t + 2.0 * h > t_end:
+                h = 0.5 * (t_end - t)       # two even steps to the output, not h and a sliver
             try:
                 c1, theta1, err = self._trbdf2_trial(t, h, None)
             except SolverError:
