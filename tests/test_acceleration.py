@@ -57,3 +57,22 @@ def test_zero_weights_leave_components_out():
 def test_memory_must_be_positive():
     with pytest.raises(ValueError, match="memory"):
         Anderson(memory=0)
+
+
+@pytest.mark.parametrize("relaxation", [1.0, 0.5, 0.2])
+def test_gain_along_the_first_residual_is_measured_at_any_relaxation(relaxation):
+    """g(x) = x* + G (x − x*), G = −2.9 (plain repeats grow the error 2.9× each): the gain
+    read from the first two residuals is G whatever ω the first iterate took."""
+    G, star = -2.9, np.array([1.0, -2.0, 0.5])
+    acc, x0 = Anderson(memory=3, relaxation=relaxation), np.zeros(3)
+    x1 = acc.next(x0, star + G * (x0 - star), np.ones(3))
+    assert np.allclose(x1, x0 + relaxation * (1 - G) * (star - x0))
+    assert acc.gain(np.ones(3)) is None                     # one residual: no gain yet
+    acc.next(x1, star + G * (x1 - star), np.ones(3))
+    assert acc.gain(np.ones(3)) == pytest.approx(G, rel=1e-12)
+
+
+def test_a_first_iterate_relaxed_by_one_over_one_minus_the_gain_is_the_fixed_point():
+    G, star = -2.9, np.array([0.3, 4.0])
+    acc, x0 = Anderson(memory=3, relaxation=1.0 / (1.0 - G)), np.array([2.0, -1.0])
+    assert np.allclose(acc.next(x0, star + G * (x0 - star), np.ones(2)), star)

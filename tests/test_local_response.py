@@ -151,9 +151,11 @@ def test_a_two_way_step_whose_coupling_error_stays_above_tolerance_is_rejected(t
 def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypatch):
     """Graft case 4, coarse, rtol 1e-3: a plain repeat (the solved fields as the new end
     values) multiplies the coupling's estimate by about the loop's gain over the step, an
-    Anderson repeat (the second on) solves the loop's dominant part: measured median factors
-    0.37 and 0.78 for the first two plain repeats, 0.057 for the first Anderson one; and with
-    the Anderson repeats the step grows (measured 72 against 126 accepted steps)."""
+    Anderson repeat (the second on) solves the loop's dominant part, and a first repeat
+    relaxed by the gain the last twice-repeated step measured does most of that already.
+    Measured median factors of the first two repeats: plain 0.63 and 0.59; Anderson from the
+    second 0.94 and 0.094; relaxed first, then Anderson 0.18 and 0.026; accepted steps 140,
+    98 and 85."""
     from netdsl.driver import acceleration, stepper
 
     def run(name):
@@ -177,6 +179,8 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
             m.setattr(stepper.GrowthStepper, "_trbdf2_trial", counted)
             if name == "plain":
                 m.setattr(acceleration.Anderson, "next", lambda self, x, g, w: g.copy())
+            if name != "relaxed":
+                m.setattr(stepper.GrowthStepper, "_first_relaxation", lambda self, h: 1.0)
             out = tmp_path / name
             assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse",
                          "--out", str(out), "--set", "time.rtol=1e-3"]) == 0
@@ -190,8 +194,9 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
         return steps
 
     chains = {}
-    plain, accelerated = run("plain"), run("anderson")
+    plain, accelerated, relaxed = run("plain"), run("anderson"), run("relaxed")
     ratio = lambda name, k: np.median([p[k] / p[k - 1] for p in chains[name] if k in p])  # noqa
-    assert ratio("anderson", 1) > 0.25 and ratio("plain", 2) > 0.4
-    assert ratio("anderson", 2) < 0.2
-    assert accelerated < 0.8 * plain
+    assert ratio("plain", 1) > 0.4 and ratio("plain", 2) > 0.4
+    assert ratio("anderson", 1) > 0.4 and ratio("anderson", 2) < 0.2
+    assert ratio("relaxed", 1) < 0.3 and ratio("relaxed", 2) < 0.1
+    assert relaxed < accelerated < 0.8 * plain

@@ -18,13 +18,29 @@ class Anderson:
     """Secant columns and the last residual and image of a fixed-point iteration on vectors
     of length n; `memory` ≥ 1 columns are kept."""
 
-    def __init__(self, memory: int = 3):
+    def __init__(self, memory: int = 3, relaxation: float = 1.0):
         if memory < 1:
             raise ValueError(f"memory must be >= 1, got {memory}")
         self.memory = memory
+        self.relaxation = relaxation    # ω of the first iterate, x + ω (g(x) − x)
         self._dr: list[np.ndarray] = []
         self._dg: list[np.ndarray] = []
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._first: np.ndarray | None = None     # the first residual
+
+    def gain(self, weights: np.ndarray) -> float | None:
+        """The loop's gain along its first residual r₀, from the first two: for g(x) = x* +
+        G (x − x*) with r₀ an eigenvector, r₁ = (1 − ω (1 − G)) r₀ after the relaxed first
+        iterate, so G = 1 − (1 − λ)/ω with λ = ⟨W r₁, W r₀⟩ / ‖W r₀‖²; None before two."""
+        if self._first is None or not self._dr:
+            return None
+        w = np.asarray(weights, float)
+        r0 = w * self._first
+        r1 = r0 + w * self._dr[0]
+        norm = float(r0 @ r0)
+        if not norm > 0:
+            return None
+        return 1.0 - (1.0 - float(r1 @ r0) / norm) / self.relaxation
 
     def next(self, x: np.ndarray, g: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Record x and its image g = g(x) [n]; return the next iterate [n]. `weights[n]`
@@ -37,8 +53,9 @@ class Anderson:
             self._dr = (self._dr + [r - r0])[-self.memory:]
             self._dg = (self._dg + [g - g0])[-self.memory:]
         self._last = (r, g)
-        if not self._dr:
-            return g.copy()
+        if self._first is None:
+            self._first = r
+            return x + self.relaxation * r
         w = np.asarray(weights, float)
         dR = w[:, None] * np.stack(self._dr, axis=1)
         scale = np.linalg.norm(dR, axis=0)

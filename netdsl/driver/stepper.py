@@ -27,7 +27,8 @@ secant slope kept where it damps the loop), and with time.rtol > 0 the coupling'
 estimated after the mechanics solve, on every solved species; the step is repeated with the
 mechanical fields interpolated to new end values while that estimate exceeds the tolerance (up
 to `AUTO_CORRECTIONS` times) and coupling.iterations − 1 times in any case — the first repeat's
-end values the freshly solved fields, the later ones Anderson's iterate
+end values the freshly solved fields, relaxed by the loop gain the last twice-repeated step
+measured (`_first_relaxation`), the later ones Anderson's iterate
 (`netdsl.driver.acceleration`) — and rejected (retried smaller, from the mechanics state it
 left) if the estimate still exceeds it (docs/theory.md §8.6).
 The chemistry is netdsl's point kernels even when the backend has its own (backward Euler)
@@ -301,6 +302,7 @@ class GrowthStepper:
         # two-way: the stage's mechanical inputs respond to the local driving species
         self.local = None
         self._coupling = None        # (end-time input columns, ∂c/∂m) of the last trial
+        self._loop_gain = None       # (G, h): the coupling loop's gain in the last step of h
         self._raw_gains = {}         # ∂c(t + h)/∂m with the slopes off, of the step's first trial
         law, system = self.plan.growth, self.plan.system
         if self.plan.coupling == "two-way" and law is not None:
@@ -534,7 +536,7 @@ class GrowthStepper:
                 repeats = weights = None
                 while passes < limit + (AUTO_CORRECTIONS if coupling > 1.0 else 0):
                     if repeats is None:
-                        repeats = Anderson(ANDERSON_MEMORY)
+                        repeats = Anderson(ANDERSON_MEMORY, self._first_relaxation(h))
                         weights = self._coupling_weights()
                     used = self._end_inputs(repeats, used, weights)
                     change = self._correct(t, h, state, used)
@@ -543,6 +545,8 @@ class GrowthStepper:
                     if change < fp.tolerance or (passes >= limit and (
                             coupling <= 1.0 or (passes > 1 and coupling > before))):
                         break
+                if repeats is not None and (gain := repeats.gain(weights)) is not None:
+                    self._loop_gain = (gain, h)
                 if self.rtol > 0 and not coupling <= 1.0:
                     self.c, self.theta, self._theta_prev = state      # retried smaller
                     h = self._reject(h, coupling, t, " (the two-way coupling's error)")
@@ -553,6 +557,15 @@ class GrowthStepper:
             ctl.accept(h, err)
             t += h
             h = ctl.h
+
+    def _first_relaxation(self, h: float) -> float:
+        """ω of a step's first repeat: 1/(1 − G) for the loop gain G along its first residual
+        measured in the last step that repeated twice (`Anderson.gain`), scaled to the step h
+        (the gain grows with the step), within [0.05, 1]; 1 (the solved fields) before any."""
+        if self._loop_gain is None:
+            return 1.0
+        gain, h_then = self._loop_gain
+        return min(1.0, max(0.05, 1.0 / (1.0 - gain * h / h_then))) if gain * h < h_then else 1.0
 
     def _reject(self, h: float, err: float, t: float, why: str) -> float:
         """The step to retry after one of h (year) with error `err` > 1 from t; a SolverError
@@ -650,6 +663,8 @@ class GrowthStepper:
             ctl = self.control
             arrays["trbdf2_control"] = np.array([ctl.h, ctl.accepted, ctl.rejected, ctl.h_min,
                                                  float(ctl._just_rejected), self._order])
+            if self._loop_gain is not None:
+                arrays["trbdf2_loop_gain"] = np.array(self._loop_gain)
             if self._theta_prev is not None:
                 arrays["trbdf2_theta_prev_t"] = np.array([self._theta_prev[0]])
                 arrays["trbdf2_theta_prev"] = self._theta_prev[1]
@@ -675,6 +690,8 @@ class GrowthStepper:
             ctl = self.control
             ctl.h, ctl.accepted, ctl.rejected, ctl.h_min = h, int(acc), int(rej), hmin
             ctl._just_rejected = bool(jr)
+            self._loop_gain = (tuple(float(v) for v in arrays["trbdf2_loop_gain"])
+                               if "trbdf2_loop_gain" in arrays else None)
             self._theta_prev = ((float(arrays["trbdf2_theta_prev_t"][0]),
                                  np.array(arrays["trbdf2_theta_prev"]))
                                 if "trbdf2_theta_prev" in arrays else None)
