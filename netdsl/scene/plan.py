@@ -89,7 +89,8 @@ class Plan:
                              "species) exceeds the tolerance, and retried smaller if it still "
                              "does")
             if parts:
-                parts.append("the repeats Anderson-accelerated from the second on")
+                parts.append("the first repeat relaxed by the loop gain last measured, the later "
+                             "ones Anderson-accelerated")
             return "; ".join(parts) or "plain stagger"
         return f"up to {fp.iterations} fixed-point iteration(s), relaxation {fp.relaxation}"
 

@@ -142,7 +142,8 @@ SCHEMA: dict[str, Any] = {
     "coupling": {
         "iterations": Key(int, 1, "", "two-way: fixed-point iterations per step (1: plain "
                           "stagger; with time.rtol > 0 up to three more while the coupling's "
-                          "error estimate exceeds the tolerance; with trbdf2 the second on "
+                          "error estimate exceeds the tolerance; with trbdf2 the first relaxed "
+                          "by the loop gain last measured, the second on "
                           "Anderson-accelerated), 1..1000"),
         "tolerance": Key(NUMBER, 1e-6, "", "two-way: relative change of c that ends the "
                          "iteration, > 0"),
