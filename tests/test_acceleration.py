@@ -64,11 +64,14 @@ def test_gain_along_the_first_residual_is_measured_at_any_relaxation(relaxation)
     """g(x) = x* + G (x − x*), G = −2.9 (plain repeats grow the error 2.9× each): the gain
     read from the first two residuals is G whatever ω the first iterate took."""
     G, star = -2.9, np.array([1.0, -2.0, 0.5])
-    acc, x0 = Anderson(memory=3, relaxation=relaxation), np.zeros(3)
+    acc, x0 = Anderson(memory=1, relaxation=relaxation), np.zeros(3)
     x1 = acc.next(x0, star + G * (x0 - star), np.ones(3))
     assert np.allclose(x1, x0 + relaxation * (1 - G) * (star - x0))
     assert acc.gain(np.ones(3)) is None                     # one residual: no gain yet
-    acc.next(x1, star + G * (x1 - star), np.ones(3))
+    x = acc.next(x1, star + G * (x1 - star), np.ones(3))
+    assert acc.gain(np.ones(3)) == pytest.approx(G, rel=1e-12)
+    for _ in range(4):                      # later residuals (past the memory) do not count
+        x = acc.next(x, star + 0.5 * G * (x - star) + 0.1, np.ones(3))
     assert acc.gain(np.ones(3)) == pytest.approx(G, rel=1e-12)
 
 

@@ -16,7 +16,8 @@ import numpy as np
 
 class Anderson:
     """Secant columns and the last residual and image of a fixed-point iteration on vectors
-    of length n; `memory` ≥ 1 columns are kept."""
+    of length n; `memory` ≥ 1 columns are kept. The first iterate is the relaxed image
+    x + ω (g(x) − x); `gain` reads the loop's gain from the first two residuals."""
 
     def __init__(self, memory: int = 3, relaxation: float = 1.0):
         if memory < 1:
@@ -26,17 +27,16 @@ class Anderson:
         self._dr: list[np.ndarray] = []
         self._dg: list[np.ndarray] = []
         self._last: tuple[np.ndarray, np.ndarray] | None = None
-        self._first: np.ndarray | None = None     # the first residual
+        self._first: tuple[np.ndarray, ...] = ()   # the first two residuals
 
     def gain(self, weights: np.ndarray) -> float | None:
         """The loop's gain along its first residual r₀, from the first two: for g(x) = x* +
         G (x − x*) with r₀ an eigenvector, r₁ = (1 − ω (1 − G)) r₀ after the relaxed first
         iterate, so G = 1 − (1 − λ)/ω with λ = ⟨W r₁, W r₀⟩ / ‖W r₀‖²; None before two."""
-        if self._first is None or not self._dr:
+        if len(self._first) < 2:
             return None
         w = np.asarray(weights, float)
-        r0 = w * self._first
-        r1 = r0 + w * self._dr[0]
+        r0, r1 = w * self._first[0], w * self._first[1]
         norm = float(r0 @ r0)
         if not norm > 0:
             return None
@@ -45,7 +45,7 @@ class Anderson:
     def next(self, x: np.ndarray, g: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Record x and its image g = g(x) [n]; return the next iterate [n]. `weights[n]`
         (≥ 0) scales each residual component to the units of the error it causes (0 leaves a
-        component out of the least squares). g itself while no column is known."""
+        component out of the least squares). The first: x + ω (g − x), ω = `relaxation`."""
         x, g = np.asarray(x, float), np.asarray(g, float)
         r = g - x
         if self._last is not None:
@@ -53,8 +53,9 @@ class Anderson:
             self._dr = (self._dr + [r - r0])[-self.memory:]
             self._dg = (self._dg + [g - g0])[-self.memory:]
         self._last = (r, g)
-        if self._first is None:
-            self._first = r
+        if len(self._first) < 2:
+            self._first += (r,)
+        if len(self._first) == 1:
             return x + self.relaxation * r
         w = np.asarray(weights, float)
         dR = w[:, None] * np.stack(self._dr, axis=1)
