@@ -176,6 +176,24 @@ def test_error_control_hits_the_output_times_and_reports_its_steps(tmp_path):
     assert errors["1e-3"][1] < 1e-2 and errors["1e-4"][1] < errors["1e-3"][1]
 
 
+def test_error_control_ends_each_output_interval_without_a_sliver(tmp_path, monkeypatch):
+    """Graft case 2, mesh level 2, rtol 1e-3: where the controller's step would end within
+    two steps of an output time, the rest is taken in two even steps, so the step landing on
+    an output time is never a sliver of the one before it (measured without the rule: ratios
+    down to 0.069, 6 of 20 below 0.6, 81 steps; with it every ratio ≥ 1, 78 steps)."""
+    from netdsl.chemistry import trbdf2
+    steps = []
+    accept = trbdf2.Controller.accept
+    monkeypatch.setattr(trbdf2.Controller, "accept",
+                        lambda self, h, err: steps.append(h) or accept(self, h, err))
+    simulate(tmp_path, "graft_case2", "even", "--set", "time.rtol=1e-3")
+    ends = np.cumsum(steps)
+    landing = [i for i in range(1, len(steps))
+               if abs(ends[i] / 0.5 - round(ends[i] / 0.5)) < 1e-9]
+    assert len(landing) == 20
+    assert min(steps[i] / steps[i - 1] for i in landing) >= 0.99
+
+
 def test_the_paper_scheme_is_the_default_and_an_error_target_selects_trbdf2(tmp_path):
     _, report = simulate(tmp_path, "graft_case1", "euler", "--set", "time.end=0.2", "--set",
                          "time.output_every=0.2")
