@@ -110,7 +110,9 @@ def main() -> None:
     scheme = [] if args.scheme == "paper" else ["--set", "time.rtol=1e-3"]
     # warm-up (not reported): the first netdsl process after a while loads its libraries and
     # numba caches from disk, 1.5-3 s that would otherwise fall on the first case
-    run_case(args.cases[0], Path(args.out) / "warm-up", "coarse", args.backend, scheme)
+    warm = run_case(args.cases[0], Path(args.out) / "warm-up", "coarse", args.backend, scheme)
+    if "error" in warm:                 # (an unwritable --out, a missing backend, ...)
+        _fail(f"the coarse warm-up run of {args.cases[0]} failed: {warm['error']}")
     runs: dict[str, list[dict]] = {case: [] for case in args.cases}
     for _ in range(args.repeat):
         for case in args.cases:
@@ -137,6 +139,16 @@ def main() -> None:
             print(f"time ratio per-step / planned: {per_step['run_s'] / planned['run_s']:.1f}; "
                   f"J_max {per_step['J_max']:.6g} vs {planned['J_max']:.6g}, "
                   f"theta_max {per_step['theta_max']:.6g} vs {planned['theta_max']:.6g}")
+        rows += [planned, per_step]
+    failed = sorted({r["case"] for r in rows if "error" in r})
+    if failed:
+        _fail(f"{len(failed)} case(s) failed ({', '.join(failed)}): see the error column")
+
+
+def _fail(message: str) -> None:
+    """One line on stderr and exit status 2, as for any failed netdsl run."""
+    print(f"paper_cases.py: error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 if __name__ == "__main__":
