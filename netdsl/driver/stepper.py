@@ -55,8 +55,8 @@ from netdsl.errors import SolverError
 from netdsl.network.odesystem import COORDINATES
 from netdsl.scene.plan import Plan
 
-#: repeats of a two-way TR-BDF2 step (the first with the solved mechanical inputs, the later
-#: ones Anderson-accelerated) while the coupling's error estimate exceeds the tolerance
+#: repeats of a two-way TR-BDF2 step (the first with the solved mechanical inputs, relaxed,
+#: the later ones Anderson-accelerated) while the coupling's error estimate exceeds the tolerance
 #: (time.rtol > 0), beyond coupling.iterations − 1
 AUTO_CORRECTIONS = 3
 
