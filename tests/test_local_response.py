@@ -153,9 +153,16 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
     values) multiplies the coupling's estimate by about the loop's gain over the step, an
     Anderson repeat (the second on) solves the loop's dominant part, and a first repeat
     relaxed by the gain the last twice-repeated step measured does most of that already.
-    Measured median factors of the first two repeats: plain 0.63 and 0.59; Anderson from the
-    second 0.94 and 0.094; relaxed first, then Anderson 0.18 and 0.026; accepted steps 140,
-    98 and 85."""
+    Measured median factors of the first two repeats in steps of 0.1 year or more (the
+    loop's gain grows with the step; the small steps of the first year hardly need it):
+    plain 0.68 and 0.73; Anderson from the second 2.2 and 0.084; relaxed first, then
+    Anderson 0.23 and 0.058. Accepted steps 127, 71 and 79 (Newton iterations of the last
+    two 187 and 211: on this mesh the relaxation breaks even over first steps 0.05, 0.025
+    and 0.02 year, 187 / 204 / 210 iterations without it and 211 / 208 / 207 with it; on the
+    reference mesh 325 / 312 without, 310 / 279 with it, first steps 0.05 and 0.02). This
+    case's steps follow its coupling errors chaotically: after another network's TR-BDF2 ran
+    in the same process, the run differed from the first step size's 10th digit on and took
+    76 steps instead of 79, the relaxed factors 0.21 and 0.15; hence the margins."""
     from netdsl.driver import acceleration, stepper
 
     def run(name):
@@ -165,13 +172,14 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
         def logged(self, predicted=None):
             value = error(self, predicted)
             if predicted is None:
-                estimates.append((self._trial_count, value))
+                estimates.append((self._trial_count, value, self._trial_h))
             return value
 
         trial = stepper.GrowthStepper._trbdf2_trial
 
         def counted(self, t, h, end):
             self._trial_count = 0 if end is None else self._trial_count + 1
+            self._trial_h = h
             return trial(self, t, h, end)
 
         with monkeypatch.context() as m:
@@ -186,17 +194,19 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
                          "--out", str(out), "--set", "time.rtol=1e-3"]) == 0
         steps = json.loads((out / "run.json").read_text())["time_steps"]["accepted"]
         passes = {}
-        for k, value in estimates:
+        for k, value, h in estimates:
             if k == 0:
                 passes = {}
                 chains.setdefault(name, []).append(passes)
+                late.setdefault(name, []).append(h >= 0.1)
             passes[k] = value
         return steps
 
-    chains = {}
+    chains, late = {}, {}
     plain, accelerated, relaxed = run("plain"), run("anderson"), run("relaxed")
-    ratio = lambda name, k: np.median([p[k] / p[k - 1] for p in chains[name] if k in p])  # noqa
+    ratio = lambda name, k: np.median([p[k] / p[k - 1] for p, big in  # noqa: E731
+                                       zip(chains[name], late[name]) if k in p and big])
     assert ratio("plain", 1) > 0.4 and ratio("plain", 2) > 0.4
     assert ratio("anderson", 1) > 0.4 and ratio("anderson", 2) < 0.2
-    assert ratio("relaxed", 1) < 0.3 and ratio("relaxed", 2) < 0.1
-    assert relaxed < accelerated < 0.8 * plain
+    assert ratio("relaxed", 1) < 0.3 and ratio("relaxed", 2) < 0.2
+    assert max(relaxed, accelerated) < 0.8 * plain

@@ -43,7 +43,7 @@ def test_with_error_control_the_newton_stop_adds_nothing_to_the_time_error(tmp_p
     """With time.rtol > 0 Newton stops at an error estimate of 1e-2·rtol of ‖u‖ (the plan's
     choice). On the two-way graft case 4 (the stress switch, the step sizes following the
     mechanics) the run's error against a time.rtol = 1e-6 run is no larger than with a 1e-11
-    stop (measured 9.0e-4 against 1.05e-3 of a column's scale, the time error of rtol 1e-3)."""
+    stop (measured 8.7e-4 against 9.2e-4 of a column's scale, the time error of rtol 1e-3)."""
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 

@@ -194,6 +194,53 @@ def test_error_control_ends_each_output_interval_without_a_sliver(tmp_path, monk
     assert min(steps[i] / steps[i - 1] for i in landing) >= 0.99
 
 
+def test_a_repeated_two_way_step_is_kept_only_within_its_own_error_estimate(tmp_path,
+                                                                           monkeypatch):
+    """Graft case 4, mesh level 2, rtol 1e-3, the fast first year: a two-way step that is
+    repeated with the solved stress keeps the repeat's solution, so the repeat's own error
+    estimate must meet the tolerance. The first step's first trial sees a constant stress
+    (no mechanics history yet) and passes; repeated with the stress rising over the step it
+    estimates far more, and was kept all the same before (here 48; 155 on the reference
+    mesh, where the first trial estimated 0.28)."""
+    from netdsl.chemistry import trbdf2
+    from netdsl.driver import stepper
+    kept, last = [], [None]
+    trial = stepper.GrowthStepper._trbdf2_trial
+
+    def recording_trial(self, t, h, end):
+        out = trial(self, t, h, end)
+        last[0] = out[2]
+        return out
+    accept = trbdf2.Controller.accept
+    monkeypatch.setattr(stepper.GrowthStepper, "_trbdf2_trial", recording_trial)
+    monkeypatch.setattr(trbdf2.Controller, "accept",
+                        lambda self, h, err: kept.append(last[0]) or accept(self, h, err))
+    _, report = simulate(tmp_path, "graft_case4", "kept", "--set", "time.rtol=1e-3",
+                         "--set", "time.end=1.0")
+    assert len(kept) == report["time_steps"]["accepted"] > 10
+    assert max(kept) <= 1.0
+    assert report["time_steps"]["smallest_step"] < 0.02
+
+
+def test_a_failed_repeat_of_a_two_way_step_is_retried_smaller(tmp_path, monkeypatch):
+    """With error control a repeat whose solve fails (here the first one, by a stand-in
+    SolverError) rejects the step like a failed first trial, instead of ending the run."""
+    from netdsl.driver import stepper
+    from netdsl.errors import SolverError
+    correct, failed = stepper.GrowthStepper._correct, []
+
+    def failing_once(self, *args):
+        if not failed:
+            failed.append(args[1])
+            raise SolverError("stand-in failure")
+        return correct(self, *args)
+    monkeypatch.setattr(stepper.GrowthStepper, "_correct", failing_once)
+    _, report = simulate(tmp_path, "graft_case4", "failed", "--set", "time.rtol=1e-3",
+                         "--set", "time.end=0.5")
+    assert failed and report["time_steps"]["rejected"] >= 1
+    assert report["time_steps"]["smallest_step"] < failed[0]
+
+
 def test_the_paper_scheme_is_the_default_and_an_error_target_selects_trbdf2(tmp_path):
     _, report = simulate(tmp_path, "graft_case1", "euler", "--set", "time.end=0.2", "--set",
                          "time.output_every=0.2")

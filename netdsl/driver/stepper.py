@@ -539,7 +539,14 @@ class GrowthStepper:
                         repeats = Anderson(ANDERSON_MEMORY, self._first_relaxation(h))
                         weights = self._coupling_weights()
                     used = self._end_inputs(repeats, used, weights)
-                    change = self._correct(t, h, state, used)
+                    try:
+                        change, err_repeat = self._correct(t, h, state, used)
+                    except SolverError:
+                        if self.rtol <= 0:
+                            raise
+                        err = np.inf                # retried smaller, like a failed trial
+                        break
+                    err = max(err, err_repeat)
                     passes += 1
                     before, coupling = coupling, self._coupling_error()
                     if change < fp.tolerance or (passes >= limit and (
@@ -547,9 +554,12 @@ class GrowthStepper:
                         break
                 if repeats is not None and (gain := repeats.gain(weights)) is not None:
                     self._loop_gain = (gain, h)
-                if self.rtol > 0 and not coupling <= 1.0:
+                if self.rtol > 0 and not max(err, coupling) <= 1.0:
                     self.c, self.theta, self._theta_prev = state      # retried smaller
-                    h = self._reject(h, coupling, t, " (the two-way coupling's error)")
+                    why = (" (the two-way coupling's error)" if coupling >= err else
+                           " (a repeat of the step failed)" if err == np.inf else
+                           " (the chemistry's error with the corrected stress)")
+                    h = self._reject(h, max(err, coupling), t, why)
                     retry = True
                     continue
                 self._mech_record(t + h)
@@ -602,17 +612,20 @@ class GrowthStepper:
             end["drive"] = solved["drive"]
         return end
 
-    def _correct(self, t: float, h: float, state: tuple, end_fields: dict) -> float:
+    def _correct(self, t: float, h: float, state: tuple, end_fields: dict
+                 ) -> tuple[float, float]:
         """Repeat the step from `state` (c, θ, θ history at t) with the mechanical inputs
         interpolated to `end_fields` at t + h, and solve the mechanics again; returns the
-        relative change of θ."""
+        relative change of θ and the repeat's own error estimate (species and θ, in the
+        step's error norm: the repeat's solution is the one kept, so its estimate counts
+        with the first trial's)."""
         end = (t + h, end_fields)
         old_theta = self.theta
         self.c, self.theta, self._theta_prev = state
-        c1, theta1, _ = self._trbdf2_trial(t, h, end)
+        c1, theta1, err = self._trbdf2_trial(t, h, end)
         self._trbdf2_accept(t, h, c1, theta1)
         self.solve_mechanics(t + h, revision=True)
-        return float(np.max(np.abs(theta1 - old_theta)) / np.max(np.abs(theta1)))
+        return float(np.max(np.abs(theta1 - old_theta)) / np.max(np.abs(theta1))), err
 
     def _coupling_error(self, predicted: dict | None = None) -> float:
         """The coupling's share of the local error, in the units of the step's error norm:
