@@ -575,7 +575,8 @@ class GrowthStepper:
         if self._loop_gain is None:
             return 1.0
         gain, h_then = self._loop_gain
-        return min(1.0, max(0.05, 1.0 / (1.0 - gain * h / h_then))) if gain * h < h_then else 1.0
+        scaled = gain * h / h_then
+        return min(1.0, max(0.05, 1.0 / (1.0 - scaled))) if scaled < 1.0 else 1.0
 
     def _reject(self, h: float, err: float, t: float, why: str) -> float:
         """The step to retry after one of h (year) with error `err` > 1 from t; a SolverError
