@@ -440,14 +440,14 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
 
 def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, backends=None,
               orders=None, workers: int | None = None, scheduler: str | None = None,
-              executor=None, jobs: int | None = None, out: str | Path | None = None,
+              executor=None, out: str | Path | None = None,
               settings: dict[str, str] | None = None, reuse: bool = False,
               log=sys.stderr) -> Study:
     """Run the grid on the Dask executor and write study.csv, study.md, error_vs_time.png.
 
     levels [int] (None: the scene's mesh), biases ["none" | "center"], dts [year], backends [str],
     orders [1 | 2] (None: the scene's mesh.element_order);
-    workers: processes of a local cluster (default: the cores; jobs is its old name),
+    workers: processes of a local cluster (default: the cores),
     scheduler: address of a running one, executor: an open netdsl.executor.Executor;
     settings: --set overrides applied to every variant; reuse: take a variant's costs and QoIs
     from its folder's variant.json when it finished there with the same settings (extending a
@@ -458,7 +458,6 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
     from netdsl.scene.schema import load_scene
 
     settings = dict(settings or {})
-    workers = workers if workers is not None else jobs
     base = load_scene(scene_path, settings)
     if levels and (not base["mesh.builtin"] or base["mesh.divisions"] is not None):
         raise NetdslError("--mesh-levels needs a scene with mesh.builtin and no mesh.divisions")

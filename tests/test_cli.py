@@ -64,3 +64,12 @@ def test_equilibrium_reproduces_the_mmp_curve(tmp_path, capsys):
 def test_bad_invocations_exit_2_with_a_message(argv, message, capsys):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["study", "sweep", "sensitivity"])
+def test_jobs_is_not_an_option_any_more(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "models/graft_case1.toml", "--jobs", "2", "--out", "x",
+              *(["--observe", "theta_max"] if command == "sensitivity" else [])])
+    assert exit_.value.code == 2
+    assert "unrecognized arguments: --jobs 2" in capsys.readouterr().err

@@ -126,7 +126,7 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     study_cli.add_arguments(parser)
     out = tmp_path / "study"
     sys_args = ["models/graft_case1.toml", "--mesh-levels", "1..2", "--dt", "0.2,0.1",
-                "--order", "1,2", "--jobs", "2", "--out", str(out),
+                "--order", "1,2", "--workers", "2", "--out", str(out),
                 "--set", "time.end=0.4", "--set", "time.output_every=0.4"]
     args = parser.parse_args(sys_args)
     assert study_cli.run(args) == 0

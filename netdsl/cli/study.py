@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a scene key or model parameter in every variant")
     parser.add_argument("--reuse", action="store_true",
                         help="keep variants already finished in --out with the same settings")
-    add_executor_arguments(parser, jobs_alias=True)
+    add_executor_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:

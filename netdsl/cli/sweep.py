@@ -13,11 +13,10 @@ EXAMPLE = ("netdsl sweep models/graft_case1.toml --grid Dc=0,1e-5,1e-4,1e-3 "
            "--out runs/graft1_sweep --workers 4")
 
 
-def add_executor_arguments(parser: argparse.ArgumentParser, jobs_alias: bool = False) -> None:
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     """--workers N | --scheduler ADDRESS (shared by sweep, sensitivity and study)."""
     group = parser.add_mutually_exclusive_group()
-    flags = ["--workers", "--jobs"] if jobs_alias else ["--workers"]
-    group.add_argument(*flags, dest="workers", type=int, default=None, metavar="N",
+    group.add_argument("--workers", type=int, default=None, metavar="N",
                        help="worker processes of a local Dask cluster, one thread each "
                             "(default: the cores)")
     group.add_argument("--scheduler", metavar="ADDRESS",
