@@ -13,8 +13,9 @@ What ``evaluate`` is:
   Hill default or rule option such as ``defaults n = n_hill``, or an input: a prescribed
   species or X, Y, Z, t, tr_sigma, J, theta) becomes an input *column* of the compiled
   kernels, so the samples are batches of points: chunks of ``CHUNK_EQUILIBRIUM`` samples,
-  whose steady states are found at once (pseudo-transient continuation, then damped Newton on
-  the analytic Jacobian, vectorized over the points, each point's iteration its own), or of
+  whose steady states are found at once (``netdsl.chemistry.steady``: pseudo-transient
+  continuation, then damped Newton on the analytic Jacobian, vectorized over the points, each
+  point's iteration its own), or of
   ``CHUNK_TIME_COURSE`` samples integrated one by one by the compiled adaptive integrator. The
   chunks run in this process, or each as a Dask task on the executor (``--workers``,
   ``--scheduler``, or a local cluster when the first chunk predicts more than
@@ -197,7 +198,6 @@ class NetworkModel:
                  chunk: int | None = None, executor=None, log=sys.stderr):
         from netdsl.codegen import compile_system
         from netdsl.formats import load_model
-        from netdsl.network.odesystem import RESERVED
 
         if at_equilibrium == (t_end is not None):
             raise NetdslError("give one of --at-equilibrium and --t-end T")
@@ -215,40 +215,14 @@ class NetworkModel:
         network = load_model(model)
         params, inputs = network.split_assignments(settings or {})
         self.names, self.bounds = list(vary), [vary[n] for n in vary]
-        for name in self.names:
-            if name not in network.params and name not in network.prescribed_species \
-                    and name not in RESERVED:
-                raise NetdslError(
-                    f"--vary {name}: not a parameter or input of {network.file or model} "
-                    f"(parameters: {', '.join(network.params) or 'none'}; inputs: "
-                    f"{', '.join(network.prescribed_species + list(RESERVED))})")
-            if name in params or name in inputs:
-                raise NetdslError(f"--vary {name}: also fixed by --set/--input")
-        varied_params = [n for n in self.names if n in network.params]
-        varied_inputs = [n for n in self.names if n not in network.params]
-        # nominal point: the model's value when inside the range, else the midpoint
-        base = network.to_ode_system(params)
-        row0 = base.with_fixed_inputs(inputs).input_row(inputs)
-        model_value = dict(zip((s.name for s in base.params), base.param_values))
-        model_value.update(zip((s.name for s in base.inputs), row0))
-        self.nominal = []
-        for name, (lo, hi) in zip(self.names, self.bounds):
-            v = model_value.get(name, math.nan)
-            self.nominal.append(v if lo <= v <= hi else 0.5 * (lo + hi))
-        # the model must be valid on the whole box: rates at the corners, Hill terms below
-        for corner in (0, 1):
-            network.to_ode_system({**params, **{n: vary[n][corner] for n in varied_params}})
-        system = network.to_ode_system(
-            {**params, **{n: v for n, v in zip(self.names, self.nominal) if n in varied_params}})
-        system = system.with_fixed_inputs(list(inputs) + varied_inputs)
-        system = _params_as_inputs(system, varied_params, varied_inputs)
-        _check_hill_box(system, dict(zip(self.names, self.bounds)))
+        _check_varied(network, self.names, params, inputs, model)
+        self.nominal = _nominal(network, params, inputs, self.names, self.bounds)
+        system = self.system = _batched_system(network, params, inputs, vary, self.nominal)
         self.states = [s.name for s in system.states]
         if observe not in self.states:
             raise NetdslError(f"--observe {observe}: no solved species of that name "
                               f"(species: {', '.join(self.states)})")
         self.observe, self.k = observe, self.states.index(observe)
-        self.system = system
         self.compiled = compile_system(system)
         self.columns = [self.compiled.input_index(n) for n in self.names]
         self.base_row = system.input_row(inputs)
@@ -266,6 +240,7 @@ class NetworkModel:
         sample as first + its row."""
         rows = self.rows(X)
         if self.t_end is None:
+            from netdsl.chemistry.steady import steady_states
             return steady_states(self.compiled, rows, self.p, first=first)
         from netdsl.chemistry.wellmixed import simulate_well_mixed
 
@@ -331,6 +306,7 @@ class NetworkModel:
         for t_end)."""
         x0 = np.array(self.nominal)[None]
         if self.t_end is None:
+            from netdsl.chemistry.steady import steady_states
             rows = self.rows(x0)
             c = steady_states(self.compiled, rows, self.p)
             J = self.compiled.jacobian(c, rows, self.p)[0]
@@ -361,6 +337,49 @@ def network_chunk(spec: dict, X: np.ndarray, first: int) -> np.ndarray:
         _WORKER_MODEL.clear()
         model = _WORKER_MODEL[key] = NetworkModel(**spec, log=None)
     return model.evaluate(X, first)
+
+
+def _check_varied(network, names: list[str], params: dict, inputs: dict, model) -> None:
+    """Each varied name must be a parameter or an input of the network, not also fixed."""
+    from netdsl.network.odesystem import RESERVED
+
+    for name in names:
+        if name not in network.params and name not in network.prescribed_species \
+                and name not in RESERVED:
+            raise NetdslError(
+                f"--vary {name}: not a parameter or input of {network.file or model} "
+                f"(parameters: {', '.join(network.params) or 'none'}; inputs: "
+                f"{', '.join(network.prescribed_species + list(RESERVED))})")
+        if name in params or name in inputs:
+            raise NetdslError(f"--vary {name}: also fixed by --set/--input")
+
+
+def _nominal(network, params: dict, inputs: dict, names: list[str], bounds) -> list[float]:
+    """The nominal point: each name's model value when inside its range, else the midpoint."""
+    base = network.to_ode_system(params)
+    row0 = base.with_fixed_inputs(inputs).input_row(inputs)
+    model_value = dict(zip((s.name for s in base.params), base.param_values))
+    model_value.update(zip((s.name for s in base.inputs), row0))
+    nominal = []
+    for name, (lo, hi) in zip(names, bounds):
+        v = model_value.get(name, math.nan)
+        nominal.append(v if lo <= v <= hi else 0.5 * (lo + hi))
+    return nominal
+
+
+def _batched_system(network, params: dict, inputs: dict, vary: dict, nominal: list[float]):
+    """The ODE system with every varied name an input column, checked valid on the whole box
+    (rates at its corners, Hill terms on every corner)."""
+    varied_params = [n for n in vary if n in network.params]
+    varied_inputs = [n for n in vary if n not in network.params]
+    for corner in (0, 1):
+        network.to_ode_system({**params, **{n: vary[n][corner] for n in varied_params}})
+    system = network.to_ode_system(
+        {**params, **{n: v for n, v in zip(vary, nominal) if n in varied_params}})
+    system = system.with_fixed_inputs(list(inputs) + varied_inputs)
+    system = _params_as_inputs(system, varied_params, varied_inputs)
+    _check_hill_box(system, dict(vary))
+    return system
 
 
 def _params_as_inputs(system, varied_params: list[str], varied_inputs: list[str]):
@@ -397,121 +416,6 @@ def _check_hill_box(system, box: dict[str, tuple[float, float]]) -> None:
             if why:
                 at = ", ".join(f"{k} = {v:g}" for k, v in zip(free, corner))
                 raise NetdslError(f"--vary: the Hill term {h} is invalid at {at}: {why}")
-
-
-def steady_states(compiled, rows: np.ndarray, p: np.ndarray, *, tol: float = 1e-12,
-                  max_iter: int = 60, first: int = 0) -> np.ndarray:
-    """Steady states [n, ns] of n points at once: pseudo-transient continuation, then damped
-    Newton, both vectorized; the points left over get the one-point solvers of
-    ``netdsl.chemistry.equilibrium``. Each point's iteration is its own (it does not depend
-    on the other points of the batch). SolverError naming the first point (as first + its row)
-    that does not converge."""
-    from netdsl.chemistry.equilibrium import newton, relax
-
-    init = np.array(compiled.system.initial or np.zeros(compiled.ns), dtype=np.float64)
-    c = _relax_batch(compiled, np.repeat(init[None], rows.shape[0], axis=0), rows, p)
-    c, ok = _newton_batch(compiled, c, rows, p, tol, max_iter)
-    for i in np.flatnonzero(~ok):        # the few left: one at a time, relaxed harder
-        row = rows[i:i + 1]
-        try:
-            ci, good = newton(compiled, relax(compiled, init, row, p), row, p)
-        except SolverError:
-            good = False
-        if not good:
-            raise SolverError(f"no steady state found for sample {first + i} (inputs "
-                              f"{dict(zip(compiled.input_names, rows[i].tolist()))})")
-        c[i] = ci
-    return c
-
-
-def _relax_batch(compiled, c, rows, p, *, dt0: float = 0.1, steps: int = 40,
-                 tol: float = 1e-6) -> np.ndarray:
-    """Pseudo-transient continuation of every point: linearized backward-Euler steps
-    (I/dt - J) d = rates, dt = dt0 2^k (year), species starting >= 0 kept >= 0 (the projection
-    of ``netdsl.chemistry.damping``). A point stops when max |rates| < tol, or before a step
-    that is singular or not finite. c [n, ns] (the start), rows [n, nf]; returns [n, ns]."""
-    from netdsl.chemistry.damping import project_points
-
-    x = np.array(c, dtype=np.float64)
-    start = x.copy()
-    live = np.arange(x.shape[0])
-    eye = np.eye(compiled.ns)
-    dt = dt0
-    for _ in range(steps):
-        f = compiled.rates(x[live], rows[live], p)
-        keep = np.max(np.abs(f), axis=1, initial=0.0) >= tol
-        live, f = live[keep], f[keep]
-        if live.size == 0:
-            break
-        d = _solve(eye / dt - compiled.jacobian(x[live], rows[live], p), f)
-        trial, step = np.empty((live.size, compiled.ns)), np.empty(live.size)
-        project_points(x[live], d, np.ones(live.size), start[live], 0.0, 1.0, trial, step)
-        good = np.all(np.isfinite(trial), axis=1)
-        x[live[good]] = trial[good]
-        live = live[good]
-        dt *= 2.0
-    return x
-
-
-def _newton_batch(compiled, c, rows, p, tol, max_iter):
-    """Damped projected Newton on rates = 0 at every point with the rules of
-    ``netdsl.chemistry.damping`` (as ``equilibrium.newton``: projection, halving on the 2-norm
-    of the rates, converged when a full step's update is below tol (1 + |c|)). c, rows [n, .];
-    returns (c [n, ns], converged [n])."""
-    from netdsl.chemistry.damping import MAX_HALVINGS, accept, converged, project_points
-
-    x = np.array(c, dtype=np.float64)
-    start = x.copy()
-    done = np.zeros(x.shape[0], dtype=bool)
-    f = compiled.rates(x, rows, p)
-    for _ in range(max_iter):
-        live = np.flatnonzero(~done)
-        if live.size == 0:
-            break
-        xl, fl, rl = x[live], f[live], rows[live]
-        d = _solve(compiled.jacobian(xl, rl, p), -fl, least_squares=True)
-        norm = np.sqrt(np.sum(fl * fl, axis=1))
-        lam = np.ones(live.size)
-        small = np.zeros(live.size, dtype=bool)
-        trial, ft = xl.copy(), fl.copy()
-        pending = np.arange(live.size)
-        for _half in range(MAX_HALVINGS + 1):
-            t, step = np.empty((pending.size, x.shape[1])), np.empty(pending.size)
-            project_points(xl[pending], d[pending], lam[pending], start[live[pending]], 0.0,
-                           1.0, t, step)
-            ftp = compiled.rates(t, rl[pending], p)
-            sm = np.all(np.abs(t - xl[pending]) <= tol * (1 + np.abs(xl[pending])), axis=1)
-            ok = accept(sm, np.sqrt(np.sum(ftp * ftp, axis=1)), norm[pending], lam[pending])
-            last = _half == MAX_HALVINGS           # the smallest λ is taken when none passes
-            take = ok | last
-            idx = pending[take]
-            trial[idx], ft[idx], small[idx] = t[take], ftp[take], sm[take]
-            pending = pending[~take]
-            if pending.size == 0:
-                break
-            lam[pending] *= 0.5
-        x[live], f[live] = trial, ft
-        bad = ~np.all(np.isfinite(trial), axis=1)
-        x[live[bad]] = np.nan
-        done[live[converged(small, lam) | bad]] = True
-    ok = done & np.all(np.isfinite(x), axis=1)
-    return x, ok
-
-
-def _solve(A: np.ndarray, b: np.ndarray, least_squares: bool = False) -> np.ndarray:
-    """x [n, ns] solving A [n, ns, ns] x = b [n, ns] point by point; a singular point gets the
-    least-squares solution (least_squares) or NaN."""
-    try:
-        return np.ascontiguousarray(np.linalg.solve(A, b[..., None])[..., 0])
-    except np.linalg.LinAlgError:
-        out = np.empty_like(b)
-        for i, (Ai, bi) in enumerate(zip(A, b)):
-            try:
-                out[i] = np.linalg.solve(Ai, bi)
-            except np.linalg.LinAlgError:
-                out[i] = (np.linalg.lstsq(Ai, bi, rcond=None)[0] if least_squares
-                          else np.nan)
-        return out
 
 
 # ----------------------------------------------------------------------------- scenes

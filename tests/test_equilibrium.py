@@ -122,3 +122,23 @@ def test_unstable_branch_detected(kernel_cache):
     np.testing.assert_allclose(s.states[:, 0], [1.0, 2.0])
     assert not s.stable.any()
     np.testing.assert_allclose(s.sensitivity[:, 0], [0.5, 0.25])
+
+
+def test_batched_newton_solves_each_point_on_its_own(compiled, kernel_cache):
+    from netdsl.chemistry.steady import newton, steady_states
+
+    cs = compiled("aneurysm")
+    tgfb = np.array([[0.1], [0.487], [0.8]])
+    c = steady_states(cs, tgfb, cs.params(None))
+    np.testing.assert_allclose(c[:, 2], [mmp_exact(t) for t in tgfb[:, 0]], atol=1e-10)
+    alone = np.vstack([steady_states(cs, row[None], cs.params(None)) for row in tgfb])
+    assert np.array_equal(c, alone)
+    # a singular Jacobian (A' = u + A^2 at A = 0) ends that point unconverged where it was
+    a, u = sp.symbols("A u")
+    system = OdeSystem(states=(a,), inputs=(u,), params=(), param_values=(),
+                       rhs=(u + a**2,), name="no_root")
+    cs = compile_system(system, kernel_cache)
+    x, ok = newton(cs, np.array([[0.0], [-2.0]]), np.array([[0.3], [-1.0]]), cs.params(None),
+                   least_squares=False)
+    assert ok.tolist() == [False, True] and x[0, 0] == 0.0
+    assert x[1, 0] == pytest.approx(-1.0, abs=1e-12)

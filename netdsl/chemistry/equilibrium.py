@@ -3,7 +3,8 @@
 ``sweep(compiled, "TGFb", values, fields_row, p)`` solves rates(c*, x(u), p(u)) = 0 for each
 value u of an input column or a parameter, by Newton on the analytic Jacobian, starting from
 the previous solution (natural-parameter continuation). The first point (or a point where
-Newton fails) is first relaxed pseudo-transiently by backward-Euler steps of growing length.
+Newton fails) is first relaxed by backward-Euler steps of growing length. The solvers are
+those of ``netdsl.chemistry.steady``, here on one point at a time.
 Stability: all eigenvalues of J = d rates/d c have real part < 0. Sensitivity by the implicit
 function theorem: d c*/d u = -J^{-1} d rates/d u.
 """
@@ -16,8 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from netdsl.chemistry.damping import MAX_HALVINGS, accept, converged, project
-from netdsl.chemistry.stepper import step_points
+from netdsl.chemistry.steady import newton, relax
 from netdsl.codegen import CompiledSystem
 from netdsl.errors import NetdslError, SolverError
 
@@ -48,56 +48,6 @@ class EquilibriumSweep:
             for u, c, s, st in zip(self.values, self.states, self.sensitivity, self.stable):
                 w.writerow([repr(float(u)), *map(repr, c.tolist()), *map(repr, s.tolist()),
                             int(st)])
-
-
-def newton(compiled: CompiledSystem, c, row, p, *, tol: float = 1e-12,
-           max_iter: int = 50) -> tuple[np.ndarray, bool]:
-    """Damped projected Newton on rates(c) = 0 from c [ns]; returns (c, converged).
-
-    Projection, halving and acceptance are the rules of ``netdsl.chemistry.damping`` (species
-    starting >= 0 stay >= 0). It solves f(c) = 0, not a backward-Euler step, and differs from
-    ``be_step`` in: the merit is the 2-norm ‖rates‖ (not squared, unweighted); the update is
-    small when |Δc| <= tol (1 + |c|) at the current iterate; when no λ is accepted the last,
-    smallest one (2^-MAX_HALVINGS) is taken (no full steps). Converged when a full step's
-    update is small.
-    """
-    x = np.array(c, dtype=np.float64)
-    start = x.copy()
-    f = compiled.rates(x[None], row, p)[0]
-    for _ in range(max_iter):
-        J = compiled.jacobian(x[None], row, p)[0]
-        try:
-            d = np.linalg.solve(J, -f)
-        except np.linalg.LinAlgError:
-            return x, False
-        lam, norm = 1.0, np.linalg.norm(f)
-        for _half in range(MAX_HALVINGS + 1):
-            trial = np.empty_like(x)
-            project(x, d, lam, start, trial)
-            ft = compiled.rates(trial[None], row, p)[0]
-            small = bool(np.all(np.abs(trial - x) <= tol * (1 + np.abs(x))))
-            if accept(small, np.linalg.norm(ft), norm, lam):
-                break
-            lam *= 0.5
-        x, f = trial, ft
-        if not np.all(np.isfinite(x)):
-            return x, False
-        if converged(small, lam):
-            return x, True
-    return x, False
-
-
-def relax(compiled: CompiledSystem, c, row, p, *, tol: float = 1e-8, dt0: float = 0.1,
-          max_steps: int = 80) -> np.ndarray:
-    """Pseudo-transient relaxation: backward-Euler steps with dt doubling from dt0 (year)
-    until max |rates| < tol. Returns the last state [ns]."""
-    x, dt = np.array(c, dtype=np.float64)[None], dt0
-    for _ in range(max_steps):
-        x = step_points(compiled, x, row, p, dt)
-        if np.max(np.abs(compiled.rates(x, row, p)), initial=0.0) < tol:
-            break
-        dt *= 2.0
-    return x[0]
 
 
 def _setter(compiled: CompiledSystem, input_name: str, fields_row, p):
@@ -133,6 +83,14 @@ def _setter(compiled: CompiledSystem, input_name: str, fields_row, p):
                       f"parameter {compiled.param_names}")
 
 
+def _solve_point(compiled: CompiledSystem, c, row, p) -> tuple[np.ndarray, bool]:
+    """Newton from c [ns] at one input row [1, nf]: (c [ns], converged); a singular Jacobian
+    ends it unconverged."""
+    x, ok = newton(compiled, np.asarray(c, dtype=np.float64)[None], row, p, tol=1e-12,
+                   max_iter=50, least_squares=False)
+    return x[0], bool(ok[0])
+
+
 def sweep(compiled: CompiledSystem, input_name: str, values, fields_row, p,
           c_guess=None) -> EquilibriumSweep:
     """Steady states for each value of ``input_name`` (an input column or a parameter).
@@ -155,10 +113,10 @@ def sweep(compiled: CompiledSystem, input_name: str, values, fields_row, p,
                 guess = relax(compiled, init, row, pp)
             except SolverError:
                 guess = init
-        c, ok = newton(compiled, guess, row, pp)
+        c, ok = _solve_point(compiled, guess, row, pp)
         if not ok:
             try:
-                c, ok = newton(compiled, relax(compiled, guess, row, pp), row, pp)
+                c, ok = _solve_point(compiled, relax(compiled, guess, row, pp), row, pp)
             except SolverError:
                 ok = False
         if not ok:
