@@ -9,6 +9,7 @@ import meshio
 import numpy as np
 import pytest
 
+from netdsl.errors import NetdslError
 from netdsl.meshes import TUBE_LENGTH, TUBE_R_INNER, TUBE_R_OUTER, builtin_mesh, tube_mesh
 from netdsl.output.tube import inner_radius_at_z0, thickness_vs_z, write_thickness_csv
 from netdsl.output.writers import (
@@ -235,3 +236,31 @@ def test_unwritable_paths_are_path_errors_and_leave_nothing(tmp_path):
         prepare_folder(tmp_path / "afile" / "sub")
     assert (tmp_path / "afile").read_text() == "keep"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile"]
+
+
+def test_the_api_run_is_the_readers_run(tmp_path, graft):
+    import netdsl
+    from netdsl.output import reader
+
+    assert netdsl.Run is reader.Run and netdsl.read_run is reader.read_run
+    nv = graft.num_vertices
+    with TimeSeriesWriter(tmp_path, graft) as w:
+        for t in (0.0, 0.5):
+            w.write(t, {"theta": np.full(nv, 1.0 + t), "u": np.zeros((nv, 3))})
+    (tmp_path / "summary.csv").write_text("t,theta_max\n0.0,1.0\n0.5,1.5\n")
+    (tmp_path / "run.json").write_text('{"vertices": %d}' % nv)
+    for run in (reader.read_run(tmp_path), reader.read_run(tmp_path / "fields.xdmf")):
+        assert run.fields == ("theta", "u") and run.step_of(0.5) == 1
+        assert np.array_equal(run.field("theta", time=0.5), np.full(nv, 1.5))
+        assert run.field("u", step=0).shape == (nv, 3)
+        assert run.summary["theta_max"].tolist() == [1.0, 1.5]
+        assert run.report == {"vertices": nv}
+        assert repr(run) == f"<netdsl.Run {str(run.path)!r}: {nv} vertices, 2 output times>"
+    run.summary["theta_max"][:] = 0.0                       # a copy each time
+    assert run.summary["theta_max"].tolist() == [1.0, 1.5]
+    with pytest.raises(reader.RunFolderError, match=r"no output at t = 0.3 \(output times: 0, 0.5\)"):
+        run.field("theta", time=0.3)
+    with pytest.raises(NetdslError, match="time: expected a number, got 'x'"):
+        run.step_of("x")
+    with pytest.raises(reader.RunFolderError, match="step 2 out of range"):
+        run.field("theta", step=2)
