@@ -20,6 +20,7 @@ import logging
 import os
 import sys
 import uuid
+from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
 from netdsl.errors import NetdslError
@@ -41,6 +42,19 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+@contextmanager
+def executor_for(executor=None, **options) -> Iterator["Executor"]:
+    """The executor given (left open), or a new ``Executor(**options)`` closed at the end."""
+    if executor is not None:
+        yield executor
+        return
+    own = Executor(**options)
+    try:
+        yield own
+    finally:
+        own.close()
 
 
 class Executor:

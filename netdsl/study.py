@@ -25,14 +25,17 @@ log(e_k / e_{k+1}) / log(h_k / h_{k+1}), reported on run k+1; undefined when an 
 (the run next to the reference therefore has none). Richardson extrapolation of each QoI uses
 the three finest runs of an axis (reference included).
 
-Wall time excludes the just-in-time compilation of the kernels: each worker first runs the same
-scene for one time step on the coarsest mesh (warm-up, reported separately as warmup_s).
+Run time (run_s) excludes the just-in-time compilation of the kernels: each worker first runs
+the same scene for one time step on the coarsest mesh (warm-up, reported separately as
+warmup_s). Each variant's folder holds its record, variant.json (the schema of
+``netdsl.output.variants``, shared with ``netdsl sweep``: settings, scene and model SHA-256,
+status, error, wall_s, cpu_s, peak_mb, run_s, Newton iterations, QoIs, and the study's
+warmup_s, vertices, tets, dofs, h_mm); study.csv names a failed variant's error "failure"
+(its "error" is the combined QoI error).
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import sys
 import tempfile
@@ -138,74 +141,69 @@ def _edges(tets: np.ndarray) -> int:
     return len(np.unique(np.sort(pairs, axis=1), axis=0))
 
 
-def run_variant(scene_path: str, settings: dict[str, str], out: str, threads: int = 1) -> dict:
-    """Worker task: warm up, run one variant into out, return its costs and QoIs (never
-    raises). threads: numba threads (1 on the executor's single-threaded workers)."""
+def run_variant(scene_path: str, settings: dict[str, str], out: str, record: dict,
+                threads: int = 1) -> dict:
+    """Worker task: warm up, run one variant into out, record its costs and QoIs in
+    out/variant.json (``netdsl.output.variants``) and return them (never raises for a failure
+    of the variant). threads: numba threads (1 on the executor's single-threaded workers)."""
     import numba
 
-    from netdsl.driver import run_plan
-    from netdsl.scene.plan import make_plan
-    from netdsl.scene.schema import load_scene
-    from netdsl.sweep import PeakMemory
+    from netdsl.output.variants import write_variant
+    from netdsl.sweep import measured
 
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    result: dict = {"status": "ok"}
-    with PeakMemory() as memory:
-        try:
-            scene = load_scene(scene_path, settings)
-            warm = dict(settings, **{"time.end": settings["time.dt"],
-                                     "time.output_every": settings["time.dt"]})
-            if scene["mesh.builtin"] and scene["mesh.divisions"] is None:
-                warm["mesh.resolution"] = "1"
-            start = time.perf_counter()
-            with tempfile.TemporaryDirectory() as tmp:
-                try:
-                    run_plan(make_plan(load_scene(scene_path, warm)), tmp, progress=False,
-                             settings=warm)
-                except NetdslError:
-                    pass  # the warm-up only compiles kernels; the real run reports failures
-            result["warmup_s"] = time.perf_counter() - start
-            plan = make_plan(scene)
-            mesh = plan.mesh
-            edges = _edges(mesh.tets) if scene["mesh.element_order"] == 2 else 0
-            result.update(vertices=mesh.num_vertices, tets=mesh.num_tets,
-                          dofs=3 * (mesh.num_vertices + edges),
-                          h_mm=(mesh.volume() / mesh.num_tets) ** (1 / 3))
-            report = run_plan(plan, out, progress=False, settings=settings)
-            result.update(wall_s=report["timings_s"]["total"],
-                          newton_iterations=report["newton_iterations"])
-            growth = scene["growth.species"] if scene.has_growth else None
-            result["qoi"] = _qois(Path(out), mesh.kind, growth)
-        except NetdslError as err:
-            result["status"] = f"failed: {err}"
-        except Exception as err:  # noqa: BLE001 - one broken variant must not end the study
-            result["status"] = f"error: {type(err).__name__}: {err}"
-    result["peak_rss_mb"] = memory.mb
-    if result["status"] == "ok":
-        save_result(Path(out), settings, result)
+    result = measured(_measure, scene_path, settings, out)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    write_variant(out, record, result)
     return result
 
 
-RESULT_FILE = "variant.json"
+def _measure(result: dict, scene_path: str, settings: dict[str, str], out: str) -> None:
+    """Into result: the warm-up's time, the mesh's size, the run's time and Newton
+    iterations, the QoIs."""
+    from netdsl.driver import run_plan
+    from netdsl.scene.plan import make_plan
+    from netdsl.scene.schema import load_scene
+
+    scene = load_scene(scene_path, settings)
+    result["warmup_s"] = _warm_up(scene_path, scene, settings)
+    plan = make_plan(scene)
+    result.update(mesh_size(plan.mesh, scene["mesh.element_order"]))
+    report = run_plan(plan, out, progress=False, settings=settings)
+    result.update(run_s=report["timings_s"]["total"],
+                  newton_iterations=report["newton_iterations"])
+    growth = scene["growth.species"] if scene.has_growth else None
+    result["qoi"] = _qois(Path(out), plan.mesh.kind, growth)
 
 
-def save_result(out: Path, settings: dict[str, str], result: dict) -> None:
-    """Record a finished variant in out/variant.json (written whole, then renamed into place)."""
-    from netdsl.output.writers import atomic_write_text
+def _warm_up(scene_path: str, scene, settings: dict[str, str]) -> float:
+    """Run the scene for one time step (on the coarsest built-in mesh when it is built-in) in
+    a temporary folder, compiling its kernels; the seconds it took."""
+    from netdsl.driver import run_plan
+    from netdsl.scene.plan import make_plan
+    from netdsl.scene.schema import load_scene
 
-    atomic_write_text(out / RESULT_FILE, json.dumps({"settings": settings, "result": result},
-                                                    indent=1))
+    warm = dict(settings, **{"time.end": settings["time.dt"],
+                             "time.output_every": settings["time.dt"]})
+    if scene["mesh.builtin"] and scene["mesh.divisions"] is None:
+        warm["mesh.resolution"] = "1"
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            run_plan(make_plan(load_scene(scene_path, warm)), tmp, progress=False,
+                     settings=warm)
+        except NetdslError:
+            pass  # the warm-up only compiles kernels; the real run reports failures
+    return time.perf_counter() - start
 
 
-def saved_result(out: Path, settings: dict[str, str]) -> dict | None:
-    """The result recorded in out/variant.json if it finished with exactly these settings."""
-    try:
-        saved = json.loads((out / RESULT_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    if saved.get("settings") != settings or saved.get("result", {}).get("status") != "ok":
-        return None
-    return saved["result"]
+def mesh_size(mesh, element_order: int) -> dict:
+    """vertices, tets, displacement dofs (P2: vertices and edges) and h_mm = (volume /
+    tets)^(1/3) (mm) of a mesh."""
+    edges = _edges(mesh.tets) if element_order == 2 else 0
+    return {"vertices": mesh.num_vertices, "tets": mesh.num_tets,
+            "dofs": 3 * (mesh.num_vertices + edges),
+            "h_mm": (mesh.volume() / mesh.num_tets) ** (1 / 3)}
 
 
 # ----------------------------------------------------------------------------- analysis
@@ -276,8 +274,8 @@ def _axes(rows: list[dict]) -> dict[tuple, dict[str, list[dict]]]:
 def analyse(rows: list[dict]) -> Study:
     """Errors against each group's finest run, orders along each axis, Richardson limits.
 
-    rows: dicts with name, level, dt, group, status ("ok" or why not), h_mm and qoi {name: value}
-    (as run_variant returns them); the analysis is added to each row in place.
+    rows: dicts with name, level, dt, group, status ("ok" or "failed"), h_mm and qoi
+    {name: value} (as run_variant returns them); the analysis is added to each row in place.
     """
     qois = list(dict.fromkeys(q for r in rows for q in r.get("qoi", {})))
     richardson_rows = []
@@ -317,8 +315,8 @@ def analyse(rows: list[dict]) -> Study:
 
 # ----------------------------------------------------------------------------- outputs
 
-COST_COLUMNS = ["name", "level", "bias", "order", "dt", "backend", "status", "axis",
-                "reference", "vertices", "tets", "dofs", "h_mm", "wall_s", "warmup_s", "peak_rss_mb",
+COST_COLUMNS = ["name", "level", "bias", "order", "dt", "backend", "status", "failure", "axis",
+                "reference", "vertices", "tets", "dofs", "h_mm", "run_s", "warmup_s", "peak_mb",
                 "newton_iterations", "error"]
 
 
@@ -369,13 +367,13 @@ def _fmt(value, spec: str = ".3g") -> str:
 def write_markdown(study: Study, path: Path, title: str) -> None:
     from netdsl.output.writers import atomic_write_text
 
-    head = ["variant", "tets", "vertices", "dofs", "h (mm)", "dt (year)", "wall (s)",
+    head = ["variant", "tets", "vertices", "dofs", "h (mm)", "dt (year)", "run (s)",
             "peak RSS (MB)", "Newton its", "error"] + [f"err {q}" for q in study.qois]
     lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in study.rows:
         cells = [r["name"] + ("" if r["status"] == "ok" else " (failed)"), _fmt(r.get("tets")),
                  _fmt(r.get("vertices")), _fmt(r.get("dofs")), _fmt(r.get("h_mm")),
-                 _fmt(r["dt"]), _fmt(r.get("wall_s")), _fmt(r.get("peak_rss_mb"), ".0f"),
+                 _fmt(r["dt"]), _fmt(r.get("run_s")), _fmt(r.get("peak_mb"), ".0f"),
                  _fmt(r.get("newton_iterations")), _fmt(r.get("error"), ".2e")]
         cells += [_fmt(r.get(f"err_{q}"), ".2e") for q in study.qois]
         lines.append("| " + " | ".join(cells) + " |")
@@ -404,7 +402,7 @@ def write_markdown(study: Study, path: Path, title: str) -> None:
         lines.append("Not enough runs along any axis (needs three).")
     failed = [r for r in study.rows if r["status"] != "ok"]
     if failed:
-        lines += ["", "## Failed variants", ""] + [f"- {r['name']}: {r['status']}" for r in failed]
+        lines += ["", "## Failed variants", ""] + [f"- {r['name']}: {r['failure']}" for r in failed]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -421,13 +419,13 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
                 continue
             kind = {"mesh": "mesh level", "mesh_p1": "mesh level, P1", "time": "time step"}
             label = f"{kind[axis]} (bias {bias or 'of the scene'}, {backend})"
-            x, y = [r["wall_s"] for r in runs], [r["error"] for r in runs]
+            x, y = [r["run_s"] for r in runs], [r["error"] for r in runs]
             ax.loglog(x, y, "o-", label=label)
             for r, xi, yi in zip(runs, x, y):
                 text = f"dt {r['dt']:g}" if axis == "time" else f"L{r['level']}"
                 ax.annotate(text, (xi, yi), textcoords="offset points", xytext=(4, 4),
                             fontsize=7)
-    ax.set_xlabel("wall time (s)")
+    ax.set_xlabel("run time (s)")
     ax.set_ylabel("largest relative QoI error vs finest run")
     ax.set_title("what accuracy costs")
     ax.grid(alpha=0.3, which="both")
@@ -450,12 +448,12 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
     workers: processes of a local cluster (default: the cores),
     scheduler: address of a running one, executor: an open netdsl.executor.Executor;
     settings: --set overrides applied to every variant; reuse: take a variant's costs and QoIs
-    from its folder's variant.json when it finished there with the same settings (extending a
-    study by a level reruns nothing else). Returns the analysed Study.
+    from its folder's variant.json when it finished there with the same record (settings,
+    scene and model files; extending a study by a level reruns nothing else). Returns the
+    analysed Study.
     """
-    from netdsl.executor import Executor
-    from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
+    from netdsl.sweep import reused_results
 
     settings = dict(settings or {})
     base = load_scene(scene_path, settings)
@@ -464,40 +462,68 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
     variants = grid(levels or [None], biases or [None], dts or [base["time.dt"]],
                     backends or [base["backend"]], orders or [base["mesh.element_order"]])
     out = Path(out or base.path.parent / (base["output"] + "_study"))
-    jobs_settings = {}
-    for v in variants:  # validate every variant before any work starts
-        s = {**settings, **variant_settings(v, base)}
-        make_plan(load_scene(scene_path, s))
-        jobs_settings[v] = s
+    jobs = _jobs(scene_path, settings, base, variants)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[Variant, dict] = {}
-    for v in variants if reuse else ():
-        if (saved := saved_result(out / v.name, jobs_settings[v])) is not None:
-            results[v] = saved
-            print(f"  {v.name}: reused", file=log)
-    order = sorted((v for v in variants if v not in results),
-                   key=lambda v: (v.level or 0) / v.dt, reverse=True)   # the longest first
-    tasks = {v: (str(Path(scene_path).resolve()), jobs_settings[v], str(out / v.name), 1)
-             for v in order}
-    if tasks:
-        own = executor is None
-        executor = executor or Executor(workers=workers, scheduler=scheduler, log=log)
-        try:
-            for v, result, error in executor.run(run_variant, tasks):
-                results[v] = result if error is None else {"status": f"error: {error}"}
-                r = results[v]
-                print(f"  {v.name}: {r['status']}" + (f", {r['wall_s']:.1f} s, "
-                      f"{r['peak_rss_mb']:.0f} MB" if r["status"] == "ok" else ""), file=log)
-        finally:
-            if own:
-                executor.close()
-    rows = []
-    for v in variants:
-        r = {"name": v.name, "level": v.level, "bias": v.bias, "order": v.order, "dt": v.dt,
-             "backend": v.backend, "group": v.group, "tets": None, "qoi": {}, **results[v]}
-        rows.append(r)
-    study = analyse(rows)
+    if reuse:
+        saved = reused_results(out, {v.name: jobs[v][1] for v in variants},
+                               lambda text: print(text, file=log))
+        results = {v: saved[v.name] for v in variants if v.name in saved}
+    todo = {v: jobs[v] for v in variants if v not in results}
+    results.update(_run_variants(str(Path(scene_path).resolve()), todo, out, executor,
+                                 workers=workers, scheduler=scheduler, log=log))
+    study = analyse([_row(v, results[v]) for v in variants])
     write_csv(study, out / "study.csv")
     write_markdown(study, out / "study.md", f"Convergence study of {base.path.name}")
     plot_error_vs_time(study, out / "error_vs_time.png")
     return study
+
+
+def _jobs(scene_path, settings: dict[str, str], base, variants: list[Variant]
+          ) -> dict[Variant, tuple[dict[str, str], dict]]:
+    """Each variant's settings and record (``netdsl.output.variants``); every variant is
+    planned first, so a bad one stops the study before any work starts."""
+    from netdsl.output.variants import variant_record
+    from netdsl.scene.plan import make_plan
+    from netdsl.scene.schema import load_scene
+
+    jobs = {}
+    for v in variants:
+        s = {**settings, **variant_settings(v, base)}
+        scene = load_scene(scene_path, s)
+        make_plan(scene)
+        jobs[v] = (s, variant_record(s, scene.path, scene.model_path))
+    return jobs
+
+
+def _run_variants(scene_path: str, jobs: dict[Variant, tuple[dict, dict]], out: Path,
+                  executor, *, log, **options) -> dict[Variant, dict]:
+    """Run the variants (the longest first) as tasks on executor, or on an
+    ``Executor(**options)`` started for them; {variant: result}."""
+    from netdsl.executor import executor_for
+    from netdsl.output.variants import write_variant
+
+    order = sorted(jobs, key=lambda v: (v.level or 0) / v.dt, reverse=True)
+    tasks = {v: (scene_path, jobs[v][0], str(out / v.name), jobs[v][1], 1) for v in order}
+    results = {}
+    if not tasks:
+        return results
+    with executor_for(executor, log=log, **options) as ex:
+        for v, result, error in ex.run(run_variant, tasks):
+            if error is not None:              # the task itself failed (its workers killed)
+                result = {"status": "failed", "error": error}
+                (out / v.name).mkdir(parents=True, exist_ok=True)
+                write_variant(out / v.name, jobs[v][1], result)
+            results[v] = result
+            print(f"  {v.name}: {result['status']}" + (
+                f", {result['run_s']:.1f} s, {result['peak_mb']:.0f} MB"
+                if result["status"] == "ok" else f": {result['error']}"), file=log)
+    return results
+
+
+def _row(v: Variant, result: dict) -> dict:
+    """A study row: the variant's axes, its result's figures, and why it failed (failure)."""
+    figures = {k: x for k, x in result.items() if k != "error"}
+    return {"name": v.name, "level": v.level, "bias": v.bias, "order": v.order, "dt": v.dt,
+            "backend": v.backend, "group": v.group, "tets": None, "qoi": {}, **figures,
+            "failure": result.get("error", "")}

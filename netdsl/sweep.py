@@ -10,9 +10,11 @@ worker process, into its own folder ``OUT/<name>``:
   ends, so ``OUT/<name>`` is either a complete run (``variant.json`` status ``ok``) or marked
   failed (status ``failed``, the message in ``variant.json`` and in a file ``FAILED``); a
   worker killed mid-run leaves only a ``.partial`` folder, removed when the task reruns;
-- ``variant.json`` records the settings, the SHA-256 of the scene and model files, and the
-  result (status, error, wall_s, cpu_s, peak_mb, QoIs, the final profiles); ``reuse`` takes the
-  result from there when all of these are unchanged, so an interrupted sweep resumes.
+- ``variant.json`` (the schema of ``netdsl.output.variants``, shared with ``netdsl study``)
+  records the settings, the SHA-256 of the scene and model files, and the result (status,
+  error, wall_s, cpu_s, peak_mb, run_s, Newton iterations, QoIs, the final profiles);
+  ``reuse`` takes the result from there when all of these are unchanged, so an interrupted
+  sweep resumes.
 
 ``OUT/sweep.csv`` (rewritten atomically after every finished variant): one row per variant,
 in grid order: one column per grid key (its value text), ``status`` (ok / failed), ``error``,
@@ -31,9 +33,7 @@ count changes the order of floating-point sums in the linear solver.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
 import os
 import re
 import shutil
@@ -41,11 +41,10 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 from netdsl.errors import NetdslError
 
-RESULT_FILE = "variant.json"
-FAILED_FILE = "FAILED"
 FIXED_COLUMNS = ["status", "error", "wall_s", "peak_mb", "folder"]
 
 
@@ -134,17 +133,14 @@ def check_keys(scene_path: str | Path, settings: dict[str, str], keys) -> None:
                               f"{scene.model_path.name} (parameters: {', '.join(params)})")
 
 
-def file_digest(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def fingerprint(scene_path: str | Path, settings: dict[str, str]) -> dict:
-    """What a variant's result depends on: its settings and the scene and model files."""
+    """The variant's record (``netdsl.output.variants``): its settings and the SHA-256 of the
+    scene and model files it runs."""
+    from netdsl.output.variants import variant_record
     from netdsl.scene.schema import load_scene
 
     scene = load_scene(scene_path, settings)
-    return {"settings": dict(settings), "scene_sha256": file_digest(scene.path),
-            "model_sha256": file_digest(scene.model_path)}
+    return variant_record(settings, scene.path, scene.model_path)
 
 
 # ----------------------------------------------------------------------------- worker
@@ -211,6 +207,26 @@ class PeakMemory(Sampler):
         return self.peak / 2**20
 
 
+def measured(work, *args) -> dict:
+    """Run ``work(result, *args)``, which puts a variant's figures into the dict result, as a
+    measured task: the result is ``{"status": "ok" | "failed", "error": one line or "",
+    **figures, "wall_s", "cpu_s", "peak_mb"}`` (``netdsl.output.variants``); a failure of the
+    variant (any exception) is its result, never raised, with the figures found before it."""
+    result: dict = {"status": "ok", "error": ""}
+    start, cpu = time.perf_counter(), time.process_time()
+    with PeakMemory() as memory:
+        try:
+            work(result, *args)
+        except NetdslError as err:
+            result.update(status="failed", error=_one_line(err))
+        except Exception as err:  # noqa: BLE001 - a bug in one variant must not end the sweep
+            result.update(status="failed", error=f"{type(err).__name__}: {_one_line(err)}")
+    result["wall_s"] = time.perf_counter() - start
+    result["cpu_s"] = time.process_time() - cpu
+    result["peak_mb"] = memory.mb
+    return result
+
+
 def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
                       record: dict | None = None, keep: bool = True,
                       launcher: list[str] | None = None) -> dict:
@@ -220,44 +236,17 @@ def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
     launcher: run the variant as ``launcher + [python, -m, netdsl, simulate, ...]`` in a
     subprocess (e.g. ``mpirun -n 4``: a DOLFINx-MPI variant per task) instead of in-process.
     """
-    from netdsl.driver import run_plan
-    from netdsl.output.writers import atomic_write_text
-    from netdsl.scene.plan import make_plan
-    from netdsl.scene.schema import load_scene
+    from netdsl.output.variants import write_variant
 
     out = Path(out)
     partial = out.parent / f".{out.name}.partial"
     shutil.rmtree(partial, ignore_errors=True)       # left by a worker that died here
-    result: dict = {"status": "ok", "error": ""}
-    start, cpu = time.perf_counter(), time.process_time()
-    with PeakMemory() as memory:
-        try:
-            scene = load_scene(scene_path, settings)
-            plan = make_plan(scene)
-            if launcher is None:
-                report = run_plan(plan, partial, progress=False, settings=settings)
-            else:
-                report = _launch(launcher, scene_path, settings, partial)
-            result["run_s"] = report["timings_s"]["total"]
-            result["newton_iterations"] = report["newton_iterations"]
-            growth = scene["growth.species"] if scene.has_growth else None
-            result["qoi"] = final_qois(partial)
-            result["profile"] = final_profile(partial, growth, plan.mesh.kind)
-        except NetdslError as err:
-            result.update(status="failed", error=_one_line(err))
-        except Exception as err:  # noqa: BLE001 - a bug in one variant must not end the sweep
-            result.update(status="failed", error=f"{type(err).__name__}: {_one_line(err)}")
-    result["wall_s"] = time.perf_counter() - start
-    result["cpu_s"] = time.process_time() - cpu
-    result["peak_mb"] = memory.mb
+    result = measured(_run_into, scene_path, settings, partial, launcher)
     if not keep:
         shutil.rmtree(partial, ignore_errors=True)
         return result
     partial.mkdir(parents=True, exist_ok=True)
-    if result["status"] != "ok":
-        atomic_write_text(partial / FAILED_FILE, result["error"] + "\n")
-    atomic_write_text(partial / RESULT_FILE, json.dumps(
-        {**(record or {"settings": settings}), "result": result}, indent=1))
+    write_variant(partial, record or {"settings": settings}, result)
     if out.exists():                 # a previous run of this variant: replace it whole
         old = out.parent / f".{out.name}.old"
         shutil.rmtree(old, ignore_errors=True)
@@ -267,6 +256,26 @@ def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
     else:
         os.replace(partial, out)
     return result
+
+
+def _run_into(result: dict, scene_path: str, settings: dict[str, str], folder: Path,
+              launcher: list[str] | None) -> None:
+    """Run the variant into folder; result gets run_s, newton_iterations, qoi, profile."""
+    from netdsl.driver import run_plan
+    from netdsl.scene.plan import make_plan
+    from netdsl.scene.schema import load_scene
+
+    scene = load_scene(scene_path, settings)
+    plan = make_plan(scene)
+    if launcher is None:
+        report = run_plan(plan, folder, progress=False, settings=settings)
+    else:
+        report = _launch(launcher, scene_path, settings, folder)
+    result["run_s"] = report["timings_s"]["total"]
+    result["newton_iterations"] = report["newton_iterations"]
+    growth = scene["growth.species"] if scene.has_growth else None
+    result["qoi"] = final_qois(folder)
+    result["profile"] = final_profile(folder, growth, plan.mesh.kind)
 
 
 def _launch(launcher: list[str], scene_path: str, settings: dict[str, str],
@@ -329,10 +338,9 @@ def final_profile(folder: Path, species: str | None, kind: str | None) -> dict:
     growth species, ``history`` holds its minimum and maximum over the mesh at every output
     time (summary.csv).
     """
-    from netdsl.output.reader import read_summary
     import numpy as np
 
-    from netdsl.output.reader import read_run
+    from netdsl.output.reader import read_run, read_summary
 
     run = read_run(folder)
     last = len(run.times) - 1
@@ -362,19 +370,16 @@ def final_profile(folder: Path, species: str | None, kind: str | None) -> dict:
     return profile
 
 
-def saved_result(folder: Path, record: dict) -> dict | None:
-    """The result in folder/variant.json if it finished ok with exactly this record."""
-    try:
-        saved = json.loads((folder / RESULT_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    result = saved.pop("result", {})
-    if saved != record or result.get("status") != "ok" or not (folder / "summary.csv").is_file():
-        return None
-    return result
-
-
 # ----------------------------------------------------------------------------- the sweep
+
+class Job(NamedTuple):
+    """One variant of a sweep: its folder name, grid values, full settings and record."""
+
+    name: str
+    values: dict[str, str]
+    settings: dict[str, str]
+    record: dict
+
 
 def run_sweep(scene_path: str | Path, grid: dict[str, list[str]], out: str | Path, *,
               zip_lists: bool = False, settings: dict[str, str] | None = None,
@@ -385,78 +390,88 @@ def run_sweep(scene_path: str | Path, grid: dict[str, list[str]], out: str | Pat
 
     mpi: run each variant as `mpirun -n MPI netdsl simulate` from its task (mpi_launcher).
     """
-    from netdsl.executor import Executor
-
-    def say(text: str) -> None:
-        if log is not None:
-            print(text, file=log)
+    from netdsl.executor import executor_for
 
     settings = dict(settings or {})
     if not grid:
         raise NetdslError("nothing to sweep: give at least one --grid KEY=V1,V2,...")
     check_keys(scene_path, settings, grid)
     launcher = mpi_launcher(mpi) if mpi else None
-    points = variants(grid, zip_lists)
     scene_path = str(Path(scene_path).resolve())
+    jobs = [Job(variant_name(values), values, {**settings, **values},
+                fingerprint(scene_path, {**settings, **values}))
+            for values in variants(grid, zip_lists)]
     out = Path(out)
-    jobs = []
-    for values in points:
-        s = {**settings, **values}
-        jobs.append((variant_name(values), values, s, fingerprint(scene_path, s)))
     out.mkdir(parents=True, exist_ok=True)
-    results: dict[str, dict] = {}
-    for name, _, _, record in jobs if reuse else ():
+    say = _sayer(log)
+    results = reused_results(out, {j.name: j.record for j in jobs}, say) if reuse else {}
+
+    def table():
+        write_table([_row(j, results[j.name]) for j in jobs if j.name in results], list(grid),
+                    out / "sweep.csv")
+
+    table()
+    tasks = {j.name: (scene_path, j.settings, str(out / j.name), j.record, True, launcher)
+             for j in jobs if j.name not in results}
+    if tasks:
+        with executor_for(executor, workers=workers, scheduler=scheduler, log=log,
+                          quiet=log is None) as ex:
+            for name, result in _finished(ex, tasks, out, say):
+                results[name] = result
+                table()
+    if plot:
+        plot_profiles([(j.name, results[j.name]) for j in jobs], out / "sweep.png",
+                      title=f"sweep of {Path(scene_path).name}",
+                      labels={j.name: ", ".join(f"{k} = {v}" for k, v in j.values.items())
+                              for j in jobs})
+    return [_row(j, results[j.name]) for j in jobs]
+
+
+def _sayer(log):
+    """print(text) to log, or nothing when log is None."""
+    def say(text: str) -> None:
+        if log is not None:
+            print(text, file=log)
+    return say
+
+
+def reused_results(out: Path, records: dict[str, dict], say) -> dict[str, dict]:
+    """{name: result} of the variants that finished ok in out/<name> with their record."""
+    from netdsl.output.variants import saved_result
+
+    results = {}
+    for name, record in records.items():
         if (saved := saved_result(out / name, record)) is not None:
             results[name] = saved
             say(f"  {name}: reused")
-    keys = list(grid)
+    return results
 
-    def table():
-        write_table([_row(name, values, results[name]) for name, values, _, _ in jobs
-                     if name in results], keys, out / "sweep.csv")
 
-    table()
-    tasks = {name: (scene_path, s, str(out / name), record, True, launcher)
-             for name, _, s, record in jobs if name not in results}
-    if tasks:
-        own = executor is None
-        executor = executor or Executor(workers=workers, scheduler=scheduler, log=log,
-                                        quiet=log is None)
-        try:
-            for name, result, error in executor.run(run_scene_variant, tasks):
-                if error is not None:         # the task itself failed (e.g. workers killed)
-                    result = {"status": "failed", "error": error}
-                    _mark_failed(out / name, tasks[name][3], result)
-                results[name] = result
-                say(f"  {name}: {result['status']}" + (
-                    f", {result['wall_s']:.1f} s, {result['peak_mb']:.0f} MB"
-                    if result["status"] == "ok" else f": {result['error']}"))
-                table()
-        finally:
-            if own:
-                executor.close()
-    rows = [_row(name, values, results[name]) for name, values, _, _ in jobs]
-    if plot:
-        plot_profiles([(name, results[name]) for name, _, _, _ in jobs], out / "sweep.png",
-                      title=f"sweep of {Path(scene_path).name}",
-                      labels={name: ", ".join(f"{k} = {v}" for k, v in values.items())
-                              for name, values, _, _ in jobs})
-    return rows
+def _finished(executor, tasks: dict[str, tuple], out: Path, say):
+    """(name, result) of each variant task as it finishes; a task that failed itself (e.g.
+    its workers killed) is marked failed in its folder."""
+    for name, result, error in executor.run(run_scene_variant, tasks):
+        if error is not None:
+            result = {"status": "failed", "error": error}
+            _mark_failed(out / name, tasks[name][3], result)
+        say(f"  {name}: {result['status']}" + (
+            f", {result['wall_s']:.1f} s, {result['peak_mb']:.0f} MB"
+            if result["status"] == "ok" else f": {result['error']}"))
+        yield name, result
 
 
 def _mark_failed(folder: Path, record: dict, result: dict) -> None:
-    from netdsl.output.writers import atomic_write_text
+    from netdsl.output.variants import write_variant
 
     shutil.rmtree(folder.parent / f".{folder.name}.partial", ignore_errors=True)
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(folder / FAILED_FILE, result["error"] + "\n")
-    atomic_write_text(folder / RESULT_FILE, json.dumps({**record, "result": result}, indent=1))
+    write_variant(folder, record, result)
 
 
-def _row(name: str, values: dict[str, str], result: dict) -> dict:
-    return {**values, "status": result["status"], "error": result.get("error", ""),
-            "wall_s": result.get("wall_s"), "peak_mb": result.get("peak_mb"), "folder": name,
-            **result.get("qoi", {})}
+def _row(job: Job, result: dict) -> dict:
+    return {**job.values, "status": result["status"], "error": result.get("error", ""),
+            "wall_s": result.get("wall_s"), "peak_mb": result.get("peak_mb"),
+            "folder": job.name, **result.get("qoi", {})}
 
 
 def write_table(rows: list[dict], keys: list[str], path: Path) -> None:

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from netdsl.errors import NetdslError
-from netdsl.executor import SINGLE_THREAD_ENV, Executor
+from netdsl.executor import SINGLE_THREAD_ENV, Executor, executor_for
 
 
 @pytest.fixture(scope="module")
@@ -22,6 +22,16 @@ def test_tasks_complete_and_one_failure_does_not_stop_the_others(executor):
     got = {key: (result, error) for key, result, error in executor.run(operator.truediv, tasks)}
     assert got["a"] == (2.0, None) and got["c"] == (2.5, None)
     assert got["b"][0] is None and got["b"][1].startswith("ZeroDivisionError")
+
+
+def test_a_given_executor_stays_open_and_an_own_one_is_closed(executor):
+    with executor_for(executor) as ex:
+        assert ex is executor
+    assert executor.client is not None
+    with executor_for(None, workers=1, quiet=True) as own:
+        assert list(own.run(operator.neg, {"x": (3,)})) == [("x", -3, None)]
+        assert own.client is not None
+    assert own.client is None and own.cluster is None
 
 
 def test_workers_are_single_threaded_processes(executor):

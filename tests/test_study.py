@@ -135,14 +135,14 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     assert [r["name"] for r in rows] == [f"L{k}-scene-P{o}-dt{dt}-skfem" for o in (1, 2)
                                          for k in (1, 2) for dt in ("0.2", "0.1")]
     qois = ["J@top_centre", "trsig@top_centre", "C@top_centre", *study.GLOBAL_QOIS]
-    for column in study.COST_COLUMNS[:-1] + qois + [f"err_{q}" for q in qois]:
+    for column in study.COST_COLUMNS + qois + [f"err_{q}" for q in qois]:
         assert column in rows[0], column
     for r in rows:
         assert r["status"] == "ok" and r["reference"] == "L2-scene-P2-dt0.1-skfem"
-        for column in ["vertices", "tets", "dofs", "h_mm", "wall_s", "peak_rss_mb",
+        for column in ["vertices", "tets", "dofs", "h_mm", "run_s", "peak_mb",
                        "newton_iterations", "error", *qois, *(f"err_{q}" for q in qois)]:
             assert math.isfinite(float(r[column])), column
-        assert float(r["peak_rss_mb"]) > 50
+        assert float(r["peak_mb"]) > 50 and r["failure"] == ""
     assert [int(r["tets"]) for r in rows] == [120, 120, 324, 324] * 2
     assert int(rows[0]["dofs"]) == 3 * 54 and int(rows[4]["dofs"]) == 3 * (54 + 221)
     assert [r["axis"] for r in rows[:4]] == ["", "mesh_p1", "", "mesh_p1"]   # 221 edges
@@ -160,15 +160,36 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     assert study_cli.run(parser.parse_args([*sys_args, "--reuse"])) == 0
     assert {n: (out / n / "fields.h5").stat().st_mtime_ns for n in stamps} == stamps
     assert (out / "study.csv").read_text() == before
+    # the variant's record: the schema sweeps write too
+    from netdsl.output.variants import read_variant
+    record, result = read_variant(out / rows[0]["name"])
+    assert set(record) == {"settings", "scene_sha256", "model_sha256"}
+    assert record["settings"]["mesh.resolution"] == "1" and result["status"] == "ok"
+    assert {"error", "wall_s", "cpu_s", "peak_mb", "run_s", "newton_iterations", "qoi",
+            "warmup_s", "vertices", "tets", "dofs", "h_mm"} <= set(result)
+    assert result["wall_s"] > result["run_s"] > 0
 
 
-def test_a_saved_result_is_reused_only_with_the_same_settings(tmp_path):
-    result = {"status": "ok", "wall_s": 1.5, "qoi": {"J_max": 1.2}}
-    study.save_result(tmp_path, {"time.dt": "0.1"}, result)
-    assert study.saved_result(tmp_path, {"time.dt": "0.1"}) == result
-    assert study.saved_result(tmp_path, {"time.dt": "0.05"}) is None
-    study.save_result(tmp_path, {"time.dt": "0.1"}, {"status": "failed: diverged"})
-    assert study.saved_result(tmp_path, {"time.dt": "0.1"}) is None
-    (tmp_path / study.RESULT_FILE).write_text("{not json")
-    assert study.saved_result(tmp_path, {"time.dt": "0.1"}) is None
-    assert [f.name for f in tmp_path.iterdir()] == [study.RESULT_FILE]   # no temporary left
+def test_a_saved_result_is_reused_only_with_the_same_record(tmp_path):
+    from netdsl.output import variants
+
+    record = variants.variant_record({"time.dt": "0.1"}, "models/graft_case1.toml",
+                                     "models/graft.net")
+    assert len(record["scene_sha256"]) == len(record["model_sha256"]) == 64
+    result = {"status": "ok", "error": "", "run_s": 1.5, "qoi": {"J_max": 1.2}}
+    variants.write_variant(tmp_path, record, result)
+    assert variants.saved_result(tmp_path, record) is None         # no summary.csv: not a run
+    (tmp_path / "summary.csv").write_text("t,J_max\n0,1.2\n")
+    assert variants.saved_result(tmp_path, record) == result
+    assert variants.read_variant(tmp_path) == (record, result)
+    other = {**record, "settings": {"time.dt": "0.05"}}
+    assert variants.saved_result(tmp_path, other) is None
+    variants.write_variant(tmp_path, record, {"status": "failed", "error": "diverged"})
+    assert variants.saved_result(tmp_path, record) is None
+    assert (tmp_path / variants.FAILED_FILE).read_text() == "diverged\n"
+    variants.write_variant(tmp_path, record, result)                 # ok again: FAILED goes
+    assert not (tmp_path / variants.FAILED_FILE).exists()
+    (tmp_path / variants.RESULT_FILE).write_text("{not json")
+    assert variants.saved_result(tmp_path, record) is None
+    assert variants.read_variant(tmp_path) is None
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["summary.csv", variants.RESULT_FILE]

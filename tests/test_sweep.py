@@ -19,6 +19,7 @@ import pytest
 from netdsl import sweep
 from netdsl.errors import NetdslError
 from netdsl.executor import SINGLE_THREAD_ENV, Executor
+from netdsl.output import variants
 
 ROOT = Path(__file__).resolve().parents[1]
 NETDSL = str(Path(sys.executable).with_name("netdsl"))
@@ -79,7 +80,8 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     # the plotted profiles: along X on the top face, and C's extremes at every output time
     result = json.loads((out / rows[0]["folder"] / "variant.json").read_text())["result"]
-    assert 0 < result["cpu_s"] and 0 < result["wall_s"]
+    assert 0 < result["cpu_s"] and 0 < result["run_s"] < result["wall_s"]
+    assert result["error"] == "" and result["newton_iterations"] > 0
     profile = result["profile"]
     assert profile["axis"] == "X" and len(profile["x"]) == len(profile["C"]) > 2
     history = profile["history"]
@@ -131,7 +133,7 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
     # a changed setting is not reused
     record = json.loads((out / "kdC=0.5_time.dt=0.1" / "variant.json").read_text())
     assert record["settings"]["kdC"] == "0.5" and len(record["scene_sha256"]) == 64
-    assert sweep.saved_result(out / "kdC=0.5_time.dt=0.1",
+    assert variants.saved_result(out / "kdC=0.5_time.dt=0.1",
                               {**{k: v for k, v in record.items() if k != "result"},
                                "settings": {**record["settings"], "time.end": "0.6"}}) is None
 
@@ -179,7 +181,7 @@ def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_pa
     assert [r["kd"] for r in table] == ["1", "-1", "0.5"]
     assert table[1]["status"] == "failed" and "negative" in table[1]["error"]
     assert float(table[0]["thickness_z0"]) > 0 and float(table[0]["inner_radius_z0"]) > 0.5
-    assert (out / "kd=-1" / sweep.FAILED_FILE).read_text().strip() == table[1]["error"]
+    assert (out / "kd=-1" / variants.FAILED_FILE).read_text().strip() == table[1]["error"]
     for folder in ("kd=1", "kd=0.5"):
         assert (out / folder / "summary.csv").is_file()
         assert json.loads((out / folder / "variant.json").read_text())["result"]["status"] == "ok"
