@@ -8,7 +8,9 @@ smallest dt). Axes of a group: "mesh" (levels at the smallest dt and the highest
 "mesh_p1" (levels with P1 when a higher order is also run) and "time" (time steps on the finest
 mesh with the highest order). Each variant is one task on the Dask executor
 (`netdsl.executor`: a local cluster of single-threaded worker processes, or a running
-scheduler); its peak resident memory is the worker's peak while it ran (sampled every 50 ms).
+scheduler), run as a sweep's variant is (`netdsl.sweep.run_scene_variant`: into
+OUT/.<name>.partial, renamed to OUT/<name> when it ends); its peak resident memory is the
+worker's peak while it ran (sampled every 50 ms).
 
 Quantities of interest (QoIs), all at the final time:
 - probe values of J, tr sigma (MPa) and the growth species at the mesh vertex nearest to the
@@ -141,39 +143,24 @@ def _edges(tets: np.ndarray) -> int:
     return len(np.unique(np.sort(pairs, axis=1), axis=0))
 
 
-def run_variant(scene_path: str, settings: dict[str, str], out: str, record: dict,
-                threads: int = 1) -> dict:
-    """Worker task: warm up, run one variant into out, record its costs and QoIs in
-    out/variant.json (``netdsl.output.variants``) and return them (never raises for a failure
-    of the variant). threads: numba threads (1 on the executor's single-threaded workers)."""
-    import numba
+class StudyFigures:
+    """What a study records of a variant (``netdsl.sweep.run_scene_variant``'s hooks): before
+    the run, the warm-up's time and the mesh's size (numba on threads threads, 1 on the
+    executor's single-threaded workers); after it, the QoIs."""
 
-    from netdsl.output.variants import write_variant
-    from netdsl.sweep import measured
+    def __init__(self, threads: int = 1):
+        self.threads = threads
 
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    result = measured(_measure, scene_path, settings, out)
-    Path(out).mkdir(parents=True, exist_ok=True)
-    write_variant(out, record, result)
-    return result
+    def before(self, result: dict, scene_path: str, scene, plan, settings: dict) -> None:
+        import numba
 
+        numba.set_num_threads(max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS)))
+        result["warmup_s"] = _warm_up(scene_path, scene, settings)
+        result.update(mesh_size(plan.mesh, scene["mesh.element_order"]))
 
-def _measure(result: dict, scene_path: str, settings: dict[str, str], out: str) -> None:
-    """Into result: the warm-up's time, the mesh's size, the run's time and Newton
-    iterations, the QoIs."""
-    from netdsl.driver import run_plan
-    from netdsl.scene.plan import make_plan
-    from netdsl.scene.schema import load_scene
-
-    scene = load_scene(scene_path, settings)
-    result["warmup_s"] = _warm_up(scene_path, scene, settings)
-    plan = make_plan(scene)
-    result.update(mesh_size(plan.mesh, scene["mesh.element_order"]))
-    report = run_plan(plan, out, progress=False, settings=settings)
-    result.update(run_s=report["timings_s"]["total"],
-                  newton_iterations=report["newton_iterations"])
-    growth = scene["growth.species"] if scene.has_growth else None
-    result["qoi"] = _qois(Path(out), plan.mesh.kind, growth)
+    def after(self, result: dict, folder: Path, scene, plan) -> None:
+        growth = scene["growth.species"] if scene.has_growth else None
+        result["qoi"] = _qois(Path(folder), plan.mesh.kind, growth)
 
 
 def _warm_up(scene_path: str, scene, settings: dict[str, str]) -> float:
@@ -275,7 +262,7 @@ def analyse(rows: list[dict]) -> Study:
     """Errors against each group's finest run, orders along each axis, Richardson limits.
 
     rows: dicts with name, level, dt, group, status ("ok" or "failed"), h_mm and qoi
-    {name: value} (as run_variant returns them); the analysis is added to each row in place.
+    {name: value} (as run_scene_variant returns them with StudyFigures); the analysis is added to each row in place.
     """
     qois = list(dict.fromkeys(q for r in rows for q in r.get("qoi", {})))
     richardson_rows = []
@@ -501,19 +488,19 @@ def _run_variants(scene_path: str, jobs: dict[Variant, tuple[dict, dict]], out: 
     """Run the variants (the longest first) as tasks on executor, or on an
     ``Executor(**options)`` started for them; {variant: result}."""
     from netdsl.executor import executor_for
-    from netdsl.output.variants import write_variant
+    from netdsl.sweep import mark_failed, run_scene_variant
 
     order = sorted(jobs, key=lambda v: (v.level or 0) / v.dt, reverse=True)
-    tasks = {v: (scene_path, jobs[v][0], str(out / v.name), jobs[v][1], 1) for v in order}
+    tasks = {v: (scene_path, jobs[v][0], str(out / v.name), jobs[v][1], True, None,
+                 StudyFigures(threads=1)) for v in order}
     results = {}
     if not tasks:
         return results
     with executor_for(executor, log=log, **options) as ex:
-        for v, result, error in ex.run(run_variant, tasks):
+        for v, result, error in ex.run(run_scene_variant, tasks):
             if error is not None:              # the task itself failed (its workers killed)
                 result = {"status": "failed", "error": error}
-                (out / v.name).mkdir(parents=True, exist_ok=True)
-                write_variant(out / v.name, jobs[v][1], result)
+                mark_failed(out / v.name, jobs[v][1], result)
             results[v] = result
             print(f"  {v.name}: {result['status']}" + (
                 f", {result['run_s']:.1f} s, {result['peak_mb']:.0f} MB"

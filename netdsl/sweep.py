@@ -227,21 +227,41 @@ def measured(work, *args) -> dict:
     return result
 
 
+class SweepFigures:
+    """What a sweep records of a variant besides its costs: after the run, the final row of
+    summary.csv (``qoi``, see ``final_qois``) and the final profiles (``profile``).
+
+    The hooks of ``run_scene_variant``: ``before(result, scene_path, scene, plan, settings)``
+    runs before the run, ``after(result, folder, scene, plan)`` on its output folder; both
+    put figures into the dict result. ``netdsl.study`` has its own (``StudyFigures``)."""
+
+    def before(self, result: dict, scene_path: str, scene, plan, settings: dict) -> None:
+        pass
+
+    def after(self, result: dict, folder: Path, scene, plan) -> None:
+        growth = scene["growth.species"] if scene.has_growth else None
+        result["qoi"] = final_qois(folder)
+        result["profile"] = final_profile(folder, growth, plan.mesh.kind)
+
+
 def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
                       record: dict | None = None, keep: bool = True,
-                      launcher: list[str] | None = None) -> dict:
+                      launcher: list[str] | None = None, figures=None) -> dict:
     """Worker task: run one variant into out (see the module docstring); never raises a
-    NetdslError (it is the result's error). Returns the result dict.
+    NetdslError (it is the result's error). Returns the result dict, also in out/variant.json
+    with record (``netdsl.output.variants``).
 
     launcher: run the variant as ``launcher + [python, -m, netdsl, simulate, ...]`` in a
     subprocess (e.g. ``mpirun -n 4``: a DOLFINx-MPI variant per task) instead of in-process.
+    figures: what to record besides the costs (default ``SweepFigures()``).
     """
     from netdsl.output.variants import write_variant
 
     out = Path(out)
     partial = out.parent / f".{out.name}.partial"
     shutil.rmtree(partial, ignore_errors=True)       # left by a worker that died here
-    result = measured(_run_into, scene_path, settings, partial, launcher)
+    result = measured(_run_into, scene_path, settings, partial, launcher,
+                      figures or SweepFigures())
     if not keep:
         shutil.rmtree(partial, ignore_errors=True)
         return result
@@ -259,23 +279,22 @@ def run_scene_variant(scene_path: str, settings: dict[str, str], out: str,
 
 
 def _run_into(result: dict, scene_path: str, settings: dict[str, str], folder: Path,
-              launcher: list[str] | None) -> None:
-    """Run the variant into folder; result gets run_s, newton_iterations, qoi, profile."""
+              launcher: list[str] | None, figures) -> None:
+    """Run the variant into folder; result gets run_s, newton_iterations and the figures."""
     from netdsl.driver import run_plan
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
     scene = load_scene(scene_path, settings)
     plan = make_plan(scene)
+    figures.before(result, scene_path, scene, plan, settings)
     if launcher is None:
         report = run_plan(plan, folder, progress=False, settings=settings)
     else:
         report = _launch(launcher, scene_path, settings, folder)
     result["run_s"] = report["timings_s"]["total"]
     result["newton_iterations"] = report["newton_iterations"]
-    growth = scene["growth.species"] if scene.has_growth else None
-    result["qoi"] = final_qois(folder)
-    result["profile"] = final_profile(folder, growth, plan.mesh.kind)
+    figures.after(result, folder, scene, plan)
 
 
 def _launch(launcher: list[str], scene_path: str, settings: dict[str, str],
@@ -453,14 +472,15 @@ def _finished(executor, tasks: dict[str, tuple], out: Path, say):
     for name, result, error in executor.run(run_scene_variant, tasks):
         if error is not None:
             result = {"status": "failed", "error": error}
-            _mark_failed(out / name, tasks[name][3], result)
+            mark_failed(out / name, tasks[name][3], result)
         say(f"  {name}: {result['status']}" + (
             f", {result['wall_s']:.1f} s, {result['peak_mb']:.0f} MB"
             if result["status"] == "ok" else f": {result['error']}"))
         yield name, result
 
 
-def _mark_failed(folder: Path, record: dict, result: dict) -> None:
+def mark_failed(folder: Path, record: dict, result: dict) -> None:
+    """Record result (a task that failed itself) in folder, removing what its run left."""
     from netdsl.output.variants import write_variant
 
     shutil.rmtree(folder.parent / f".{folder.name}.partial", ignore_errors=True)

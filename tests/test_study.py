@@ -168,6 +168,7 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     assert {"error", "wall_s", "cpu_s", "peak_mb", "run_s", "newton_iterations", "qoi",
             "warmup_s", "vertices", "tets", "dofs", "h_mm"} <= set(result)
     assert result["wall_s"] > result["run_s"] > 0
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]   # no partial left
 
 
 def test_a_saved_result_is_reused_only_with_the_same_record(tmp_path):
