@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scene key or model parameter in every variant")
     parser.add_argument("--reuse", action="store_true",
-                        help="keep variants already finished in --out with the same settings")
+                        help="keep variants already finished in --out with unchanged "
+                             "settings, scene and model files")
     add_executor_arguments(parser)
 
 
