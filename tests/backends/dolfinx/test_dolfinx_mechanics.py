@@ -170,7 +170,7 @@ def test_diffusion_with_many_step_sizes_does_not_fill_petscs_options():
 @pytest.mark.skipif(shutil.which("mpirun") is None and not os.environ.get("CI"),
                     reason="mpirun not found (in CI this fails instead)")
 def test_two_ranks_give_the_serial_volume_and_vertex_fields(tmp_path):
-    from mpi_case import run_cases
+    from tests.backends.dolfinx.mpi_case import run_cases
 
     out = tmp_path / "mpi.npz"
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",

@@ -52,7 +52,7 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
     """A follower-pressure ramp at θ = 1: Newton starts each load step from u extrapolated in
     the pressure (as the scikit-fem backend); fewer iterations (measured 16 against 44 after
     the first two steps), the same states."""
-    from load_ramp import check_ramp
+    from tests.backends.load_ramp import check_ramp
 
     mesh = graft_mesh(2, 2, 3)
     check_ramp(lambda predictor: GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries,
@@ -64,7 +64,7 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
 def test_a_re_solved_state_keeps_the_predictor():
     from dataclasses import replace
 
-    from re_solve import check_re_solve
+    from tests.backends.re_solve import check_re_solve
 
     mesh = graft_mesh(2, 2, 3)
 

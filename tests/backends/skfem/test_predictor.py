@@ -64,8 +64,8 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
     """A follower-pressure ramp at θ = 1 (thick cylinder octant): Newton starts each load step
     from u extrapolated in the pressure; far fewer iterations (measured 24 against 41 after the
     first two steps), the same states."""
-    from load_ramp import check_ramp
-    from test_mechanics import cylinder_octant
+    from tests.backends.load_ramp import check_ramp
+    from tests.backends.skfem.test_mechanics import cylinder_octant
 
     points, tets, sets = cylinder_octant()
 
@@ -80,7 +80,7 @@ def test_the_pressure_ramp_is_extrapolated_along_the_load_path():
 
 
 def test_a_re_solved_state_keeps_the_predictor():
-    from re_solve import check_re_solve
+    from tests.backends.re_solve import check_re_solve
 
     points, tets, sets = cube(2)
 

@@ -17,7 +17,7 @@ import pytest
 from netdsl.cli import main
 from netdsl.cli.main import guarded
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
 
 

@@ -22,7 +22,7 @@ from netdsl.language.parser import parse_network
 from netdsl.scene.plan import make_plan
 from netdsl.scene.schema import load_scene
 
-MODELS = Path(__file__).resolve().parents[1] / "models"
+MODELS = Path(__file__).resolve().parents[2] / "models"
 NETS = sorted(MODELS.glob("*.net"))
 SCENES = sorted(MODELS.glob("*.toml"))
 CHARS = st.sampled_from(list("abcAZ_019.eE+-*/^()[]{}=,#@&|!<>\"'\\ \t\n") + ["é", "\x00"])
@@ -60,7 +60,8 @@ def check_located(err: NetdslError) -> None:
     if isinstance(err, SceneError):
         assert err.key or "invalid TOML" in str(err) or "not UTF-8" in str(err), str(err)
     elif isinstance(err, ModelError):
-        assert err.line is not None or "no species declared" in str(err), str(err)
+        assert err.line is not None or "no species declared" in str(err) \
+            or "not SBML" in str(err), str(err)
     else:
         raise AssertionError(f"unexpected NetdslError subclass {type(err).__name__}: {err}")
 

@@ -13,8 +13,8 @@ from netdsl.cli import main
 from netdsl.codegen import compile_system
 from netdsl.driver import stepper
 
-from codegen.test_kernels import check_all_derivatives
-from test_stability import FEEDBACK_NET, FEEDBACK_SCENE
+from tests.codegen.test_kernels import check_all_derivatives
+from tests.driver.test_stability import FEEDBACK_NET, FEEDBACK_SCENE
 
 # tr_sigma enters directly (A) and through a prescribed species (S, as TGFb in the aneurysm)
 NET = """
@@ -87,7 +87,7 @@ def _feedback(tmp_path, name, *settings):
 
 
 def test_the_local_response_settles_where_extrapolated_inputs_saw(tmp_path, monkeypatch):
-    """The feedback scene of tests/test_stability.py (compression shuts off production) with
+    """The feedback scene of tests/driver/test_stability.py (compression shuts off production) with
     TR-BDF2 at fixed steps of 0.5 year: both overshoot in the first step (no history yet); then
     the extrapolated stress saws about the steady state and does not settle, while the local
     response decays to the fixed point of the fully coupled (Aitken) scheme."""

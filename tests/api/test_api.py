@@ -14,7 +14,7 @@ import netdsl
 from netdsl.cli.main import main as cli
 from netdsl.errors import ModelError, NetdslError, NetSyntaxError, SceneError
 
-MODELS = Path(__file__).resolve().parents[1] / "models"
+MODELS = Path(__file__).resolve().parents[2] / "models"
 ANEURYSM = MODELS / "aneurysm.net"
 GRAFT1 = MODELS / "graft_case1.toml"
 

@@ -101,7 +101,7 @@ def test_time_series_survives_kill(tmp_path, graft):
             w.write(0.5 * k, {{"J": np.full(m.num_vertices, 1.0 + k), "u": m.points * k}})
         os.kill(os.getpid(), signal.SIGKILL)
     """)
-    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([repo, os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, env=env)
     assert proc.returncode == -9, proc.stderr.decode()

@@ -165,7 +165,7 @@ def test_readme_scene_reference_is_the_schema():
     from pathlib import Path
 
     from netdsl.scene.schema import REFERENCE_BEGIN, REFERENCE_END, SCHEMA, reference_markdown
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
     assert "## Scene reference" in readme
     body = readme.split(REFERENCE_BEGIN, 1)[1].split(REFERENCE_END, 1)[0]
     assert body.strip() == reference_markdown().strip(), (

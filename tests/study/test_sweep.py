@@ -20,7 +20,7 @@ from netdsl import sweep
 from netdsl.errors import NetdslError
 from netdsl.executor import SINGLE_THREAD_ENV, Executor
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NETDSL = str(Path(sys.executable).with_name("netdsl"))
 GRAFT = str(ROOT / "models" / "graft_case1.toml")
 ANEURYSM = str(ROOT / "models" / "aneurysm_case1.toml")

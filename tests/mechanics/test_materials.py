@@ -350,7 +350,7 @@ def _plan(tmp_path, material_text, direction="[0, 0, 1]"):
 
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
-    model = Path(__file__).parents[1] / "models" / "aneurysm.net"
+    model = Path(__file__).parents[2] / "models" / "aneurysm.net"
     path = tmp_path / "s.toml"
     path.write_text(SCENE.format(model=model, material=textwrap.dedent(material_text),
                                  direction=direction))
@@ -437,7 +437,7 @@ def test_confined_patch_with_a_user_growth_law_reaches_the_homeostatic_stress(tm
     from pathlib import Path
 
     import netdsl
-    model = Path(__file__).parents[1] / "models" / "aneurysm.net"
+    model = Path(__file__).parents[2] / "models" / "aneurysm.net"
     (tmp_path / "s.toml").write_text(GROWTH_SCENE.format(model=model))
     run = netdsl.run_scene(str(tmp_path / "s.toml"), str(tmp_path / "out"))
     c1, K, s_h, tau, dt = 1.6667, 1.0, -0.3, 1.0, 0.01

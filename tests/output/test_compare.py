@@ -16,7 +16,7 @@ from netdsl.output.reader import RunFolderError, read_run
 from netdsl.meshes import TUBE_R_OUTER, graft_mesh, tube_mesh
 from netdsl.output.writers import TimeSeriesWriter
 
-SCENE = Path(__file__).resolve().parents[1] / "models" / "graft_case1.toml"
+SCENE = Path(__file__).resolve().parents[2] / "models" / "graft_case1.toml"
 GRAD = np.array([1.0, -2.0, 3.0])
 
 

@@ -19,7 +19,7 @@ from netdsl.errors import NetdslError
 from netdsl.executor import Executor
 from netdsl.formats import load_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ANEURYSM = str(ROOT / "models" / "aneurysm.net")
 
 HILL_NET = """
