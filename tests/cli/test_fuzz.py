@@ -88,6 +88,7 @@ def exits_cleanly(action) -> None:
         assert "error:" in text, text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NETS, ids=lambda p: p.name)
 @MANY
 @given(ops=st.lists(operation, min_size=1, max_size=3))
@@ -121,6 +122,7 @@ def scene_dir(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", [SCENES[0], SCENES[-1]], ids=lambda p: p.name)
 @FUZZ
 @given(ops=st.lists(operation, min_size=1, max_size=3))

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from netdsl.codegen import cache, compile_system, derive
 
@@ -60,6 +61,7 @@ def test_key_depends_on_content(systems):
     assert a != cache.system_key(aneurysm(), "2")
 
 
+@pytest.mark.slow
 def test_new_process_neither_rederives_nor_recompiles(tmp_path):
     cold = run_probe(tmp_path)
     warm = run_probe(tmp_path)

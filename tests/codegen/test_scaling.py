@@ -152,6 +152,7 @@ def test_sparsity_text_of_many_species_lists_rows():
     assert len(lines) < 400 and "S_0: S_0, S_1" in lines
 
 
+@pytest.mark.slow
 def test_sparse_well_mixed_integrator_matches_dense(random_system, tmp_path):
     from netdsl.chemistry.adaptive import integrate
     from netdsl.chemistry.sparse import integrate_sparse

@@ -86,6 +86,7 @@ def _feedback(tmp_path, name, *settings):
     return _summary(out)["C_max"]
 
 
+@pytest.mark.slow
 def test_the_local_response_settles_where_extrapolated_inputs_saw(tmp_path, monkeypatch):
     """The feedback scene of tests/driver/test_stability.py (compression shuts off production) with
     TR-BDF2 at fixed steps of 0.5 year: both overshoot in the first step (no history yet); then

@@ -9,6 +9,7 @@ import time
 
 import meshio
 import numpy as np
+import pytest
 
 from netdsl.cli import main
 
@@ -39,6 +40,7 @@ def wait_for_rows(folder, count, proc, timeout=300):
     raise AssertionError("run made no progress")
 
 
+@pytest.mark.slow
 def test_kill_and_resume_matches_an_uninterrupted_run(tmp_path):
     reference, broken = tmp_path / "reference", tmp_path / "broken"
     assert main(["simulate", *ARGS, "--out", str(reference)]) == 0

@@ -250,6 +250,7 @@ def _chemistry_scene(tmp_path, D: float):
     return path
 
 
+@pytest.mark.slow
 def test_diffusivity_sweep_without_growth_no_oscillation_more_uniform(tmp_path):
     spread, fields = [], {}
     for D in (0.0, 1e-12, 1e-8, 1e-5, 1e-3):

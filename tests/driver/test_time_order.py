@@ -259,6 +259,7 @@ def test_the_paper_scheme_is_the_default_and_an_error_target_selects_trbdf2(tmp_
                  'time.scheme="euler"']) == 2
 
 
+@pytest.mark.slow
 def test_error_control_with_diffusing_species_meets_its_tolerance(tmp_path):
     """Graft case 1 with A, B and C diffusing (Dc = 0.05 mm²/year, coarse): every summary column
     at time.rtol = 1e-3 and 1e-4 within 2e-3 and 3e-4 of 1e-6 (largest difference over times,

@@ -121,6 +121,7 @@ def test_probe_points_are_mesh_vertices_on_every_level():
             assert np.allclose(points[study.probe_vertex(points, x)], x, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     parser = argparse.ArgumentParser()
     study_cli.add_arguments(parser)

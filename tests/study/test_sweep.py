@@ -64,6 +64,7 @@ def test_parse_grid_and_variants():
         sweep.variants({"a": ["1", "2"], "b": ["x"]}, zip_lists=True)
 
 
+@pytest.mark.slow
 def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
         executor, tmp_path):
     out = tmp_path / "sweep"
