@@ -21,7 +21,7 @@ from netdsl.errors import NetdslError
 from netdsl.executor import SINGLE_THREAD_ENV, Executor
 from netdsl.output import variants
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NETDSL = str(Path(sys.executable).with_name("netdsl"))
 GRAFT = str(ROOT / "models" / "graft_case1.toml")
 ANEURYSM = str(ROOT / "models" / "aneurysm_case1.toml")
@@ -65,6 +65,7 @@ def test_parse_grid_and_variants():
         sweep.variants({"a": ["1", "2"], "b": ["x"]}, zip_lists=True)
 
 
+@pytest.mark.slow
 def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
         executor, tmp_path):
     out = tmp_path / "sweep"
