@@ -104,8 +104,7 @@ def test_trapezoidal_growth_update_is_second_order_in_the_change_of_c():
         theta = np.ones(1)
         for i in range(n):
             dc = np.array([c((i + 1) / n) - c(i / n)])
-            theta = (law.advance_trapezoidal(theta, dc) if update == "trapezoidal"
-                     else law.advance(theta, dc))
+            theta = law.advance(theta, dc, rule=update)
         return theta[0]
 
     ref = run(4096, "trapezoidal")

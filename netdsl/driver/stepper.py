@@ -14,7 +14,7 @@ Per time step (Lie splitting, all implicit in time):
 
 With ``time.scheme = "trbdf2"`` (`plan.scheme`) each step of `plan.times` is instead covered
 by one or more TR-BDF2 steps (`netdsl.chemistry.trbdf2`, second order, L-stable) of the vertex
-chemistry with the trapezoidal θ update (`GrowthLaw.advance_trapezoidal`, second order);
+chemistry with the trapezoidal θ update (`advance_theta` rule "trapezoidal", second order);
 with ``time.rtol > 0`` the step size is controlled by the embedded error estimate on the
 species and θ (the plan's times are then the output times; time.dt is the first step, every
 plan time is hit exactly, by two even steps where the controller's step would leave a
@@ -52,6 +52,7 @@ from netdsl.codegen import compile_system
 from netdsl.driver.acceleration import Anderson
 from netdsl.driver.timing import Timer
 from netdsl.errors import SolverError
+from netdsl.mechanics.growth import NOT_SECOND_ORDER
 from netdsl.network.odesystem import COORDINATES
 from netdsl.scene.plan import Plan
 
@@ -157,8 +158,7 @@ class GrowthStepper:
             return theta0
         s = self.names.index(law.species)
         dc = c1[:, s] - c0[:, s]
-        theta1 = (law.advance(theta0, dc, dt=dt, c=c1[:, s], fields=self.mech_fields)
-                  if hasattr(law, "reads_mechanics") else law.advance(theta0, dc))
+        theta1 = law.advance(theta0, dc, dt=dt, c=c1[:, s], fields=self.mech_fields)
         self.k_theta = law.k(theta1)
         self.phi = law.gain * dc / dt
         bad = ~(theta1 > 0)
@@ -284,10 +284,8 @@ class GrowthStepper:
             print(f"time.scheme = 'trbdf2': the {getattr(backend, 'name', '?')} backend's "
                   "reaction operator is backward Euler only; using netdsl's point kernels on "
                   "the vertices instead", file=sys.stderr)
-        if self.plan.growth is not None and not hasattr(self.plan.growth, "advance_trapezoidal"):
-            raise SolverError("time.scheme = 'trbdf2' (also chosen by time.rtol > 0) needs the "
-                              "band-pass growth law (its trapezoidal update); with this growth "
-                              "law use time.scheme = 'euler' and no time.rtol")
+        if self.plan.growth is not None and not self.plan.growth.second_order:
+            raise SolverError(NOT_SECOND_ORDER)
         self.reactions = None
         dt = float(self.plan.times[1] - self.plan.times[0])
         self.control = Controller(h_max=dt)
@@ -412,9 +410,9 @@ class GrowthStepper:
         if law is not None:
             s = self.names.index(law.species)
             dc = c1[:, s] - self.c[:, s]
-            theta1 = law.advance_trapezoidal(self.theta, dc)
+            theta1 = law.advance(self.theta, dc, rule="trapezoidal")
             if self.rtol > 0:
-                e_theta = np.abs(law.gain * law.k(theta1) * est[:, s])
+                e_theta = np.abs(law.d_theta_dc(theta1) * est[:, s])
                 err = max(err, float(np.max(e_theta / (self.atol + self.rtol * np.abs(theta1)))))
         return c1, theta1, err
 
