@@ -11,7 +11,8 @@ import pytest
 from netdsl.api import load_model
 from netdsl.cli import main
 from netdsl.codegen import compile_system
-from netdsl.driver import stepper
+from netdsl.driver.coupling import Coupling
+from netdsl.driver.trbdf2 import TrBdf2
 
 from codegen.test_kernels import check_all_derivatives
 from test_stability import FEEDBACK_NET, FEEDBACK_SCENE
@@ -95,8 +96,8 @@ def test_the_local_response_settles_where_extrapolated_inputs_saw(tmp_path, monk
     local = _feedback(tmp_path, "local", 'time.scheme="trbdf2"')
     assert local[-1] == pytest.approx(coupled, rel=2e-3)
     assert np.all(np.diff(local[1:]) < 0)                     # monotone decay after step 1
-    slopes = stepper.GrowthStepper._slopes
-    monkeypatch.setattr(stepper.GrowthStepper, "_slopes",
+    slopes = Coupling.slopes
+    monkeypatch.setattr(Coupling, "slopes",
                         lambda self: {m: 0 * v for m, v in slopes(self).items()})
     explicit = _feedback(tmp_path, "explicit", 'time.scheme="trbdf2"')
     d = np.diff(explicit[6:])
@@ -163,32 +164,30 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
     case's steps follow its coupling errors chaotically: after another network's TR-BDF2 ran
     in the same process, the run differed from the first step size's 10th digit on and took
     76 steps instead of 79, the relaxed factors 0.21 and 0.15; hence the margins."""
-    from netdsl.driver import acceleration, stepper
+    from netdsl.driver import acceleration
 
     def run(name):
-        estimates = []
-        error = stepper.GrowthStepper._coupling_error
+        estimates, last = [], {}            # last: the repeat count and h of the last trial
+        error, trial = Coupling.error, TrBdf2.trial
 
         def logged(self, predicted=None):
             value = error(self, predicted)
             if predicted is None:
-                estimates.append((self._trial_count, value, self._trial_h))
+                estimates.append((last["count"], value, last["h"]))
             return value
 
-        trial = stepper.GrowthStepper._trbdf2_trial
-
         def counted(self, t, h, end):
-            self._trial_count = 0 if end is None else self._trial_count + 1
-            self._trial_h = h
+            last["count"] = 0 if end is None else last["count"] + 1
+            last["h"] = h
             return trial(self, t, h, end)
 
         with monkeypatch.context() as m:
-            m.setattr(stepper.GrowthStepper, "_coupling_error", logged)
-            m.setattr(stepper.GrowthStepper, "_trbdf2_trial", counted)
+            m.setattr(Coupling, "error", logged)
+            m.setattr(TrBdf2, "trial", counted)
             if name == "plain":
                 m.setattr(acceleration.Anderson, "next", lambda self, x, g, w: g.copy())
             if name != "relaxed":
-                m.setattr(stepper.GrowthStepper, "_first_relaxation", lambda self, h: 1.0)
+                m.setattr(Coupling, "first_relaxation", lambda self, h: 1.0)
             out = tmp_path / name
             assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse",
                          "--out", str(out), "--set", "time.rtol=1e-3"]) == 0

@@ -117,18 +117,3 @@ def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, mon
     args = ARGS + ["--set", "time.rtol=1e-3"]
     reference, broken = _interrupted_run(tmp_path, monkeypatch, args, 8)
     _resumed_matches(args, reference, broken, 1e-3)
-
-
-def test_a_checkpoint_without_the_extrapolation_order_resumes(tmp_path, monkeypatch):
-    """A two-way error-controlled checkpoint written before the mechanics' extrapolation order
-    was saved (five controller values, not six) resumes with linear extrapolation; the
-    answer is that of the uninterrupted run to the tolerance's order."""
-    args = ARGS + ["--set", "time.rtol=1e-3", "--set", "time.end=3.0"]
-    reference, broken = _interrupted_run(tmp_path, monkeypatch, args, 6)
-    path = broken / "checkpoint.npz"
-    with np.load(path) as data:
-        arrays = {k: data[k] for k in data.files}
-    assert arrays["trbdf2_control"].shape == (6,)
-    arrays["trbdf2_control"] = arrays["trbdf2_control"][:5]
-    np.savez(path, **arrays)
-    _resumed_matches(args, reference, broken, 2e-3)

@@ -202,16 +202,16 @@ def test_a_repeated_two_way_step_is_kept_only_within_its_own_error_estimate(tmp_
     estimates far more, and was kept all the same before (here 48; 155 on the reference
     mesh, where the first trial estimated 0.28)."""
     from netdsl.chemistry import trbdf2
-    from netdsl.driver import stepper
+    from netdsl.driver.trbdf2 import TrBdf2
     kept, last = [], [None]
-    trial = stepper.GrowthStepper._trbdf2_trial
+    trial = TrBdf2.trial
 
     def recording_trial(self, t, h, end):
         out = trial(self, t, h, end)
         last[0] = out[2]
         return out
     accept = trbdf2.Controller.accept
-    monkeypatch.setattr(stepper.GrowthStepper, "_trbdf2_trial", recording_trial)
+    monkeypatch.setattr(TrBdf2, "trial", recording_trial)
     monkeypatch.setattr(trbdf2.Controller, "accept",
                         lambda self, h, err: kept.append(last[0]) or accept(self, h, err))
     _, report = simulate(tmp_path, "graft_case4", "kept", "--set", "time.rtol=1e-3",
@@ -224,16 +224,16 @@ def test_a_repeated_two_way_step_is_kept_only_within_its_own_error_estimate(tmp_
 def test_a_failed_repeat_of_a_two_way_step_is_retried_smaller(tmp_path, monkeypatch):
     """With error control a repeat whose solve fails (here the first one, by a stand-in
     SolverError) rejects the step like a failed first trial, instead of ending the run."""
-    from netdsl.driver import stepper
+    from netdsl.driver.trbdf2 import TrBdf2
     from netdsl.errors import SolverError
-    correct, failed = stepper.GrowthStepper._correct, []
+    repeat, failed = TrBdf2.repeat, []
 
     def failing_once(self, *args):
         if not failed:
             failed.append(args[1])
             raise SolverError("stand-in failure")
-        return correct(self, *args)
-    monkeypatch.setattr(stepper.GrowthStepper, "_correct", failing_once)
+        return repeat(self, *args)
+    monkeypatch.setattr(TrBdf2, "repeat", failing_once)
     _, report = simulate(tmp_path, "graft_case4", "failed", "--set", "time.rtol=1e-3",
                          "--set", "time.end=0.5")
     assert failed and report["time_steps"]["rejected"] >= 1

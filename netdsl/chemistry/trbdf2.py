@@ -94,6 +94,17 @@ class Controller:
         self.h = h * min(0.5, self.factor(err))
         return self.h
 
+    def state(self) -> tuple[float, float, float, float, float]:
+        """(h, accepted, rejected, h_min, 1.0 if the last step was rejected else 0.0): what
+        `restore` continues from (checkpoints)."""
+        return (self.h, self.accepted, self.rejected, self.h_min, float(self._just_rejected))
+
+    def restore(self, h: float, accepted: float, rejected: float, h_min: float,
+                just_rejected: float) -> None:
+        """Continue from a `state()`."""
+        self.h, self.accepted, self.rejected, self.h_min = h, int(accepted), int(rejected), h_min
+        self._just_rejected = bool(just_rejected)
+
     def report(self) -> dict:
         return {"accepted": self.accepted, "rejected": self.rejected,
                 "smallest_step": self.h_min if self.accepted else None}

@@ -1,4 +1,4 @@
-"""Anderson acceleration of a fixed-point iteration x ← g(x) (type II, the multisecant form
+"""Accelerated fixed-point iterations x ← g(x): Anderson (type II, the multisecant form
 also known in partitioned coupling as interface quasi-Newton with least squares):
 
     x_{k+1} = g_k − ΔG γ,   γ = argmin ‖W (r_k − ΔR γ)‖₂,   r = g(x) − x,
@@ -6,7 +6,8 @@ also known in partitioned coupling as interface quasi-Newton with least squares)
 ΔR, ΔG the columns of differences of successive residuals and images (the last `memory`).
 For an affine map it is a Krylov method on the coupled problem, so it converges where the
 plain iteration diverges (a contraction factor above 1). Used by the two-way TR-BDF2 step's
-repeats (docs/theory.md §8.6), on the mechanical fields at the step's end.
+repeats (docs/theory.md §8.6), on the mechanical fields at the step's end. And Aitken's Δ²
+relaxation (`Aitken`), used by the first-order scheme's two-way iterations on c.
 """
 
 from __future__ import annotations
@@ -65,3 +66,29 @@ class Anderson:
             return g.copy()
         gamma = np.linalg.lstsq(dR[:, keep] / scale[keep], w * r, rcond=1e-10)[0] / scale[keep]
         return g - np.stack(self._dg, axis=1)[:, keep] @ gamma
+
+
+class Aitken:
+    """Aitken's Δ² relaxation of a fixed-point iteration x ← g(x) (the first-order scheme's
+    two-way iterations): x + ω (g(x) − x), ω from the last two residuals r = g(x) − x,
+    ω ← clip(−ω ⟨r_old, Δr⟩ / ‖Δr‖², 0.01, 1) (which keeps c ≥ 0); with `adaptive` False
+    plain Picard (ω = 1)."""
+
+    def __init__(self, adaptive: bool = True):
+        self.adaptive, self.omega = adaptive, 1.0
+        self._r_old: np.ndarray | None = None
+
+    def next(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The next iterate from x and its image g = g(x) (any shape)."""
+        r = (g - x).ravel()
+        if self.adaptive and self._r_old is not None:
+            dr = r - self._r_old
+            self.omega = float(np.clip(-self.omega * (self._r_old @ dr) / max(dr @ dr, 1e-300),
+                                       0.01, 1.0))
+        self._r_old = r
+        return x + self.omega * (g - x)
+
+
+def relative_change(x: np.ndarray, g: np.ndarray) -> float:
+    """max|g − x| / max|g|: a fixed-point iteration's convergence measure."""
+    return np.max(np.abs((g - x).ravel())) / max(np.max(np.abs(g)), 1e-300)

@@ -2,13 +2,13 @@
 
 It writes the time series (``fields.xdmf`` + ``fields.h5``), ``summary.csv`` and the geometry's
 measures (`netdsl.output.tube` for the built-in tube) at every output time, a checkpoint after
-each (``checkpoint.npz``; ``resume=True`` continues from it), ``run.json`` at the end, and shows
-progress. Under MPI every rank steps; only the backend's root rank writes files.
+each (``checkpoint.npz``, `netdsl.driver.checkpoint`; ``resume=True`` continues from it),
+``run.json`` at the end, and shows progress. Under MPI every rank steps; only the backend's
+root rank writes files.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import signal
 import sys
@@ -16,69 +16,15 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from netdsl.backend import get_backend
+from netdsl.driver.checkpoint import Checkpoint
 from netdsl.driver.stepper import GrowthStepper
 from netdsl.driver.timing import Progress, Timer
 from netdsl.errors import Interrupted, NetdslError
 from netdsl.output.tube import measures_for
-from netdsl.output.writers import (SummaryWriter, TimeSeriesWriter, atomic_write,
-                                   atomic_write_text, prepare_folder, summary_columns,
-                                   summary_row)
+from netdsl.output.writers import (SummaryWriter, TimeSeriesWriter, atomic_write_text,
+                                   prepare_folder, summary_columns, summary_row)
 from netdsl.scene.plan import Plan
-
-
-class Checkpoint:
-    """``checkpoint.npz``: the stepper's state after an output step, and the plan's fingerprint
-    (scene with defaults + model hash) that a resumed run must match."""
-
-    def __init__(self, path: Path, plan: Plan):
-        self.path, self.fingerprint = path, plan.fingerprint
-
-    def save(self, stepper: GrowthStepper, step: int, write: bool) -> None:
-        arrays = stepper.state()        # on every rank: the state is collective under MPI
-        if not write:
-            return
-        meta = json.dumps({"step": step, "newton_total": stepper.newton_total,
-                           "fingerprint": self.fingerprint})
-        buffer = io.BytesIO()
-        np.savez(buffer, meta=np.array(meta), **arrays)
-        atomic_write(self.path, lambda f: f.write(buffer.getvalue()), mode="wb")
-
-    def check(self) -> dict:
-        """The checkpoint's metadata, after checking that it exists, is readable and matches
-        the plan (a NetdslError otherwise); touches nothing on disk."""
-        if not self.path.is_file():
-            raise NetdslError(f"--resume: no checkpoint at {self.path} (nothing to resume: "
-                              "run without --resume to start the run)")
-        try:
-            with np.load(self.path) as data:
-                meta = json.loads(str(data["meta"]))
-        except (OSError, KeyError, ValueError, EOFError):
-            raise NetdslError(f"--resume: no readable checkpoint at {self.path}") from None
-        changed = _differences(meta.get("fingerprint", {}), self.fingerprint)
-        if changed:
-            raise NetdslError(f"--resume: the checkpoint in {self.path.parent} was written with "
-                              f"other settings ({', '.join(changed[:8])}); resume with the same "
-                              "scene, model and --set")
-        return meta
-
-    def load(self, stepper: GrowthStepper) -> int:
-        """Restore the stepper; returns the step index saved."""
-        meta = self.check()
-        with np.load(self.path) as data:
-            stepper.restore({k: data[k] for k in data.files if k != "meta"},
-                            meta["newton_total"], int(meta["step"]))
-        return int(meta["step"])
-
-
-def _differences(a, b, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two nested dicts."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        return [d for k in sorted(set(a) | set(b))
-                for d in _differences(a.get(k), b.get(k), f"{prefix}{k}.")]
-    return [] if a == b else [prefix.rstrip(".")]
 
 
 class _Signals:
@@ -184,9 +130,34 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
     resume hint) or "failed" (with the error).
     """
     backend = get_backend(plan.backend)
-    root = backend.is_root
     out = Path(out_dir)
     checkpoint = Checkpoint(out / "checkpoint.npz", plan)
+    _prepare(out, backend.is_root, checkpoint, resume, overwrite)
+    if describe and backend.is_root:
+        print(plan.describe(), file=sys.stderr)
+    reports = _Reports(plan, out, checkpoint, backend.is_root, settings)
+    stepper = GrowthStepper(plan, backend, reports.timer)
+    outputs = _Outputs(plan, out, stepper, checkpoint, reports.timer, backend.is_root,
+                       progress)
+    first = outputs.open(resume)
+    try:
+        outputs.loop(first, fresh=not resume)
+    except Interrupted as err:
+        reports.partial("interrupted", err, stepper, outputs.series)
+        raise
+    except NetdslError as err:
+        reports.partial("failed", err, stepper, outputs.series)
+        raise
+    report = reports.completed(stepper)
+    if backend.is_root:
+        outputs.finish(report, plot)
+    return report
+
+
+def _prepare(out: Path, root: bool, checkpoint: Checkpoint, resume: bool,
+             overwrite: bool) -> None:
+    """Check the checkpoint to resume from, or refuse (``overwrite=False``) or clear an earlier
+    run's results; then create the folder."""
     if resume:
         checkpoint.check()
     elif root:
@@ -201,32 +172,28 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
             _clear_results(out, found)
     if root:
         prepare_folder(out)
-    if describe and root:
-        print(plan.describe(), file=sys.stderr)
-    started = time.perf_counter()
-    timer = Timer()
-    stepper = GrowthStepper(plan, backend, timer)
-    show = Progress(plan.times[-1], progress and root)
-    hooks = measures_for(plan.mesh) if plan.mechanics is not None else []
-    species_out = stepper.names + plan.prescribed
-    columns = summary_columns(species_out, [c for h in hooks for c in h.columns])
-    weights = plan.mesh.lumped_vertex_volumes()
-    first, resume_until = 1, None
-    if resume:
-        done = checkpoint.load(stepper)
-        first, resume_until = done + 1, float(plan.times[done])
-        print(f"resuming after t = {resume_until:g} year", file=sys.stderr)
-    if root:
-        series = TimeSeriesWriter(out, plan.mesh, resume_until=resume_until)
-        summary = SummaryWriter(out / "summary.csv", columns, resume_until=resume_until)
-    else:
-        series = summary = _NullWriter()
 
-    def partial_report(status: str, err: Exception) -> None:
-        if not root:
+
+class _Reports:
+    """``run.json``: the report of a completed run, or of one that stopped."""
+
+    def __init__(self, plan: Plan, out: Path, checkpoint: Checkpoint, root: bool,
+                 settings: dict | None):
+        self.plan, self.out, self.checkpoint, self.root = plan, out, checkpoint, root
+        self.settings = dict(settings or {})
+        self.started, self.timer = time.perf_counter(), Timer()
+
+    def _timings(self) -> dict:
+        timings = dict(self.timer.seconds)
+        timings["total"] = time.perf_counter() - self.started
+        return timings
+
+    def partial(self, status: str, err: Exception, stepper: GrowthStepper, series) -> None:
+        """Write the report of a run that stopped: `status` "interrupted" or "failed", the
+        error's first line, the last output time the checkpoint (else the series) holds."""
+        if not self.root:
             return
-        timings = dict(timer.seconds)
-        timings["total"] = time.perf_counter() - started
+        plan, checkpoint = self.plan, self.checkpoint
         written = [float(t) for t in getattr(series, "times", [])]
         try:
             written = [float(plan.times[int(checkpoint.check()["step"])])]
@@ -234,74 +201,96 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
             pass                   # no checkpoint yet: the series' times
         report = {"status": status, "message": str(err).splitlines()[0] if str(err) else "",
                   "last_output_time": written[-1] if written else None,
-                  "timings_s": timings, "newton_iterations": stepper.newton_total,
-                  "backend": plan.backend, "settings": dict(settings or {})}
+                  "timings_s": self._timings(), "newton_iterations": stepper.newton_total,
+                  "backend": plan.backend, "settings": self.settings}
         if status == "interrupted" and checkpoint.path.exists():
-            report["resume"] = (f"netdsl simulate {plan.scene.path} --out {out} --resume "
+            report["resume"] = (f"netdsl simulate {plan.scene.path} --out {self.out} --resume "
                                 "(with the same --set options)")
         try:
-            atomic_write_text(out / "run.json", json.dumps(report, indent=2) + "\n")
+            atomic_write_text(self.out / "run.json", json.dumps(report, indent=2) + "\n")
         except NetdslError:
             pass
 
-    try:
-        _loop(plan, stepper, series, summary, checkpoint, timer, show, hooks, species_out,
-              weights, root, resume, first)
-    except Interrupted as err:
-        partial_report("interrupted", err)
-        raise
-    except NetdslError as err:
-        partial_report("failed", err)
-        raise
-    timings = dict(timer.seconds)
-    timings["total"] = time.perf_counter() - started
-    report = {"status": "completed", "timings_s": timings,
-              "newton_iterations": stepper.newton_total, "time_steps": stepper.time_steps(),
-              "vertices": plan.mesh.num_vertices, "tets": plan.mesh.num_tets,
-              "coupling": plan.coupling, "backend": plan.backend,
-              "settings": dict(settings or {}), "root": root}
-    if not root:
-        return report
-    with _stop_on_sigterm() as signals, signals.hold():   # complete: finish its last files
-        final = stepper.output_fields()
-        for hook in hooks:
-            hook.finish(out, final, plot)
-        atomic_write_text(out / "run.json", json.dumps(report, indent=2) + "\n")
-        if plot:
-            from netdsl.output.plots import plot_run
-            from netdsl.output.reader import read_summary
-            plot_run(out, read_summary(out), species_out)
-    return report
+    def completed(self, stepper: GrowthStepper) -> dict:
+        """The report of a completed run (written by `_Outputs.finish`)."""
+        plan = self.plan
+        return {"status": "completed", "timings_s": self._timings(),
+                "newton_iterations": stepper.newton_total, "time_steps": stepper.time_steps(),
+                "vertices": plan.mesh.num_vertices, "tets": plan.mesh.num_tets,
+                "coupling": plan.coupling, "backend": plan.backend,
+                "settings": self.settings, "root": self.root}
 
 
-def _loop(plan, stepper, series, summary, checkpoint, timer, show, hooks, species_out,
-          weights, root, resume, first) -> None:
-    """Step through the plan's times, writing every output time (closes the writers)."""
-    with _stop_on_sigterm() as signals, series, summary:
+class _Outputs:
+    """What a run writes at its output times: the time series, the summary (with the
+    geometry's measures, `hooks`), the checkpoint, the progress line; the writers stand in
+    on MPI ranks other than the root."""
 
-        def write(n: int) -> None:
-            t = float(plan.times[n])
-            with signals.critical(), timer("output"):
-                fields = stepper.output_fields()
-                volume = stepper.mechanics.volume() if stepper.mechanics is not None \
-                    else plan.mesh.volume()
-                extra = {k: v for h in hooks for k, v in h.row(fields).items()}
-                extra.update(stepper.summary_extremes())   # J/theta/trsig of the discrete solution
-                row = summary_row(t, fields, volume, species_out, extra=extra or None,
-                                  weights=weights)
-                # everything computed first, so a kill that no handler can defer (SIGKILL)
-                # falls between the two files' appends only in a short window
-                series.write(t, fields)
-                summary.write(row)
-                checkpoint.save(stepper, n, write=root)
-            show.show(t, stepper.newton_total, stepper.time_steps(),
-                      final=n == len(plan.times) - 1)
+    def __init__(self, plan: Plan, out: Path, stepper: GrowthStepper, checkpoint: Checkpoint,
+                 timer: Timer, root: bool, progress: bool):
+        self.plan, self.out, self.stepper, self.checkpoint = plan, out, stepper, checkpoint
+        self.timer, self.root = timer, root
+        self.show = Progress(plan.times[-1], progress and root)
+        self.hooks = measures_for(plan.mesh) if plan.mechanics is not None else []
+        self.species = stepper.names + plan.prescribed
+        self.weights = plan.mesh.lumped_vertex_volumes()
+        self.series = self.summary = _NullWriter()
 
-        if not resume:
-            stepper.start()
-            write(0)
-        for n in range(first, len(plan.times)):
-            stepper.step(n)
-            if n in plan.output_steps:
-                stepper.at_output(n)
-                write(n)
+    def open(self, resume: bool) -> int:
+        """Restore the stepper from the checkpoint (`resume`) and open the writers (appending
+        after the checkpoint's time); returns the first step to take."""
+        first, resume_until = 1, None
+        if resume:
+            done = self.checkpoint.load(self.stepper)
+            first, resume_until = done + 1, float(self.plan.times[done])
+            print(f"resuming after t = {resume_until:g} year", file=sys.stderr)
+        if not self.root:
+            return first
+        columns = summary_columns(self.species, [c for h in self.hooks for c in h.columns])
+        self.series = TimeSeriesWriter(self.out, self.plan.mesh, resume_until=resume_until)
+        self.summary = SummaryWriter(self.out / "summary.csv", columns,
+                                     resume_until=resume_until)
+        return first
+
+    def loop(self, first: int, fresh: bool) -> None:
+        """Step through the plan's times from times[first], writing every output time (a
+        `fresh` run first its start at t = 0); closes the writers."""
+        plan, stepper = self.plan, self.stepper
+        with _stop_on_sigterm() as signals, self.series, self.summary:
+            if fresh:
+                stepper.start()
+                self._write(0, signals)
+            for n in range(first, len(plan.times)):
+                stepper.step(n)
+                if n in plan.output_steps:
+                    stepper.at_output(n)
+                    self._write(n, signals)
+
+    def _write(self, n: int, signals: _Signals) -> None:
+        plan, stepper = self.plan, self.stepper
+        t = float(plan.times[n])
+        with signals.critical(), self.timer("output"):
+            fields = stepper.output_fields()
+            extra = {k: v for h in self.hooks for k, v in h.row(fields).items()}
+            extra.update(stepper.summary_extremes())   # J/theta/trsig of the discrete solution
+            row = summary_row(t, fields, stepper.volume(), self.species, extra=extra or None,
+                              weights=self.weights)
+            # everything computed first, so a kill that no handler can defer (SIGKILL)
+            # falls between the two files' appends only in a short window
+            self.series.write(t, fields)
+            self.summary.write(row)
+            self.checkpoint.save(stepper, n, write=self.root)
+        self.show.show(t, stepper.newton_total, stepper.time_steps(),
+                       final=n == len(plan.times) - 1)
+
+    def finish(self, report: dict, plot: bool) -> None:
+        """The last files of a completed run: the measures' tables, ``run.json``, the plots."""
+        with _stop_on_sigterm() as signals, signals.hold():   # complete: finish its last files
+            final = self.stepper.output_fields()
+            for hook in self.hooks:
+                hook.finish(self.out, final, plot)
+            atomic_write_text(self.out / "run.json", json.dumps(report, indent=2) + "\n")
+            if plot:
+                from netdsl.output.plots import plot_run
+                from netdsl.output.reader import read_summary
+                plot_run(self.out, read_summary(self.out), self.species)
