@@ -26,7 +26,7 @@ from netdsl.chemistry.trbdf2 import trbdf2_points
 from netdsl.codegen import compile_system
 from netdsl.driver.acceleration import Anderson
 from netdsl.driver.record import MechanicsRecord
-from netdsl.driver.state import COUPLING_FIELDS, StepState
+from netdsl.driver.state import COUPLING_FIELDS
 from netdsl.errors import SolverError
 
 #: repeats of a two-way TR-BDF2 step (the first with the solved mechanical inputs, relaxed,

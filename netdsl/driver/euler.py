@@ -93,9 +93,10 @@ class Euler:
         if law is None:
             return
         s = self.parts.drive
-        theta1 = law.advance(theta0, c1[:, s] - c0[:, s], dt=dt, c=c1[:, s],
-                             fields=state.mech_fields)
-        self.parts.grown(theta1, c0, c1, dt, t1)
+        dc = c1[:, s] - c0[:, s]
+        theta1 = law.advance(theta0, dc, dt=dt, c=c1[:, s], fields=state.mech_fields)
+        state.grown(law, theta1, dc, dt, t1, self.parts.plan.mesh.points)
+        state.theta = theta1
 
     def time_steps(self, steps_done: int) -> dict:
         return {"scheme": "euler", "accepted": steps_done, "rejected": 0,

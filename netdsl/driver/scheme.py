@@ -38,15 +38,6 @@ class Parts:
         law = self.plan.growth
         return None if law is None else self.names.index(law.species)
 
-    def grown(self, theta1: np.ndarray, c0: np.ndarray, c1: np.ndarray, dt: float,
-              t1: float) -> None:
-        """Take theta1 [nv] at t1 (year) after a step of dt from c0 to c1 [nv, ns]
-        (`StepState.grown`, then state.theta)."""
-        s = self.drive
-        self.state.grown(self.plan.growth, theta1, c1[:, s] - c0[:, s], dt, t1,
-                         self.plan.mesh.points)
-        self.state.theta = theta1
-
 
 class TimeScheme(Protocol):
     """One way of stepping the state through the plan's times."""

@@ -37,8 +37,8 @@ class TrBdf2:
 
     def __init__(self, parts: Parts, reactions, backend):
         plan = parts.plan
-        if reactions is not None and getattr(backend, "is_root", True):
-            print(f"time.scheme = 'trbdf2': the {getattr(backend, 'name', '?')} backend's "
+        if reactions is not None and backend.is_root:
+            print(f"time.scheme = 'trbdf2': the {backend.name} backend's "
                   "reaction operator is backward Euler only; using netdsl's point kernels on "
                   "the vertices instead", file=sys.stderr)
         if plan.growth is not None and not plan.growth.second_order:
