@@ -79,3 +79,24 @@ def test_a_first_iterate_relaxed_by_one_over_one_minus_the_gain_is_the_fixed_poi
     G, star = -2.9, np.array([0.3, 4.0])
     acc, x0 = Anderson(memory=3, relaxation=1.0 / (1.0 - G)), np.array([2.0, -1.0])
     assert np.allclose(acc.next(x0, star + G * (x0 - star), np.ones(2)), star)
+
+
+def test_aitken_finds_the_fixed_point_of_an_affine_map_where_picard_diverges():
+    """g(x) = -1.5 x + 2.5 (fixed point 1, gain -1.5): from x = 0 the first iterate is g(0) =
+    2.5, the second relaxed by ω = -ω ⟨r0, Δr⟩/‖Δr‖² = 15.625/39.0625 = 0.4 = 1/(1 - gain),
+    which lands on the fixed point; Picard's residual grows by 1.5 per iteration."""
+    from netdsl.driver.acceleration import Aitken, relative_change
+
+    g = lambda x: -1.5 * x + 2.5  # noqa: E731
+    aitken, x = Aitken(), np.zeros(3)
+    x = aitken.next(x, g(x))
+    np.testing.assert_allclose(x, 2.5, rtol=1e-15)
+    x = aitken.next(x, g(x))
+    assert aitken.omega == pytest.approx(0.4, rel=1e-14)
+    np.testing.assert_allclose(x, 1.0, rtol=1e-14)
+    assert relative_change(x, g(x)) < 1e-14
+    picard, y = Aitken(adaptive=False), np.zeros(3)
+    for _ in range(5):
+        y = picard.next(y, g(y))
+    assert picard.omega == 1.0
+    np.testing.assert_allclose(np.abs(g(y) - y), 2.5 * 1.5 ** 5, rtol=1e-14)

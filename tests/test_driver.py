@@ -83,3 +83,29 @@ def test_aneurysm_with_fast_diffusion_thickens_uniformly(tmp_path):
     # MMP's reach sqrt(D / kd) = 3.2 mm spans the 3 mm tube: the whole wall thickens about
     # evenly (with D = 0 the wall thickens 1.6x at Z = 0 and not at all at Z = 3)
     assert h.min() > 0.15 * 1.1 and h.max() / h.min() < 1.15
+
+
+def test_the_mechanics_record_interpolates_through_its_last_states():
+    """Fields m(t) = t² recorded at t = 0, 1, 2, 3 (three kept): at t = 4 the quadratic
+    through the last three gives 16, the line through the last two 2·9 − 4 = 14; a repeat's
+    end values replace nothing and count as the last point."""
+    from netdsl.driver.record import MechanicsRecord, lagrange
+    from netdsl.driver.state import StepState
+
+    record = MechanicsRecord(drive=0)
+    state = StepState.initial([0.0], 2)
+    for t in (0.0, 1.0, 2.0, 3.0):
+        state.mech_fields = {"J": np.full(2, t * t), "tr_sigma": np.full(2, -t)}
+        state.c = np.full((2, 1), t)
+        record.add(t, state)
+    assert [t for t, _ in record.history] == [1.0, 2.0, 3.0]
+    record.order = 3
+    np.testing.assert_allclose(record.at(4.0, None, None)["J"], 16.0, rtol=1e-14)
+    np.testing.assert_allclose(record.at(4.0, None, None)["drive"], 4.0, rtol=1e-14)
+    record.order = 2
+    np.testing.assert_allclose(record.at(4.0, None, None)["J"], 14.0, rtol=1e-14)
+    end = (4.0, {"J": np.full(2, 20.0), "tr_sigma": np.zeros(2), "drive": np.zeros(2)})
+    np.testing.assert_allclose(record.at(3.5, end, None)["J"], 14.5, rtol=1e-14)
+    record.choose_order(4.0, lambda predicted: abs(predicted["J"][0] - 16.0))
+    assert record.order == 3
+    assert lagrange([(1.0, {"J": 1.0}), (1.0, {"J": 2.0})], 5.0) == {"J": 2.0}

@@ -36,3 +36,29 @@ def test_implicit_update_solves_its_equation():
     theta0, dc = np.array([2.9, 1.0]), np.array([0.3, -0.2])
     theta1 = law.advance(theta0, dc)
     assert np.allclose(theta1, theta0 + law.k(theta1) * dc, atol=1e-12)
+
+
+def test_both_laws_share_the_update_rules_of_the_protocol():
+    """The band-pass law integrates over s = g c (span g Δc, rate k), a scene's law over t
+    (span Δt, rate f): the implicit rule solves theta1 = theta0 + span rate(theta1) for both,
+    the trapezoidal rule is the band-pass law's only."""
+    import pytest
+
+    from netdsl.errors import SolverError
+    from netdsl.mechanics.growth import Drive, expression_growth_law
+
+    band = GrowthLaw("C", gain=2.0, update="implicit")
+    theta0, dc = np.array([1.0, 2.5]), np.array([0.1, -0.05])
+    theta1 = band.advance(theta0, dc)
+    np.testing.assert_allclose(theta1, theta0 + 2.0 * dc * band.k(theta1), atol=1e-13)
+    drive = Drive.over_step(theta0, dc)
+    np.testing.assert_allclose(band.span(drive), 2.0 * dc, rtol=1e-15)
+    assert not band.reads_mechanics and band.second_order
+    law = expression_growth_law({"law": "-(theta - 2)*J", "species": "C", "update": "implicit"},
+                                ["C"])
+    J = np.array([1.0, 3.0])
+    theta1 = law.advance(theta0, dc, dt=0.5, fields={"J": J})
+    np.testing.assert_allclose(theta1, (theta0 + 0.5 * 2 * J) / (1 + 0.5 * J), rtol=1e-14)
+    assert law.reads_mechanics and not law.second_order
+    with pytest.raises(SolverError, match="time.scheme = 'euler'"):
+        law.advance(theta0, dc, dt=0.5, rule="trapezoidal")

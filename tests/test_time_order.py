@@ -277,3 +277,22 @@ def test_error_control_with_diffusing_species_meets_its_tolerance(tmp_path):
         worst = max(np.max(np.abs(runs[rtol][k] - ref[k])) / np.abs(ref[k]).max()
                     for k in columns)
         assert worst < bound, (rtol, worst)
+
+
+def test_the_step_controller_continues_from_its_state():
+    """`Controller.state()` → `restore` continues exactly: after a rejection the next accepted
+    step does not grow, in the restored controller as in the original."""
+    from netdsl.chemistry.trbdf2 import Controller
+
+    ctl = Controller(h_max=1.0)
+    ctl.first()
+    ctl.accept(0.1, 0.5)
+    ctl.reject(ctl.h, 8.0)
+    copy = Controller(h_max=1.0)
+    copy.restore(*ctl.state())
+    assert copy.state() == ctl.state() and copy.state()[4] == 1.0
+    for c in (ctl, copy):
+        c.accept(c.h, 1e-6)
+    # 0.1 grown by 0.9 / 0.5^(1/3), cut by 0.9 / 8^(1/3) = 0.45, then kept (not grown by 4)
+    assert copy.h == ctl.h == pytest.approx(0.1 * 0.9 * 0.5 ** (-1 / 3) * 0.45, rel=1e-14)
+    assert copy.report() == ctl.report()
