@@ -104,8 +104,7 @@ def test_trapezoidal_growth_update_is_second_order_in_the_change_of_c():
         theta = np.ones(1)
         for i in range(n):
             dc = np.array([c((i + 1) / n) - c(i / n)])
-            theta = (law.advance_trapezoidal(theta, dc) if update == "trapezoidal"
-                     else law.advance(theta, dc))
+            theta = law.advance(theta, dc, rule=update)
         return theta[0]
 
     ref = run(4096, "trapezoidal")
@@ -203,16 +202,16 @@ def test_a_repeated_two_way_step_is_kept_only_within_its_own_error_estimate(tmp_
     estimates far more, and was kept all the same before (here 48; 155 on the reference
     mesh, where the first trial estimated 0.28)."""
     from netdsl.chemistry import trbdf2
-    from netdsl.driver import stepper
+    from netdsl.driver.trbdf2 import TrBdf2
     kept, last = [], [None]
-    trial = stepper.GrowthStepper._trbdf2_trial
+    trial = TrBdf2.trial
 
     def recording_trial(self, t, h, end):
         out = trial(self, t, h, end)
         last[0] = out[2]
         return out
     accept = trbdf2.Controller.accept
-    monkeypatch.setattr(stepper.GrowthStepper, "_trbdf2_trial", recording_trial)
+    monkeypatch.setattr(TrBdf2, "trial", recording_trial)
     monkeypatch.setattr(trbdf2.Controller, "accept",
                         lambda self, h, err: kept.append(last[0]) or accept(self, h, err))
     _, report = simulate(tmp_path, "graft_case4", "kept", "--set", "time.rtol=1e-3",
@@ -225,16 +224,16 @@ def test_a_repeated_two_way_step_is_kept_only_within_its_own_error_estimate(tmp_
 def test_a_failed_repeat_of_a_two_way_step_is_retried_smaller(tmp_path, monkeypatch):
     """With error control a repeat whose solve fails (here the first one, by a stand-in
     SolverError) rejects the step like a failed first trial, instead of ending the run."""
-    from netdsl.driver import stepper
+    from netdsl.driver.trbdf2 import TrBdf2
     from netdsl.errors import SolverError
-    correct, failed = stepper.GrowthStepper._correct, []
+    repeat, failed = TrBdf2.repeat, []
 
     def failing_once(self, *args):
         if not failed:
             failed.append(args[1])
             raise SolverError("stand-in failure")
-        return correct(self, *args)
-    monkeypatch.setattr(stepper.GrowthStepper, "_correct", failing_once)
+        return repeat(self, *args)
+    monkeypatch.setattr(TrBdf2, "repeat", failing_once)
     _, report = simulate(tmp_path, "graft_case4", "failed", "--set", "time.rtol=1e-3",
                          "--set", "time.end=0.5")
     assert failed and report["time_steps"]["rejected"] >= 1
@@ -279,3 +278,22 @@ def test_error_control_with_diffusing_species_meets_its_tolerance(tmp_path):
         worst = max(np.max(np.abs(runs[rtol][k] - ref[k])) / np.abs(ref[k]).max()
                     for k in columns)
         assert worst < bound, (rtol, worst)
+
+
+def test_the_step_controller_continues_from_its_state():
+    """`Controller.state()` → `restore` continues exactly: after a rejection the next accepted
+    step does not grow, in the restored controller as in the original."""
+    from netdsl.chemistry.trbdf2 import Controller
+
+    ctl = Controller(h_max=1.0)
+    ctl.first()
+    ctl.accept(0.1, 0.5)
+    ctl.reject(ctl.h, 8.0)
+    copy = Controller(h_max=1.0)
+    copy.restore(*ctl.state())
+    assert copy.state() == ctl.state() and copy.state()[4] == 1.0
+    for c in (ctl, copy):
+        c.accept(c.h, 1e-6)
+    # 0.1 grown by 0.9 / 0.5^(1/3), cut by 0.9 / 8^(1/3) = 0.45, then kept (not grown by 4)
+    assert copy.h == ctl.h == pytest.approx(0.1 * 0.9 * 0.5 ** (-1 / 3) * 0.45, rel=1e-14)
+    assert copy.report() == ctl.report()
