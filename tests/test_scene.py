@@ -49,23 +49,20 @@ def test_overrides_switch_effects(scene_file):
     assert plan.mechanics_every_step
 
 
-def test_growth_type_is_the_older_spelling_of_growth_tensor(scene_file):
-    old = load_scene(scene_file(GRAFT.replace('tensor = "line"', 'type = "area"')))
-    assert old["growth.tensor"] == "area" and "type" not in old["growth"]
-    new = load_scene(scene_file(GRAFT.replace('tensor = "line"', 'tensor = "area"')))
-    assert old.data == new.data
-    assert make_plan(old).mechanics.growth == "area"
-    moved = load_scene(scene_file(GRAFT.replace('tensor = "line"', "")),
-                       {"growth.type": '"volume"'})
-    assert moved["growth.tensor"] == "volume"
+def test_growth_type_is_no_longer_read(scene_file):
+    """growth.type, the older spelling of growth.tensor, was removed (CHANGELOG.md)."""
+    with pytest.raises(SceneError, match=r"unknown key \(keys of \[growth\]: tensor") as info:
+        load_scene(scene_file(GRAFT.replace('tensor = "line"', 'tensor = "line"\ntype = "area"')))
+    assert info.value.key == "growth.type"
+    with pytest.raises(SceneError) as info:
+        load_scene(scene_file(), {"growth.type": '"volume"'})
+    assert info.value.key == "growth.type"
 
 
 @pytest.mark.parametrize("edit, key", [
     (lambda s: s + "\n[extra]\nx = 1\n", "extra"),
     (lambda s: s.replace('tensor = "line"', 'tensor = "sideways"'), "growth.tensor"),
     (lambda s: s.replace('tensor = "line"', "tensor = 3"), "growth.tensor"),
-    (lambda s: s.replace('tensor = "line"', 'type = "sideways"'), "growth.type"),
-    (lambda s: s.replace('tensor = "line"', "type = 3"), "growth.type"),
     (lambda s: s.replace('tensor = "line"', 'tensor = "line"\ntype = "line"'), "growth.type"),
     (lambda s: s.replace('tensor = "line"\n', ""), "growth.tensor"),
     (lambda s: s.replace('species = "C"', 'species = "Q"'), "growth.species"),
@@ -82,14 +79,33 @@ def test_growth_type_is_the_older_spelling_of_growth_tensor(scene_file):
     (lambda s: s + '\n[coupling]\nrelaxation = "magic"\n', "coupling.relaxation"),
     (lambda s: s.replace("end = 1.0\n", "end = 1.0\nrtol = 1e-3\n")
      + '\n[coupling]\nrelaxation = "none"\n', "coupling.relaxation"),   # TR-BDF2 has none
+    (lambda s: s.replace("end = 1.0\n", 'end = 1.0\nscheme = "bogus"\n'), "time.scheme"),
+    (lambda s: s.replace("end = 1.0\n", 'end = 1.0\nscheme = "euler"\nrtol = 1e-3\n'),
+     "time.rtol"),
+    (lambda s: s.replace("end = 1.0\n", "end = 1.0\nrtol = 1.5\n"), "time.rtol"),
+    (lambda s: s.replace("end = 1.0", "end = 1.05"), "time.end"),
+    (lambda s: s.replace('x0 = "x"', 'x9 = "x"'), "boundary.rollers.x9"),
+    (lambda s: s + '[boundary.pressure]\nsurface = "top"\nvalue = 0.01\n',
+     "boundary.pressure.surface"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\nlaw = "1 - theta"')
+     .replace("end = 1.0\n", "end = 1.0\nscheme = \"trbdf2\"\n"), "growth.law"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\ndirection = "sideways"'),
+     "growth.direction"),
+    (lambda s: s + '[material]\nmodel = "holzapfel-gasser-ogden"\n', "material.a0"),
+    (lambda s: s + '[material]\nenergy = "c1*(I1 - 3) + kk*(J - 1)"\n', "material.energy"),
+    (lambda s: s + '[material]\nc1 = -1\n', "material.c1"),
+    (lambda s: s.replace('builtin = "graft"', 'builtin = "cube"'), "mesh.builtin"),
+    (lambda s: s.replace('resolution = "coarse"', "divisions = [2, 0, 2]"), "mesh.divisions"),
+    (lambda s: s + "[solver]\nmax_cuts = 31\n", "solver.max_cuts"),
 ])
 def test_bad_scenes_name_the_key(scene_file, edit, key):
+    """Every one of these fails in load_scene, before any mesh is built."""
     from netdsl.errors import NetdslError
     path = scene_file(edit(GRAFT))
     with pytest.raises(NetdslError) as info:
-        make_plan(load_scene(path))
+        load_scene(path)
     if key is not None:
-        assert isinstance(info.value, SceneError) and info.value.key == key
+        assert isinstance(info.value, SceneError) and info.value.key == key, str(info.value)
         assert f"[{key}]" in str(info.value)
     else:
         assert "bogus" in str(info.value)
@@ -159,25 +175,27 @@ def test_builtin_only_keys_with_a_file_mesh_are_errors(tmp_path, scene_file, key
         load_scene(scene_file(text), {"mesh.resolution": '"fine"'})
 
 
-def test_readme_scene_reference_is_the_schema():
-    """README.md's "Scene reference" is reference_markdown(); after changing SCHEMA run
-    python -c "from netdsl.scene.schema import write_reference; write_reference()"."""
+def test_scene_reference_is_current():
+    """docs/reference/scenes.md is netdsl.scene.reference.markdown(); after changing the
+    schema run python scripts/scene_reference.py."""
     from pathlib import Path
 
-    from netdsl.scene.schema import REFERENCE_BEGIN, REFERENCE_END, SCHEMA, reference_markdown
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    assert "## Scene reference" in readme
-    body = readme.split(REFERENCE_BEGIN, 1)[1].split(REFERENCE_END, 1)[0]
-    assert body.strip() == reference_markdown().strip(), (
-        "README.md's scene reference differs from SCHEMA: run python -c \"from "
-        "netdsl.scene.schema import write_reference; write_reference()\"")
+    from netdsl.scene.check import walk
+    from netdsl.scene.reference import markdown
+    from netdsl.scene.schema import SCHEMA
+    committed = (Path(__file__).resolve().parents[1] / "docs" / "reference" / "scenes.md")
+    assert committed.read_text(encoding="utf-8") == markdown(), (
+        "docs/reference/scenes.md is stale: run python scripts/scene_reference.py")
+    for dotted, spec in walk(SCHEMA):
+        assert spec is None or spec.doc, f"{dotted} has no description"
+        assert f"`{dotted}`" in markdown() or f"[{dotted}]" in markdown()
 
-    def keys(schema, prefix=""):
-        for k, v in schema.items():
-            yield from keys(v, prefix + k + ".") if isinstance(v, dict) else [(prefix + k, v)]
-    for dotted, spec in keys(SCHEMA):
-        assert spec.doc, f"{dotted} has no description"
-        assert f"`{dotted.replace('*', 'NAME')}`" in body
+
+def test_builtin_surfaces_are_the_meshes():
+    from netdsl.meshes import builtin_mesh
+    from netdsl.scene.schema import BUILTIN_SURFACES
+    for kind, names in BUILTIN_SURFACES.items():
+        assert sorted(names) == builtin_mesh(kind, "coarse").boundary_names(), kind
 
 
 def test_the_plan_names_a_field_growth_direction_and_the_prestretch():
@@ -185,3 +203,51 @@ def test_the_plan_names_a_field_growth_direction_and_the_prestretch():
                                 {"mesh.resolution": '"coarse"'})).describe()
     assert "area growth along (X/sqrt(X^2 + Y^2), Y/sqrt(X^2 + Y^2), 0)" in text
     assert "prestretch 1.3 along (0, 0, 1)" in text
+
+
+# ----------------------------------------------------------------------------- issue 29.1
+
+@pytest.mark.parametrize("edit, settings, key, suggested", [
+    (lambda s: s.replace('species = "C"', 'species = "C"\ngian = 6.5'), {}, "growth.gian",
+     "growth.gain"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\nain = 6.5'), {}, "growth.ain",
+     "growth.gain"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\ng3ain = 6.5'), {}, "growth.g3ain",
+     "growth.gain"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\ntensr = "line"'), {},
+     "growth.tensr", "growth.tensor"),
+    (lambda s: s + "[material]\nprestetch = 1.2\n", {}, "material.prestetch",
+     "material.prestretch"),
+    (lambda s: s + '[material]\nmodel = "holzapfel-gasser-ogden"\na0 = "axial"\nkapp = 0.1\n',
+     {}, "material.kapp", "material.kappa"),
+    (lambda s: s + "[parameters]\na_mp = 1\n", {}, "parameters.a_mp", "a_amp"),
+    (lambda s: s + "[tmie]\nend = 1\n", {}, "tmie", "time"),
+    (lambda s: s, {"growth.gian": "2"}, "growth.gian", "growth.gain"),
+    (lambda s: s, {"gain": "3"}, "parameters.gain", "growth.gain"),
+    (lambda s: s, {"a_mp": "3"}, "parameters.a_mp", "a_amp"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\nlaw = "(1 - theta)/tau"\ntau = 2\n'
+                         'tua = 3'), {}, "growth.tua", "growth.tau"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\nlaw = "(1 - theta)/tau"\ntau = 2\n'
+                         'gain = 3'), {}, "growth.gain", "growth.law"),
+    (lambda s: s + '[material]\nenergy = "c1*(I1 - 3) - 2*c1*log(J) + K/2*log(J)^2"\nc2 = 1\n',
+     {}, "material.c2", "does not read"),
+])
+def test_names_that_nothing_reads_are_errors_with_a_suggestion(scene_file, edit, settings,
+                                                                key, suggested):
+    with pytest.raises(SceneError) as info:
+        load_scene(scene_file(edit(GRAFT)), settings)
+    assert info.value.key == key, str(info.value)
+    assert suggested in str(info.value) and "\n" not in str(info.value)
+
+
+def test_names_that_a_law_or_energy_reads_are_accepted(scene_file):
+    law = load_scene(scene_file(GRAFT.replace(
+        'species = "C"', 'species = "C"\nlaw = "(1 - theta)/tau"\ntau = 2\nk_max = 3')
+        .replace("k_max = 3", "")))
+    assert law["growth.tau"] == 2
+    energy = load_scene(scene_file(GRAFT + '[material]\nenergy = "c1*(I1 - 3) - 2*c1*log(J) + '
+                                           'K/2*log(J)^2 + kk*(I1 - 3)^2"\nkk = 0.5\n'))
+    assert energy["material.kk"] == 0.5
+    hgo = load_scene(scene_file(GRAFT + '[material]\nmodel = "holzapfel-gasser-ogden"\n'
+                                        'a0 = "helical:29"\nkappa = 0.1\n'))
+    assert hgo["material.kappa"] == 0.1

@@ -18,12 +18,10 @@ import numpy as np
 
 from netdsl.backend import MechanicsSettings
 from netdsl.errors import SceneError
-from netdsl.mechanics.directions import parse_direction
-from netdsl.mechanics.growth import GrowthLaw, expression_growth_law
-from netdsl.mechanics.laws import make_law
-from netdsl.meshes import TetMesh, builtin_mesh, graft_levels, graft_mesh, tube_mesh
+from netdsl.mechanics.growth import GrowthLaw
+from netdsl.meshes import TetMesh, builtin_mesh, graft_mesh, tube_mesh
 from netdsl.network.odesystem import OdeSystem
-from netdsl.formats import load_model
+from netdsl.scene.facts import Facts
 from netdsl.scene.schema import Scene
 
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -147,33 +145,42 @@ class Plan:
 
 
 def _mesh(scene: Scene) -> TetMesh:
+    """The scene's mesh: read from mesh.file (its surfaces checked against the boundary
+    conditions), or a built-in one."""
     m = scene["mesh"]
     bias = None if m["bias"] == "none" else m["bias"]
     ratio = {} if m["bias_ratio"] is None else {"ratio": float(m["bias_ratio"])}
     if m["file"] is not None:
         path = scene.path.parent / m["file"]
         try:
-            return TetMesh.from_file(path)
+            mesh = TetMesh.from_file(path)
         except Exception as err:  # noqa: BLE001 - any reader failure is a scene problem
             raise SceneError(f"cannot read mesh {path}: {err}", file=str(scene.path),
                              key="mesh.file") from None
+        _check_surfaces(scene, mesh)
+        return mesh
     if m["divisions"] is not None:
         make = graft_mesh if m["builtin"] == "graft" else tube_mesh
         return make(*m["divisions"], bias=bias, **ratio)
     resolution = m["resolution"]
-    valid = ("coarse", "reference", "fine") + tuple(range(1, len(graft_levels) + 1))
-    if resolution not in valid and str(resolution) not in map(str, valid):
-        raise SceneError(f"unknown resolution {resolution!r} (coarse, reference, fine, 1..6)",
-                         file=str(scene.path), key="mesh.resolution")
     if isinstance(resolution, str) and resolution.isdigit():
         resolution = int(resolution)
     return builtin_mesh(m["builtin"], resolution, bias=bias, **ratio)
 
 
-def _check_surface(scene: Scene, mesh: TetMesh, name: str, key: str) -> None:
-    if name not in mesh.boundaries:
-        raise SceneError(f"no boundary named {name!r} on this mesh (it has: "
-                         f"{', '.join(mesh.boundary_names())})", file=str(scene.path), key=key)
+def _check_surfaces(scene: Scene, mesh: TetMesh) -> None:
+    """A file mesh's surfaces, known once it is read, must hold the boundary conditions'
+    (a built-in mesh's are checked by load_scene)."""
+    b = scene["boundary"]
+    used = [(f"boundary.rollers.{s}", s) for s in b["rollers"]]
+    used += [("boundary.fixed", s) for s in b["fixed"]]
+    if b["pressure"] is not None:
+        used.append(("boundary.pressure.surface", b["pressure"]["surface"]))
+    for key, name in used:
+        if name not in mesh.boundaries:
+            raise SceneError(f"no boundary named {name!r} on this mesh (it has: "
+                             f"{', '.join(mesh.boundary_names())})", file=str(scene.path),
+                             key=key)
 
 
 RIGID_MODES = ("translation along x", "translation along y", "translation along z",
@@ -231,116 +238,71 @@ def _check_constrained(scene: Scene, mesh: TetMesh, settings: MechanicsSettings)
                      file=str(scene.path), key=key)
 
 
-def _times(scene: Scene) -> tuple[np.ndarray, list[int]]:
+def _times(scene: Scene, rtol: float) -> tuple[np.ndarray, list[int]]:
+    """Every step time (with error control: the output times, each covered by controlled
+    steps) and the indices of the output times among them."""
     end, dt, every = scene["time.end"], scene["time.dt"], scene["time.output_every"]
     nsteps = int(round(end / dt))
-    if abs(nsteps * dt - end) > 1e-9 * end:
-        raise SceneError("time.end must be a whole multiple of time.dt", file=str(scene.path),
-                         key="time.end")
     stride = int(round(every / dt))
     outputs = sorted(set(range(0, nsteps + 1, stride)) | {nsteps})
-    return np.linspace(0.0, end, nsteps + 1), outputs
+    times = np.linspace(0.0, end, nsteps + 1)
+    if rtol > 0:
+        return times[outputs], list(range(len(outputs)))
+    return times, outputs
 
 
-def _material(scene: Scene):
-    """The scene's strain energy (None: today's neo-Hookean), fibre direction fields and
-    prestretch (λ, DirectionField; None when λ = 1)."""
-    m, file = scene["material"], str(scene.path)
-    law = make_law(m, file=file)
-    uses_a, uses_b = law.fibres
-    fibres = None
-    if uses_a or uses_b:
-        a0, b0 = m.get("a0"), m.get("b0")
-        if a0 is None:
-            raise SceneError(f"the {law.model} energy reads a fibre invariant (I4, I6, I8): "
-                             "give the fibre direction a0 (and b0)", file=file, key="material.a0")
-        fa = parse_direction(a0, key="material.a0", file=file)
-        if b0 is None and isinstance(a0, str) and a0.strip().startswith("helical:"):
-            angle = a0.strip().split(":", 1)[1].strip()
-            b0 = "helical:" + (angle[1:] if angle.startswith("-") else "-" + angle)
-        if b0 is None and uses_b:
-            raise SceneError(f"the {law.model} energy reads I6 or I8: give the second fibre "
-                             "direction b0", file=file, key="material.b0")
-        fibres = (fa, parse_direction(b0, key="material.b0", file=file) if b0 is not None else None)
-    if law.model == "neo-hookean":
-        law = None
-    prestretch = None
-    if m["prestretch"] != 1:
-        prestretch = (float(m["prestretch"]), parse_direction(
-            m["prestretch_direction"], key="material.prestretch_direction", file=file))
-    return law, fibres, prestretch
+def _growth_law(scene: Scene, facts: Facts) -> GrowthLaw | None:
+    """The band-pass law of [growth], or the scene's own growth.law; None without growth."""
+    if not scene.has_growth:
+        return None
+    g = scene["growth"]
+    if g["law"] is not None:
+        return facts.growth_law
+    return GrowthLaw(g["species"], g["gain"], g["k_min"], g["k_max"], g["theta_a"],
+                     g["gamma"], g["update"])
 
 
-def _growth_direction(scene: Scene):
-    """(constant unit direction or None, DirectionField or None) of growth.direction."""
-    field = parse_direction(scene["growth.direction"], key="growth.direction",
-                            file=str(scene.path))
-    if all(isinstance(x, (int, float)) for x in scene["growth.direction"]):
-        return np.asarray(scene["growth.direction"], float), None
-    return np.asarray(field.constant or (0.0, 0.0, 1.0), float), (
-        None if field.constant is not None else field)
+def _mechanics(scene: Scene, facts: Facts, grows: bool, rtol: float
+               ) -> MechanicsSettings | None:
+    """The mechanics settings when the scene grows or is loaded by a pressure, else None."""
+    b = scene["boundary"]
+    pressure = b["pressure"]
+    if not grows and pressure is None:
+        return None
+    direction, field = facts.growth_direction if grows else (np.array([0.0, 0, 1]), None)
+    law = None if facts.law.model == "neo-hookean" else facts.law
+    solver = scene["solver"]
+    return MechanicsSettings(
+        growth=scene["growth.tensor"] if grows else "volume",
+        direction=tuple(float(x) for x in direction / np.linalg.norm(direction)),
+        c1=float(scene["material.c1"]), K=float(scene["material.K"]),
+        rollers={s: AXES[a] for s, a in b["rollers"].items()},
+        fixed=tuple(b["fixed"]),
+        pressure_surface=pressure["surface"] if pressure else None,
+        newton_rtol=solver["newton_rtol"], newton_itol=_newton_itol(rtol),
+        newton_max_iterations=solver["newton_max_iterations"], krylov=solver["krylov"],
+        element_order=scene["mesh.element_order"],
+        law=law, fibres=facts.fibres, direction_field=field, prestretch=facts.prestretch)
 
 
 def make_plan(scene: Scene) -> Plan:
-    """Load the model, apply the scene's overrides, and decide what to build."""
-    network = load_model(scene.model_path)
-    for name in scene["parameters"]:
-        if name not in network.params:
-            raise SceneError(f"{scene.model_path.name} has no parameter {name!r} (parameters: "
-                             f"{', '.join(network.params)})", file=str(scene.path),
-                             key=f"parameters.{name}")
-    system = network.to_ode_system(scene["parameters"])
+    """What a valid scene (netdsl.scene.schema.load_scene) calls for: load the model with
+    the scene's parameter values, build the mesh and the laws, decide the coupling."""
+    facts = scene.facts()
+    system = facts.system
     names = [s.name for s in system.states]
     mesh = _mesh(scene)
-    growth = None
-    if scene.has_growth:
-        g = scene["growth"]
-        if g["species"] not in names:
-            raise SceneError(f"species {g['species']!r} is not a solved species of "
-                             f"{scene.model_path.name} ({', '.join(names)})",
-                             file=str(scene.path), key="growth.species")
-        if g["law"] is not None:
-            growth = expression_growth_law(g, names, file=str(scene.path))
-        else:
-            growth = GrowthLaw(g["species"], g["gain"], g["k_min"], g["k_max"], g["theta_a"],
-                               g["gamma"], g["update"])
-    b = scene["boundary"]
-    for surface in b["rollers"]:
-        _check_surface(scene, mesh, surface, f"boundary.rollers.{surface}")
-    for surface in b["fixed"]:
-        _check_surface(scene, mesh, surface, "boundary.fixed")
-    pressure = b["pressure"]
-    if pressure is not None:
-        _check_surface(scene, mesh, pressure["surface"], "boundary.pressure.surface")
-    scheme = _time_scheme(scene)
-    mechanics = None
-    if growth is not None or pressure is not None:
-        direction, field = _growth_direction(scene) if growth else (np.array([0.0, 0, 1]), None)
-        law, fibres, prestretch = _material(scene)
-        solver = scene["solver"]
-        mechanics = MechanicsSettings(
-            growth=scene["growth.tensor"] if growth else "volume",
-            direction=tuple(float(x) for x in direction / np.linalg.norm(direction)),
-            c1=float(scene["material.c1"]), K=float(scene["material.K"]),
-            rollers={s: AXES[a] for s, a in b["rollers"].items()},
-            fixed=tuple(b["fixed"]),
-            pressure_surface=pressure["surface"] if pressure else None,
-            newton_rtol=solver["newton_rtol"], newton_itol=_newton_itol(scheme["rtol"]),
-            newton_max_iterations=solver["newton_max_iterations"], krylov=solver["krylov"],
-            element_order=scene["mesh.element_order"],
-            law=law, fibres=fibres, direction_field=field, prestretch=prestretch)
+    growth = _growth_law(scene, facts)
+    scheme = {"scheme": facts.scheme, "rtol": float(scene["time.rtol"])}
+    mechanics = _mechanics(scene, facts, growth is not None, scheme["rtol"])
     if mechanics is not None:
         _check_constrained(scene, mesh, mechanics)
     coupling = "none" if mechanics is None else ("two-way" if system.two_way else "one-way")
-    if system.two_way and mechanics is None:
-        raise SceneError("the network reads " + ", ".join(m.name for m in system.mechanical_inputs)
-                         + " but the scene has no mechanics (no [growth], no pressure)",
-                         file=str(scene.path), key="growth")
-    times, outputs = _times(scene)
-    if scheme["rtol"] > 0:                 # controlled steps between the output times
-        times, outputs = times[outputs], list(range(len(outputs)))
+    times, outputs = _times(scene, scheme["rtol"])
+    if scheme["rtol"] > 0:
         scheme["first_step"] = float(scene["time.dt"])
     D = dict(zip(names, system.diffusivity))
+    pressure = scene["boundary.pressure"]
     return Plan(scene, system, mesh,
                 nodal=[n for n in names if D[n] == 0],
                 diffusing=[n for n in names if D[n] > 0],
@@ -370,27 +332,3 @@ def _newton_itol(rtol: float) -> float:
     2.4e-4 / 2.4e-4, 4.0e-4 / 3.9e-4; 17-27 % fewer). One-way runs, whose steps do not depend
     on the mechanics, move by at most 8.5e-5 from a 1e-11 stop (aneurysm case 3's tr σ max)."""
     return 1e-9 if rtol <= 0 else min(1e-5, max(1e-12, 1e-2 * rtol))
-
-
-def _time_scheme(scene: Scene) -> dict:
-    """time.scheme (`auto` resolved: `trbdf2` with an error target, else `euler`) and
-    time.rtol as the Plan's typed fields, checked."""
-    scheme, rtol = scene["time.scheme"], float(scene["time.rtol"])
-    if scheme not in ("auto", "euler", "trbdf2"):
-        raise SceneError(f"time.scheme must be 'auto', 'euler' or 'trbdf2', got {scheme!r}",
-                         file=str(scene.path), key="time.scheme")
-    if scheme == "auto":
-        scheme = "trbdf2" if rtol > 0 else "euler"
-    if not 0.0 <= rtol < 1.0:
-        raise SceneError(f"time.rtol must be >= 0 and < 1, got {rtol:g}", file=str(scene.path),
-                         key="time.rtol")
-    if scheme == "trbdf2" and scene["coupling.relaxation"] != "aitken":
-        raise SceneError("coupling.relaxation applies to the fixed-point iteration of "
-                         "time.scheme = 'euler'; TR-BDF2 repeats a two-way step with the solved "
-                         "stress instead (docs/theory.md §8.6): drop coupling.relaxation",
-                         file=str(scene.path), key="coupling.relaxation")
-    if rtol > 0 and scheme != "trbdf2":
-        raise SceneError("time.rtol > 0 sets an error target, which the fixed steps of "
-                         "time.scheme = 'euler' do not have: use 'auto' or 'trbdf2', or drop "
-                         "time.rtol", file=str(scene.path), key="time.rtol")
-    return {"scheme": scheme, "rtol": rtol}

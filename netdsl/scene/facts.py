@@ -1,0 +1,132 @@
+"""What the scene rules read: the filled scene, which keys were written, and the objects
+that the model file and the laws make (built once, on first use, each check raising its own
+located error). No mesh is built here."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from netdsl.errors import SceneError
+
+
+class Facts:
+    """A filled scene `data` of the file `path`; `given` the dotted keys written in the file
+    or set by `settings` (the --set texts), which only the rules read."""
+
+    def __init__(self, path: Path, data: dict, given: set[str] | None = None,
+                 settings: dict[str, str] | None = None):
+        self.path, self.data = Path(path), data
+        self.given, self.settings = given or set(), settings or {}
+        self.file = str(path)
+
+    def __getitem__(self, key: str) -> Any:
+        value: Any = self.data
+        for part in key.split("."):
+            value = value[part]
+        return value
+
+    @property
+    def model_path(self) -> Path:
+        return (self.path.parent / self.data["model"]).resolve()
+
+    @property
+    def has_growth(self) -> bool:
+        return self.data["growth"] is not None
+
+    @property
+    def has_mechanics(self) -> bool:
+        """Growth or a pressure load: the mechanics is solved."""
+        return self.has_growth or self.data["boundary"]["pressure"] is not None
+
+    @property
+    def scheme(self) -> str:
+        """time.scheme with `auto` resolved (`trbdf2` with an error target, else `euler`)."""
+        scheme = self["time.scheme"]
+        if scheme == "auto":
+            return "trbdf2" if self["time.rtol"] > 0 else "euler"
+        return scheme
+
+    @property
+    def steps(self) -> float:
+        return self["time.end"] / self["time.dt"]
+
+    @cached_property
+    def network(self):
+        from netdsl.formats import load_model
+        return load_model(self.model_path)
+
+    @cached_property
+    def system(self):
+        """The ODE system with the scene's parameter values (ModelError at the .net line of a
+        value that the model refuses). The rules build it only for a scene without mechanics
+        (a bad value in a sweep's variant is that variant's failure, netdsl.sweep)."""
+        return self.network.to_ode_system(self.data["parameters"])
+
+    @property
+    def solved_species(self) -> list[str]:
+        return list(self.network.solved_species)
+
+    @cached_property
+    def law(self):
+        """The material's strain energy (netdsl.mechanics.laws.Law), checked."""
+        from netdsl.mechanics.laws import make_law
+        return make_law(self.data["material"], file=self.file)
+
+    @cached_property
+    def growth_law(self):
+        """The ExpressionGrowthLaw of growth.law (None without one), checked."""
+        if not self.has_growth or self["growth.law"] is None:
+            return None
+        from netdsl.mechanics.growth import expression_growth_law
+        return expression_growth_law(self.data["growth"], self.solved_species, file=self.file)
+
+    def direction(self, key: str, value=None):
+        """The DirectionField of a direction key (or of `value` given for it); SceneError
+        naming the key when malformed."""
+        from netdsl.mechanics.directions import parse_direction
+        return parse_direction(self[key] if value is None else value, key=key, file=self.file)
+
+    @cached_property
+    def fibres(self):
+        """(a0, b0 or None) DirectionFields when the energy reads a fibre invariant (I4, I6,
+        I8), else None. b0 defaults to `helical:-ANGLE` for a0 = `helical:ANGLE`."""
+        uses_a, uses_b = self.law.fibres
+        if not (uses_a or uses_b):
+            return None
+        a0, b0 = self["material.a0"], self["material.b0"]
+        if a0 is None:
+            raise self.fail("material.a0", f"the {self.law.model} energy reads a fibre "
+                            "invariant (I4, I6, I8): give the fibre direction a0 (and b0)")
+        fa = self.direction("material.a0")
+        if b0 is None and isinstance(a0, str) and a0.strip().startswith("helical:"):
+            angle = a0.strip().split(":", 1)[1].strip()
+            b0 = "helical:" + (angle[1:] if angle.startswith("-") else "-" + angle)
+        if b0 is None and uses_b:
+            raise self.fail("material.b0", f"the {self.law.model} energy reads I6 or I8: give "
+                            "the second fibre direction b0")
+        return fa, (self.direction("material.b0", b0) if b0 is not None else None)
+
+    @cached_property
+    def prestretch(self):
+        """(λ, DirectionField) of material.prestretch, None when λ = 1."""
+        if self["material.prestretch"] == 1:
+            return None
+        return (float(self["material.prestretch"]),
+                self.direction("material.prestretch_direction"))
+
+    @cached_property
+    def growth_direction(self):
+        """(constant direction [3] or the field's constant value, DirectionField or None) of
+        growth.direction: a field only when it depends on X, Y, Z."""
+        import numpy as np
+        field = self.direction("growth.direction")
+        value = self["growth.direction"]
+        if isinstance(value, list) and all(isinstance(x, (int, float)) for x in value):
+            return np.asarray(value, float), None
+        return np.asarray(field.constant or (0.0, 0.0, 1.0), float), (
+            None if field.constant is not None else field)
+
+    def fail(self, key: str, message: str) -> SceneError:
+        return SceneError(message, file=self.file, key=key)
