@@ -261,6 +261,21 @@ def test_load_scene_overrides():
         netdsl.load_scene(GRAFT1, {"time": {"end": 1}})
 
 
+def test_load_scene_rejects_what_the_command_line_rejects(capsys):
+    """load_scene(path, {"gain": 3}) fails as `--set gain=3` does, in load_scene."""
+    with pytest.raises(SceneError) as info:
+        netdsl.load_scene(GRAFT1, {"gain": 3})
+    assert info.value.key == "parameters.gain" and "did you mean the scene key growth.gain" \
+        in str(info.value)
+    assert cli(["simulate", str(GRAFT1), "--set", "gain=3", "--out", "unused"]) == 2
+    assert str(info.value) in capsys.readouterr().err
+    for settings, key in [({"growth.gian": 3}, "growth.gian"), ({"time.scheme": "bogus"},
+                                                                "time.scheme")]:
+        with pytest.raises(SceneError) as info:
+            netdsl.load_scene(GRAFT1, settings)
+        assert info.value.key == key
+
+
 def test_run_scene_from_scene_object(tmp_path):
     scene = netdsl.load_scene(GRAFT1, resolution="coarse")
     run = netdsl.run_scene(scene, tmp_path / "out", settings={"time.end": 0.1, "time.dt": 0.05,

@@ -7,6 +7,7 @@ mutations take seconds. Plus regression cases found by fuzzing."""
 
 import contextlib
 import io
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -16,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from netdsl.cli.main import guarded
-from netdsl.errors import ModelError, NetdslError, SceneError
+from netdsl.errors import ModelError, NetdslError, NetSyntaxError, SceneError
 from netdsl.formats import load_model
 from netdsl.language.parser import parse_network
 from netdsl.scene.plan import make_plan
@@ -55,24 +56,45 @@ def mutate(text: str, ops) -> str:
     return text
 
 
-def check_located(err: NetdslError) -> None:
-    """The contract: a ModelError names a line, a SceneError a key or the TOML problem."""
+TOML_PLACE = re.compile(r"invalid TOML: .*\(at line \d+, column \d+\)$|not UTF-8 text \(byte \d+\)")
+NEEDS_THE_MESH = {"boundary.rollers", "boundary.fixed"}
+"""The only scene keys whose mistakes make_plan may report (free rigid-body motions, known
+from the mesh's geometry): every other scene mistake is load_scene's."""
+
+
+def check_located(err: NetdslError, types: tuple[type, ...]) -> None:
+    """The contract: an error of one of `types`; a SceneError names the scene file and the
+    key (or the TOML line and column, or the byte that is not UTF-8), a ModelError the file
+    and line (file:line:col); either with a one-line message."""
+    assert type(err) in types, f"unexpected {type(err).__name__}: {err}"
     if isinstance(err, SceneError):
-        assert err.key or "invalid TOML" in str(err) or "not UTF-8" in str(err), str(err)
-    elif isinstance(err, ModelError):
-        assert err.line is not None or "no species declared" in str(err), str(err)
+        text = str(err)
+        assert "\n" not in text and err.file, text
+        if err.key:
+            assert text.startswith(f"{err.file}: [{err.key}]: error: "), text
+            assert len(text) > len(f"{err.file}: [{err.key}]: error: ") + 10, text
+        else:
+            assert TOML_PLACE.search(text), text
     else:
-        raise AssertionError(f"unexpected NetdslError subclass {type(err).__name__}: {err}")
+        assert "\n" not in err.message and err.message.strip() and err.file, str(err)
+        if err.line is None:
+            assert err.message == "no species declared", str(err)
+        else:
+            where = f"{err.file}:{err.line}" + (f":{err.column}" if err.column else "")
+            assert str(err).startswith(f"{where}: error: {err.message}"), str(err)
 
 
-def exits_cleanly(action) -> None:
-    """Run ``action`` as `netdsl` runs a command: exit 0 or 2, one located message, no
-    traceback (an internal error would be exit 3)."""
+MODEL_ERRORS = (ModelError, NetSyntaxError)
+
+
+def exits_cleanly(action, types: tuple[type, ...]) -> None:
+    """Run ``action`` as `netdsl` runs a command: exit 0 or 2, one located message of one of
+    `types`, no traceback (an internal error would be exit 3)."""
     def located():
         try:
             action()
         except NetdslError as err:
-            check_located(err)
+            check_located(err, types)
             raise
         return 0
 
@@ -84,7 +106,17 @@ def exits_cleanly(action) -> None:
     assert status in (0, 2), text
     assert "Traceback" not in text and "internal error" not in text, text
     if status == 2:
-        assert "error:" in text, text
+        assert ": error: " in text.splitlines()[0], text
+
+
+def plan_checked(path: Path) -> None:
+    """load_scene, then make_plan, whose SceneErrors may only be those that need the mesh."""
+    scene = load_scene(path)
+    try:
+        make_plan(scene)
+    except SceneError as err:
+        assert err.key in NEEDS_THE_MESH, f"a scene mistake found after load_scene: {err}"
+        raise
 
 
 @pytest.mark.parametrize("path", NETS, ids=lambda p: p.name)
@@ -92,7 +124,8 @@ def exits_cleanly(action) -> None:
 @given(ops=st.lists(operation, min_size=1, max_size=3))
 def test_mutated_models_exit_2_or_0_without_traceback(path, ops):
     text = mutate(path.read_text(), ops)
-    exits_cleanly(lambda: parse_network(text, file=path.name).to_ode_system())
+    exits_cleanly(lambda: parse_network(text, file=path.name).to_ode_system(),
+                  MODEL_ERRORS)
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +142,7 @@ def test_mutated_model_bytes_exit_2_or_0_without_traceback(model_dir, path, cut,
     k = cut % (len(data) + 1)
     target = model_dir / path.name
     target.write_bytes(data[:k] + junk + data[k + len(junk) // 2:])
-    exits_cleanly(lambda: load_model(target).to_ode_system())
+    exits_cleanly(lambda: load_model(target).to_ode_system(), MODEL_ERRORS)
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +160,25 @@ def test_mutated_scenes_exit_2_or_0_without_traceback(scene_dir, path, ops):
     text = path.read_text().replace('resolution = "reference"', 'resolution = "coarse"')
     target = scene_dir / path.name
     target.write_text(mutate(text, ops), encoding="utf-8", errors="surrogateescape")
-    exits_cleanly(lambda: make_plan(load_scene(target)))
+    exits_cleanly(lambda: plan_checked(target), (SceneError, *MODEL_ERRORS))
+
+
+@pytest.mark.parametrize("err, types", [
+    (SceneError("no key, no TOML place", file="s.toml"), (SceneError,)),
+    (SceneError("no file", key="time.dt"), (SceneError,)),
+    (SceneError("two\nlines", file="s.toml", key="time.dt"), (SceneError,)),
+    (ModelError("no line", file="m.net"), MODEL_ERRORS),
+    (ModelError("two\nlines", file="m.net", line=2), MODEL_ERRORS),
+    (NetdslError("no type"), (SceneError, *MODEL_ERRORS)),
+    (ModelError("a model error where a scene error is due", file="m.net", line=1),
+     (SceneError,)),
+])
+def test_check_located_refuses_errors_that_break_the_contract(err, types):
+    with pytest.raises(AssertionError):
+        check_located(err, types)
+    check_located(SceneError("must be > 0, got -1", file="s.toml", key="time.dt"), (SceneError,))
+    check_located(ModelError("unknown species 'Q'", file="m.net", line=3, column=4),
+                  MODEL_ERRORS)
 
 
 def test_mutate_edits_as_described():
@@ -182,17 +233,17 @@ def _scene(tmp_path, extra: str, replace: tuple[str, str] = ("", "")) -> Path:
 def test_bad_bias_ratio_is_a_scene_error(tmp_path, ratio):
     path = _scene(tmp_path, "", ("[mesh]", f'[mesh]\nbias = "center"\nbias_ratio = {ratio}'))
     with pytest.raises(SceneError, match="bias_ratio"):
-        make_plan(load_scene(path))
+        load_scene(path)
 
 
 def test_absurd_step_count_is_a_scene_error(tmp_path):
     path = _scene(tmp_path, "", ("dt = 0.05", "dt = 1e-300"))
     with pytest.raises(SceneError, match="time"):
-        make_plan(load_scene(path, {"time.output_every": "10.0"}))
+        load_scene(path, {"time.output_every": "10.0"})
 
 
 def test_unknown_scene_parameter_is_a_scene_error(tmp_path):
     path = _scene(tmp_path, "", ("[parameters]", "[parameters]\nzz = 1"))
     with pytest.raises(SceneError) as info:
-        make_plan(load_scene(path))
+        load_scene(path)
     assert info.value.key == "parameters.zz"
