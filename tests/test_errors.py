@@ -284,3 +284,33 @@ def test_output_grid_of_too_many_values_is_refused(scratch, capsys, monkeypatch)
     monkeypatch.setattr(wellmixed, "MAX_OUTPUT_VALUES", 10)
     expect_2(["simulate", "models/graft.net", "--t-end", "1", "--dt", "0.1"], capsys,
              "11 output times x 3 species")
+
+
+# ----------------------------------------------------------------------------- issue 29.1
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("command, extra", [
+    ("simulate", ["--out", "r"]),
+    ("sweep", ["--grid", "growth.k_max=1,2", "--out", "s"]),
+])
+def test_a_misspelt_scene_key_is_an_error_in_every_command(scratch, capsys, command, extra):
+    text = (scratch / "models" / "graft_case1.toml").read_text()
+    (scratch / "models" / "typo.toml").write_text(text.replace("[growth]", "[growth]\ngian = 6.5"))
+    err = expect_2([command, "models/typo.toml", *extra], capsys, "[growth.gian]",
+                   "did you mean growth.gain?")
+    _one_line(err)
+    assert not (scratch / "r").exists() and not (scratch / "s").exists()
+
+
+@pytest.mark.parametrize("option", [["--set", "growth.gian=2"], ["--grid", "growth.gian=1,2"]])
+def test_a_misspelt_key_in_set_or_grid_is_an_error_before_any_run(scratch, capsys, option):
+    command = "simulate" if option[0] == "--set" else "sweep"
+    err = expect_2([command, "models/graft_case1.toml", *option, "--out", "o"], capsys,
+                   "[growth.gian]", "did you mean growth.gain?")
+    _one_line(err)
+    assert not (scratch / "o").exists()

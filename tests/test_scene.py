@@ -97,6 +97,12 @@ def test_growth_type_is_no_longer_read(scene_file):
     (lambda s: s.replace('builtin = "graft"', 'builtin = "cube"'), "mesh.builtin"),
     (lambda s: s.replace('resolution = "coarse"', "divisions = [2, 0, 2]"), "mesh.divisions"),
     (lambda s: s + "[solver]\nmax_cuts = 31\n", "solver.max_cuts"),
+    (lambda s: s.replace('species = "C"', 'species = "C"\ntheta_a = 1'), "growth.theta_a"),
+    (lambda s: s.replace('resolution = "coarse"', 'resolution = "coarse"\nbias_ratio = 5'),
+     "mesh.bias_ratio"),                                  # without bias = "center"
+    (lambda s: s + '[material]\na0 = "axial"\n', "material.a0"),       # neo-Hookean: no I4
+    (lambda s: s + '[material]\nprestretch_direction = "axial"\n',
+     "material.prestretch_direction"),                   # prestretch 1: not read
 ])
 def test_bad_scenes_name_the_key(scene_file, edit, key):
     """Every one of these fails in load_scene, before any mesh is built."""

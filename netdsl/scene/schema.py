@@ -104,7 +104,7 @@ SCHEMA: dict[str, Any] = {
                      "floor"),
         "k_max": Key(NUMBER, 1.0, "", "band-pass k(theta): height of the band"),
         "theta_a": Key(NUMBER, -3.0, "", "band-pass k(theta): the band is theta_a < theta < "
-                       "-theta_a (theta_a < 0)"),
+                       "-theta_a", range=Range(None, 0, open_high=True)),
         "gamma": Key(NUMBER, 0.3, "", "band-pass k(theta): width of its edges",
                      range=POSITIVE),
         "update": Key(str, "explicit", "", "theta from the previous step's k (`explicit`) or "
@@ -242,6 +242,9 @@ RULES: list[Rule] = [
     Rule("mesh.divisions", f"at most {MAX_TETS:g} tetrahedra (6 per hexahedron)",
          lambda f: f["mesh.divisions"] is None or 6 * math.prod(f["mesh.divisions"]) <= MAX_TETS),
     *(_builtin_only(key) for key in BUILTIN_ONLY),
+    Rule("mesh.bias_ratio", "grades a mesh with mesh.bias = \"center\" only: set that, or "
+         "drop bias_ratio",
+         lambda f: f["mesh.bias"] == "center" or "mesh.bias_ratio" not in f.given),
     Rule("time.dt", "must be <= time.end", lambda f: f["time.dt"] <= f["time.end"]),
     Rule("time.dt", f"at most {MAX_STEPS:g} steps (time.end / time.dt) are allowed",
          lambda f: f.steps <= MAX_STEPS, lambda f: f"; this is {f.steps:.3g}"),
@@ -283,6 +286,15 @@ RULES: list[Rule] = [
          "stress-free at F = I, finite second derivatives)", lambda f: made(f.law)),
     Rule("material.a0", "an energy that reads I4, I6 or I8 needs a0 (and b0 for I6, I8 "
          "unless a0 is helical)", lambda f: made(f.fibres)),
+    Rule("material.a0", "is read only by an energy with I4 or I8 (e.g. "
+         "holzapfel-gasser-ogden): drop it, or choose such a model or energy",
+         lambda f: f.law.fibres[0] or "material.a0" not in f.given),
+    Rule("material.b0", "is read only by an energy with I6 or I8 (e.g. "
+         "holzapfel-gasser-ogden): drop it, or choose such a model or energy",
+         lambda f: f.law.fibres[1] or "material.b0" not in f.given),
+    Rule("material.prestretch_direction", "is read only with a material.prestretch other "
+         "than 1: drop it, or set the prestretch",
+         lambda f: f["material.prestretch"] != 1 or "material.prestretch_direction" not in f.given),
     Rule("material.prestretch_direction", "a valid direction",
          lambda f: made(f.prestretch)),
     Rule("boundary", "the boundary conditions name surfaces of the mesh (of a file mesh: "
