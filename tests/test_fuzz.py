@@ -57,9 +57,10 @@ def mutate(text: str, ops) -> str:
 
 
 TOML_PLACE = re.compile(r"invalid TOML: .*\(at line \d+, column \d+\)$|not UTF-8 text \(byte \d+\)")
-NEEDS_THE_MESH = {"boundary.rollers", "boundary.fixed"}
+NEEDS_THE_MESH = {"boundary.rollers", "boundary.fixed", "mesh.file"}
 """The only scene keys whose mistakes make_plan may report (free rigid-body motions, known
-from the mesh's geometry): every other scene mistake is load_scene's."""
+from the mesh's geometry; a mesh file that cannot be read): every other scene mistake is
+load_scene's."""
 
 
 def check_located(err: NetdslError, types: tuple[type, ...]) -> None:

@@ -181,6 +181,19 @@ def test_builtin_only_keys_with_a_file_mesh_are_errors(tmp_path, scene_file, key
         load_scene(scene_file(text), {"mesh.resolution": '"fine"'})
 
 
+def test_a_file_mesh_s_surfaces_are_checked_once_it_is_read(tmp_path, scene_file):
+    from netdsl.meshes import graft_mesh
+    import meshio
+    mesh = graft_mesh(2, 2, 2)
+    cells = [("tetra", mesh.tets), ("triangle", mesh.boundaries["z0"])]
+    meshio.write(tmp_path / "m.vtu", meshio.Mesh(mesh.points, cells))
+    text = GRAFT.replace('builtin = "graft"\nresolution = "coarse"', 'file = "m.vtu"')
+    scene = load_scene(scene_file(text.replace('x0 = "x"', 'top = "x"')))
+    with pytest.raises(SceneError, match="no boundary named 'top' on the mesh m.vtu") as info:
+        make_plan(scene)
+    assert info.value.key == "boundary.rollers.top"
+
+
 def test_scene_reference_is_current():
     """docs/reference/scenes.md is netdsl.scene.reference.markdown(); after changing the
     schema run python scripts/scene_reference.py."""

@@ -1,13 +1,14 @@
 """Rules for the open tables of a scene, whose names belong to something else: [parameters]
 (the model's parameters), [material] (the chosen law's or energy's parameters), [growth]
-(beyond its own keys, the parameters of growth.law) and the surfaces of a built-in mesh.
-Each returns True or raises a SceneError naming the key, with the nearest known name."""
+(beyond its own keys, the parameters of growth.law) and the mesh's surfaces. Each returns
+True or raises a SceneError naming the key, with the nearest known name."""
 
 from __future__ import annotations
 
 from netdsl.mechanics.laws import BUILTIN, DEFAULT_MODEL, RESERVED
 from netdsl.scene.check import closest, suggestion
-from netdsl.scene.facts import Facts
+from netdsl.errors import SceneError
+from netdsl.scene.scene import Facts, Scene
 
 
 def parameters_known(facts: Facts, scene_keys: dict[str, str]) -> bool:
@@ -84,20 +85,16 @@ def _other_model(name: str) -> str:
     return ""
 
 
-def surfaces_exist(facts: Facts, surfaces: dict[str, tuple[str, ...]]) -> bool:
-    """The boundary conditions name surfaces of the built-in mesh (`surfaces` by mesh; a file
-    mesh's surfaces are known once it is read: netdsl.scene.plan)."""
-    names = surfaces.get(facts["mesh.builtin"])
-    if names is None:
-        return True
-    b = facts["boundary"]
+def surfaces_exist(scene: Scene, surfaces, mesh: str) -> bool:
+    """The boundary conditions name only `surfaces` of the `mesh` (its description)."""
+    b = scene["boundary"]
     used = [(f"boundary.rollers.{s}", s) for s in b["rollers"]]
     used += [("boundary.fixed", s) for s in b["fixed"]]
     if b["pressure"] is not None:
         used.append(("boundary.pressure.surface", b["pressure"]["surface"]))
     for key, name in used:
-        if name not in names:
-            raise facts.fail(key, f"no boundary named {name!r} on the built-in "
-                             f"{facts['mesh.builtin']} mesh" + suggestion(str(name), names)
-                             + f" (it has: {', '.join(names)})")
+        if name not in surfaces:
+            raise SceneError(f"no boundary named {name!r} on {mesh}"
+                             + suggestion(str(name), surfaces)
+                             + f" (it has: {', '.join(surfaces)})", file=str(scene.path), key=key)
     return True

@@ -21,8 +21,8 @@ from netdsl.errors import SceneError
 from netdsl.mechanics.growth import GrowthLaw
 from netdsl.meshes import TetMesh, builtin_mesh, graft_mesh, tube_mesh
 from netdsl.network.odesystem import OdeSystem
-from netdsl.scene.facts import Facts
-from netdsl.scene.schema import Scene
+from netdsl.scene.names import surfaces_exist
+from netdsl.scene.scene import Facts, Scene
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -145,8 +145,8 @@ class Plan:
 
 
 def _mesh(scene: Scene) -> TetMesh:
-    """The scene's mesh: read from mesh.file (its surfaces checked against the boundary
-    conditions), or a built-in one."""
+    """The scene's mesh: read from mesh.file (the surfaces that the boundary conditions name
+    checked once it is read), or a built-in one."""
     m = scene["mesh"]
     bias = None if m["bias"] == "none" else m["bias"]
     ratio = {} if m["bias_ratio"] is None else {"ratio": float(m["bias_ratio"])}
@@ -157,7 +157,7 @@ def _mesh(scene: Scene) -> TetMesh:
         except Exception as err:  # noqa: BLE001 - any reader failure is a scene problem
             raise SceneError(f"cannot read mesh {path}: {err}", file=str(scene.path),
                              key="mesh.file") from None
-        _check_surfaces(scene, mesh)
+        surfaces_exist(scene, mesh.boundary_names(), f"the mesh {m['file']}")
         return mesh
     if m["divisions"] is not None:
         make = graft_mesh if m["builtin"] == "graft" else tube_mesh
@@ -166,21 +166,6 @@ def _mesh(scene: Scene) -> TetMesh:
     if isinstance(resolution, str) and resolution.isdigit():
         resolution = int(resolution)
     return builtin_mesh(m["builtin"], resolution, bias=bias, **ratio)
-
-
-def _check_surfaces(scene: Scene, mesh: TetMesh) -> None:
-    """A file mesh's surfaces, known once it is read, must hold the boundary conditions'
-    (a built-in mesh's are checked by load_scene)."""
-    b = scene["boundary"]
-    used = [(f"boundary.rollers.{s}", s) for s in b["rollers"]]
-    used += [("boundary.fixed", s) for s in b["fixed"]]
-    if b["pressure"] is not None:
-        used.append(("boundary.pressure.surface", b["pressure"]["surface"]))
-    for key, name in used:
-        if name not in mesh.boundaries:
-            raise SceneError(f"no boundary named {name!r} on this mesh (it has: "
-                             f"{', '.join(mesh.boundary_names())})", file=str(scene.path),
-                             key=key)
 
 
 RIGID_MODES = ("translation along x", "translation along y", "translation along z",

@@ -14,7 +14,6 @@ from __future__ import annotations
 import copy
 import math
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,7 @@ from netdsl.meshes import graft_levels
 from netdsl.scene import names
 from netdsl.scene.check import (NUMBER, REQUIRED, Key, Range, Rule, check_rules, fill,
                                 given_keys, suggestion, walk)
-from netdsl.scene.facts import Facts
+from netdsl.scene.scene import Facts, Scene
 
 POSITIVE = Range(0, None, open_low=True)
 DIRECTION = ("three numbers, three expressions of X, Y, Z, or `circumferential`, `axial`, "
@@ -286,9 +285,9 @@ RULES: list[Rule] = [
          "stress-free at F = I, finite second derivatives)", lambda f: made(f.law)),
     Rule("material.a0", "an energy that reads I4, I6 or I8 needs a0 (and b0 for I6, I8 "
          "unless a0 is helical)", lambda f: made(f.fibres)),
-    Rule("material.a0", "is read only by an energy with I4 or I8 (e.g. "
+    Rule("material.a0", "is read only by an energy with I4, I6 or I8 (e.g. "
          "holzapfel-gasser-ogden): drop it, or choose such a model or energy",
-         lambda f: f.law.fibres[0] or "material.a0" not in f.given),
+         lambda f: any(f.law.fibres) or "material.a0" not in f.given),
     Rule("material.b0", "is read only by an energy with I6 or I8 (e.g. "
          "holzapfel-gasser-ogden): drop it, or choose such a model or energy",
          lambda f: f.law.fibres[1] or "material.b0" not in f.given),
@@ -298,38 +297,14 @@ RULES: list[Rule] = [
     Rule("material.prestretch_direction", "a valid direction",
          lambda f: made(f.prestretch)),
     Rule("boundary", "the boundary conditions name surfaces of the mesh (of a file mesh: "
-         "checked once it is read)", lambda f: names.surfaces_exist(f, BUILTIN_SURFACES)),
+         "checked once it is read)",
+         lambda f: f["mesh.builtin"] is None or names.surfaces_exist(
+             f, BUILTIN_SURFACES[f["mesh.builtin"]], f"the built-in {f['mesh.builtin']} mesh")),
     Rule("growth", "the network reads a mechanical input (tr_sigma, J, theta) but the scene "
          "has no mechanics (no [growth], no pressure)",
          lambda f: f.has_mechanics or not f.system.two_way,
          lambda f: ": it reads " + ", ".join(m.name for m in f.system.mechanical_inputs)),
 ]
-
-
-@dataclass
-class Scene:
-    """A validated scene: `data` holds every key with defaults filled in."""
-
-    path: Path
-    data: dict[str, Any]
-
-    def __getitem__(self, key: str) -> Any:
-        value: Any = self.data
-        for part in key.split("."):
-            value = value[part]
-        return value
-
-    @property
-    def model_path(self) -> Path:
-        return (self.path.parent / self["model"]).resolve()
-
-    @property
-    def has_growth(self) -> bool:
-        return self.data.get("growth") is not None
-
-    def facts(self) -> Facts:
-        """What the scene's keys make (model, laws, directions), each built on first use."""
-        return Facts(self.path, self.data)
 
 
 def parse_assignments(items: list[str], option: str = "--set") -> dict[str, str]:

@@ -1,9 +1,12 @@
-"""What the scene rules read: the filled scene, which keys were written, and the objects
-that the model file and the laws make (built once, on first use, each check raising its own
-located error). No mesh is built here."""
+"""A validated scene (`Scene`: every key with defaults filled in, read by dotted key) and
+`Facts`, the scene with what its keys make: the model's network and ODE system, the strain
+energy, the growth law and the direction fields, each built once on first use and raising its
+own located error. The scene rules (netdsl.scene.schema.RULES) read Facts, and so does the plan,
+so each object is made by one piece of code. No mesh is built here."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -11,15 +14,12 @@ from typing import Any
 from netdsl.errors import SceneError
 
 
-class Facts:
-    """A filled scene `data` of the file `path`; `given` the dotted keys written in the file
-    or set by `settings` (the --set texts), which only the rules read."""
+@dataclass
+class Scene:
+    """A validated scene: `data` holds every key with defaults filled in."""
 
-    def __init__(self, path: Path, data: dict, given: set[str] | None = None,
-                 settings: dict[str, str] | None = None):
-        self.path, self.data = Path(path), data
-        self.given, self.settings = given or set(), settings or {}
-        self.file = str(path)
+    path: Path
+    data: dict[str, Any]
 
     def __getitem__(self, key: str) -> Any:
         value: Any = self.data
@@ -29,16 +29,16 @@ class Facts:
 
     @property
     def model_path(self) -> Path:
-        return (self.path.parent / self.data["model"]).resolve()
+        return (self.path.parent / self["model"]).resolve()
 
     @property
     def has_growth(self) -> bool:
-        return self.data["growth"] is not None
+        return self.data.get("growth") is not None
 
     @property
     def has_mechanics(self) -> bool:
         """Growth or a pressure load: the mechanics is solved."""
-        return self.has_growth or self.data["boundary"]["pressure"] is not None
+        return self.has_growth or self["boundary.pressure"] is not None
 
     @property
     def scheme(self) -> str:
@@ -50,7 +50,25 @@ class Facts:
 
     @property
     def steps(self) -> float:
+        """time.end / time.dt."""
         return self["time.end"] / self["time.dt"]
+
+    def facts(self) -> Facts:
+        """The scene with what its keys make (built on first use)."""
+        return Facts(self.path, self.data)
+
+
+@dataclass
+class Facts(Scene):
+    """A filled scene and what its keys make; `given` holds the dotted keys written in the file
+    or set by `settings` (the --set texts), which only the rules read."""
+
+    given: set[str] = field(default_factory=set)
+    settings: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def file(self) -> str:
+        return str(self.path)
 
     @cached_property
     def network(self):
