@@ -30,6 +30,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from netdsl.errors import ModelError, NetdslError, SceneError
+from netdsl.scene.scene import Scene as SceneBase
 
 __all__ = ["Model", "Trajectory", "Equilibrium", "Scene", "Run", "load_model", "load_scene",
            "run_scene", "read_run"]
@@ -333,43 +334,20 @@ def _settings(settings: Mapping | None, resolution=None, backend=None,
     return text
 
 
-class Scene:
+class Scene(SceneBase):
     """A validated scene (:func:`netdsl.scene.schema.load_scene`) with the settings it was
     loaded with. ``scene["time.end"]`` reads a dotted key (defaults filled in), ``data`` is
-    the whole scene as a dict, ``describe()`` the plan (which effects are on)."""
-
-    def __init__(self, scene, settings: dict[str, str]):
-        self._scene, self.settings = scene, dict(settings)
-
-    def __repr__(self) -> str:
-        return f"<netdsl.Scene {str(self.path)!r}, settings {self.settings}>"
-
-    @property
-    def path(self) -> Path:
-        return self._scene.path
-
-    @property
-    def model_path(self) -> Path:
-        return self._scene.model_path
-
-    @property
-    def data(self) -> dict:
-        import copy
-        return copy.deepcopy(self._scene.data)
-
-    def __getitem__(self, key: str) -> Any:
-        try:
-            return self._scene[key]
-        except (KeyError, TypeError):
-            raise SceneError("no such scene key", file=str(self.path), key=key) from None
+    the whole scene as a dict, ``describe()`` the plan (which effects are on), ``model()``
+    the scene's model."""
 
     def model(self) -> Model:
         """The scene's model (without the scene's parameter overrides)."""
         return load_model(self.model_path)
 
     def describe(self) -> str:
+        """The plan: which effects are on (netdsl.scene.plan)."""
         from netdsl.scene.plan import make_plan
-        return make_plan(self._scene).describe()
+        return make_plan(self).describe()
 
 
 def load_scene(path, settings: Mapping | None = None, *, resolution=None, backend=None,
@@ -378,10 +356,15 @@ def load_scene(path, settings: Mapping | None = None, *, resolution=None, backen
     (``"time.end"``) or a model parameter (``"Dm"``) to a Python value, as ``--set`` does;
     keywords add more (``Dm=1e-8``); ``resolution`` ("coarse", "reference", "fine" or 1..6)
     and ``backend`` set ``mesh.resolution`` and ``backend``."""
+    return _load(path, _settings(settings, resolution, backend, overrides))
+
+
+def _load(path, text: dict[str, str]) -> Scene:
+    """The scene file with settings given as TOML texts."""
     from netdsl.scene.schema import load_scene as load
 
-    text = _settings(settings, resolution, backend, overrides)
-    return Scene(load(path, text), text)
+    loaded = load(path, text)
+    return Scene(loaded.path, loaded.data, loaded.settings)
 
 
 def run_scene(scene, out, *, settings: Mapping | None = None, resolution=None, backend=None,
@@ -395,18 +378,16 @@ def run_scene(scene, out, *, settings: Mapping | None = None, resolution=None, b
     from netdsl.driver import run_plan
     from netdsl.scene.plan import make_plan
 
-    if isinstance(scene, Scene):
+    if isinstance(scene, SceneBase):
         extra = _settings(settings, resolution, backend, overrides)
         if extra:
-            from netdsl.scene.schema import load_scene as load
-            text = {**scene.settings, **extra}
-            scene = Scene(load(scene.path, text), text)
+            scene = _load(scene.path, {**scene.settings, **extra})
     else:
         scene = load_scene(scene, settings, resolution=resolution, backend=backend,
                            **overrides)
     if out is None or str(out) == "":
         raise NetdslError("run_scene: give the output folder (out)")
-    plan = make_plan(scene._scene)
+    plan = make_plan(scene)
     report = run_plan(plan, out, progress=progress, settings=scene.settings)
     if not report.get("root", True):
         return None

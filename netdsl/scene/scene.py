@@ -14,17 +14,26 @@ from typing import Any
 from netdsl.errors import SceneError
 
 
-@dataclass
+@dataclass(repr=False)
 class Scene:
-    """A validated scene: `data` holds every key with defaults filled in."""
+    """A validated scene (netdsl.scene.schema.load_scene): `data` holds every key with its
+    default filled in, `settings` the overrides it was loaded with (dotted key or parameter
+    name -> TOML text, as --set). ``scene["time.end"]`` reads a dotted key."""
 
     path: Path
     data: dict[str, Any]
+    settings: dict[str, str] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return f"<netdsl.Scene {str(self.path)!r}, settings {self.settings}>"
 
     def __getitem__(self, key: str) -> Any:
         value: Any = self.data
-        for part in key.split("."):
-            value = value[part]
+        try:
+            for part in key.split("."):
+                value = value[part]
+        except (KeyError, TypeError):
+            raise SceneError("no such scene key", file=str(self.path), key=key) from None
         return value
 
     @property
@@ -55,16 +64,15 @@ class Scene:
 
     def facts(self) -> Facts:
         """The scene with what its keys make (built on first use)."""
-        return Facts(self.path, self.data)
+        return Facts(self.path, self.data, self.settings)
 
 
-@dataclass
+@dataclass(repr=False)
 class Facts(Scene):
     """A filled scene and what its keys make; `given` holds the dotted keys written in the file
-    or set by `settings` (the --set texts), which only the rules read."""
+    or set by `settings`, which only the rules read."""
 
     given: set[str] = field(default_factory=set)
-    settings: dict[str, str] = field(default_factory=dict)
 
     @property
     def file(self) -> str:

@@ -364,11 +364,11 @@ def load_scene(path: str | Path, settings: dict[str, str] | None = None) -> Scen
     text), check every key and rule of SCHEMA and RULES and fill in the defaults."""
     path, settings = Path(path), dict(settings or {})
     raw = apply_settings(_read_toml(path), settings, str(path))
-    facts = Facts(path, fill(SCHEMA, raw, "", str(path), OPTIONAL_TABLES), given_keys(raw),
-                  settings)
+    facts = Facts(path, fill(SCHEMA, raw, "", str(path), OPTIONAL_TABLES), settings,
+                  given=given_keys(raw))
     for key, source in DERIVED_DEFAULTS.items():
         table, name = key.rsplit(".", 1)
         if facts[key] is None:
             facts[table][name] = facts[source]
     check_rules(RULES, facts)
-    return Scene(path, facts.data)
+    return Scene(path, facts.data, settings)
