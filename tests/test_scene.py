@@ -172,7 +172,8 @@ def test_builtin_only_keys_with_a_file_mesh_are_errors(tmp_path, scene_file, key
     import meshio
     mesh = graft_mesh(2, 2, 2)
     meshio.write(tmp_path / "m.vtu", meshio.Mesh(mesh.points, [("tetra", mesh.tets)]))
-    text = GRAFT.replace('builtin = "graft"\nresolution = "coarse"', f'file = "m.vtu"\n{key} = {value}')
+    text = GRAFT.replace('builtin = "graft"\nresolution = "coarse"',
+                         f'file = "m.vtu"\n{key} = {value}')
     with pytest.raises(SceneError, match="built-in meshes only") as info:
         load_scene(scene_file(text))
     assert info.value.key == f"mesh.{key}"

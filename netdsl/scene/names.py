@@ -5,9 +5,9 @@ True or raises a SceneError naming the key, with the nearest known name."""
 
 from __future__ import annotations
 
+from netdsl.errors import SceneError
 from netdsl.mechanics.laws import BUILTIN, DEFAULT_MODEL, RESERVED
 from netdsl.scene.check import closest, suggestion
-from netdsl.errors import SceneError
 from netdsl.scene.scene import Facts, Scene
 
 
@@ -96,5 +96,6 @@ def surfaces_exist(scene: Scene, surfaces, mesh: str) -> bool:
         if name not in surfaces:
             raise SceneError(f"no boundary named {name!r} on {mesh}"
                              + suggestion(str(name), surfaces)
-                             + f" (it has: {', '.join(surfaces)})", file=str(scene.path), key=key)
+                             + f" (it has: {', '.join(surfaces)})", file=str(scene.path),
+                             key=key)
     return True
