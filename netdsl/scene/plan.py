@@ -278,7 +278,7 @@ def make_plan(scene: Scene) -> Plan:
     names = [s.name for s in system.states]
     mesh = _mesh(scene)
     growth = _growth_law(scene, facts)
-    scheme = {"scheme": facts.scheme, "rtol": float(scene["time.rtol"])}
+    scheme = {"scheme": facts.scheme, "rtol": facts.rtol}
     mechanics = _mechanics(scene, facts, growth is not None, scheme["rtol"])
     if mechanics is not None:
         _check_constrained(scene, mesh, mechanics)

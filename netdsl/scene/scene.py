@@ -13,6 +13,9 @@ from typing import Any
 
 from netdsl.errors import SceneError
 
+#: time.rtol when a scene sets none and steps by TR-BDF2 (the accurate default).
+DEFAULT_RTOL = 1e-3
+
 
 @dataclass(repr=False)
 class Scene:
@@ -51,11 +54,16 @@ class Scene:
 
     @property
     def scheme(self) -> str:
-        """time.scheme with `auto` resolved (`trbdf2` with an error target, else `euler`)."""
-        scheme = self["time.scheme"]
-        if scheme == "auto":
-            return "trbdf2" if self["time.rtol"] > 0 else "euler"
-        return scheme
+        """time.scheme: `trbdf2` (the default) or `euler`."""
+        return self["time.scheme"]
+
+    @property
+    def rtol(self) -> float:
+        """time.rtol, or its default: DEFAULT_RTOL with `trbdf2`, 0 (fixed steps) with `euler`."""
+        rtol = self["time.rtol"]
+        if rtol is None:
+            return DEFAULT_RTOL if self.scheme == "trbdf2" else 0.0
+        return float(rtol)
 
     @property
     def steps(self) -> float:

@@ -130,13 +130,14 @@ SCHEMA: dict[str, Any] = {
         "output_every": Key(NUMBER, None, "year", "output interval, a whole multiple of dt "
                             "(default: end; the last time is always written); with "
                             "time.rtol > 0 also the largest step"),
-        "scheme": Key(str, "auto", "", "`euler` (the paper's first-order scheme: backward-Euler "
-                      "chemistry, growth.update theta, fixed dt), `trbdf2` (second-order "
-                      "TR-BDF2 chemistry, trapezoidal theta, Strang-split diffusion) or `auto` "
-                      "(`trbdf2` when time.rtol > 0, else `euler`)", ("auto", "euler", "trbdf2")),
-        "rtol": Key(NUMBER, 0.0, "", "target local error (relative, on the species and theta) "
+        "scheme": Key(str, "trbdf2", "", "`trbdf2` (second-order TR-BDF2 chemistry, "
+                      "trapezoidal theta, Strang-split diffusion, steps chosen by error control "
+                      "at time.rtol) or `euler` (the paper's first-order scheme: backward-Euler "
+                      "chemistry, growth.update theta, fixed steps of dt)", ("euler", "trbdf2")),
+        "rtol": Key(NUMBER, None, "", "target local error (relative, on the species and theta) "
                     "of each TR-BDF2 step, which is then chosen by error control (first step "
-                    "dt, none longer than output_every); 0: fixed steps of dt",
+                    "dt, none longer than output_every); default 1e-3 with time.scheme = "
+                    "`trbdf2`; 0: fixed steps of dt; not with `euler`",
                     range=Range(0, 1, open_high=True)),
     },
     "coupling": {
@@ -257,9 +258,9 @@ RULES: list[Rule] = [
          "'euler'; TR-BDF2 repeats a two-way step with the solved stress instead "
          "(docs/theory.md §8.6): drop coupling.relaxation",
          lambda f: f.scheme != "trbdf2" or f["coupling.relaxation"] == "aitken"),
-    Rule("time.rtol", "time.rtol > 0 sets an error target, which the fixed steps of "
-         "time.scheme = 'euler' do not have: use 'auto' or 'trbdf2', or drop time.rtol",
-         lambda f: f["time.rtol"] == 0 or f.scheme == "trbdf2"),
+    Rule("time.rtol", "time.rtol sets an error target, which the fixed steps of "
+         "time.scheme = 'euler' do not have: use time.scheme = 'trbdf2', or drop time.rtol",
+         lambda f: not f["time.rtol"] or f.scheme == "trbdf2"),
     Rule("growth.law", "growth.law is not available with time.scheme = 'trbdf2' (nor "
          "with time.rtol > 0) yet; use time.scheme = 'euler'",
          _growth(lambda f: f["growth.law"] is None or f.scheme != "trbdf2")),
