@@ -7,9 +7,9 @@ The rules, by the block's language tag and the HTML comment on the line before i
 - ``<!-- file: NAME -->`` before a block: its text is written to NAME in the page's working
   folder, for the blocks after it (a ``.net`` model, a scene, a gmsh ``.geo``).
 - ``python``: run as a script; ``bash``/``sh``: run by ``bash -e``; ``console``: the ``$ ``
-  lines are run and every other non-empty line must appear in their output. Built-in scenes run
-  coarse: a ``netdsl simulate|sweep|sensitivity`` command on a ``.toml`` without
-  ``--resolution`` gets ``--resolution coarse``.
+  lines are run and every other non-empty line must appear in their output. The paper's scenes
+  run coarse: a ``netdsl simulate|sweep|sensitivity`` command on a ``models/*.toml`` scene
+  without ``--resolution`` gets ``--resolution coarse``.
 - ``toml`` without a file marker: must parse; ``net``: must load as a model.
 - ``text`` and other tags (syntax summaries, sample output): need a not-run reason.
 - no tag: only README.md's first block, the set-up commands, which ``.ci/run`` executes (its
@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 FENCE = re.compile(r"^(?P<indent>\s*)```(?P<lang>[\w+-]*)\s*$")
 MARKER = re.compile(r"^\s*<!--\s*(?P<kind>not-run|file):\s*(?P<value>.*?)\s*-->\s*$")
-SCENE_COMMAND = re.compile(r"(netdsl\s+(?:simulate|sweep|sensitivity)\s+\S+\.toml)")
+SCENE_COMMAND = re.compile(r"(netdsl\s+(?:simulate|sweep|sensitivity)\s+models/\S+\.toml)")
 TIMEOUT_S = 300
 
 
@@ -147,7 +147,8 @@ def _env(work: Path) -> dict[str, str]:
 
 
 def coarse(command: str) -> str:
-    """Built-in scenes run coarse: add --resolution coarse to a scene command without one."""
+    """The paper's scenes (models/*.toml, reference meshes) run coarse: add --resolution coarse
+    to a scene command without one."""
     if "--resolution" in command:
         return command
     return SCENE_COMMAND.sub(r"\1 --resolution coarse", command)
