@@ -14,7 +14,8 @@ process), plus the exponent b of a least-squares fit time ~ a * size^b over the 
   reversible, 10% with a Hill-free derived rate), like a large BioNetGen network; followed by
   a well-mixed simulation to t = 1 year.
 
-Usage: python benchmarks/compile_scaling.py [--chain 250 500 1000 2000] [--mass 10000]
+Usage: python benchmarks/compile_scaling.py [--chain 250 500 1000 2000] [--mass 10000] [--report]
+(--report: also write the table to docs/reports/compile.md, with the machine and the date)
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from report import run_and_report
 
 
 def chain_network(n: int) -> str:
@@ -167,4 +170,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_and_report(main, "compile", "Compile time of large networks")

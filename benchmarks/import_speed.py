@@ -1,6 +1,6 @@
 """Import speed of the model formats (issue 12); prints a table.
 
-    .venv/bin/python benchmarks/import_speed.py
+    .venv/bin/python benchmarks/import_speed.py [--report [FILE.md]]   (docs/reports/import.md)
 
 Builds a 140-species / 200-rule Netflux workbook (openpyxl) and a 100-species SBML model
 (libsbml: 100 mass-action and 50 Michaelis-Menten reactions), then times, after the libraries
@@ -23,6 +23,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+
+from report import run_and_report
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -145,4 +147,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_and_report(main, "import", "Import speed of the model formats")

@@ -2,14 +2,17 @@
 time goes, and the headline results. Each case runs in its own process (peak RSS is its own).
 
     .venv/bin/python benchmarks/paper_cases.py [--resolution reference] [--cases graft_case1 ...]
-        [--backend skfem] [--scheme paper|trbdf2] [--repeat N] [--out runs/bench]
+        [--backend skfem] [--scheme paper trbdf2] [--repeat N] [--out runs/bench] [--report]
 
 `--scheme paper` runs the scenes as written (the paper's first-order scheme, Δt = 0.05 year);
-`--scheme trbdf2` adds `time.rtol = 1e-3` only, which selects second-order TR-BDF2 with error
-control (the scene's Δt the first step, the output interval the largest). Each row also gives the process's CPU
-time (user + system) and the load average when it ended, since this machine may be shared.
+`--scheme trbdf2` sets `time.scheme = "trbdf2"` and `time.rtol = 1e-3` only: second-order
+TR-BDF2 with error control (the scene's Δt the first step, the output interval the largest);
+`--scheme paper trbdf2` gives both tables. Each row also gives the process's CPU time (user +
+system) and the load average when it ended, since this machine may be shared.
 
 A coarse run of the first case warms the disk caches first (not reported).
+
+`--report` also writes the tables to docs/reports/performance.md, with the machine and the date.
 
 Also measures the plan's saving for one-way coupling: graft case 1 solved the per-step way
 (`coupling.mechanics_every_step = true`) against the planned way (mechanics at outputs only).
@@ -27,6 +30,15 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from report import ROOT, write_report
+
+REPORT = ROOT / "docs" / "reports" / "performance.md"
+
+#: --set options of each scheme: the scenes as written, or error-controlled TR-BDF2
+SCHEMES = {"paper": [], "trbdf2": ["--set", 'time.scheme="trbdf2"', "--set", "time.rtol=1e-3"]}
+SCHEME_TITLES = {"paper": "The scenes as written (the paper's scheme)",
+                 "trbdf2": "`time.rtol = 1e-3` (TR-BDF2 with error control)"}
 
 #: each two-way case and its one-way sibling (the same network and scene without the feedback)
 SIBLINGS = {"graft_case2": "graft_case1", "graft_case4": "graft_case3",
@@ -94,7 +106,8 @@ def main() -> None:
     ap.add_argument("--resolution", default="reference")
     ap.add_argument("--cases", nargs="*", default=CASES, choices=CASES, metavar="CASE")
     ap.add_argument("--backend", default="skfem")
-    ap.add_argument("--scheme", choices=("paper", "trbdf2"), default="paper")
+    ap.add_argument("--scheme", nargs="+", choices=SCHEMES, default=["paper"],
+                    help="one table per scheme (default: paper)")
     ap.add_argument("--out", default="runs/bench")
     ap.add_argument("--no-plan-saving", action="store_true",
                     help="skip the one-way per-step vs planned comparison")
@@ -102,12 +115,43 @@ def main() -> None:
                     help="rounds over the cases, interleaved (a slow minute of a shared "
                          "machine then falls on every case); wall_s is then the median and "
                          "wall_min, wall_max the range")
+    ap.add_argument("--report", nargs="?", const=str(REPORT), metavar="FILE.md",
+                    help=f"also write the tables to FILE.md (default {REPORT.relative_to(ROOT)})"
+                         ", with the machine and the date")
     args = ap.parse_args()
     if not args.cases:
         ap.error("argument --cases: name at least one case")
     if args.repeat < 1:
         ap.error(f"argument --repeat: must be >= 1, got {args.repeat}")
-    scheme = [] if args.scheme == "paper" else ["--set", "time.rtol=1e-3"]
+    rows, sections = measure(args)
+    text = "\n\n".join(sections)
+    print(text)
+    if args.report:
+        path = Path(args.report)
+        write_report(path.stem, "Performance: the paper's seven cases", _preamble(args) + text,
+                     folder=path.resolve().parent)
+        print(f"wrote {path}", file=sys.stderr)
+    failed = sorted({r["case"] for r in rows if "error" in r})
+    if failed:
+        _fail(f"{len(failed)} case(s) failed ({', '.join(failed)}): see the error column")
+
+
+def measure(args) -> tuple[list[dict], list[str]]:
+    """Run the cases for each scheme (and the plan's saving); all rows and the report's
+    Markdown sections."""
+    rows, sections = [], []
+    for name in args.scheme:
+        scheme_rows, scheme_sections = measure_scheme(args, SCHEMES[name])
+        rows += scheme_rows
+        sections += [f"## {SCHEME_TITLES[name]}", *scheme_sections]
+    if not args.no_plan_saving:
+        sections += ["## The plan's saving (one-way coupling)",
+                     *plan_saving(args, rows, SCHEMES[args.scheme[0]])]
+    return rows, sections
+
+
+def measure_scheme(args, scheme: list[str]) -> tuple[list[dict], list[str]]:
+    """The cases with the --set options ``scheme``: rows and Markdown sections."""
     # warm-up (not reported): the first netdsl process after a while loads its libraries and
     # numba caches from disk, 1.5-3 s that would otherwise fall on the first case
     warm = run_case(args.cases[0], Path(args.out) / "warm-up", "coarse", args.backend, scheme)
@@ -120,29 +164,46 @@ def main() -> None:
                                        args.backend, scheme))
             print(json.dumps(runs[case][-1]), file=sys.stderr)
     rows = [median_row(runs[case]) for case in args.cases]
-    print(table(rows))
+    sections = [table(rows)]
     walls = {r["case"]: r["wall_s"] for r in rows if "error" not in r}
     ratios = [f"{two} / {one} {walls[two] / walls[one]:.2f}" for two, one in SIBLINGS.items()
               if two in walls and one in walls]
     if ratios:
-        print("\ntwo-way / one-way sibling, wall time: " + ", ".join(ratios))
-    if not args.no_plan_saving:
-        planned = next((r for r in rows if r["case"] == "graft_case1"), None) or \
-            run_case("graft_case1", Path(args.out) / "graft_case1", args.resolution,
-                     args.backend, [])
-        per_step = run_case("graft_case1", Path(args.out) / "graft_case1_per_step",
-                            args.resolution, args.backend,
-                            ["--set", "coupling.mechanics_every_step=true"])
-        print("\none-way graft case 1: planned (mechanics at outputs) vs per-step mechanics")
-        print(table([dict(planned, case="planned"), dict(per_step, case="per step")]))
-        if "error" not in per_step and "error" not in planned:
-            print(f"time ratio per-step / planned: {per_step['run_s'] / planned['run_s']:.1f}; "
-                  f"J_max {per_step['J_max']:.6g} vs {planned['J_max']:.6g}, "
-                  f"theta_max {per_step['theta_max']:.6g} vs {planned['theta_max']:.6g}")
-        rows += [planned, per_step]
-    failed = sorted({r["case"] for r in rows if "error" in r})
-    if failed:
-        _fail(f"{len(failed)} case(s) failed ({', '.join(failed)}): see the error column")
+        sections.append("Two-way / one-way sibling, wall time: " + ", ".join(ratios) + ".")
+    return rows, sections
+
+
+def plan_saving(args, rows: list[dict], scheme: list[str]) -> list[str]:
+    """Graft case 1 with the mechanics at every step against the plan (at outputs only), both
+    with the --set options ``scheme``."""
+    planned = next((r for r in rows if r["case"] == "graft_case1"), None) or \
+        run_case("graft_case1", Path(args.out) / "graft_case1", args.resolution,
+                 args.backend, scheme)
+    per_step = run_case("graft_case1", Path(args.out) / "graft_case1_per_step",
+                        args.resolution, args.backend,
+                        [*scheme, "--set", "coupling.mechanics_every_step=true"])
+    rows += [planned, per_step]
+    sections = ["One-way graft case 1: planned (mechanics at output times) against per-step "
+                "mechanics:",
+                table([dict(planned, case="planned"), dict(per_step, case="per step")])]
+    if "error" not in per_step and "error" not in planned:
+        sections.append(
+            f"Time ratio per-step / planned: {per_step['run_s'] / planned['run_s']:.1f}; "
+            f"J_max {per_step['J_max']:.6g} against {planned['J_max']:.6g}, "
+            f"theta_max {per_step['theta_max']:.6g} against {planned['theta_max']:.6g}.")
+    return sections
+
+
+def _preamble(args) -> str:
+    rounds = (f"the median of {args.repeat} interleaved rounds (wall_min, wall_max: their range)"
+              if args.repeat > 1 else "one round")
+    return (f"Resolution `{args.resolution}`, backend `{args.backend}`; each case in "
+            f"its own process after a coarse warm-up run; wall time of `netdsl simulate`, "
+            f"{rounds}. `wall_s` is the whole process, `run_s` the run itself; steps are "
+            f"accepted (and rejected) time steps; `newton` the Newton iterations; "
+            f"`peak_rss_MB` the process's peak memory. On a shared machine wall times vary by "
+            f"20-30 % between runs minutes apart with identical iteration counts; `cpu_s` and "
+            f"the load average tell how far it was shared.\n\n")
 
 
 def _fail(message: str) -> None:

@@ -1,7 +1,7 @@
 """Speed of the many-run commands (issue 14); prints a table.
 
-    .venv/bin/python benchmarks/sweep_speed.py sobol              # seconds
-    .venv/bin/python benchmarks/sweep_speed.py sweep [--resolution reference] [--t-end 8]
+    .venv/bin/python benchmarks/sweep_speed.py sobol [--report]   # seconds; docs/reports/sensitivity.md
+    .venv/bin/python benchmarks/sweep_speed.py sweep [--resolution reference] [--t-end 8] [--report]
 
 sobol: a 1,024-sample Sobol analysis (1024 x (2*4 + 2) = 10,240 steady states) of
 models/aneurysm.net's MMP with 4 varied parameters (kd, c_max and the Hill defaults n_hill,
@@ -34,6 +34,8 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from netdsl.sweep import Sampler
+
+from report import run_and_report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -146,4 +148,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if "sobol" in sys.argv:
+        run_and_report(main, "sensitivity", "Speed of a network's global sensitivity analysis")
+    else:
+        run_and_report(main, "sweeps", "Speed of a sweep: serial, Dask and a process pool")
