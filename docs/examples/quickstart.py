@@ -1,4 +1,5 @@
-"""The README's Python API example, run from the repository root (where models/ is)."""
+"""A tour of the Python API (docs/guide/python.md), run from the repository root (where models/
+is): a network well-mixed and at steady state, then a scene on the coarse mesh."""
 
 import os
 import tempfile
@@ -25,3 +26,9 @@ result = netdsl.run_scene("models/graft_case1.toml", out, resolution="coarse",
 print(result.times, result.summary["theta_max"])      # summary.csv as {column: array}
 theta = netdsl.read_run(out).field("theta", time=0.5)  # one vertex field [nv]
 print(theta.min(), theta.max())
+
+assert model.species == ("MAPK", "Smad", "MMP", "TIMP") and model.parameters["kd"] == 1.0
+assert run.t[-1] == 10 and abs(run["MMP"][-1] - 0.22904) < 1e-4
+assert abs(eq["MMP"].max() - 0.25022) < 1e-4 and eq.stable.all()
+assert list(result.times) == [0.0, 0.5] and theta.shape == (len(result.points),)
+assert abs(result.summary["theta_max"][-1] - 1.00826) < 1e-3

@@ -21,3 +21,9 @@ for t, theta in zip(run.summary["t"], run.summary["theta_max"]):
 theta = run.field("theta", time=1.0)
 print(f"theta at t = 1 over the vertices: {theta.min():.5f} .. {theta.max():.5f}")
 print(f"Newton iterations: {run.report['newton_iterations']}; outputs in {out}")
+
+# what this example shows: three outputs, growth of about 4 % by year 1, the files written
+assert list(run.times) == [0.0, 0.5, 1.0]
+assert abs(run.summary["theta_max"][-1] - 1.0433) < 2e-3
+assert theta.shape == (len(run.points),) and theta.max() == run.summary["theta_max"][-1]
+assert all((Path(out) / name).exists() for name in ("fields.xdmf", "summary.csv", "run.json"))

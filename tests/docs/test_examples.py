@@ -1,10 +1,11 @@
-"""Every docs/examples/*.py runs to completion (found by glob: a new example is tested too), and
-the README's Python API example is one of them."""
+"""Every docs/examples/*.py runs to completion (found by glob: a new example is tested too) and
+asserts what it shows: its own assert statements check numbers, shapes or files, so a wrong
+result fails the run. (The code blocks of README.md and docs/ are run by test_code_blocks.py.)"""
 
 from __future__ import annotations
 
+import ast
 import os
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -33,21 +34,12 @@ def test_example_runs(script, tmp_path):
     assert sorted(p.name for p in EXAMPLES.iterdir()) == before, "an example wrote into docs/"
 
 
-def _readme_api_blocks() -> list[str]:
-    text = (ROOT / "README.md").read_text()
-    start = text.find("\n## Python API")
-    if start < 0:
-        return []
-    end = text.find("\n## ", start + 1)
-    section = text[start:end if end > 0 else None]
-    return re.findall(r"```python\n(.*?)```", section, flags=re.S)
-
-
-def test_readme_example_is_a_tested_example():
-    blocks = _readme_api_blocks()
-    assert blocks, "README.md has no ```python block under '## Python API'"
-    sources = [p.read_text() for p in SCRIPTS]
-    for block in blocks:
-        lines = [line for line in block.strip().splitlines() if line.strip()]
-        assert any(all(line in src.splitlines() for line in lines) for src in sources), \
-            f"this README example is not (line for line) in docs/examples/*.py:\n{block}"
+@pytest.mark.parametrize("script", SCRIPTS, ids=[p.stem for p in SCRIPTS])
+def test_example_asserts_what_it_shows(script):
+    """At least two top-level assert statements, each comparing something."""
+    tree = ast.parse(script.read_text())
+    asserts = [node for node in tree.body if isinstance(node, ast.Assert)]
+    assert len(asserts) >= 2, f"{script.name}: assert the numbers, shapes or files it shows"
+    for node in asserts:
+        assert any(isinstance(n, (ast.Compare, ast.Call)) for n in ast.walk(node.test)), \
+            f"{script.name}:{node.lineno}: an assert that compares nothing"
