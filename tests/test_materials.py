@@ -191,8 +191,8 @@ def test_skfem_mechanics_uses_the_grown_fibre_direction():
     a0 = directions.parse_direction([float(x) for x in st["a0"]], key="material.a0")
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="line",
                            direction=st["n"], law=FIBRE, fibres=(a0, None))
-    mech.set_growth(np.full(len(mesh.points), st["theta"]))
-    coords = mech.space.coords
+    mech.set_loads(np.full(len(mesh.points), st["theta"]))
+    coords = mech.discretization.space.coords
     mech.u = (coords @ (st["F"] - np.eye(3)).T).ravel()
     sigma = st["P"] @ st["F"].T / np.linalg.det(st["F"])
     voigt = sigma[[0, 1, 2, 1, 0, 0], [0, 1, 2, 2, 2, 1]]
@@ -234,8 +234,8 @@ def test_skfem_prestretch_of_the_natural_state_at_a_homogeneous_state():
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, growth="line",
                            direction=(1, 0, 0), law=FIBRE, fibres=(a0, None),
                            prestretch=(st["lam"], axial))
-    mech.set_growth(np.full(len(mesh.points), st["theta"]))
-    mech.u = (mech.space.coords @ (st["F"] - np.eye(3)).T).ravel()
+    mech.set_loads(np.full(len(mesh.points), st["theta"]))
+    mech.u = (mech.discretization.space.coords @ (st["F"] - np.eye(3)).T).ravel()
     sigma = st["P"] @ st["F"].T / np.linalg.det(st["F"])
     voigt = sigma[[0, 1, 2, 1, 0, 0], [0, 1, 2, 2, 2, 1]]
     fields = mech.vertex_fields()

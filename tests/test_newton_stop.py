@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from netdsl.backends.skfem import mechanics
+from netdsl.mechanics import solver
 from netdsl.cli.main import main
 
 
@@ -23,8 +23,8 @@ def _change_against_a_tight_stop(tmp_path, monkeypatch, args) -> float:
     """Largest change of a summary column (relative to its scale) between a run with the
     plan's Newton stop and one stopping at 1e-11 of ‖u‖."""
     assert main([*args, "--out", str(tmp_path / "default")]) == 0
-    newton = mechanics.newton
-    monkeypatch.setattr(mechanics, "newton", lambda s, o: newton(s, replace(o, itol=1e-11)))
+    newton = solver.newton
+    monkeypatch.setattr(solver, "newton", lambda s, o: newton(s, replace(o, itol=1e-11)))
     assert main([*args, "--out", str(tmp_path / "tight")]) == 0
     monkeypatch.undo()
     default, tight = _summary(tmp_path / "default"), _summary(tmp_path / "tight")

@@ -73,6 +73,30 @@ def coupling_fill(dN, u3, sdofs, G, Jg, p, fa, fb, out):
                 out[e, q, 1] = s / det
 
 
+@numba.njit(cache=True)
+def _add_tangent(dN, A, w, B, ke):
+    """ke[3n,3n] += w ∇δu : A : ∇du at one quadrature point: dN[n,3] the shape-function
+    gradients (1/mm), A[3,3,3,3] = ∂P/∂F (MPa), w the weight (mm³), B[n,3,3,3] workspace."""
+    nn = dN.shape[0]
+    # B[b, i, J, k] = Σ_L A[i, J, k, L] dN_b,L
+    for b in range(nn):
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    s = 0.0
+                    for l in range(3):
+                        s += A[i, j, k, l] * dN[b, l]
+                    B[b, i, j, k] = s
+    for a in range(nn):
+        for i in range(3):
+            for b in range(nn):
+                for k in range(3):
+                    s = 0.0
+                    for j in range(3):
+                        s += dN[a, j] * B[b, i, j, k]
+                    ke[3 * a + i, 3 * b + k] += w * s
+
+
 @numba.njit(parallel=True, cache=True)
 def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin, qc):
     """Element residual re[ne,3n] = ∫ P : ∇δu dV and, if `tangent`, ke[ne,3n,3n] =
@@ -119,21 +143,5 @@ def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin, 
                         s += P[i, j] * dN[e, q, a, j]
                     re[e, 3 * a + i] += w * s
             if tangent:
-                # B[b, i, J, k] = Σ_L A[i, J, k, L] dN_b,L
-                for b in range(nn):
-                    for i in range(3):
-                        for j in range(3):
-                            for k in range(3):
-                                s = 0.0
-                                for l in range(3):
-                                    s += A[i, j, k, l] * dN[e, q, b, l]
-                                B[b, i, j, k] = s
-                for a in range(nn):
-                    for i in range(3):
-                        for b in range(nn):
-                            for k in range(3):
-                                s = 0.0
-                                for j in range(3):
-                                    s += dN[e, q, a, j] * B[b, i, j, k]
-                                ke[e, 3 * a + i, 3 * b + k] += w * s
+                _add_tangent(dN[e, q], A, w, B, ke[e])
         jmin[e] = jm

@@ -116,14 +116,8 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
                 stats["life"] = stats["age"]
                 factor_cost = opts.factor_cost / stats["life"]
             stats["age"] = 1
-        alpha, accepted = 1.0, False
-        for _ in range(opts.max_line_search + 1):
-            res_t = system.residual_norm(alpha)
-            if np.isfinite(res_t) and res_t < (1 - 1e-4 * alpha) * res:
-                accepted = True
-                break
-            alpha *= 0.5
-        if not accepted:
+        alpha, res_t = _line_search(system, res, opts.max_line_search)
+        if alpha is None:
             if kind != FRESH:
                 system.factored, kind = False, FRESH             # stale factor: refactor
                 continue
@@ -147,6 +141,19 @@ def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
             if converged:
                 system.factored = False              # the next solve starts with a fresh one
     return SolveInfo(iterations=it, factorizations=nfact, residuals=tuple(history))
+
+
+def _line_search(system: NewtonSystem, res: float, max_halvings: int
+                 ) -> tuple[float | None, float]:
+    """The first step α = 1, 1/2, … (at most `max_halvings` halvings) that reduces ‖R‖ below
+    (1 − 1e-4 α)·res (Armijo): (α, its ‖R‖), or (None, the last trial's ‖R‖)."""
+    alpha = 1.0
+    for _ in range(max_halvings + 1):
+        res_t = system.residual_norm(alpha)
+        if np.isfinite(res_t) and res_t < (1 - 1e-4 * alpha) * res:
+            return alpha, res_t
+        alpha *= 0.5
+    return None, res_t
 
 
 def _over(value: float, tolerance: float) -> float:

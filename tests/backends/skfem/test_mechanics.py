@@ -106,16 +106,16 @@ def test_tangent_matches_central_differences(pressure):
     mech = GrowthMechanics(points, tets, sets, growth="area", direction=(0.6, 0, 0.8),
                            rollers={"z0": 2, "x0": 0, "y0": 1}, pressure_surface="x1")
     rng = np.random.default_rng(1)
-    mech.set_growth(1.0 + 0.5 * rng.random(len(points)))
-    mech.pressure = pressure
-    u = 0.02 * rng.standard_normal(mech.space.ndof)
-    u[mech._constrained] = 0.0
-    _, Kmat, _ = mech.assemble(u)
+    mech.set_loads(1.0 + 0.5 * rng.random(len(points)), pressure)
+    disc = mech.discretization
+    u = 0.02 * rng.standard_normal(disc.space.ndof)
+    u[disc.constrained] = 0.0
+    _, Kmat, _ = disc.assemble(u)
     h = 1e-6                                   # FD error measured ∝ h² (exact tangent)
     for _ in range(5):
-        v = rng.standard_normal(mech.space.ndof)
-        v[mech._constrained] = 0.0
-        fd = (mech.assemble(u + h * v, False)[0] - mech.assemble(u - h * v, False)[0]) / (2 * h)
+        v = rng.standard_normal(disc.space.ndof)
+        v[disc.constrained] = 0.0
+        fd = (disc.assemble(u + h * v, False)[0] - disc.assemble(u - h * v, False)[0]) / (2 * h)
         np.testing.assert_allclose(Kmat @ v, fd, atol=1e-7 * np.abs(fd).max())
     if pressure:
         assert abs(Kmat - Kmat.T).max() > 1e-3            # follower load: nonsymmetric
@@ -203,7 +203,7 @@ def test_newton_failure_raises_and_restores_last_converged_state(block):
     with pytest.raises(SolverError, match="did not converge"):
         mech.solve(1 + 2.0 * points[:, 2] * np.exp(-10 * points[:, 0] ** 2))
     np.testing.assert_array_equal(mech.u, u)
-    np.testing.assert_array_equal(mech.theta_vertices, theta0)
+    np.testing.assert_array_equal(mech.theta, theta0)
     assert mech.volume() == vol
     mech.newton_options = options                           # the caller cuts the step and retries
     info = mech.solve(1 + 0.3 * points[:, 2] * np.exp(-10 * points[:, 0] ** 2))
@@ -242,7 +242,6 @@ def test_the_coupling_fields_alone_equal_those_of_the_full_set(block):
     mech = GrowthMechanics(points, tets, sets, growth="line", direction=(0, 0, 1),
                            rollers=ROLLERS)
     mech.solve(1.0 + 0.3 * np.exp(-4 * (points[:, 0] + points[:, 1]) ** 2))
-    assert mech._qc_at is mech.u          # the last assembly was at the converged state
     part = mech.vertex_fields(("J", "tr_sigma"))           # its quadrature values, kept
     full = mech.vertex_fields()
     mech.u = mech.u.copy()                                 # same state, values computed anew
@@ -255,14 +254,14 @@ def test_the_coupling_fields_alone_equal_those_of_the_full_set(block):
 
 
 def test_new_growth_invalidates_the_kept_coupling_values(block):
-    """After set_growth at the same displacement the kept J, tr σ of the last assembly are
+    """After set_loads at the same displacement the kept J, tr σ of the last assembly are
     stale (Fg changed): vertex_fields computes them for the new growth."""
     points, tets, sets = block
     mech = GrowthMechanics(points, tets, sets, growth="line", direction=(0, 0, 1),
                            rollers=ROLLERS)
     mech.solve(1.0 + 0.3 * np.exp(-4 * (points[:, 0] + points[:, 1]) ** 2))
     before = mech.vertex_fields(("J", "tr_sigma"))["tr_sigma"]
-    mech.set_growth(mech.theta_vertices * 1.1)
+    mech.set_loads(mech.theta * 1.1)
     after = mech.vertex_fields(("J", "tr_sigma"))["tr_sigma"]
     full = mech.vertex_fields()["tr_sigma"]
     np.testing.assert_allclose(after, full, rtol=1e-13, atol=1e-15)

@@ -100,21 +100,22 @@ def test_the_predictor_follows_a_two_way_run_through_rejections_and_repeats(tmp_
     one step, and the extrapolated start removes most of the starting residual ‖R(u₁)‖ of the
     last converged state u₁ (measured median 0.02 of it; 0.93 when a small step after the
     first rejection was taken for a revision and froze the path's last state)."""
-    from netdsl.backends.skfem import mechanics
     from netdsl.cli.main import main
+    from netdsl.mechanics import solver
 
     ratios = []
-    predict = mechanics.GrowthMechanics._predict
+    predict = solver.GrowthMechanics.predict
 
     def logged(self, current):
-        options = predict(self, current)
-        if self._start is not None:         # an extrapolated start was taken
-            r1 = np.linalg.norm(self.assemble(self._u_converged, tangent=False)[0])
+        u1 = self.u                         # the last converged state
+        options, start = predict(self, current)
+        if start is not None:               # an extrapolated start was taken
+            r1 = np.linalg.norm(self.discretization.residual(u1)[0])
             if r1 > 0:
-                ratios.append(np.linalg.norm(self._start[0]) / r1)
-        return options
+                ratios.append(np.linalg.norm(start[0]) / r1)
+        return options, start
 
-    monkeypatch.setattr(mechanics.GrowthMechanics, "_predict", logged)
+    monkeypatch.setattr(solver.GrowthMechanics, "predict", logged)
     assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
                  str(tmp_path / "run"), "--set", "time.rtol=1e-3", "--set", "time.end=1",
                  "--set", "time.output_every=0.5"]) == 0
