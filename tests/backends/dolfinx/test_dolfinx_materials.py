@@ -52,7 +52,7 @@ def test_ufl_law_stress_equals_the_numba_kernel_at_a_homogeneous_state(name, gro
     theta = dolfinx.fem.Function(V1)
     theta.x.array[:] = 1.3
     n, a, b = _unit([0.2, 0.3, 1.0]), _unit([1.0, 0.4, 0.1]), _unit([-0.3, 1.0, 0.5])
-    k = kinematics(u, theta, ufl.as_vector(list(n)), growth, 0.0, 0.0, law,
+    k = kinematics(u, theta, ufl.as_vector(list(n)), growth, law,
                    ufl.as_vector(list(a)), ufl.as_vector(list(b)))
     expr = dolfinx.fem.Expression(k["P"], np.array([[0.25, 0.25, 0.25]]))
     P_ufl = expr.eval(np.array([0], np.int32)).reshape(3, 3)
@@ -104,7 +104,7 @@ def test_ufl_prestretch_of_the_natural_state_at_a_homogeneous_state():
     u.interpolate(lambda x: (st["F"] - np.eye(3)) @ x)
     theta = dolfinx.fem.Function(V1)
     theta.x.array[:] = st["theta"]
-    k = kinematics(u, theta, ufl.as_vector([1.0, 0.0, 0.0]), "line", 0.0, 0.0, FIBRE,
+    k = kinematics(u, theta, ufl.as_vector([1.0, 0.0, 0.0]), "line", FIBRE,
                    ufl.as_vector(list(st["a0"])), None,
                    (st["lam"], ufl.as_vector([0.0, 0.0, 1.0])))
     P = dolfinx.fem.Expression(k["P"], np.array([[0.25, 0.25, 0.25]]))

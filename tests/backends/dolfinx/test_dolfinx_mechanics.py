@@ -16,6 +16,8 @@ from scipy.optimize import brentq
 
 pytest.importorskip("dolfinx")
 
+from petsc4py import PETSc  # noqa: E402
+
 from netdsl.backends.dolfinx import Diffusion, GrowthMechanics  # noqa: E402
 from netdsl.errors import SolverError  # noqa: E402
 from netdsl.meshes import graft_mesh, tube_mesh  # noqa: E402
@@ -39,7 +41,7 @@ def test_linear_theta_and_facets_round_trip_through_the_vertex_map():
     mesh = graft_mesh(3, 2, 4)
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
     theta = 1 + 0.1 * mesh.points[:, 0] + 0.2 * mesh.points[:, 1] + 0.3 * mesh.points[:, 2]
-    V1, vmap = mech.V1, mech.vmap
+    V1, vmap = mech.discretization.V1, mech.discretization.vmap
     local = vmap.to_local(V1, theta)
     ids = vmap.p1_input_ids(V1)
     assert np.allclose(V1.tabulate_dof_coordinates()[:, :3], mesh.points[ids], atol=1e-14)
@@ -208,9 +210,10 @@ def test_dof_keys_name_vertices_and_edge_midpoints(order):
     mesh = graft_mesh(2, 2, 3)
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS,
                            element_order=order)
-    keys = mech.vmap.dof_keys(mech.V)
+    disc = mech.discretization
+    keys = disc.vmap.dof_keys(disc.V)
     a, b = keys // mesh.num_vertices, keys % mesh.num_vertices
-    x = mech.V.tabulate_dof_coordinates()
+    x = disc.V.tabulate_dof_coordinates()
     assert np.allclose(x, 0.5 * (mesh.points[a] + mesh.points[b]), atol=1e-14)
     assert (order == 2) == np.any(a != b)
 
@@ -283,32 +286,30 @@ def test_one_process_factors_by_pardiso_unless_mumps_is_asked_for():
         mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS,
                                linear_solver=solver)
         mech.solve(np.full(mesh.num_vertices, 1.2))
-        kinds[solver] = (mech._pardiso is not None, mech.vertex_fields()["u"])
+        kinds[solver] = (mech.discretization.solver_name == "pardiso",
+                         mech.vertex_fields()["u"])
     assert kinds[None][0] and not kinds["mumps"][0]
     np.testing.assert_allclose(kinds[None][1], kinds["mumps"][1], rtol=0, atol=1e-10)
     with pytest.raises(ValueError, match="'mumps', or 'pardiso' in one process"):
         GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, linear_solver="umfpack")
 
 
-def test_a_solve_frees_its_petsc_vectors(monkeypatch):
-    """Each Newton solve's work vectors are destroyed when it ends (left to the garbage
-    collector they were not returned: 3.5 MB per solve on the graft reference mesh, 1.07 GB
-    peak for two-way graft case 2 to t = 5 against 0.67 GB now)."""
-    from netdsl.backends.dolfinx import mechanics as module
+def test_solves_make_no_new_petsc_vectors():
+    """The discretization's work vectors serve every Newton solve (each solve's own vectors,
+    left to the garbage collector, were not returned: 3.5 MB per solve on the graft reference
+    mesh, 1.07 GB peak for two-way graft case 2 to t = 5 against 0.67 GB when freed)."""
+    import gc
 
     mesh = graft_mesh(2, 2, 2)
     mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS)
-    systems = []
-    real = module._NewtonSystem
 
-    def recorded(m):
-        systems.append(real(m))
-        return systems[-1]
+    def vectors() -> int:
+        gc.collect()
+        return sum(isinstance(obj, PETSc.Vec) and bool(obj) for obj in gc.get_objects())
 
-    monkeypatch.setattr(module, "_NewtonSystem", recorded)
-    for s in (1.1, 1.2, 1.3):
+    mech.solve(np.full(mesh.num_vertices, 1.1))
+    before = vectors()
+    for s in (1.2, 1.3, 1.4):
         mech.solve(np.full(mesh.num_vertices, s))
-    assert len(systems) >= 3
-    for system in systems:
-        assert not any(bool(v) for v in (system.x0, system.du, system.b, system.b_trial))
-    assert bool(module.compat.petsc_vector(mech.u))          # the solution's own vector lives
+    mech.vertex_fields()
+    assert vectors() == before
