@@ -1,9 +1,7 @@
 """Quasi-static kinematic growth mechanics (F = Fe·Fg, docs/theory.md §2) with DOLFINx: the UFL
 discretization under `netdsl.mechanics.solver` (the same Newton, predictor and checkpoints as
-the scikit-fem backend).
-
-P2 (or P1) vector displacement, θ as a P1 field, residual from ∂Ψ/∂F by UFL, tangent by
-`ufl.derivative`. The tangent is factored by MKL PARDISO in one process (single precision, the
+the scikit-fem backend). P2 (or P1) vector displacement, θ as a P1 field, residual from ∂Ψ/∂F
+(`kinematics.py`), tangent by `ufl.derivative`. The tangent is factored by MKL PARDISO in one process (single precision, the
 symmetric part, as in the scikit-fem backend) and by MUMPS under MPI or with
 ``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure).
 Units: mm, MPa, N. Under MPI every method is collective.
@@ -16,69 +14,21 @@ import itertools
 import dolfinx
 import numpy as np
 import scipy.sparse as sps
-import sympy as sp
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from netdsl.codegen.ufl_law import energy_function, ufl_expression
 from netdsl.errors import SolverError
-from netdsl.mechanics import material, pardiso, solver
+from netdsl.mechanics import pardiso, solver
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV
 from netdsl.mechanics.pardiso import PardisoSolver
 
 from . import compat
+from .kinematics import kinematics, ufl_arguments
 from .vertices import VertexMap
 
 _instances = itertools.count()
-
-
-def growth_law(growth: str, theta, n):
-    """UFL Fg, Fg⁻¹ and Jg for growth stretch θ along unit n (docs/theory.md §2.2), printed
-    from the sympy expressions of `netdsl.mechanics.material` (the scikit-fem kernels' source)."""
-    th = sp.Symbol("theta", positive=True)
-    ns = sp.Matrix(sp.symbols("n0:3", real=True))
-    operands = {th: theta, **{ns[i]: n[i] for i in range(3)}}
-    Fg, Jg = material.growth_tensor(growth, th, ns)
-    G = material.growth_inverse(growth, th, ns)
-
-    def matrix(M):
-        return ufl.as_matrix([[ufl_expression(M[i, j], operands) for j in range(3)]
-                              for i in range(3)])
-    return matrix(Fg), matrix(G), ufl_expression(Jg, operands)
-
-
-def _unit(v):
-    return v / ufl.sqrt(ufl.dot(v, v))
-
-
-def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None) -> dict:
-    """UFL F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and
-    the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
-    it). The strain energy `law` is printed from its sympy expression into UFL in the
-    invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
-    P = ∂(Jg W)/∂F by `ufl.diff`. `prestretch` (λ, d), d a unit UFL vector, or None."""
-    F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
-    Fg, G, Jg = growth_law(growth, theta, n)
-    if prestretch is not None:
-        lam, d = prestretch
-        dd = ufl.outer(d, d)
-        G, Jg = (ufl.Identity(3) + (lam - 1) * dd) * G, Jg / lam
-        a0, b0 = (None if v is None else (ufl.Identity(3) + (1 / lam - 1) * dd) * v
-                  for v in (a0, b0))
-    zero = ufl.as_vector([0.0, 0.0, 0.0])
-    a, b = (zero if v is None else _unit(Fg * v) for v in (a0, b0))
-    Fe = F * G
-    Je = ufl.det(Fe)
-    C = Fe.T * Fe
-    I1 = ufl.tr(C)
-    W = energy_function(law.expression, law.params)(
-        I1, (I1**2 - ufl.tr(C * C)) / 2, Je, ufl.dot(a, C * a), ufl.dot(b, C * b),
-        ufl.dot(a, C * b), list(law.values))
-    P = ufl.diff(Jg * W, F)
-    J = ufl.det(F)
-    return dict(F=F, J=J, Je=Je, Jg=Jg, P=P, sigma=P * F.T / J, G=G, a=a, b=b)
 
 
 class GrowthMechanics(solver.GrowthMechanics):
@@ -124,7 +74,7 @@ class DolfinxDiscretization:
         self._quadrature_degree = setup.quadrature_degree
         dx = ufl.Measure("dx", domain=mesh,
                          metadata={"quadrature_degree": setup.quadrature_degree})
-        k = kinematics(self.u, self.theta, *ufl_directions(setup.kinematics, mesh))
+        k = kinematics(self.u, self.theta, *ufl_arguments(setup.kinematics, mesh))
         v = ufl.TestFunction(self.V)
         R = ufl.inner(k["P"], ufl.grad(v)) * dx
         self.has_pressure = pressure_surface is not None
@@ -143,7 +93,6 @@ class DolfinxDiscretization:
         self._rhs, self._du, self._work = (self._b.duplicate() for _ in range(3))
         self._linear_solver(linear_solver, setup.newton)
         self._setup_output(k, dx)
-        self._order = None
 
     def _linear_solver(self, name, options) -> None:
         """PARDISO in one process (MUMPS refactors the graft reference tangent in 1.2 s against
@@ -263,22 +212,12 @@ class DolfinxDiscretization:
 
     # -- checkpoints ------------------------------------------------------------------------
     def save(self, u: np.ndarray) -> dict:
-        """"u_keys" [N] (`VertexMap.dof_keys`, sorted) and "u" [N,3] dof values (mm),
-        independent of DOLFINx's numbering and of the number of ranks."""
-        if self._order is None:
-            keys = self.vmap.dof_keys(self.V)[:self._owned // 3]
-            keys = np.concatenate(self.comm.allgather(keys))
-            self._order = keys, np.argsort(keys)
-        keys, order = self._order
-        return {"u_keys": keys[order],
-                "u": np.concatenate(self.comm.allgather(u.reshape(-1, 3)))[order]}
+        """"u_keys" [N] (`VertexMap.dof_keys`, sorted) and "u" [N,3] dof values (mm)."""
+        keys, values = self.vmap.gather_blocks(self.V, u)
+        return {"u_keys": keys, "u": values}
 
     def load(self, state: dict, key: str) -> np.ndarray:
-        keys = self.vmap.dof_keys(self.V)[:self._owned // 3]
-        pos = np.searchsorted(state["u_keys"], keys).clip(0, len(state["u_keys"]) - 1)
-        if not np.array_equal(state["u_keys"][pos], keys):
-            raise ValueError("the saved state belongs to another mesh")
-        return np.asarray(state[key], np.float64)[pos].ravel()
+        return self.vmap.owned_blocks(self.V, state["u_keys"], state[key])
 
     # -- output -----------------------------------------------------------------------------
     def vertex_fields(self, u: np.ndarray, names) -> dict:
@@ -313,19 +252,3 @@ class DolfinxDiscretization:
         self._load(u)
         local = dolfinx.fem.assemble_scalar(self._volume)
         return float(self.comm.allreduce(local, op=MPI.SUM))
-
-
-def ufl_directions(kin, mesh) -> tuple:
-    """(n, growth, law, a0, b0, prestretch) of `kinematics` for a `Kinematics` on `mesh`:
-    DirectionFields as UFL vectors of the spatial coordinate, a constant n as a Constant."""
-    x = ufl.SpatialCoordinate(mesh)
-    n = (kin.direction.ufl_vector(x) if callable(kin.direction) else
-         dolfinx.fem.Constant(mesh, PETSc.ScalarType(kin.direction)))
-    fa, fb = kin.fibres if kin.fibres is not None else (None, None)
-    prestretch = kin.prestretch
-    if prestretch is not None:
-        lam, d = prestretch
-        prestretch = (lam, d.ufl_vector(x) if callable(d) else
-                      ufl.as_vector([float(c) for c in d]))
-    return (n, kin.growth, kin.law, None if fa is None else fa.ufl_vector(x),
-            None if fb is None else fb.ufl_vector(x), prestretch)

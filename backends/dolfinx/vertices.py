@@ -72,6 +72,25 @@ class VertexMap:
         keys[dofs] = pairs[..., 0] * self.nv + pairs[..., 1]
         return keys
 
+    def gather_blocks(self, V, owned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(keys [N] sorted, values [N, bs]) of the owned dof blocks of V on all ranks, from
+        this rank's owned values [n_owned·bs]: independent of DOLFINx's numbering and of the
+        number of ranks (`dof_keys`). Collective."""
+        n_owned, bs = V.dofmap.index_map.size_local, V.dofmap.index_map_bs
+        keys = np.concatenate(self.mesh.comm.allgather(self.dof_keys(V)[:n_owned]))
+        order = np.argsort(keys)
+        values = np.concatenate(self.mesh.comm.allgather(owned.reshape(n_owned, bs)))
+        return keys[order], values[order]
+
+    def owned_blocks(self, V, keys: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """This rank's owned dof values [n_owned·bs] of V from `gather_blocks` (keys, values),
+        possibly gathered with another number of ranks; ValueError for another mesh's keys."""
+        mine = self.dof_keys(V)[:V.dofmap.index_map.size_local]
+        pos = np.searchsorted(keys, mine).clip(0, len(keys) - 1)
+        if not np.array_equal(keys[pos], mine):
+            raise ValueError("the saved state belongs to another mesh")
+        return np.asarray(values, np.float64)[pos].ravel()
+
     def facets(self, triangles: np.ndarray, owned_only: bool = False) -> np.ndarray:
         """Sorted local facet indices of the given triangles [nf, 3] (input vertex ids), all
         local ones (for Dirichlet dofs) or only owned ones (for surface integrals).

@@ -73,7 +73,7 @@ def coupling_fill(dN, u3, sdofs, G, Jg, p, fa, fb, out):
                 out[e, q, 1] = s / det
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _add_tangent(dN, A, w, B, ke):
     """ke[3n,3n] += w ∇δu : A : ∇du at one quadrature point: dN[n,3] the shape-function
     gradients (1/mm), A[3,3,3,3] = ∂P/∂F (MPa), w the weight (mm³), B[n,3,3,3] workspace."""

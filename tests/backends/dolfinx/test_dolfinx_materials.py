@@ -17,7 +17,7 @@ from petsc4py import PETSc  # noqa: E402
 
 from netdsl.backends.dolfinx import compat  # noqa: E402
 from netdsl.backends.dolfinx import GrowthMechanics as DolfinxMechanics  # noqa: E402
-from netdsl.backends.dolfinx.mechanics import kinematics  # noqa: E402
+from netdsl.backends.dolfinx.kinematics import kinematics  # noqa: E402
 from netdsl.backends.skfem import GrowthMechanics as SkfemMechanics  # noqa: E402
 from netdsl.mechanics import directions, laws, material  # noqa: E402
 from netdsl.meshes import graft_mesh, tube_mesh  # noqa: E402

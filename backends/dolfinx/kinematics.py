@@ -1,0 +1,76 @@
+"""The UFL form of the growth kinematics of `netdsl.mechanics.kinematics` (tested against its numpy
+definition at random points) and the strain energy printed into UFL (`netdsl.codegen.ufl_law`).
+"""
+
+from __future__ import annotations
+
+import dolfinx
+import sympy as sp
+import ufl
+from petsc4py import PETSc
+
+from netdsl.codegen.ufl_law import energy_function, ufl_expression
+from netdsl.mechanics import material
+
+
+def growth_law(growth: str, theta, n):
+    """UFL Fg, Fg⁻¹ and Jg for growth stretch θ along unit n (docs/theory.md §2.2), printed
+    from the sympy expressions of `netdsl.mechanics.material` (the scikit-fem kernels' source)."""
+    th = sp.Symbol("theta", positive=True)
+    ns = sp.Matrix(sp.symbols("n0:3", real=True))
+    operands = {th: theta, **{ns[i]: n[i] for i in range(3)}}
+    Fg, Jg = material.growth_tensor(growth, th, ns)
+    G = material.growth_inverse(growth, th, ns)
+
+    def matrix(M):
+        return ufl.as_matrix([[ufl_expression(M[i, j], operands) for j in range(3)]
+                              for i in range(3)])
+    return matrix(Fg), matrix(G), ufl_expression(Jg, operands)
+
+
+def _unit(v):
+    return v / ufl.sqrt(ufl.dot(v, v))
+
+
+def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None) -> dict:
+    """UFL F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and
+    the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
+    it). The strain energy `law` is printed from its sympy expression into UFL in the
+    invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
+    P = ∂(Jg W)/∂F by `ufl.diff`. `prestretch` (λ, d), d a unit UFL vector, or None."""
+    F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
+    Fg, G, Jg = growth_law(growth, theta, n)
+    if prestretch is not None:
+        lam, d = prestretch
+        dd = ufl.outer(d, d)
+        G, Jg = (ufl.Identity(3) + (lam - 1) * dd) * G, Jg / lam
+        a0, b0 = (None if v is None else (ufl.Identity(3) + (1 / lam - 1) * dd) * v
+                  for v in (a0, b0))
+    zero = ufl.as_vector([0.0, 0.0, 0.0])
+    a, b = (zero if v is None else _unit(Fg * v) for v in (a0, b0))
+    Fe = F * G
+    Je = ufl.det(Fe)
+    C = Fe.T * Fe
+    I1 = ufl.tr(C)
+    W = energy_function(law.expression, law.params)(
+        I1, (I1**2 - ufl.tr(C * C)) / 2, Je, ufl.dot(a, C * a), ufl.dot(b, C * b),
+        ufl.dot(a, C * b), list(law.values))
+    P = ufl.diff(Jg * W, F)
+    J = ufl.det(F)
+    return dict(F=F, J=J, Je=Je, Jg=Jg, P=P, sigma=P * F.T / J, G=G, a=a, b=b)
+
+
+def ufl_arguments(kin, mesh) -> tuple:
+    """(n, growth, law, a0, b0, prestretch) of `kinematics` for a `Kinematics` on `mesh`:
+    DirectionFields as UFL vectors of the spatial coordinate, a constant n as a Constant."""
+    x = ufl.SpatialCoordinate(mesh)
+    n = (kin.direction.ufl_vector(x) if callable(kin.direction) else
+         dolfinx.fem.Constant(mesh, PETSc.ScalarType(kin.direction)))
+    fa, fb = kin.fibres if kin.fibres is not None else (None, None)
+    prestretch = kin.prestretch
+    if prestretch is not None:
+        lam, d = prestretch
+        prestretch = (lam, d.ufl_vector(x) if callable(d) else
+                      ufl.as_vector([float(c) for c in d]))
+    return (n, kin.growth, kin.law, None if fa is None else fa.ufl_vector(x),
+            None if fb is None else fb.ufl_vector(x), prestretch)
