@@ -136,7 +136,21 @@ class Reactions:
         if self.nf:
             self.x.x.array[:] = self.vmap.to_local(self.X, np.asarray(fields).reshape(self.nv, -1))
         self.c_old.x.array[:] = self.vmap.to_local(self.V, c)
-        c_old = c[self._ids]
+        x, done = self._newton(c[self._ids])
+        bad = ~done
+        first = self.comm.allreduce(int(self._ids[bad].min()) if bad.any() else self.nv,
+                                    op=MPI.MIN)
+        if first < self.nv:
+            raise SolverError(
+                f"backward Euler Newton (UFL reactions) did not converge at vertex {first} "
+                f"(dt = {dt:g} year, c = {c[first].tolist()}, fields = "
+                f"{np.asarray(fields).reshape(self.nv, -1)[first].tolist()}) after "
+                f"{self.max_iter} iterations")
+        return self.vmap.to_input(self.V, x)
+
+    def _newton(self, c_old: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Newton with a damped step at every owned vertex from c_old [n, ns] (the inputs
+        set): (x [n, ns], converged [n])."""
         x = c_old.copy()
         w = 1.0 / (self.atol + self.rtol * np.abs(c_old))
         r = self._residual(x)
@@ -152,17 +166,8 @@ class Reactions:
             failed |= ~done & singular
             blocks[singular] = np.eye(self.ns)
             d = -np.linalg.solve(blocks, r[:, :, None])[:, :, 0]
-            lam = np.ones(n)
-            decreased = done | failed
-            trial, step, gt, rt = x.copy(), np.zeros(n), g.copy(), r.copy()
-            for _half in range(MAX_HALVINGS + 1):
-                t_, s_, g_, r_ = self._trial(x, d, lam, c_old, w)
-                new = ~decreased & accept(s_ <= 1.0, g_, g, lam)
-                trial[new], step[new], gt[new], rt[new] = t_[new], s_[new], g_[new], r_[new]
-                decreased |= new
-                if self._all(decreased):
-                    break
-                lam[~decreased] *= 0.5
+            lam, decreased, (trial, step, gt, rt) = self._line_search(
+                x, d, c_old, w, g, r, done | failed)
             full = ~(done | failed) & take_full_step(decreased, lam, full_steps)
             full_steps += full & decreased
             if not self._all(~full):
@@ -175,13 +180,20 @@ class Reactions:
             done |= active & ~failed & converged(step <= 1.0, lam)
             if self._all(done | failed):
                 break
-        bad = ~done
-        first = self.comm.allreduce(int(self._ids[bad].min()) if bad.any() else self.nv,
-                                    op=MPI.MIN)
-        if first < self.nv:
-            raise SolverError(
-                f"backward Euler Newton (UFL reactions) did not converge at vertex {first} "
-                f"(dt = {dt:g} year, c = {c[first].tolist()}, fields = "
-                f"{np.asarray(fields).reshape(self.nv, -1)[first].tolist()}) after "
-                f"{self.max_iter} iterations")
-        return self.vmap.to_input(self.V, x)
+        return x, done
+
+    def _line_search(self, x, d, c_old, w, g, r, decreased):
+        """Halve the step λ (at most MAX_HALVINGS times) at the vertices not yet `decreased`
+        until `accept`: (λ [n], decreased [n], (trial x, scaled step, g, residual) there)."""
+        lam = np.ones(len(x))
+        decreased = decreased.copy()
+        trial, step, gt, rt = x.copy(), np.zeros(len(x)), g.copy(), r.copy()
+        for _half in range(MAX_HALVINGS + 1):
+            t_, s_, g_, r_ = self._trial(x, d, lam, c_old, w)
+            new = ~decreased & accept(s_ <= 1.0, g_, g, lam)
+            trial[new], step[new], gt[new], rt[new] = t_[new], s_[new], g_[new], r_[new]
+            decreased |= new
+            if self._all(decreased):
+                break
+            lam[~decreased] *= 0.5
+        return lam, decreased, (trial, step, gt, rt)
