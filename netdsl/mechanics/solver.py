@@ -53,24 +53,20 @@ class Setup:
 
 def setup(points, growth: str = "line", direction=(0, 0, 1), c1: float = 1.6667,
           K: float = 1.0, law=None, fibres=None, prestretch=None, predictor: bool = True,
-          element_order: int = 2, quadrature_degree: int = 2, rtol: float = 1e-10,
-          itol: float = 1e-9, atol: float | None = None, max_iterations: int = 30,
-          max_line_search: int = 8, reuse_factorization: bool = True,
-          refactor_ratio: float = 0.1, krylov: int = 0, krylov_rtol: float = 1e-6) -> Setup:
+          element_order: int = 2, quadrature_degree: int = 2, atol: float | None = None,
+          reuse_factorization: bool = NewtonOptions.reuse, **newton) -> Setup:
     """The `Setup` of a backend's GrowthMechanics keywords, with the defaults of both:
-    kinematics by `make_kinematics` (c1, K in MPa for the default neo-Hookean), Newton by
-    `netdsl.mechanics.newton` (`krylov`: FGMRES iterations allowed on a kept factor; 0:
-    modified Newton only), atol (N) 1e-12·modulus·L² by default (`Kinematics.modulus`, L the
-    largest extent of points [nv,3], mm)."""
+    kinematics by `make_kinematics` (c1, K in MPa for the default neo-Hookean), Newton by the
+    fields of `netdsl.mechanics.newton.NewtonOptions` (`newton`: rtol, itol, max_iterations,
+    max_line_search, refactor_ratio, krylov, krylov_rtol, ...; `reuse_factorization` is its
+    `reuse`) with atol (N) 1e-12·modulus·L² by default (`Kinematics.modulus`, L the largest
+    extent of points [nv,3], mm)."""
     if element_order not in (1, 2):
         raise ValueError(f"element order must be 1 or 2, got {element_order!r}")
     kinematics = make_kinematics(growth, direction, c1, K, law, fibres, prestretch)
-    extent = np.ptp(np.asarray(points, float), axis=0).max()
-    atol = 1e-12 * kinematics.modulus() * extent**2 if atol is None else atol
-    options = NewtonOptions(rtol=rtol, itol=itol, atol=atol, max_iterations=max_iterations,
-                            max_line_search=max_line_search, reuse=reuse_factorization,
-                            refactor_ratio=refactor_ratio, krylov=krylov,
-                            krylov_rtol=krylov_rtol)
+    if atol is None:
+        atol = 1e-12 * kinematics.modulus() * np.ptp(np.asarray(points, float), axis=0).max()**2
+    options = NewtonOptions(atol=atol, reuse=reuse_factorization, **newton)
     return Setup(kinematics, options, predictor, element_order, quadrature_degree)
 
 

@@ -7,12 +7,14 @@ a reaction step, all in input vertex order) to OUT.npz.
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 
 import h5py  # noqa: F401  (before dolfinx)
 import numpy as np
 from mpi4py import MPI
 
 from netdsl.backends.dolfinx import Diffusion, GrowthMechanics, Reactions
+from netdsl.errors import SolverError
 from netdsl.meshes import graft_mesh, tube_mesh
 from netdsl.language.parser import parse_network
 
@@ -39,6 +41,7 @@ def run_cases() -> dict[str, np.ndarray]:
     mech.solve(1 + 0.2 * np.exp(-tube.points[:, 2] ** 2), pressure=0.016)
     out["tube_volume"] = np.array(mech.volume())
     out.update({f"tube_{k}": v for k, v in mech.vertex_fields().items()})
+    out.update(_path_cases(tube))
 
     op = Diffusion(graft.points, graft.tets, [1e-2, 0.0, 1e-1])
     c = np.stack([theta, x[:, 0], x[:, 2] ** 2], axis=1)
@@ -55,6 +58,29 @@ def run_cases() -> dict[str, np.ndarray]:
     out["reactions_c"] = c
     return out
 
+
+def _path_cases(tube) -> dict[str, np.ndarray]:
+    """The predictor along the load and the growth path, a checkpoint restored into a new
+    solver, its extremes, and a failed solve that restores the last converged state."""
+    kw = dict(growth="area", rollers={"x0": 0, "y0": 1, "z0": 2, "z3": 2},
+              pressure_surface="inner")
+    shape = np.exp(-tube.points[:, 2] ** 2)
+    mech = GrowthMechanics(tube.points, tube.tets, tube.boundaries, **kw)
+    for p in (0.004, 0.008, 0.012):
+        mech.solve(np.ones(len(shape)), pressure=p)
+    for s in (0.1, 0.2, 0.3):
+        mech.solve(1 + s * shape, pressure=0.012)
+    fresh = GrowthMechanics(tube.points, tube.tets, tube.boundaries, **kw)
+    fresh.restore(mech.state())
+    fresh.solve(1 + 0.4 * shape, pressure=0.012)
+    out = {"path_u": fresh.vertex_fields()["u"],
+           "path_extremes": np.array(list(fresh.extremes().values()))}
+    fresh.newton_options = replace(fresh.newton_options, max_iterations=1)
+    try:
+        fresh.solve(1 + 2.0 * shape, pressure=0.012)
+    except SolverError:
+        out["path_restored_u"] = fresh.vertex_fields()["u"]
+    return out
 
 
 if __name__ == "__main__":
