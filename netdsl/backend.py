@@ -66,10 +66,11 @@ class MechanicsSettings:
     rollers: dict[str, int] = field(default_factory=dict)   # surface -> fixed component
     fixed: tuple[str, ...] = ()
     pressure_surface: str | None = None
-    newton_rtol: float = 1e-10
-    newton_itol: float = 1e-9                     # stop at an error estimate of itol·‖u‖
-    newton_max_iterations: int = 25
-    krylov: int = 0                               # GMRES iterations on a kept factor (0: none)
+    # Newton (None: the default of netdsl.mechanics.newton.NewtonOptions, the backends' own)
+    newton_rtol: float | None = None
+    newton_itol: float | None = None              # stop at an error estimate of itol·‖u‖
+    newton_max_iterations: int | None = None
+    krylov: int | None = None                     # GMRES iterations on a kept factor (0: none)
     element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
     # strain energy (netdsl.mechanics.laws.Law); None: neo-Hookean with c1, K
     law: Any = None
@@ -82,18 +83,17 @@ class MechanicsSettings:
 
     def solver_arguments(self) -> dict:
         """Keyword arguments of a backend's ``GrowthMechanics(points, tets, boundaries, ...)``;
-        `law`, `fibres` and `prestretch` only when set (the default neo-Hookean needs neither), `direction`
-        the DirectionField when the growth direction is a field."""
-        extra = {k: v for k, v in (("law", self.law), ("fibres", self.fibres),
-                                   ("prestretch", self.prestretch)) if v is not None}
+        `law`, `fibres`, `prestretch` and the Newton settings only when set, `direction` the
+        DirectionField when the growth direction is a field."""
+        optional = {"law": self.law, "fibres": self.fibres, "prestretch": self.prestretch,
+                    "rtol": self.newton_rtol, "itol": self.newton_itol,
+                    "max_iterations": self.newton_max_iterations, "krylov": self.krylov}
         return dict(growth=self.growth,
                     direction=self.direction if self.direction_field is None
                     else self.direction_field, c1=self.c1, K=self.K,
                     rollers=self.rollers, fixed=self.fixed,
-                    pressure_surface=self.pressure_surface, rtol=self.newton_rtol,
-                    itol=self.newton_itol, max_iterations=self.newton_max_iterations,
-                    krylov=self.krylov,
-                    element_order=self.element_order, **extra)
+                    pressure_surface=self.pressure_surface, element_order=self.element_order,
+                    **{k: v for k, v in optional.items() if v is not None})
 
 
 @runtime_checkable
