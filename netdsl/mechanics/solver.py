@@ -126,7 +126,7 @@ class GrowthMechanics:
     """
 
     def __init__(self, discretization: Discretization, setup: Setup, nv: int):
-        self.discretization, self.kinematics = discretization, setup.kinematics
+        self.discretization = discretization
         self.newton_options, self.predictor = setup.newton, setup.predictor
         self.u = discretization.zero()
         self.theta, self.pressure = np.ones(nv), 0.0
