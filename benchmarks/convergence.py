@@ -1,6 +1,6 @@
 """The paper's mesh-convergence study: graft and tube levels 1..6, unbiased and biased.
 
-    .venv/bin/python benchmarks/convergence.py [--quick] [--levels 1 2 ...] [--jobs N]
+    .venv/bin/python benchmarks/convergence.py [--quick] [--levels 1 2 ...] [--workers N]
         [--out DIR] [--cases ...] [--reuse]
 
 Cases: graft_case1 (one-way) and graft_case2 (two-way) on graft levels 1..6 (120 ... 32,400
@@ -29,7 +29,7 @@ QUICK = {"time.end": "1.0", "time.dt": "0.25", "time.output_every": "1.0"}
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="levels 1..3, 1 year (smoke run)")
-    parser.add_argument("--jobs", type=int, default=1, help="variants run at once")
+    parser.add_argument("--workers", type=int, default=1, help="variants run at once")
     parser.add_argument("--out", default="runs/convergence", help="output folder")
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     parser.add_argument("--levels", nargs="+", type=int, choices=range(1, 7),
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {case}: levels {levels[0]}..{levels[-1]}, bias none and center",
               file=sys.stderr)
         study = run_study(MODELS / f"{case}.toml", levels=levels, biases=["none", "center"],
-                          jobs=args.jobs, out=Path(args.out) / case, settings=settings,
+                          workers=args.workers, out=Path(args.out) / case, settings=settings,
                           reuse=args.reuse)
         failed += sum(r["status"] != "ok" for r in study.rows)
         print((Path(args.out) / case / "study.md").read_text())

@@ -2,7 +2,7 @@
 
 Used by the backward-Euler point stepper (``_drivers_src.be_step``, numba), the DOLFINx vertex
 solve (``backends/dolfinx/reactions.py``, numpy over all vertices at once) and the steady-state
-Newton (``equilibrium.newton``). The functions are numba ``njit``: numba code calls them on one
+Newton (``netdsl.chemistry.steady.newton``). The functions are numba ``njit``: numba code calls them on one
 point, numpy code calls them on arrays of points (the rules are elementwise).
 
 One iteration from x with the Newton update d (c in concentration):

@@ -117,7 +117,7 @@ class GrowthStepper:
 
     # ----- outputs ----------------------------------------------------------------------------
     def output_fields(self) -> dict[str, np.ndarray]:
-        """The vertex fields written at an output time (names as in the README)."""
+        """The vertex fields written at an output time (names as in docs/guide/scenes.md)."""
         parts, state = self.parts, self.parts.state
         nv = len(state.theta)
         if state.mech_fields is not None:

@@ -308,7 +308,7 @@ def make_plan(scene: Scene) -> Plan:
 
 def _newton_itol(rtol: float) -> float:
     """Newton's stop on its error estimate, relative to ‖u‖: 1e-9 with fixed steps (measured
-    to change no summary column by more than 1e-8 of its scale, tests/test_newton_stop.py);
+    to change no summary column by more than 1e-8 of its scale, tests/mechanics/test_newton_stop.py);
     with error control 1e-2·time.rtol, not looser than 1e-5, not tighter than 1e-12. Measured
     on the coarse meshes (every summary column's largest difference over its largest value):
     against a time.rtol = 1e-6 run the two-way cases' errors at rtol 1e-3 are those of
