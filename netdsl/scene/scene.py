@@ -54,8 +54,13 @@ class Scene:
 
     @property
     def scheme(self) -> str:
-        """time.scheme: `trbdf2` (the default) or `euler`."""
-        return self["time.scheme"]
+        """time.scheme, or its default: `trbdf2`, but `euler` for a scene with growth.law (a
+        law written in the scene has no trapezoidal rule yet)."""
+        scheme = self["time.scheme"]
+        if scheme is None:
+            text_law = self.has_growth and self["growth.law"] is not None
+            return "euler" if text_law else "trbdf2"
+        return scheme
 
     @property
     def rtol(self) -> float:

@@ -130,10 +130,12 @@ SCHEMA: dict[str, Any] = {
         "output_every": Key(NUMBER, None, "year", "output interval, a whole multiple of dt "
                             "(default: end; the last time is always written); with "
                             "time.rtol > 0 also the largest step"),
-        "scheme": Key(str, "trbdf2", "", "`trbdf2` (second-order TR-BDF2 chemistry, "
+        "scheme": Key(str, None, "", "`trbdf2` (second-order TR-BDF2 chemistry, "
                       "trapezoidal theta, Strang-split diffusion, steps chosen by error control "
                       "at time.rtol) or `euler` (the paper's first-order scheme: backward-Euler "
-                      "chemistry, growth.update theta, fixed steps of dt)", ("euler", "trbdf2")),
+                      "chemistry, growth.update theta, fixed steps of dt); default `trbdf2`, "
+                      "but `euler` with growth.law (no trapezoidal rule for a law written in "
+                      "the scene yet)", ("euler", "trbdf2")),
         "rtol": Key(NUMBER, None, "", "target local error (relative, on the species and theta) "
                     "of each TR-BDF2 step, which is then chosen by error control (first step "
                     "dt, none longer than output_every); default 1e-3 with time.scheme = "
@@ -258,12 +260,13 @@ RULES: list[Rule] = [
          "'euler'; TR-BDF2 repeats a two-way step with the solved stress instead "
          "(docs/theory.md §8.6): drop coupling.relaxation",
          lambda f: f.scheme != "trbdf2" or f["coupling.relaxation"] == "aitken"),
+    Rule("growth.law", "a law written in the scene has no trapezoidal rule yet, so it runs "
+         "with time.scheme = 'euler' and fixed steps only: drop time.scheme = 'trbdf2' and "
+         "time.rtol", _growth(lambda f: f["growth.law"] is None
+                              or (f.scheme != "trbdf2" and not f["time.rtol"]))),
     Rule("time.rtol", "time.rtol sets an error target, which the fixed steps of "
          "time.scheme = 'euler' do not have: use time.scheme = 'trbdf2', or drop time.rtol",
          lambda f: not f["time.rtol"] or f.scheme == "trbdf2"),
-    Rule("growth.law", "growth.law is not available with time.scheme = 'trbdf2' (nor "
-         "with time.rtol > 0) yet; use time.scheme = 'euler'",
-         _growth(lambda f: f["growth.law"] is None or f.scheme != "trbdf2")),
     Rule("backend", "the backend must be able to run scenes", _backend_runs_scenes),
     Rule("model", "model file not found", lambda f: f.model_path.is_file(),
          lambda f: f": {f.model_path}"),

@@ -119,7 +119,7 @@ def test_error_control_of_a_two_way_case_meets_its_tolerance(tmp_path, case):
     for rtol in ("1e-6", "1e-3", "1e-4"):
         out = tmp_path / rtol
         assert main(["simulate", f"models/{case}.toml", "--resolution", "coarse", "--out",
-                     str(out), "--set", f"time.rtol={rtol}"]) == 0
+                     str(out), "--set", "time.scheme=trbdf2", "--set", f"time.rtol={rtol}"]) == 0
         runs[rtol] = (_summary(out), json.loads((out / "run.json").read_text()))
     ref = runs["1e-6"][0]
     columns = [k for k in ref if k != "t" and np.abs(ref[k]).max() > 0]
@@ -145,7 +145,7 @@ def test_a_two_way_step_whose_coupling_error_stays_above_tolerance_is_rejected(t
                         lambda self, h, err: (errors.append(err), accept(self, h, err))[1])
     out = tmp_path / "run"
     assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
-                 str(out), "--set", "time.rtol=1e-3"]) == 0
+                 str(out), "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3"]) == 0
     steps = json.loads((out / "run.json").read_text())["time_steps"]
     assert len(errors) == steps["accepted"] and max(errors) <= 1.0
 
@@ -191,7 +191,7 @@ def test_accelerated_repeats_converge_where_plain_ones_stall(tmp_path, monkeypat
                 m.setattr(Coupling, "first_relaxation", lambda self, h: 1.0)
             out = tmp_path / name
             assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse",
-                         "--out", str(out), "--set", "time.rtol=1e-3"]) == 0
+                         "--out", str(out), "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3"]) == 0
         steps = json.loads((out / "run.json").read_text())["time_steps"]["accepted"]
         passes = {}
         for k, value, h in estimates:

@@ -116,6 +116,6 @@ def test_a_two_way_error_controlled_run_resumes_to_the_same_answer(tmp_path, mon
     within Newton's error target of 1e-2·rtol of ‖u‖, and the step sizes, chosen from error
     estimates that see those iterates, follow another sequence: measured 4.5e-4 of A_min's
     scale; 1.5e-4 with a 1e-3·rtol target, under 1e-5 with 1e-4·rtol)."""
-    args = ARGS + ["--set", "time.rtol=1e-3"]
+    args = ARGS + ["--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3"]
     reference, broken = _interrupted_run(tmp_path, monkeypatch, args, 8)
     _resumed_matches(args, reference, broken, 1e-3)

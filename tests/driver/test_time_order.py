@@ -5,6 +5,7 @@ controlled run (output times hit, counts in run.json). The paper's scheme stays 
 import csv
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -185,7 +186,7 @@ def test_error_control_ends_each_output_interval_without_a_sliver(tmp_path, monk
     accept = trbdf2.Controller.accept
     monkeypatch.setattr(trbdf2.Controller, "accept",
                         lambda self, h, err: steps.append(h) or accept(self, h, err))
-    simulate(tmp_path, "graft_case2", "even", "--set", "time.rtol=1e-3")
+    simulate(tmp_path, "graft_case2", "even", "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3")
     ends = np.cumsum(steps)
     landing = [i for i in range(1, len(steps))
                if abs(ends[i] / 0.5 - round(ends[i] / 0.5)) < 1e-9]
@@ -214,7 +215,7 @@ def test_a_repeated_two_way_step_is_kept_only_within_its_own_error_estimate(tmp_
     monkeypatch.setattr(TrBdf2, "trial", recording_trial)
     monkeypatch.setattr(trbdf2.Controller, "accept",
                         lambda self, h, err: kept.append(last[0]) or accept(self, h, err))
-    _, report = simulate(tmp_path, "graft_case4", "kept", "--set", "time.rtol=1e-3",
+    _, report = simulate(tmp_path, "graft_case4", "kept", "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3",
                          "--set", "time.end=1.0")
     assert len(kept) == report["time_steps"]["accepted"] > 10
     assert max(kept) <= 1.0
@@ -234,28 +235,35 @@ def test_a_failed_repeat_of_a_two_way_step_is_retried_smaller(tmp_path, monkeypa
             raise SolverError("stand-in failure")
         return repeat(self, *args)
     monkeypatch.setattr(TrBdf2, "repeat", failing_once)
-    _, report = simulate(tmp_path, "graft_case4", "failed", "--set", "time.rtol=1e-3",
+    _, report = simulate(tmp_path, "graft_case4", "failed", "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3",
                          "--set", "time.end=0.5")
     assert failed and report["time_steps"]["rejected"] >= 1
     assert report["time_steps"]["smallest_step"] < failed[0]
 
 
-def test_the_paper_scheme_is_the_default_and_an_error_target_selects_trbdf2(tmp_path):
+def test_the_paper_scenes_say_euler_and_a_scene_without_a_scheme_gets_trbdf2(tmp_path):
     _, report = simulate(tmp_path, "graft_case1", "euler", "--set", "time.end=0.2", "--set",
                          "time.output_every=0.2")
     assert report["time_steps"] == {"scheme": "euler", "accepted": 4, "rejected": 0,
                                     "smallest_step": 0.05}
-    # time.rtol alone: TR-BDF2 with error control, the scene's dt (0.05) the first step and the
-    # output interval the largest
-    s, report = simulate(tmp_path, "graft_case1", "auto", "--set", "time.end=2.0", "--set",
-                         "time.output_every=1.0", "--set", "time.rtol=1e-3")
-    steps = report["time_steps"]
+    # the same scene without its `scheme = "euler"` line: TR-BDF2 at the default rtol 1e-3, the
+    # scene's dt (0.05) the first step and the output interval the largest
+    text = open("models/graft_case1.toml", encoding="utf-8").read()
+    lines = [ln for ln in text.splitlines() if not ln.startswith("scheme =")]
+    assert len(lines) == len(text.splitlines()) - 1
+    scene = tmp_path / "graft_case1.toml"
+    scene.write_text("\n".join(lines).replace('model = "graft.net"', 'model = "'
+                     + os.path.abspath("models/graft.net") + '"'), encoding="utf-8")
+    out = tmp_path / "default"
+    assert main(["simulate", str(scene), "--resolution", "2", "--out", str(out), "--set",
+                 "time.end=2.0", "--set", "time.output_every=1.0"]) == 0
+    steps = json.loads((out / "run.json").read_text())["time_steps"]
     assert steps["scheme"] == "trbdf2" and steps["rtol"] == 1e-3
     assert steps["smallest_step"] <= 0.05 + 1e-12 and steps["accepted"] < 40
-    np.testing.assert_array_equal(s["t"], [0.0, 1.0, 2.0])
+    np.testing.assert_array_equal(summary(out)["t"], [0.0, 1.0, 2.0])
+    # an error target on a scene that says euler is an error, not ignored
     assert main(["simulate", "models/graft_case1.toml", "--resolution", "2", "--out",
-                 str(tmp_path / "bad"), "--set", "time.rtol=1e-3", "--set",
-                 'time.scheme="euler"']) == 2
+                 str(tmp_path / "bad"), "--set", "time.rtol=1e-3"]) == 2
 
 
 @pytest.mark.slow
@@ -269,7 +277,7 @@ def test_error_control_with_diffusing_species_meets_its_tolerance(tmp_path):
     for rtol in ("1e-6", "1e-3", "1e-4"):
         out = tmp_path / rtol
         assert main(["simulate", "models/graft_case1.toml", "--resolution", "coarse", "--out",
-                     str(out), "--set", "parameters.Dc=0.05", "--set", f"time.rtol={rtol}"]) == 0
+                     str(out), "--set", "parameters.Dc=0.05", "--set", "time.scheme=trbdf2", "--set", f"time.rtol={rtol}"]) == 0
         runs[rtol] = summary(out)
     ref = runs["1e-6"]
     columns = [k for k in ref if k != "t" and np.abs(ref[k]).max() > 0]

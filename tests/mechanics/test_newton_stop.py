@@ -47,13 +47,13 @@ def test_with_error_control_the_newton_stop_adds_nothing_to_the_time_error(tmp_p
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
-    scene = load_scene("models/graft_case4.toml", {"time.rtol": "1e-3"})
+    scene = load_scene("models/graft_case4.toml", {"time.scheme": "trbdf2", "time.rtol": "1e-3"})
     assert make_plan(scene).mechanics.newton_itol == pytest.approx(1e-5)
     assert make_plan(load_scene("models/graft_case4.toml")).mechanics.newton_itol == 1e-9
     args = ["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--set",
             "time.end=3", "--set", "time.output_every=1"]
-    assert main([*args, "--set", "time.rtol=1e-6", "--out", str(tmp_path / "reference")]) == 0
-    _change_against_a_tight_stop(tmp_path, monkeypatch, [*args, "--set", "time.rtol=1e-3"])
+    assert main([*args, "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-6", "--out", str(tmp_path / "reference")]) == 0
+    _change_against_a_tight_stop(tmp_path, monkeypatch, [*args, "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3"])
     reference = _summary(tmp_path / "reference")
 
     def error(name):

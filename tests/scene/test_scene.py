@@ -39,7 +39,9 @@ def test_valid_scene_and_plan(scene_file):
     plan = make_plan(load_scene(scene_file()))
     assert plan.coupling == "one-way" and not plan.mechanics_every_step
     assert plan.nodal == ["A", "B", "C"] and plan.diffusing == []
-    assert plan.output_steps == [0, 5, 10]
+    # no time.scheme: TR-BDF2 with error control at rtol 1e-3, one output index per output time
+    assert plan.scheme == "trbdf2" and plan.rtol == 1e-3
+    assert plan.output_steps == [0, 1, 2]
     assert "nodal ODE species (D = 0, no assembly): A, B, C" in plan.describe()
 
 

@@ -165,10 +165,11 @@ def test_the_driver_steps_the_chemistry_with_the_backends_ufl_reactions(tmp_path
 
     plan = make_plan(load_scene("models/aneurysm_case1.toml", {"mesh.resolution": "1"}))
     run = GrowthStepper(plan, DolfinxBackend(), Timer())
-    assert isinstance(run.reactions, Reactions)
-    c0 = run.c.copy()
-    c1 = run._chemistry(c0, 0.05, 0.05)
+    assert isinstance(run.scheme.reactions, Reactions)
+    c0 = run.state.c.copy()
+    c1 = run.scheme.chemistry(c0, 0.05, 0.05)
     kernels = compile_system(plan.system)
-    np.testing.assert_allclose(c1, step_points(kernels, c0, run.inputs, run.p, 0.05),
+    np.testing.assert_allclose(c1, step_points(kernels, c0, run.parts.inputs.columns,
+                                               run.parts.p, 0.05),
                                rtol=1e-10, atol=1e-13)
     assert c1.max() > 0.01                        # TGFb switched MAPK and Smad on

@@ -117,7 +117,7 @@ def test_the_predictor_follows_a_two_way_run_through_rejections_and_repeats(tmp_
 
     monkeypatch.setattr(solver.GrowthMechanics, "predict", logged)
     assert main(["simulate", "models/graft_case4.toml", "--resolution", "coarse", "--out",
-                 str(tmp_path / "run"), "--set", "time.rtol=1e-3", "--set", "time.end=1",
+                 str(tmp_path / "run"), "--set", "time.scheme=trbdf2", "--set", "time.rtol=1e-3", "--set", "time.end=1",
                  "--set", "time.output_every=0.5"]) == 0
     assert len(ratios) > 20
     assert np.median(ratios) < 0.1
