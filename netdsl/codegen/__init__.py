@@ -8,7 +8,7 @@ from types import ModuleType
 import numpy as np
 import sympy as sp
 
-from netdsl.codegen import cache, numba_printer, printing
+from netdsl.codegen import cache, numba_helpers, numba_printer, printing, tape
 from netdsl.codegen import derive as derivation
 from netdsl.codegen.numba_printer import PRINTER_VERSION, module_source
 from netdsl.errors import NetdslError
@@ -187,7 +187,7 @@ def compile_system(system: OdeSystem, cache_dir: str | Path | None = None) -> Co
     system, so a cached module is neither re-derived nor recompiled); cache_dir overrides
     ``cache.cache_dir()``."""
     key = cache.system_key(system, PRINTER_VERSION + cache.source_digest(
-        numba_printer, printing, derivation, functions))
+        numba_printer, numba_helpers, tape, printing, derivation, functions))
     module = cache.load_module(lambda: module_source(system, derivation.derive(system)),
                                "netdsl_kernels", key=key, directory=cache_dir)
     return CompiledSystem(system, module, Path(module.__file__), key)
