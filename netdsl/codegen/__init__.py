@@ -40,38 +40,16 @@ class CompiledSystem:
         #: Jacobian pattern in CSR form: indptr int64 [ns + 1], indices int64 [nnz]
         self.jacobian_indptr = np.array(module.JAC_INDPTR, dtype=np.int64)
         self.jacobian_indices = np.array(module.JAC_INDICES, dtype=np.int64)
-
-    @property
-    def nnz(self) -> int:
-        """Number of structurally non-zero Jacobian entries."""
-        return len(self.jacobian_indices)
+        #: numbers of states (columns of c), input columns (of fields), parameters (length of
+        #: p) and structurally non-zero Jacobian entries
+        self.ns, self.nf, self.np_ = (len(self.state_names), len(self.input_names),
+                                      len(self.param_names))
+        self.nnz = len(self.jacobian_indices)
 
     @property
     def sparsity(self) -> np.ndarray:
         """Structural non-zeros of the Jacobian, bool [ns, ns] (dense; see jacobian_indptr)."""
-        out = np.zeros((self.ns, self.ns), dtype=bool)
-        rows = np.repeat(np.arange(self.ns), np.diff(self.jacobian_indptr))
-        out[rows, self.jacobian_indices] = True
-        return out
-
-    @property
-    def ns(self) -> int:
-        """Number of states (columns of c)."""
-        return len(self.state_names)
-
-    @property
-    def nf(self) -> int:
-        """Number of input columns (columns of fields)."""
-        return len(self.input_names)
-
-    @property
-    def np_(self) -> int:
-        """Number of parameters (length of p)."""
-        return len(self.param_names)
-
-    @property
-    def module_name(self) -> str:
-        return self.kernels.__name__
+        return derivation.dense_pattern(self.jacobian_indptr, self.jacobian_indices)
 
     @property
     def source(self) -> str:
@@ -103,33 +81,26 @@ class CompiledSystem:
                 if why:
                     raise NetdslError(f"invalid Hill term {h}: {why}")
 
-    def _arrays(self, c, fields, p):
+    def _evaluate(self, kernel, shape: tuple[int, ...], c, fields, p) -> np.ndarray:
+        """Allocate out [N, *shape] and run one generated kernel into it."""
         c = np.ascontiguousarray(np.atleast_2d(c), dtype=np.float64)
         fields = np.ascontiguousarray(fields, dtype=np.float64).reshape(c.shape[0], self.nf)
         p = self.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
-        return c, fields, p
-
-    def _evaluate(self, kernel, width: tuple[int, ...], c, fields, p) -> np.ndarray:
-        """Allocate out [N, ns, *width] and run one generated kernel into it."""
-        c, fields, p = self._arrays(c, fields, p)
-        out = np.empty((c.shape[0], self.ns, *width))
+        out = np.empty((c.shape[0], *shape))
         kernel(c, fields, p, out)
         return out
 
     def rates(self, c, fields, p=None) -> np.ndarray:
         """dc/dt [N, ns]."""
-        return self._evaluate(self.kernels.rates, (), c, fields, p)
+        return self._evaluate(self.kernels.rates, (self.ns,), c, fields, p)
 
     def jacobian(self, c, fields, p=None) -> np.ndarray:
         """d rates / d c [N, ns, ns]."""
-        return self._evaluate(self.kernels.jacobian, (self.ns,), c, fields, p)
+        return self._evaluate(self.kernels.jacobian, (self.ns, self.ns), c, fields, p)
 
     def jacobian_values(self, c, fields, p=None) -> np.ndarray:
         """Non-zeros of d rates / d c [N, nnz], in the CSR order of jacobian_indptr/indices."""
-        c, fields, p = self._arrays(c, fields, p)
-        out = np.empty((c.shape[0], self.nnz))
-        self.kernels.jacobian_values(c, fields, p, out)
-        return out
+        return self._evaluate(self.kernels.jacobian_values, (self.nnz,), c, fields, p)
 
     def jacobian_csr(self, c, fields, p=None):
         """d rates / d c of one point as a scipy.sparse CSR array [ns, ns]."""
@@ -143,11 +114,11 @@ class CompiledSystem:
 
     def d_inputs(self, c, fields, p=None) -> np.ndarray:
         """d rates / d fields [N, ns, nf] (total through prescribed columns)."""
-        return self._evaluate(self.kernels.d_inputs, (self.nf,), c, fields, p)
+        return self._evaluate(self.kernels.d_inputs, (self.ns, self.nf), c, fields, p)
 
     def d_params(self, c, fields, p=None) -> np.ndarray:
         """d rates / d p [N, ns, np]."""
-        return self._evaluate(self.kernels.d_params, (self.np_,), c, fields, p)
+        return self._evaluate(self.kernels.d_params, (self.ns, self.np_), c, fields, p)
 
     def prescribe(self, fields, p=None) -> np.ndarray:
         """Copy of fields [N, nf] with the prescribed columns filled."""

@@ -82,11 +82,15 @@ class Derivatives:
     @property
     def sparsity(self) -> np.ndarray:
         """Structural non-zeros of the Jacobian, bool [ns, ns] (dense: small systems only)."""
-        ns = self.shape[0]
-        out = np.zeros((ns, ns), dtype=bool)
-        for i, j in self.jacobian_entries:
-            out[i, j] = True
-        return out
+        return dense_pattern(*self.pattern)
+
+
+def dense_pattern(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """The bool [ns, ns] matrix of a square CSR pattern (indptr [ns + 1], indices [nnz])."""
+    ns = len(indptr) - 1
+    out = np.zeros((ns, ns), dtype=bool)
+    out[np.repeat(np.arange(ns), np.diff(indptr)), indices] = True
+    return out
 
 
 def _check_symbols(system: OdeSystem) -> None:
@@ -170,49 +174,44 @@ def _gradient(terms, free: set, wrt: _Index) -> dict[int, sp.Expr]:
     return out
 
 
-def derive(system: OdeSystem, progress: bool | None = None) -> Derivatives:
-    """All derivatives of one system (see module docstring); raises NetdslError if ill-formed.
+class _RealSystem:
+    """The system's rates and symbols made real-valued (so d|x|/dx = sign(x), not re/im), and
+    ``back``, the map to the original symbols."""
 
-    Sparse: row i is differentiated only by the symbols its rate contains, so the cost is
-    linear in the size of the rates. progress (default: more than PROGRESS_ROWS states)
-    reports on stderr.
-    """
-    global DERIVATIONS
-    _check_symbols(system)
-    DERIVATIONS += 1
-    # differentiate with real-valued symbols (d|x|/dx = sign(x), not re/im), then map back
-    symbols = system.states + system.inputs + system.params
-    real = {s: sp.Symbol(s.name, real=True) for s in symbols if not s.is_real}
-    back = {r: s for s, r in real.items()}
-    f = [e.xreplace(real) for e in system.rhs]
-    states, inputs, params = ([real.get(s, s) for s in group]
-                              for group in (system.states, system.inputs, system.params))
-    resolved = {real.get(s, s): e.xreplace(real)
-                for s, e in system.resolved_prescribed().items()}
-    prescribed = [s for s in inputs if s in resolved]
-    state_ix, input_ix, param_ix = _Index(states), _Index(inputs), _Index(params)
-    prescribed_ix = _Index(prescribed)
-    ordinary_ix = _Index([x for x in inputs if x not in resolved])
-    # dg_q / dx_j (ordinary columns j) and dg_q / dp_k of each prescribed input q
-    g_terms = [_terms(resolved[q]) for q in prescribed]
-    dg_dx = [_gradient(t, resolved[q].free_symbols, ordinary_ix)
-             for t, q in zip(g_terms, prescribed)]
-    dg_dp = [_gradient(t, resolved[q].free_symbols, param_ix)
-             for t, q in zip(g_terms, prescribed)]
-    ordinary_column = [input_ix.index[x] for x in ordinary_ix.symbols]
+    def __init__(self, system: OdeSystem):
+        symbols = system.states + system.inputs + system.params
+        real = {s: sp.Symbol(s.name, real=True) for s in symbols if not s.is_real}
+        self.back = {r: s for s, r in real.items()}
+        self.rates = [e.xreplace(real) for e in system.rhs]
+        self.states, self.inputs, self.params = (
+            [real.get(s, s) for s in group]
+            for group in (system.states, system.inputs, system.params))
+        self.resolved = {real.get(s, s): e.xreplace(real)
+                         for s, e in system.resolved_prescribed().items()}
+        self.prescribed = [s for s in self.inputs if s in self.resolved]
 
-    jac, dx, dp = {}, {}, {}
-    show = len(f) > PROGRESS_ROWS if progress is None else progress
-    report = Progress("deriving Jacobian and sensitivities (rows)", len(f)) if show else None
-    for i, fi in enumerate(f):
-        terms, free = _terms(fi), fi.free_symbols
-        for j, e in _gradient(terms, free, state_ix).items():
-            jac[i, j] = e
-        row_x = _gradient(terms, free, input_ix)
-        row_p = _gradient(terms, free, param_ix)
-        # chain rule through the prescribed columns: + sum_q df/dx_q dg_q/d(x_j or p_k)
-        df_dq = _gradient(terms, free, prescribed_ix)
-        for target, dg, column in ((row_x, dg_dx, ordinary_column), (row_p, dg_dp, None)):
+
+class _ChainRule:
+    """The terms through the prescribed columns x_q = g_q(x, p) of a row's d_inputs and
+    d_params: + sum_q df/dx_q dg_q/dx_j (ordinary columns j) and dg_q/dp_k."""
+
+    def __init__(self, real: _RealSystem, input_ix: _Index, param_ix: _Index):
+        resolved, prescribed = real.resolved, real.prescribed
+        self.prescribed_ix = _Index(prescribed)
+        ordinary_ix = _Index([x for x in real.inputs if x not in resolved])
+        g_terms = [_terms(resolved[q]) for q in prescribed]
+        self.dg_dx = [_gradient(t, resolved[q].free_symbols, ordinary_ix)
+                      for t, q in zip(g_terms, prescribed)]
+        self.dg_dp = [_gradient(t, resolved[q].free_symbols, param_ix)
+                      for t, q in zip(g_terms, prescribed)]
+        self.ordinary_column = [input_ix.index[x] for x in ordinary_ix.symbols]
+
+    def apply(self, terms, free: set, row_x: dict, row_p: dict) -> None:
+        """Add the chain-rule terms of one rate (its ``terms`` and ``free`` symbols) to its
+        gradients row_x (by input column) and row_p (by parameter), in place."""
+        df_dq = _gradient(terms, free, self.prescribed_ix)
+        for target, dg, column in ((row_x, self.dg_dx, self.ordinary_column),
+                                   (row_p, self.dg_dp, None)):
             extra: dict[int, list] = {}
             for q, dfq in df_dq.items():
                 for k, dgk in dg[q].items():
@@ -223,20 +222,45 @@ def derive(system: OdeSystem, progress: bool | None = None) -> Derivatives:
                     target[k] = total
                 else:
                     target.pop(k, None)
+
+
+def derive(system: OdeSystem, progress: bool | None = None) -> Derivatives:
+    """All derivatives of one system (see module docstring); raises NetdslError if ill-formed.
+
+    Sparse: row i is differentiated only by the symbols its rate contains, so the cost is
+    linear in the size of the rates. progress (default: more than PROGRESS_ROWS states)
+    reports on stderr.
+    """
+    global DERIVATIONS
+    _check_symbols(system)
+    DERIVATIONS += 1
+    real = _RealSystem(system)
+    f = real.rates
+    state_ix, input_ix, param_ix = _Index(real.states), _Index(real.inputs), _Index(real.params)
+    chain = _ChainRule(real, input_ix, param_ix)
+    jac, dx, dp = {}, {}, {}
+    show = len(f) > PROGRESS_ROWS if progress is None else progress
+    report = Progress("deriving Jacobian and sensitivities (rows)", len(f)) if show else None
+    for i, fi in enumerate(f):
+        terms, free = _terms(fi), fi.free_symbols
+        for j, e in _gradient(terms, free, state_ix).items():
+            jac[i, j] = e
+        row_x = _gradient(terms, free, input_ix)
+        row_p = _gradient(terms, free, param_ix)
+        chain.apply(terms, free, row_x, row_p)
         dx.update({(i, k): e for k, e in sorted(row_x.items())})
         dp.update({(i, k): e for k, e in sorted(row_p.items())})
         if report is not None:
             report.advance()
     if report is not None:
         report.done()
-
-    columns = {inputs.index(s): resolved[s].xreplace(back) for s in prescribed}
-    unreal = lambda entries: {k: e.xreplace(back) for k, e in entries.items()}  # noqa: E731
+    unreal = lambda entries: {k: e.xreplace(real.back) for k, e in entries.items()}  # noqa: E731
     return Derivatives(
-        rates=tuple(e.xreplace(back) for e in f),
+        rates=tuple(e.xreplace(real.back) for e in f),
         jacobian_entries=unreal(jac),
         d_inputs_entries=unreal(dx),
         d_params_entries=unreal(dp),
-        prescribe=columns,
-        shape=(len(states), len(inputs), len(params)),
+        prescribe={real.inputs.index(s): real.resolved[s].xreplace(real.back)
+                   for s in real.prescribed},
+        shape=(len(real.states), len(real.inputs), len(real.params)),
     )

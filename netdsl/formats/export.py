@@ -23,9 +23,10 @@ import sympy as sp
 from netdsl.errors import NetdslError
 from netdsl.formats.mathml import to_ast
 from netdsl.formats.netfile import UnsupportedMath
-from netdsl.network.functions import Hill, Pos
-from netdsl.network.model import DEFAULT_HILL, NEUTRAL_MECHANICS, Network, mass_action
+from netdsl.network.model import Network
 from netdsl.network.odesystem import COORDINATES, MECHANICAL, TIME
+from netdsl.network.semantics import (NEUTRAL_MECHANICS, combine, flux, hill_option,
+                                      production_constant, rule_term)
 
 NETDSL_NS = "https://netdsl.org/sbml/input"
 INPUT_ANNOTATION = ('<annotation><netdsl:input xmlns:netdsl="' + NETDSL_NS +
@@ -48,64 +49,64 @@ class _Model:
         self.network = network
         self.values = network.parameter_values(params)
         self.inputs = inputs
-        used = set()
         taken = set(network.species) | set(network.params) | set(network.fields)
         self.cell = _unique("cell", taken)
-        self.species = []        # (name, init value or expr, prescribed expr or None)
-        for name, s in network.species.items():
-            if s.prescribed is not None:
-                value = sp.Float(inputs[name]) if name in inputs else s.prescribed
-                self.species.append((name, None, value))
-            else:
-                self.species.append((name, s.init, None))
+        self.species = [        # (name, init value or expr, prescribed expr or None)
+            (name, None, sp.Float(inputs[name]) if name in inputs else s.prescribed)
+            if s.prescribed is not None else (name, s.init, None)
+            for name, s in network.species.items()]
         self.constants = dict(self.values)   # name -> float
-        self.rules = {}                      # name -> expr (assignment rules: derived, fields)
-        for name, expr in list(network.params.items()) + list(network.fields.items()):
-            if name not in self.constants:
-                self.rules[name] = expr
+        self.rules = {                       # name -> expr (assignment rules: derived, fields)
+            name: expr for name, expr in list(network.params.items())
+            + list(network.fields.items()) if name not in self.constants}
         self.reactions = []                  # (id, reactants, products, law, reversible, mods)
         ids = taken | {self.cell}
+        self._mass_action_reactions(ids)
+        self._rule_reactions(ids)
+        self.input_params = self._input_params()
+        self.time = TIME
+
+    def _mass_action_reactions(self, ids: set[str]) -> None:
         cell = sp.Symbol(self.cell)
-        for i, r in enumerate(network.reactions, 1):
+        for i, r in enumerate(self.network.reactions, 1):
             rid = _unique(f"R{i}", ids)
             ids.add(rid)
-            law = r.k_forward * mass_action(r.reactants, r.combinatoric)
-            if r.k_reverse is not None:
-                law -= r.k_reverse * mass_action(r.products, r.combinatoric)
-            self.reactions.append((rid, r.reactants, r.products, cell * law,
+            self.reactions.append((rid, r.reactants, r.products,
+                                   cell * flux(r, r.k_forward, r.k_reverse),
                                    r.k_reverse is not None, []))
+
+    def _rule_reactions(self, ids: set[str]) -> None:
+        """One production reaction per rule target: cell * kH * OR(its rules)."""
+        network = self.network
         combined: dict[str, sp.Expr] = {}
         for rule in network.rules:
-            n, ec50, w = (_option(network, rule, k) for k in ("n", "EC50", "w"))
-            term = w if rule.expr is None else w * _logic(rule.expr, n, ec50)
-            prev = combined.get(rule.target)
-            combined[rule.target] = term if prev is None else prev + term - prev * term
+            n, ec50, w = (hill_option(network, rule, k) for k in ("n", "EC50", "w"))
+            combine(combined, rule.target, rule_term(rule, n, ec50, w))
         for target, logic in combined.items():
-            s = network.species[target]
-            kH = s.kH if s.kH is not None else network.defaults.get("kH", sp.Float(1.0))
             rid = _unique(f"{target}_production", ids)
             ids.add(rid)
-            law = cell * kH * logic
+            law = sp.Symbol(self.cell) * production_constant(network, target) * logic
             mods = sorted({x.name for x in law.free_symbols if x.name in network.species}
                           - {target})
             self.reactions.append((rid, {}, {target: 1}, law, True, mods))
-        # reserved inputs the model reads
+
+    def _input_params(self) -> dict[str, float]:
+        """The reserved inputs the model reads, at their --set or neutral value (warned)."""
         exprs = [e for _, e in self.rules.items()] + [r[3] for r in self.reactions]
         exprs += [p for _, _, p in self.species if p is not None]
         exprs += [i for _, i, _ in self.species if i is not None]
+        used = set()
         for e in exprs:
             used |= {x.name for x in sp.sympify(e).free_symbols}
-        self.input_params = {}
-        for name in COORDINATES + MECHANICAL:
-            if name in used:
-                value = inputs.get(name, NEUTRAL_MECHANICS.get(name, 0.0))
-                self.input_params[name] = float(value)
-        if self.input_params:
-            listed = ", ".join(f"{k} = {v:g}" for k, v in self.input_params.items())
+        params = {name: float(self.inputs.get(name, NEUTRAL_MECHANICS.get(name, 0.0)))
+                  for name in COORDINATES + MECHANICAL if name in used}
+        if params:
+            network = self.network
+            listed = ", ".join(f"{k} = {v:g}" for k, v in params.items())
             warnings.warn(f"{network.file or network.name}: the model reads netdsl inputs that "
                           f"SBML has no notion of; exported as constant parameters: {listed} "
-                          f"(change them with --set NAME=VALUE)", stacklevel=3)
-        self.time = TIME
+                          f"(change them with --set NAME=VALUE)", stacklevel=4)
+        return params
 
 
 def _unique(name: str, taken) -> str:
@@ -113,23 +114,6 @@ def _unique(name: str, taken) -> str:
     while out in taken:
         out, i = f"{name}_{i}", i + 1
     return out
-
-
-def _option(network: Network, rule, key: str) -> sp.Expr:
-    value = getattr(rule, key)
-    if value is None:
-        value = network.defaults.get(key, sp.Float(DEFAULT_HILL[key]))
-    return value
-
-
-def _logic(expr, n, ec50) -> sp.Expr:
-    kind = expr[0]
-    if kind == "var":
-        return Hill(sp.Symbol(expr[1]), n, ec50)
-    if kind == "not":
-        return Pos(1 - _logic(expr[1], n, ec50))
-    a, b = _logic(expr[1], n, ec50), _logic(expr[2], n, ec50)
-    return a * b if kind == "and" else a + b - a * b
 
 
 def _sid(name: str) -> str:
@@ -149,6 +133,75 @@ def _math(expr, what: str) -> libsbml.ASTNode:
         raise NetdslError(f"SBML export: {what}: {err}") from None
 
 
+def _parameter(model: libsbml.Model, name: str, value: float | None) -> libsbml.Parameter:
+    """A parameter: constant at ``value``, or (None) set by an assignment rule."""
+    p = model.createParameter()
+    p.setId(name)
+    if value is not None:
+        p.setValue(float(value))
+    p.setConstant(value is not None)
+    return p
+
+
+def _assignment(model: libsbml.Model, name: str, expr, what: str, part: str) -> None:
+    """An assignment rule name := expr (``what`` and ``part`` name it in errors)."""
+    rule = model.createAssignmentRule()
+    rule.setVariable(name)
+    _check(rule.setMath(_math(expr, what)), f"{part} of {name}")
+
+
+def _write_parameters(model: libsbml.Model, m: _Model) -> None:
+    """Tunable parameters, the reserved inputs read (annotated) and derived parameters."""
+    for name, value in m.constants.items():
+        _parameter(model, name, value)
+    for name, value in m.input_params.items():
+        p = _parameter(model, name, value)
+        p.setName(f"netdsl input {name}")
+        _check(p.setAnnotation(INPUT_ANNOTATION.format(name=name)), f"annotation of {name}")
+    for name, expr in m.rules.items():
+        _parameter(model, name, None)
+        _assignment(model, name, expr, f"parameter {name}", "math")
+
+
+def _write_species(model: libsbml.Model, m: _Model) -> None:
+    """Species in the one compartment: prescribed ones are boundary species."""
+    for name, init, prescribed in m.species:
+        s = model.createSpecies()
+        s.setId(name)
+        s.setCompartment(m.cell)
+        s.setHasOnlySubstanceUnits(False)
+        s.setBoundaryCondition(prescribed is not None)
+        s.setConstant(False)
+        value = sp.sympify(prescribed if prescribed is not None else init)
+        if value.is_Number:
+            s.setInitialConcentration(float(value))
+        elif prescribed is not None:
+            _assignment(model, name, value, f"prescribed value of {name}", "rule")
+        else:
+            s.setInitialConcentration(0.0)
+            ia = model.createInitialAssignment()
+            ia.setSymbol(name)
+            _check(ia.setMath(_math(value, f"initial value of {name}")), f"init of {name}")
+
+
+def _write_reactions(model: libsbml.Model, m: _Model) -> None:
+    for rid, reactants, products, law, reversible, mods in m.reactions:
+        r = model.createReaction()
+        r.setId(rid)
+        r.setReversible(reversible)
+        for create, side in ((r.createReactant, reactants), (r.createProduct, products)):
+            for sid, nu in side.items():
+                ref = create()
+                ref.setSpecies(sid)
+                ref.setStoichiometry(float(nu))
+                ref.setConstant(True)
+        for sid in mods:
+            if sid not in reactants and sid not in products:
+                r.createModifier().setSpecies(sid)
+        kl = r.createKineticLaw()
+        _check(kl.setMath(_math(law, f"rate of {rid}")), f"kinetic law of {rid}")
+
+
 def to_sbml(network: Network, assignments: dict[str, str] | None = None) -> str:
     """SBML L3V2 text of `network`; raises NetdslError if libsbml reports a consistency error."""
     m = _Model(network, assignments or {})
@@ -162,64 +215,9 @@ def to_sbml(network: Network, assignments: dict[str, str] | None = None) -> str:
     c.setSize(1.0)
     c.setConstant(True)
     c.setSpatialDimensions(3)
-    for name, value in m.constants.items():
-        p = model.createParameter()
-        p.setId(name)
-        p.setValue(float(value))
-        p.setConstant(True)
-    for name, value in m.input_params.items():
-        p = model.createParameter()
-        p.setId(name)
-        p.setValue(value)
-        p.setConstant(True)
-        p.setName(f"netdsl input {name}")
-        _check(p.setAnnotation(INPUT_ANNOTATION.format(name=name)), f"annotation of {name}")
-    for name, expr in m.rules.items():
-        p = model.createParameter()
-        p.setId(name)
-        p.setConstant(False)
-        rule = model.createAssignmentRule()
-        rule.setVariable(name)
-        _check(rule.setMath(_math(expr, f"parameter {name}")), f"math of {name}")
-    for name, init, prescribed in m.species:
-        s = model.createSpecies()
-        s.setId(name)
-        s.setCompartment(m.cell)
-        s.setHasOnlySubstanceUnits(False)
-        s.setBoundaryCondition(prescribed is not None)
-        s.setConstant(False)
-        value = prescribed if prescribed is not None else init
-        value = sp.sympify(value)
-        if value.is_Number:
-            s.setInitialConcentration(float(value))
-        elif prescribed is not None:
-            rule = model.createAssignmentRule()
-            rule.setVariable(name)
-            _check(rule.setMath(_math(value, f"prescribed value of {name}")), f"rule of {name}")
-        else:
-            s.setInitialConcentration(0.0)
-            ia = model.createInitialAssignment()
-            ia.setSymbol(name)
-            _check(ia.setMath(_math(value, f"initial value of {name}")), f"init of {name}")
-    for rid, reactants, products, law, reversible, mods in m.reactions:
-        r = model.createReaction()
-        r.setId(rid)
-        r.setReversible(reversible)
-        for sid, nu in reactants.items():
-            ref = r.createReactant()
-            ref.setSpecies(sid)
-            ref.setStoichiometry(float(nu))
-            ref.setConstant(True)
-        for sid, nu in products.items():
-            ref = r.createProduct()
-            ref.setSpecies(sid)
-            ref.setStoichiometry(float(nu))
-            ref.setConstant(True)
-        for sid in mods:
-            if sid not in reactants and sid not in products:
-                r.createModifier().setSpecies(sid)
-        kl = r.createKineticLaw()
-        _check(kl.setMath(_math(law, f"rate of {rid}")), f"kinetic law of {rid}")
+    _write_parameters(model, m)
+    _write_species(model, m)
+    _write_reactions(model, m)
     doc.checkConsistency()            # every category; units give warnings only (none declared)
     errors = [doc.getError(i) for i in range(doc.getNumErrors())
               if doc.getError(i).getSeverity() >= libsbml.LIBSBML_SEV_ERROR]
