@@ -4,22 +4,21 @@
 that the SBML export writes out as well live here once: the mass-action flux of a reaction,
 a rule's Hill options and logic term, the OR that combines the rules of one target and the
 production constant kH of that target.
+
+``network`` arguments are ``netdsl.network.model.Network`` (which imports this module), ``r``
+its Reactions and ``rule`` its Rules; a logic expression is nested tuples ("var", name) |
+("not", e) | ("and", a, b) | ("or", a, b).
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from typing import TYPE_CHECKING
-
 import sympy as sp
 
 from netdsl.errors import Location, ModelError, ModelWarning
 from netdsl.network.functions import Hill, Pos, check_hill_parameters
 from netdsl.network.odesystem import COORDINATES, MECHANICAL, RESERVED, TIME, OdeSystem
-
-if TYPE_CHECKING:
-    from netdsl.network.model import Logic, Network, Reaction, Rule
 
 NEUTRAL_MECHANICS = {"tr_sigma": 0.0, "J": 1.0, "theta": 1.0}
 DEFAULT_HILL = {"n": 1.4, "EC50": 0.5, "w": 1.0, "kH": 1.0}
@@ -36,7 +35,7 @@ def mass_action(side: dict[str, int], combinatoric: bool) -> sp.Expr:
     return term
 
 
-def flux(r: "Reaction", kf: sp.Expr, kr: sp.Expr | None) -> sp.Expr:
+def flux(r, kf: sp.Expr, kr: sp.Expr | None) -> sp.Expr:
     """Net mass-action flux of reaction r at forward rate kf (and reverse rate kr)."""
     out = kf * mass_action(r.reactants, r.combinatoric)
     if kr is not None:
@@ -44,7 +43,7 @@ def flux(r: "Reaction", kf: sp.Expr, kr: sp.Expr | None) -> sp.Expr:
     return out
 
 
-def hill_option(network: "Network", rule: "Rule", key: str) -> sp.Expr:
+def hill_option(network, rule, key: str) -> sp.Expr:
     """The rule's n, EC50 or w: its own, else the network's default, else DEFAULT_HILL."""
     value = getattr(rule, key)
     if value is None:
@@ -52,13 +51,13 @@ def hill_option(network: "Network", rule: "Rule", key: str) -> sp.Expr:
     return value
 
 
-def production_constant(network: "Network", target: str) -> sp.Expr:
+def production_constant(network, target: str) -> sp.Expr:
     """kH of a rule target: the species' own, else the network's default, else 1."""
     kH = network.species[target].kH
     return kH if kH is not None else network.defaults.get("kH", sp.Float(1.0))
 
 
-def logic(expr: "Logic", n: sp.Expr, ec50: sp.Expr) -> sp.Expr:
+def logic(expr, n: sp.Expr, ec50: sp.Expr) -> sp.Expr:
     """L(expr): Hill of a name, max(1 - L, 0) of a negation, L(a) L(b) of an and,
     L(a) + L(b) - L(a) L(b) of an or."""
     kind = expr[0]
@@ -70,7 +69,7 @@ def logic(expr: "Logic", n: sp.Expr, ec50: sp.Expr) -> sp.Expr:
     return a * b if kind == "and" else a + b - a * b
 
 
-def rule_term(rule: "Rule", n: sp.Expr, ec50: sp.Expr, w: sp.Expr) -> sp.Expr:
+def rule_term(rule, n: sp.Expr, ec50: sp.Expr, w: sp.Expr) -> sp.Expr:
     """w L(expr), or the constant w of a rule without a left side."""
     return w if rule.expr is None else w * logic(rule.expr, n, ec50)
 
@@ -87,7 +86,7 @@ class Scope:
     their sympy Floats (symbol -> Float), derived parameters and fields (symbol ->
     definition) and every name allowed in a resolved expression."""
 
-    def __init__(self, network: "Network", values: dict[str, float]):
+    def __init__(self, network, values: dict[str, float]):
         self.values = values
         self.numeric = {sp.Symbol(k): sp.Float(v) for k, v in values.items()}
         self.derived = {sp.Symbol(k): v for k, v in network.params.items() if k not in values}
@@ -149,7 +148,7 @@ class Scope:
         return k
 
 
-def _known(network: "Network", name: str, loc: Location, what: str) -> None:
+def _known(network, name: str, loc: Location, what: str) -> None:
     if name not in network.species:
         hint = None
         if name in network.params or name in network.fields:
@@ -158,7 +157,7 @@ def _known(network: "Network", name: str, loc: Location, what: str) -> None:
                         hint=hint or f"declare it: species {name}")
 
 
-def _logic_names(expr: "Logic | None") -> list[str]:
+def _logic_names(expr) -> list[str]:
     if expr is None:
         return []
     if expr[0] == "var":
@@ -179,7 +178,7 @@ class _Terms:
         return {name: sp.Add(*parts) for name, parts in self.terms.items()}
 
 
-def _check_reaction(network: "Network", r: "Reaction") -> None:
+def _check_reaction(network, r) -> None:
     for name in list(r.reactants) + list(r.products):
         _known(network, name, r.loc, "reaction")
         if name in r.products and network.species[name].prescribed is not None:
@@ -190,7 +189,7 @@ def _check_reaction(network: "Network", r: "Reaction") -> None:
                               f"positive integer (got {nu})")
 
 
-def _add_reactions(network: "Network", scope: Scope, terms: _Terms) -> None:
+def _add_reactions(network, scope: Scope, terms: _Terms) -> None:
     """Each reaction's flux, times -nu for its (solved) reactants and nu for its products."""
     for r in network.reactions:
         _check_reaction(network, r)
@@ -206,7 +205,7 @@ def _add_reactions(network: "Network", scope: Scope, terms: _Terms) -> None:
             terms.touched.add(name)
 
 
-def _checked_rule_term(network: "Network", scope: Scope, rule: "Rule") -> sp.Expr:
+def _checked_rule_term(network, scope: Scope, rule) -> sp.Expr:
     """w L(expr) of one rule, with n, EC50, w resolved and checked (0 <= w <= 1, valid Hill)."""
     n = scope.resolve(hill_option(network, rule, "n"), rule.loc, "Hill n")
     ec50 = scope.resolve(hill_option(network, rule, "EC50"), rule.loc, "EC50")
@@ -225,7 +224,7 @@ def _checked_rule_term(network: "Network", scope: Scope, rule: "Rule") -> sp.Exp
     return rule_term(rule, n, ec50, w)
 
 
-def _add_rules(network: "Network", scope: Scope, terms: _Terms) -> None:
+def _add_rules(network, scope: Scope, terms: _Terms) -> None:
     """kH times the OR of the rules of each target."""
     combined: dict[str, sp.Expr] = {}
     for rule in network.rules:
@@ -242,7 +241,7 @@ def _add_rules(network: "Network", scope: Scope, terms: _Terms) -> None:
         terms.terms[target].append(kH * value)
 
 
-def _warn_untouched(network: "Network", touched: set[str]) -> None:
+def _warn_untouched(network, touched: set[str]) -> None:
     for name, s in network.species.items():
         if name not in touched:
             # stacklevel: the caller of Network.to_ode_system
@@ -250,7 +249,7 @@ def _warn_untouched(network: "Network", touched: set[str]) -> None:
                           f"or consumed", ModelWarning, stacklevel=4)
 
 
-def _prescribed(network: "Network", scope: Scope, solved: list[str]) -> dict:
+def _prescribed(network, scope: Scope, solved: list[str]) -> dict:
     """symbol -> resolved prescribed value of each prescribed species (none reads a solved
     species)."""
     prescribed = {sp.Symbol(n): scope.resolve(s.prescribed, s.loc, f"prescribed value of '{n}'")
@@ -263,7 +262,7 @@ def _prescribed(network: "Network", scope: Scope, solved: list[str]) -> dict:
     return prescribed
 
 
-def ode_system(network: "Network", overrides: dict[str, float] | None = None) -> OdeSystem:
+def ode_system(network, overrides: dict[str, float] | None = None) -> OdeSystem:
     """The symbolic ODE system of ``network`` for the given parameter values (see
     ``Network.to_ode_system``)."""
     if not network.species:
