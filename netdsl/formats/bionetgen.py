@@ -64,11 +64,220 @@ class _Lines:
         return ModelError(message, file=self.file, line=line, hint=hint)
 
 
-def _fields(line: str) -> list[str]:
-    return line.split()
+def _fields(line: str, named: int) -> list[str]:
+    """The fields of a block line without its leading index (present when the line has more
+    than ``named`` fields and the first is a number)."""
+    f = line.split()
+    return f[1:] if len(f) > named and f[0].isdigit() else f
+
+
+class _Import:
+    """One BioNetGen network read into a NetFile: names first (parameters, functions, species,
+    groups: they may refer to each other), then values, species and reactions."""
+
+    def __init__(self, src: _Lines):
+        self.src = src
+        self.names = NameMap()
+        self.sym: dict[str, sp.Expr] = {"_pi": sp.pi, "_e": sp.E}
+        self.net = NetFile(self.names, source=src.file, fmt="BioNetGen", description=[
+            "BioNetGen network: every reaction is mass action, rate field x prod(reactants)",
+            "(symmetry factors are part of the rate field); groups are derived parameters and "
+            "output columns"])
+        self._note_ignored()
+        self.params, self.functions = self._parameters(), self._functions()
+        for _, name, _ in self.params + self.functions:
+            self.sym[name] = sp.Symbol(self.names.add(name, prefix="p"))
+        self.species = self._species()
+        self.groups = self._groups()
+        self.math = MathConverter(self.sym, {})
+        self.species_syms = {s["sym"] for s in self.species.values()}
+        self.derived: dict[sp.Symbol, sp.Expr] = {self.sym[g]: e for g, e in self.groups}
+
+    def _note_ignored(self) -> None:
+        ignored = sorted(b for b in self.src.blocks if b not in (
+            "parameters", "functions", "species", "reactions", "groups"))
+        if ignored:
+            self.net.notes.append(
+                "blocks not needed for the network were skipped: " + ", ".join(ignored)
+                + (" (compartment volumes are taken as folded into the rate fields, as network "
+                   "generation writes them)" if "compartments" in ignored else ""))
+
+    # ----- names ----------------------------------------------------------------------------
+    def _parameters(self) -> list[tuple[int, str, str]]:
+        """(line, name, value text) of each parameter."""
+        out = []
+        for number, line in self.src.blocks.get("parameters", []):
+            f = _fields(line, 2)
+            if len(f) < 2:
+                raise self.src.error(number, f"a parameter line is 'index name value' "
+                                             f"(got {line!r})")
+            out.append((number, f[0], " ".join(f[1:])))
+        return out
+
+    def _functions(self) -> list[tuple[int, str, str]]:
+        """(line, name, body text) of each function (without arguments)."""
+        out = []
+        for number, line in self.src.blocks.get("functions", []):
+            m = re.match(r"^([A-Za-z_]\w*)\s*\(\s*\)\s*(?:=\s*)?(.+)$",
+                         " ".join(_fields(line, 0)))
+            if not m:
+                raise self.src.error(number, "a function line is 'index name() expression' "
+                                             "(functions with arguments are not supported)")
+            out.append((number, m.group(1), m.group(2)))
+        return out
+
+    def _species(self) -> dict[str, dict]:
+        """index -> label, fixed ($), concentration text, line, name and symbol."""
+        species: dict[str, dict] = {}
+        for number, line in self.src.blocks["species"]:
+            f = line.split()
+            if len(f) < 2:
+                raise self.src.error(number, f"a species line is 'index name concentration' "
+                                             f"(got {line!r})")
+            if len(f) == 2:
+                f = [str(len(species) + 1)] + f
+            index, label, conc = f[0], f[1], " ".join(f[2:])
+            if not index.isdigit():
+                raise self.src.error(number, f"species index {index!r} is not a number")
+            clean = label.replace("$", "")
+            name = self.names.add(clean, prefix="S", key=("species", index))
+            species[index] = {"label": clean, "fixed": label.startswith("$") or "::$" in label,
+                              "conc": conc, "line": number, "name": name,
+                              "sym": sp.Symbol(name)}
+        return species
+
+    def _groups(self) -> list[tuple[str, sp.Expr]]:
+        """(name, weighted sum of species) of each group."""
+        groups = []
+        for number, line in self.src.blocks.get("groups", []):
+            f = _fields(line, 2)
+            if len(f) < 1:
+                continue
+            gname, members = f[0], (f[1] if len(f) > 1 else "")
+            total = sp.Integer(0)
+            for item in filter(None, members.split(",")):
+                total += self._group_weight(number, gname, item)
+            self.sym[gname] = sp.Symbol(self.names.add(gname, prefix="G"))
+            groups.append((gname, total))
+        return groups
+
+    def _group_weight(self, number: int, gname: str, item: str) -> sp.Expr:
+        """weight * species of one group member ``[weight*]index``."""
+        weight, _, index = item.rpartition("*")
+        if index not in self.species:
+            raise self.src.error(number, f"group '{gname}' names species {index}, which is not "
+                                         "in the species block")
+        try:
+            w = sp.nsimplify(float(weight)) if weight else sp.Integer(1)
+        except ValueError:
+            raise self.src.error(number, f"group '{gname}': weight {weight!r} is not a "
+                                         "number") from None
+        return w * self.species[index]["sym"]
+
+    # ----- values ---------------------------------------------------------------------------
+    def parse(self, text: str, number: int, what: str) -> sp.Expr:
+        ast = libsbml.parseL3Formula(text)
+        if ast is None:
+            raise self.src.error(number, f"cannot read the {what} {text!r}: "
+                                         f"{libsbml.getLastParseL3Error().strip()}")
+        try:
+            return self.math.convert(ast)
+        except UnsupportedMath as err:
+            raise self.src.error(number, f"{what} {text!r}: {err}") from None
+
+    def reads_species(self, expr: sp.Expr) -> bool:
+        """Whether expr depends on species, through functions and groups."""
+        for _ in range(50):
+            new = expr.xreplace(self.derived)
+            if new == expr:
+                break
+            expr = new
+        return bool(expr.free_symbols & self.species_syms)
+
+    def write_values(self) -> None:
+        """Parameters, functions and groups as parameters; groups also as output columns."""
+        by_original = self.names.by_original
+        for number, name, value in self.params:
+            self.net.param(by_original[name], self.parse(value, number, f"value of parameter "
+                                                                         f"'{name}'"))
+        for number, name, body in self.functions:
+            expr = self.parse(body, number, f"function '{name}'")
+            self.derived[self.sym[name]] = expr
+            self.net.param(by_original[name], expr, f"function {name}()")
+        for gname, total in self.groups:
+            self.net.param(by_original[gname], total, f"group {gname}")
+        self.net.outputs = [by_original[g] for g, _ in self.groups]
+
+    def write_species(self) -> None:
+        for s in self.species.values():
+            init = self.parse(s["conc"], s["line"], f"concentration of species '{s['label']}'")
+            if self.reads_species(init):
+                raise self.src.error(s["line"], f"the concentration of '{s['label']}' reads "
+                                                "species")
+            comment = s["label"] if s["label"] != s["name"] else None
+            if s["fixed"]:
+                self.net.add_species(s["name"], prescribed=init,
+                                     comment=(comment + "; " if comment else "") + "fixed ($)")
+            else:
+                self.net.add_species(s["name"], init=init, comment=comment)
+
+    # ----- reactions ------------------------------------------------------------------------
+    def _side(self, number: int, index: str, side: str) -> Counter:
+        """species index -> count of one side ``i,j,...`` (0: none)."""
+        items = Counter()
+        for item in side.split(","):
+            if item == "0" or not item:
+                continue
+            if item not in self.species:
+                raise self.src.error(number, f"reaction {index} names species {item}, which is "
+                                             "not in the species block")
+            items[item] += 1
+        return items
+
+    def _rate(self, number: int, index: str, rate: str, reactants: Counter) -> sp.Expr:
+        """The rate field: an expression, or Sat(kcat, Km) = kcat / (Km + first reactant)."""
+        law = RATE_LAWS.match(rate)
+        if not law:
+            return self.parse(rate, number, f"rate of reaction {index}")
+        kind, args = law.group(1), [a.strip() for a in law.group(2).split(",")]
+        if kind != "Sat" or len(args) != 2 or not reactants:
+            raise self.src.error(number, f"reaction {index}: rate law {kind}() is not supported "
+                                         "(use an elementary rate or a function)")
+        k = self.parse(args[0], number, "rate constant")
+        first = self.species[next(iter(reactants))]["sym"]
+        return k * (1 / (self.parse(args[1], number, "Km") + first))
+
+    def write_reaction(self, number: int, line: str) -> None:
+        """A netdsl mass-action reaction, or rate terms when the rate reads species, the
+        reaction produces a fixed species or its rate is a negative number."""
+        f = line.split()
+        if len(f) < 4:
+            raise self.src.error(number, f"a reaction line is 'index reactants products rate' "
+                                         f"(got {line!r})")
+        index, rate = f[0], " ".join(f[3:])
+        reactants, products = (self._side(number, index, side) for side in (f[1], f[2]))
+        k = self._rate(number, index, rate, reactants)
+        label = f"reaction {index}"
+        species = self.species
+        fixed_product = any(species[i]["fixed"] for i in products)
+        if not self.reads_species(k) and not fixed_product and not (k.is_Number and k < 0):
+            self.net.reaction({species[i]["name"]: nu for i, nu in reactants.items()},
+                              {species[i]["name"]: nu for i, nu in products.items()}, k,
+                              comment=label)
+            return
+        flux = k * sp.Mul(*(species[i]["sym"] ** nu for i, nu in reactants.items()))
+        change = Counter()
+        for i, nu in reactants.items():
+            change[i] -= nu
+        for i, nu in products.items():
+            change[i] += nu
+        for i, nu in change.items():
+            if nu and not species[i]["fixed"]:
+                self.net.add_flux(species[i]["name"], nu * flux, label)
 
 
 def bionetgen_to_net(path: str) -> str:
+    """The `.net` text of the BioNetGen network at ``path``."""
     file = str(path)
     try:
         text = Path(file).read_text(encoding="utf-8", errors="replace")
@@ -81,176 +290,9 @@ def bionetgen_to_net(path: str) -> str:
                              "like a BNGL model, not a generated network)", file=file,
                              hint="run generate_network() in BioNetGen and import the .net "
                                   "file it writes")
-    names = NameMap()
-    sym: dict[str, sp.Expr] = {"_pi": sp.pi, "_e": sp.E}
-    ignored = sorted(b for b in src.blocks if b not in ("parameters", "functions", "species",
-                                                          "reactions", "groups"))
-    net = NetFile(names, source=file, fmt="BioNetGen", description=[
-        "BioNetGen network: every reaction is mass action, rate field x prod(reactants)",
-        "(symmetry factors are part of the rate field); groups are derived parameters and "
-        "output columns"])
-    if ignored:
-        net.notes.append("blocks not needed for the network were skipped: " + ", ".join(ignored)
-                         + (" (compartment volumes are taken as folded into the rate fields, "
-                            "as network generation writes them)" if "compartments" in ignored
-                            else ""))
-
-    # ----- parameters and functions (names first: they may refer to each other) ----------
-    params, functions = [], []
-    for number, line in src.blocks.get("parameters", []):
-        f = _fields(line)
-        if len(f) >= 3 and f[0].isdigit():
-            f = f[1:]
-        if len(f) < 2:
-            raise src.error(number, f"a parameter line is 'index name value' (got {line!r})")
-        params.append((number, f[0], " ".join(f[1:])))
-    for number, line in src.blocks.get("functions", []):
-        f = _fields(line)
-        if f and f[0].isdigit():
-            f = f[1:]
-        m = re.match(r"^([A-Za-z_]\w*)\s*\(\s*\)\s*(?:=\s*)?(.+)$", " ".join(f))
-        if not m:
-            raise src.error(number, "a function line is 'index name() expression' (functions "
-                                    "with arguments are not supported)")
-        functions.append((number, m.group(1), m.group(2)))
-    for _, name, _ in params + functions:
-        sym[name] = sp.Symbol(names.add(name, prefix="p"))
-
-    # ----- species --------------------------------------------------------------------------
-    species: dict[str, dict] = {}
-    for number, line in src.blocks["species"]:
-        f = _fields(line)
-        if len(f) < 2:
-            raise src.error(number, f"a species line is 'index name concentration' (got "
-                                    f"{line!r})")
-        if len(f) == 2:
-            f = [str(len(species) + 1)] + f
-        index, label, conc = f[0], f[1], " ".join(f[2:])
-        if not index.isdigit():
-            raise src.error(number, f"species index {index!r} is not a number")
-        fixed = label.startswith("$") or "::$" in label
-        clean = label.replace("$", "")
-        species[index] = {"label": clean, "fixed": fixed, "conc": conc, "line": number,
-                          "name": names.add(clean, prefix="S", key=("species", index))}
-        sym_name = species[index]["name"]
-        species[index]["sym"] = sp.Symbol(sym_name)
-
-    # ----- groups ---------------------------------------------------------------------------
-    groups = []
-    for number, line in src.blocks.get("groups", []):
-        f = _fields(line)
-        if len(f) >= 3 and f[0].isdigit():
-            f = f[1:]
-        if len(f) < 1:
-            continue
-        gname, members = f[0], (f[1] if len(f) > 1 else "")
-        total = sp.Integer(0)
-        for item in filter(None, members.split(",")):
-            weight, _, index = item.rpartition("*")
-            if index not in species:
-                raise src.error(number, f"group '{gname}' names species {index}, which is not "
-                                        "in the species block")
-            try:
-                w = sp.nsimplify(float(weight)) if weight else sp.Integer(1)
-            except ValueError:
-                raise src.error(number, f"group '{gname}': weight {weight!r} is not a "
-                                        "number") from None
-            total += w * species[index]["sym"]
-        sym[gname] = sp.Symbol(names.add(gname, prefix="G"))
-        groups.append((gname, total))
-
-    math = MathConverter(sym, {})
-
-    def parse(text: str, number: int, what: str) -> sp.Expr:
-        ast = libsbml.parseL3Formula(text)
-        if ast is None:
-            raise src.error(number, f"cannot read the {what} {text!r}: "
-                                    f"{libsbml.getLastParseL3Error().strip()}")
-        try:
-            return math.convert(ast)
-        except UnsupportedMath as err:
-            raise src.error(number, f"{what} {text!r}: {err}") from None
-
-    for number, name, value in params:
-        net.param(names.by_original[name], parse(value, number, f"value of parameter "
-                                                                f"'{name}'"))
-    species_syms = {s["sym"] for s in species.values()}
-    group_exprs = {sym[g]: e for g, e in groups}
-    function_exprs = {}
-    for number, name, body in functions:
-        expr = parse(body, number, f"function '{name}'")
-        function_exprs[sym[name]] = expr
-        net.param(names.by_original[name], expr, f"function {name}()")
-    for gname, total in groups:
-        net.param(names.by_original[gname], total, f"group {gname}")
-    net.outputs = [names.by_original[g] for g, _ in groups]
-
-    def reads_species(expr: sp.Expr) -> bool:
-        subs = {**group_exprs, **function_exprs}
-        for _ in range(50):
-            new = expr.xreplace(subs)
-            if new == expr:
-                break
-            expr = new
-        return bool(expr.free_symbols & species_syms)
-
-    for s in species.values():
-        init = parse(s["conc"], s["line"], f"concentration of species '{s['label']}'")
-        if reads_species(init):
-            raise src.error(s["line"], f"the concentration of '{s['label']}' reads species")
-        comment = s["label"] if s["label"] != s["name"] else None
-        if s["fixed"]:
-            net.add_species(s["name"], prescribed=init,
-                            comment=(comment + "; " if comment else "") + "fixed ($)")
-        else:
-            net.add_species(s["name"], init=init, comment=comment)
-
-    # ----- reactions ------------------------------------------------------------------------
+    net = _Import(src)
+    net.write_values()
+    net.write_species()
     for number, line in src.blocks["reactions"]:
-        f = _fields(line)
-        if len(f) < 4:
-            raise src.error(number, f"a reaction line is 'index reactants products rate' (got "
-                                    f"{line!r})")
-        index, left, right, rate = f[0], f[1], f[2], " ".join(f[3:])
-        sides = []
-        for side in (left, right):
-            items = Counter()
-            for item in side.split(","):
-                if item == "0" or not item:
-                    continue
-                if item not in species:
-                    raise src.error(number, f"reaction {index} names species {item}, which is "
-                                            "not in the species block")
-                items[item] += 1
-            sides.append(items)
-        reactants, products = sides
-        law = RATE_LAWS.match(rate)
-        extra = sp.Integer(1)
-        if law:
-            kind, args = law.group(1), [a.strip() for a in law.group(2).split(",")]
-            if kind != "Sat" or len(args) != 2 or not reactants:
-                raise src.error(number, f"reaction {index}: rate law {kind}() is not supported "
-                                        "(use an elementary rate or a function)")
-            k = parse(args[0], number, "rate constant")
-            first = species[next(iter(reactants))]["sym"]
-            extra = 1 / (parse(args[1], number, "Km") + first)
-        else:
-            k = parse(rate, number, f"rate of reaction {index}")
-        k = k * extra
-        label = f"reaction {index}"
-        lhs = {species[i]["name"]: nu for i, nu in reactants.items()}
-        rhs = {species[i]["name"]: nu for i, nu in products.items()}
-        fixed_product = any(species[i]["fixed"] for i in products)
-        if not reads_species(k) and not fixed_product and not (k.is_Number and k < 0):
-            net.reaction(lhs, rhs, k, comment=label)
-            continue
-        flux = k * sp.Mul(*(species[i]["sym"] ** nu for i, nu in reactants.items()))
-        change = Counter()
-        for i, nu in reactants.items():
-            change[i] -= nu
-        for i, nu in products.items():
-            change[i] += nu
-        for i, nu in change.items():
-            if nu and not species[i]["fixed"]:
-                net.add_flux(species[i]["name"], nu * flux, label)
-    return net.text()
+        net.write_reaction(number, line)
+    return net.net.text()
