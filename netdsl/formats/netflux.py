@@ -136,9 +136,9 @@ def parse_rule(text: str) -> tuple[list[list[tuple[str, bool]]], str]:
     return terms, target
 
 
-def netflux_to_net(path: str) -> str:
+def _read_tables(file: str) -> tuple[list, list]:
+    """The species and reactions tables of the workbook (see ``_table``)."""
     import openpyxl
-    file = str(path)
     try:
         wb = openpyxl.load_workbook(file, read_only=True, data_only=True)
         # a rule typed as '=> A' may be stored as a formula: its text is the rule
@@ -150,18 +150,19 @@ def netflux_to_net(path: str) -> str:
                             _sheet(formulas, "reactions", file))
     wb.close()
     formulas.close()
+    return species_table, reaction_table
 
-    names = NameMap()
+
+def _species(table, names: NameMap, file: str, defaults_used: list[str]) -> dict[str, dict]:
+    """ID -> name, y0, ymax, tau (>0), label of each species row (checked)."""
     species: dict[str, dict] = {}
-    defaults_used: list[str] = []
-    for row, values in species_table:
+    for row, values in table:
         where = f"sheet 'species', row {row}"
         sid = str(values["ID"]).strip()
         if sid in species:
             raise _err(file, where, f"species '{sid}' is listed twice")
-        y0 = _number(values.get("Yinit"), "Yinit", file, where, defaults_used)
-        ymax = _number(values.get("Ymax"), "Ymax", file, where, defaults_used)
-        tau = _number(values.get("tau"), "tau", file, where, defaults_used)
+        y0, ymax, tau = (_number(values.get(c), c, file, where, defaults_used)
+                         for c in ("Yinit", "Ymax", "tau"))
         if tau <= 0:
             raise _err(file, where, f"tau of '{sid}' must be > 0 (got {tau:g})")
         if y0 < 0 or ymax < 0:
@@ -170,40 +171,40 @@ def netflux_to_net(path: str) -> str:
                         "label": values.get("Name")}
     if not species:
         raise _err(file, "sheet 'species'", "no species")
+    return species
 
-    rules = []
-    for row, values in reaction_table:
-        where = f"sheet 'reactions', row {row}"
-        rid = values.get("ID")
-        label = f" (reaction {rid})" if rid not in (None, "") else ""
-        text = str(values["Rule"])
-        try:
-            terms, target = parse_rule(text)
-        except ValueError as err:
-            raise _err(file, where + label, f"rule {text!r}: {err}") from None
-        for name in [target] + [lit for term in terms for lit, _ in term]:
-            if name not in species:
-                raise _err(file, where + label, f"rule {text!r} names '{name}', which is not "
-                           "in the species sheet")
-        w = _number(values.get("Weight"), "Weight", file, where + label, defaults_used)
-        n = _number(values.get("n"), "n", file, where + label, defaults_used)
-        ec50 = _number(values.get("EC50"), "EC50", file, where + label, defaults_used)
-        if terms:
-            reason = check_hill_parameters(n, ec50)
-            if reason:
-                raise _err(file, where + label, reason)
-        if w < 0:
-            raise _err(file, where + label, f"Weight must be >= 0 (got {w:g})")
-        rules.append({"row": row, "id": rid, "text": text, "terms": terms, "target": target,
-                      "w": w, "n": n, "ec50": ec50})
 
-    # inputs that can exceed 1 (where Netflux's cap min(f, 1) binds)
-    heavy = {t for t in species for r in rules if r["target"] == t and r["w"] > 1}
-    above = {s for s, v in species.items() if v["y0"] > 1 or v["ymax"] > 1} | heavy
+def _rule(row: int, values: dict, species: dict, file: str, defaults_used: list[str]) -> dict:
+    """One reactions row as row, id, text, terms, target, w, n, ec50 (checked)."""
+    rid = values.get("ID")
+    where = f"sheet 'reactions', row {row}" + (f" (reaction {rid})" if rid not in (None, "")
+                                               else "")
+    text = str(values["Rule"])
+    try:
+        terms, target = parse_rule(text)
+    except ValueError as err:
+        raise _err(file, where, f"rule {text!r}: {err}") from None
+    for name in [target] + [lit for term in terms for lit, _ in term]:
+        if name not in species:
+            raise _err(file, where, f"rule {text!r} names '{name}', which is not "
+                       "in the species sheet")
+    w, n, ec50 = (_number(values.get(c), c, file, where, defaults_used)
+                  for c in ("Weight", "n", "EC50"))
+    if terms:
+        reason = check_hill_parameters(n, ec50)
+        if reason:
+            raise _err(file, where, reason)
+    if w < 0:
+        raise _err(file, where, f"Weight must be >= 0 (got {w:g})")
+    return {"row": row, "id": rid, "text": text, "terms": terms, "target": target,
+            "w": w, "n": n, "ec50": ec50}
 
-    title = Path(file).stem
+
+def _netfile(names: NameMap, file: str, species: dict, rules: list,
+             defaults_used: list[str]) -> NetFile:
+    """The NetFile with its description and the note on defaults taken."""
     net = NetFile(names, source=file, fmt="Netflux", description=[
-        f"Netflux model '{title}': {len(species)} species, {len(rules)} reactions",
+        f"Netflux model '{Path(file).stem}': {len(species)} species, {len(rules)} reactions",
         "Netflux semantics: act = W min(f, 1), inhib = W (1 - min(f, 1)), an AND of k >= 2 "
         "inputs carries W^2,",
         "rules of a target are OR-combined, dy/dt = (Ymax OR - y)/tau: kH = Ymax/tau and a sink "
@@ -213,6 +214,11 @@ def netflux_to_net(path: str) -> str:
     if defaults_used:
         used = ", ".join(f"{c} = {DEFAULTS[c]:g}" for c in dict.fromkeys(defaults_used))
         net.notes.append(f"empty cells took Netflux's defaults ({used})")
+    return net
+
+
+def _write_species(net: NetFile, names: NameMap, species: dict) -> None:
+    """Each species' time constant, kH = Ymax/tau and its decay at 1/tau."""
     for sid, s in species.items():
         tau = names.fresh(f"tau_{s['name']}")
         s["tau_name"] = tau
@@ -225,30 +231,48 @@ def netflux_to_net(path: str) -> str:
             comment += f"; {str(s['label']).strip()}"
         net.add_species(s["name"], init=_num(s["y0"]), kH=kH, comment=comment)
         net.reaction({s["name"]: 1}, {}, 1 / sp.Symbol(s["tau_name"]), comment=f"decay of {sid}")
+
+
+def _write_rule(net: NetFile, r: dict, species: dict, above: set[str]) -> None:
+    """One Netflux rule: a netdsl rule per OR term (W^2 for an AND), the cap written out when
+    an activating input can exceed 1 (``above``)."""
+    target = species[r["target"]]["name"]
+    where = f"row {r['row']}" + (f", {r['id']}" if r["id"] not in (None, "") else "")
+    if not r["terms"]:
+        net.rule(f"=> {target} [w = {_fmt(r['w'])}]", f"{where}: {r['text']}")
+        return
+    for term in r["terms"]:
+        w = float(f"{r['w'] ** 2:.15g}") if len(term) >= 2 else r["w"]   # no 0.64000..01
+        if any(not neg and lit in above for lit, neg in term):
+            factors = []
+            for lit, neg in term:
+                h = f"min(hill({species[lit]['name']}, {_fmt(r['n'])}, {_fmt(r['ec50'])}), 1)"
+                factors.append(f"(1 - {h})" if neg else h)
+            net.rule(f"=> {target} [w = {_fmt(w)}*{'*'.join(factors)}]",
+                     f"{where}: {r['text']} (cap min(f, 1) written out: an input can "
+                     "exceed 1)")
+        else:
+            logic = " & ".join(("!" if neg else "") + species[lit]["name"] for lit, neg in term)
+            wnote = f" (W^2, W = {r['w']:g})" if len(term) >= 2 and r["w"] != 1 else ""
+            net.rule(f"{logic} => {target} [w = {_fmt(w)}, n = {_fmt(r['n'])}, "
+                     f"EC50 = {_fmt(r['ec50'])}]", f"{where}: {r['text']}{wnote}")
+
+
+def netflux_to_net(path: str) -> str:
+    """The `.net` text of the Netflux workbook at ``path``."""
+    file = str(path)
+    species_table, reaction_table = _read_tables(file)
+    names = NameMap()
+    defaults_used: list[str] = []
+    species = _species(species_table, names, file, defaults_used)
+    rules = [_rule(row, values, species, file, defaults_used) for row, values in reaction_table]
+    # inputs that can exceed 1 (where Netflux's cap min(f, 1) binds)
+    heavy = {t for t in species for r in rules if r["target"] == t and r["w"] > 1}
+    above = {s for s, v in species.items() if v["y0"] > 1 or v["ymax"] > 1} | heavy
+    net = _netfile(names, file, species, rules, defaults_used)
+    _write_species(net, names, species)
     for r in rules:
-        target = species[r["target"]]["name"]
-        where = f"row {r['row']}" + (f", {r['id']}" if r["id"] not in (None, "") else "")
-        if not r["terms"]:
-            net.rule(f"=> {target} [w = {_fmt(r['w'])}]", f"{where}: {r['text']}")
-            continue
-        for term in r["terms"]:
-            w = float(f"{r['w'] ** 2:.15g}") if len(term) >= 2 else r["w"]   # no 0.64000..01
-            capped = any(not neg and lit in above for lit, neg in term)
-            opts = f"n = {_fmt(r['n'])}, EC50 = {_fmt(r['ec50'])}"
-            if capped:
-                factors = []
-                for lit, neg in term:
-                    h = f"min(hill({species[lit]['name']}, {_fmt(r['n'])}, {_fmt(r['ec50'])}), 1)"
-                    factors.append(f"(1 - {h})" if neg else h)
-                net.rule(f"=> {target} [w = {_fmt(w)}*{'*'.join(factors)}]",
-                         f"{where}: {r['text']} (cap min(f, 1) written out: an input can "
-                         "exceed 1)")
-            else:
-                logic = " & ".join(("!" if neg else "") + species[lit]["name"]
-                                   for lit, neg in term)
-                wnote = f" (W^2, W = {r['w']:g})" if len(term) >= 2 and r["w"] != 1 else ""
-                net.rule(f"{logic} => {target} [w = {_fmt(w)}, {opts}]",
-                         f"{where}: {r['text']}{wnote}")
+        _write_rule(net, r, species, above)
     return net.text()
 
 
