@@ -80,10 +80,29 @@ class _Qual:
         return ModelError(message, file=self.file, hint=hint)
 
     def run(self) -> str:
-        q = self.qual
         names = NameMap()
+        self._read_species(names)
+        rules = [rule for tr in self.qual.getListOfTransitions()
+                 for rule in self._transition(tr)]     # (target id, logic, transition id)
+        net = self._netfile(names)
+        tau = names.fresh("tau")
+        net.param(tau, TAU, "time constant of every species")
+        net.defaults = {"n": HILL_N, "EC50": HILL_EC50}
+        self._write_species(net, sp.Symbol(tau), {t for t, _, _ in rules})
+        for target, logic, tid in rules:
+            if self.species[target]["constant"] or logic == FALSE:
+                continue
+            name = self.species[target]["name"]
+            if logic == TRUE:
+                net.rule(f"=> {name} [w = 1]", f"transition {tid} (always on)")
+            else:
+                net.rule(f"{logic_text(self.rename(logic))} => {name}", f"transition {tid}")
+        return net.text()
+
+    def _read_species(self, names: NameMap) -> None:
+        """self.species: id -> name, constant, initial level, label (Boolean species only)."""
         self.species = {}
-        for s in q.getListOfQualitativeSpecies():
+        for s in self.qual.getListOfQualitativeSpecies():
             sid = s.getId()
             if s.isSetMaxLevel() and s.getMaxLevel() > 1:
                 raise self.error(f"qualitative species '{sid}' is multi-valued (maxLevel "
@@ -91,59 +110,74 @@ class _Qual:
             level = s.getInitialLevel() if s.isSetInitialLevel() else 0
             self.species[sid] = {"name": names.add(sid), "constant": s.getConstant(),
                                  "level": level, "label": s.getName()}
-        rules = []          # (target id, logic, transition id)
-        for tr in q.getListOfTransitions():
-            tid = tr.getId() or "<transition>"
-            thresholds = {}
-            for inp in tr.getListOfInputs():
-                if inp.getQualitativeSpecies() not in self.species:
-                    raise self.error(f"transition '{tid}': input names unknown species "
-                                     f"'{inp.getQualitativeSpecies()}'")
-                if inp.isSetId():
-                    thresholds[inp.getId()] = inp.getThresholdLevel() \
-                        if inp.isSetThresholdLevel() else 1
-            terms, default = [], 0
-            for i in range(tr.getNumFunctionTerms()):
-                ft = tr.getFunctionTerm(i)
-                where = f"transition '{tid}', function term {i + 1}"
-                terms.append((ft.getResultLevel(), self.logic(ft.getMath(), thresholds, where)))
-            if tr.isSetDefaultTerm():
-                default = tr.getDefaultTerm().getResultLevel()
-            for level, _ in terms:
-                if level not in (0, 1):
-                    raise self.error(f"transition '{tid}': result level {level} (only Boolean "
-                                     "models are supported)")
-            ones = FALSE
-            for level, logic in terms:
-                if level == 1:
-                    ones = _or(ones, logic)
-            if default == 1:
-                none = TRUE
-                for _, logic in terms:
-                    none = _and(none, _not(logic))
-                ones = _or(ones, none)
-            for out in tr.getListOfOutputs():
-                target = out.getQualitativeSpecies()
-                if target not in self.species:
-                    raise self.error(f"transition '{tid}': output names unknown species "
-                                     f"'{target}'")
-                if out.isSetTransitionEffect() and out.getTransitionEffect() != \
-                        libsbml.OUTPUT_TRANSITION_EFFECT_ASSIGNMENT_LEVEL:
-                    raise self.error(f"transition '{tid}': only the assignmentLevel "
-                                     "transition effect is supported")
-                rules.append((target, ones, tid))
-        targets = {t for t, _, _ in rules}
+
+    def _thresholds(self, tr, tid: str) -> dict:
+        """Input id -> its threshold level (default 1) of one transition."""
+        thresholds = {}
+        for inp in tr.getListOfInputs():
+            if inp.getQualitativeSpecies() not in self.species:
+                raise self.error(f"transition '{tid}': input names unknown species "
+                                 f"'{inp.getQualitativeSpecies()}'")
+            if inp.isSetId():
+                thresholds[inp.getId()] = inp.getThresholdLevel() \
+                    if inp.isSetThresholdLevel() else 1
+        return thresholds
+
+    def _transition_logic(self, tr, tid: str):
+        """When the transition's outputs are 1: the OR of its level-1 terms, or of none of its
+        terms when the default level is 1."""
+        thresholds = self._thresholds(tr, tid)
+        terms = []
+        for i in range(tr.getNumFunctionTerms()):
+            ft = tr.getFunctionTerm(i)
+            where = f"transition '{tid}', function term {i + 1}"
+            terms.append((ft.getResultLevel(), self.logic(ft.getMath(), thresholds, where)))
+        default = tr.getDefaultTerm().getResultLevel() if tr.isSetDefaultTerm() else 0
+        for level, _ in terms:
+            if level not in (0, 1):
+                raise self.error(f"transition '{tid}': result level {level} (only Boolean "
+                                 "models are supported)")
+        ones = FALSE
+        for level, logic in terms:
+            if level == 1:
+                ones = _or(ones, logic)
+        if default == 1:
+            none = TRUE
+            for _, logic in terms:
+                none = _and(none, _not(logic))
+            ones = _or(ones, none)
+        return ones
+
+    def _transition(self, tr) -> list[tuple[str, tuple, str]]:
+        """(target id, logic, transition id) for each output of one transition."""
+        tid = tr.getId() or "<transition>"
+        ones = self._transition_logic(tr, tid)
+        rules = []
+        for out in tr.getListOfOutputs():
+            target = out.getQualitativeSpecies()
+            if target not in self.species:
+                raise self.error(f"transition '{tid}': output names unknown species "
+                                 f"'{target}'")
+            if out.isSetTransitionEffect() and out.getTransitionEffect() != \
+                    libsbml.OUTPUT_TRANSITION_EFFECT_ASSIGNMENT_LEVEL:
+                raise self.error(f"transition '{tid}': only the assignmentLevel "
+                                 "transition effect is supported")
+            rules.append((target, ones, tid))
+        return rules
+
+    def _netfile(self, names: NameMap) -> NetFile:
         title = self.model.getName() or self.model.getId() or "(unnamed)"
-        net = NetFile(names, source=self.file, fmt="SBML-qual", description=[
+        return NetFile(names, source=self.file, fmt="SBML-qual", description=[
             f"logic model '{title}': {len(self.species)} species, "
-            f"{q.getNumTransitions()} transitions",
+            f"{self.qual.getNumTransitions()} transitions",
             "continuous form (normalized Hill, Odefy/Netflux): dX/dt = (L(rule) - X)/tau, "
             f"defaults n = {HILL_N}, EC50 = {HILL_EC50}, tau = {TAU};",
             "Boolean fixed points are steady states (f(0) = 0, f(1) = 1). Inputs (constant or "
             "without a transition) are prescribed at their initial level."])
-        tau = names.fresh("tau")
-        net.param(tau, TAU, "time constant of every species")
-        net.defaults = {"n": HILL_N, "EC50": HILL_EC50}
+
+    def _write_species(self, net: NetFile, tau: sp.Symbol, targets: set[str]) -> None:
+        """Inputs (constant or without a transition) prescribed at their initial level; the
+        others produced at 1/tau by their rules and decaying at 1/tau."""
         for sid, s in self.species.items():
             label = s["label"] if s["label"] and s["label"] != sid else None
             if s["constant"] or sid not in targets:
@@ -151,26 +185,14 @@ class _Qual:
                 net.add_species(s["name"], prescribed=s["level"],
                                 comment=f"input ({why})" + (f"; {label}" if label else ""))
             else:
-                net.add_species(s["name"], init=s["level"], kH=1 / sp.Symbol(tau),
-                                comment=label)
-                net.reaction({s["name"]: 1}, {}, 1 / sp.Symbol(tau))
-        for target, logic, tid in rules:
-            if self.species[target]["constant"]:
-                continue
-            name = self.species[target]["name"]
-            if logic == FALSE:
-                continue
-            if logic == TRUE:
-                net.rule(f"=> {name} [w = 1]", f"transition {tid} (always on)")
-            else:
-                net.rule(f"{logic_text(self.rename(logic, names))} => {name}",
-                         f"transition {tid}")
-        return net.text()
+                net.add_species(s["name"], init=s["level"], kH=1 / tau, comment=label)
+                net.reaction({s["name"]: 1}, {}, 1 / tau)
 
-    def rename(self, e, names):
+    def rename(self, e):
+        """The logic expression e with species ids replaced by their netdsl names."""
         if e[0] == "var":
             return ("var", self.species[e[1]]["name"])
-        return (e[0], *(self.rename(x, names) for x in e[1:]))
+        return (e[0], *(self.rename(x) for x in e[1:]))
 
     def logic(self, node, thresholds: dict, where: str):
         t = node.getType()
