@@ -47,6 +47,40 @@ _RELATIONAL = (A.AST_RELATIONAL_GT, A.AST_RELATIONAL_GEQ, A.AST_RELATIONAL_LT,
 AVOGADRO = 6.02214076e23
 
 
+_CONSTANTS = {A.AST_NAME_AVOGADRO: sp.Float(AVOGADRO), A.AST_CONSTANT_E: sp.E,
+              A.AST_CONSTANT_PI: sp.pi, A.AST_CONSTANT_TRUE: sp.Integer(1),
+              A.AST_CONSTANT_FALSE: sp.Integer(0)}
+
+
+def _arithmetic(t, kids, conv) -> sp.Expr | None:
+    """Operators and elementary functions of the converted children; None for other nodes."""
+    if t == A.AST_PLUS:
+        return sp.Add(*(conv(k) for k in kids))
+    if t == A.AST_TIMES:
+        return sp.Mul(*(conv(k) for k in kids))
+    if t == A.AST_MINUS:
+        return -conv(kids[0]) if len(kids) == 1 else conv(kids[0]) - conv(kids[1])
+    if t == A.AST_DIVIDE:
+        return conv(kids[0]) / conv(kids[1])
+    if t in (A.AST_POWER, A.AST_FUNCTION_POWER):
+        return conv(kids[0]) ** conv(kids[1])
+    if t in _UNARY:
+        return _UNARY[t](conv(kids[0]))
+    if t == A.AST_FUNCTION_LOG:
+        if len(kids) == 1:
+            return sp.log(conv(kids[0])) / sp.log(10)
+        return sp.log(conv(kids[1])) / sp.log(conv(kids[0]))
+    if t == A.AST_FUNCTION_ROOT:
+        if len(kids) == 1:
+            return sp.sqrt(conv(kids[0]))
+        return conv(kids[1]) ** (1 / conv(kids[0]))
+    if t == A.AST_FUNCTION_MAX:
+        return sp.Max(*(conv(k) for k in kids))
+    if t == A.AST_FUNCTION_MIN:
+        return sp.Min(*(conv(k) for k in kids))
+    return None
+
+
 def _gt(a, b):
     return Step(a - b)
 
@@ -65,14 +99,30 @@ class MathConverter:
         self.used: set[str] = set()
 
     def convert(self, node, local: dict[str, sp.Expr] | None = None, depth: int = 0) -> sp.Expr:
+        """The sympy expression of AST ``node``; ``local`` binds a function's arguments."""
         if node is None:
             raise UnsupportedMath("missing math")
         if depth > 200:
             raise UnsupportedMath("expression nested too deeply (recursive function?)")
         local = local or {}
         t = node.getType()
+        leaf = self._leaf(node, t, local)
+        if leaf is not None:
+            return leaf
         kids = [node.getChild(i) for i in range(node.getNumChildren())]
-        conv = lambda n: self.convert(n, local, depth + 1)
+        conv = lambda n: self.convert(n, local, depth + 1)  # noqa: E731
+        for part in (_arithmetic, self._logical):
+            out = part(t, kids, conv)
+            if out is not None:
+                return out
+        if t == A.AST_FUNCTION:
+            return self._call(node.getName(), [conv(k) for k in kids], depth)
+        if t in _UNSUPPORTED:
+            raise UnsupportedMath(f"'{_UNSUPPORTED[t]}'")
+        raise UnsupportedMath(f"MathML element '{node.getName() or libsbml.formulaToL3String(node)}'")
+
+    def _leaf(self, node, t, local: dict[str, sp.Expr]) -> sp.Expr | None:
+        """A number, name or constant; None for other nodes."""
         if t == A.AST_INTEGER:
             return sp.Integer(node.getInteger())
         if t in (A.AST_REAL, A.AST_REAL_E):
@@ -92,40 +142,10 @@ class MathConverter:
             return self.symbols[name]
         if t == A.AST_NAME_TIME:
             return self.time
-        if t == A.AST_NAME_AVOGADRO:
-            return sp.Float(AVOGADRO)
-        if t == A.AST_CONSTANT_E:
-            return sp.E
-        if t == A.AST_CONSTANT_PI:
-            return sp.pi
-        if t == A.AST_CONSTANT_TRUE:
-            return sp.Integer(1)
-        if t == A.AST_CONSTANT_FALSE:
-            return sp.Integer(0)
-        if t == A.AST_PLUS:
-            return sp.Add(*(conv(k) for k in kids))
-        if t == A.AST_TIMES:
-            return sp.Mul(*(conv(k) for k in kids))
-        if t == A.AST_MINUS:
-            return -conv(kids[0]) if len(kids) == 1 else conv(kids[0]) - conv(kids[1])
-        if t == A.AST_DIVIDE:
-            return conv(kids[0]) / conv(kids[1])
-        if t in (A.AST_POWER, A.AST_FUNCTION_POWER):
-            return conv(kids[0]) ** conv(kids[1])
-        if t in _UNARY:
-            return _UNARY[t](conv(kids[0]))
-        if t == A.AST_FUNCTION_LOG:
-            if len(kids) == 1:
-                return sp.log(conv(kids[0])) / sp.log(10)
-            return sp.log(conv(kids[1])) / sp.log(conv(kids[0]))
-        if t == A.AST_FUNCTION_ROOT:
-            if len(kids) == 1:
-                return sp.sqrt(conv(kids[0]))
-            return conv(kids[1]) ** (1 / conv(kids[0]))
-        if t == A.AST_FUNCTION_MAX:
-            return sp.Max(*(conv(k) for k in kids))
-        if t == A.AST_FUNCTION_MIN:
-            return sp.Min(*(conv(k) for k in kids))
+        return _CONSTANTS.get(t)
+
+    def _logical(self, t, kids, conv) -> sp.Expr | None:
+        """piecewise, comparisons and Boolean operators as step expressions; None for others."""
         if t == A.AST_FUNCTION_PIECEWISE:
             return self._piecewise(kids, conv)
         if t in _RELATIONAL:
@@ -142,11 +162,7 @@ class MathConverter:
                 c = conv(k)
                 result = result + c - 2 * result * c
             return result
-        if t == A.AST_FUNCTION:
-            return self._call(node.getName(), [conv(k) for k in kids], depth)
-        if t in _UNSUPPORTED:
-            raise UnsupportedMath(f"'{_UNSUPPORTED[t]}'")
-        raise UnsupportedMath(f"MathML element '{node.getName() or libsbml.formulaToL3String(node)}'")
+        return None
 
     def _call(self, name: str, args: list[sp.Expr], depth: int) -> sp.Expr:
         if name == "if" and name not in self.functions and len(args) == 3:   # BioNetGen's if()
@@ -253,8 +269,17 @@ def to_ast(expr, names: dict[str, str] | None = None, time: str = "t") -> libsbm
     """A sympy expression as a libsbml AST; `names` renames symbols; symbol `time` is csymbol
     time; pos/step/min/max and the normalized Hill function are written out (piecewise)."""
     names = names or {}
-    rec = lambda e: to_ast(e, names, time)
+    rec = lambda e: to_ast(e, names, time)  # noqa: E731
     expr = sp.sympify(expr)
+    for part in (_atom_ast, _arithmetic_ast, _function_ast):
+        out = part(expr, names, time, rec)
+        if out is not None:
+            return out
+    raise UnsupportedMath(f"cannot write {type(expr).__name__} as MathML")
+
+
+def _atom_ast(expr, names: dict[str, str], time: str, rec) -> libsbml.ASTNode | None:
+    """Numbers, e, pi and symbols (``time`` as csymbol time); None for other expressions."""
     if expr.is_Number:
         if expr.is_negative:
             return _node(A.AST_MINUS, _number(-expr))
@@ -269,6 +294,11 @@ def to_ast(expr, names: dict[str, str] | None = None, time: str = "t") -> libsbm
             n.setName("time")
             return n
         return _name(names.get(expr.name, expr.name))
+    return None
+
+
+def _arithmetic_ast(expr, names, time, rec) -> libsbml.ASTNode | None:
+    """Sums, products (quotients, negation) and powers; None for other expressions."""
     if expr.is_Add:
         return _node(A.AST_PLUS, *(rec(a) for a in expr.args))
     if expr.is_Mul:
@@ -277,8 +307,7 @@ def to_ast(expr, names: dict[str, str] | None = None, time: str = "t") -> libsbm
             return _node(A.AST_DIVIDE, rec(num), rec(den))
         args = list(expr.args)
         if args[0] == -1:
-            rest = sp.Mul(*args[1:])
-            return _node(A.AST_MINUS, rec(rest))
+            return _node(A.AST_MINUS, rec(sp.Mul(*args[1:])))
         return _node(A.AST_TIMES, *(rec(a) for a in args))
     if expr.is_Pow:
         base, exp = expr.args
@@ -287,21 +316,23 @@ def to_ast(expr, names: dict[str, str] | None = None, time: str = "t") -> libsbm
         if exp.is_Number and exp.is_negative:
             return _node(A.AST_DIVIDE, _number(1), rec(base ** (-exp)))
         return _node(A.AST_POWER, rec(base), rec(exp))
-    if isinstance(expr, sp.exp):
-        return _node(A.AST_FUNCTION_EXP, rec(expr.args[0]))
-    if isinstance(expr, sp.log):
-        return _node(A.AST_FUNCTION_LN, rec(expr.args[0]))
-    simple = {sp.Abs: A.AST_FUNCTION_ABS, sp.sin: A.AST_FUNCTION_SIN, sp.cos: A.AST_FUNCTION_COS,
-              sp.tan: A.AST_FUNCTION_TAN, sp.tanh: A.AST_FUNCTION_TANH}
-    for cls, t in simple.items():
+    return None
+
+
+_SIMPLE = {sp.exp: A.AST_FUNCTION_EXP, sp.log: A.AST_FUNCTION_LN, sp.Abs: A.AST_FUNCTION_ABS,
+           sp.sin: A.AST_FUNCTION_SIN, sp.cos: A.AST_FUNCTION_COS, sp.tan: A.AST_FUNCTION_TAN,
+           sp.tanh: A.AST_FUNCTION_TANH}
+
+
+def _function_ast(expr, names, time, rec) -> libsbml.ASTNode | None:
+    """Elementary functions, and pos, step, min, max, Hill and Piecewise written out."""
+    for cls, t in _SIMPLE.items():
         if isinstance(expr, cls):
             return _node(t, rec(expr.args[0]))
-    if isinstance(expr, Pos):
+    if isinstance(expr, (Pos, Step)):
         x = expr.args[0]
-        return _piece(rec(x), _node(A.AST_RELATIONAL_GT, rec(x), _number(0)), _number(0))
-    if isinstance(expr, Step):
-        x = expr.args[0]
-        return _piece(_number(1), _node(A.AST_RELATIONAL_GT, rec(x), _number(0)), _number(0))
+        value = rec(x) if isinstance(expr, Pos) else _number(1)
+        return _piece(value, _node(A.AST_RELATIONAL_GT, rec(x), _number(0)), _number(0))
     if isinstance(expr, (sp.Max, sp.Min)):
         args = list(expr.args)
         rel = A.AST_RELATIONAL_GT if isinstance(expr, sp.Max) else A.AST_RELATIONAL_LT
@@ -321,7 +352,7 @@ def to_ast(expr, names: dict[str, str] | None = None, time: str = "t") -> libsbm
             result = _piece(rec(value), _condition(cond, rec), result) if cond is not sp.true \
                 else rec(value)
         return result
-    raise UnsupportedMath(f"cannot write {type(expr).__name__} as MathML")
+    return None
 
 
 def _condition(cond, rec) -> libsbml.ASTNode:
