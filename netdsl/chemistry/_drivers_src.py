@@ -176,6 +176,62 @@ def _rhs(y, fr, p, t, t_col, out):
 
 
 @njit(**_JIT)
+def _tableau(y, fr, p, t, H, t_col, J, A, piv, d, z, fz, T):
+    """Fill the extrapolation tableau T[order, order, ns] of one macro step H from y[1, ns] at
+    t with the Jacobian J[1, ns, ns] at its start: T[j, 0] is linearly implicit Euler with
+    j + 1 substeps, T[j, l] its extrapolations (harmonic sequence). A, piv, d, z, fz are
+    work arrays. Returns False when some I - h_j J is singular."""
+    order, ns = T.shape[0], y.shape[1]
+    for j in range(order):
+        hj = H / (j + 1)
+        for a in range(ns):
+            for b in range(ns):
+                A[a, b] = -hj * J[0, a, b]
+            A[a, a] += 1.0
+        if not lu_factor(A, piv):
+            return False
+        z[0, :] = y[0, :]
+        for m in range(j + 1):
+            _rhs(z, fr, p, t + m * hj, t_col, fz)
+            for k in range(ns):
+                d[k] = hj * fz[0, k]
+            lu_solve(A, piv, d)
+            for k in range(ns):
+                z[0, k] += d[k]
+        T[j, 0, :] = z[0, :]
+        for l in range(1, j + 1):
+            q = (j + 1.0) / (j + 1.0 - l) - 1.0
+            for k in range(ns):
+                T[j, l, k] = T[j, l - 1, k] + (T[j, l - 1, k] - T[j - 1, l - 1, k]) / q
+    return True
+
+
+@njit(**_JIT)
+def _error(y, T, nonneg, rtol, atol):
+    """(RMS of the last two diagonal tableau entries' difference weighted by atol + rtol |c|,
+    whether every species that started >= 0 stays >= -atol)."""
+    order, ns = T.shape[0], y.shape[1]
+    err = 0.0
+    ok = True
+    for k in range(ns):
+        new = T[order - 1, order - 1, k]
+        sc = atol + rtol * max(abs(y[0, k]), abs(new))
+        err += ((new - T[order - 1, order - 2, k]) / sc) ** 2
+        if nonneg[k] and new < -atol:
+            ok = False
+    return np.sqrt(err / ns), ok
+
+
+@njit(**_JIT)
+def _step_factor(err, order):
+    """Factor of the next step size: the standard controller limited to [0.2, 4]; 0.25 when
+    the error is not a number."""
+    if err == err:
+        return min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order)))
+    return 0.25
+
+
+@njit(**_JIT)
 def extrapolate(c0, fields_row, p, t_out, rtol, atol, order, t_col, max_steps, c_out):
     """Adaptive linearly implicit Euler extrapolation (harmonic sequence 1, 2, ..., order).
 
@@ -188,12 +244,9 @@ def extrapolate(c0, fields_row, p, t_out, rtol, atol, order, t_col, max_steps, c
     ns = c0.shape[0]
     fr = fields_row.reshape(1, -1).copy()
     y = c0.reshape(1, ns).copy()
-    z = np.empty((1, ns))
-    fz = np.empty((1, ns))
-    J = np.empty((1, ns, ns))
-    A = np.empty((ns, ns))
+    z, fz, d = np.empty((1, ns)), np.empty((1, ns)), np.empty(ns)
+    J, A = np.empty((1, ns, ns)), np.empty((ns, ns))
     piv = np.empty(ns, dtype=np.int64)
-    d = np.empty(ns)
     T = np.empty((order, order, ns))
     nonneg = c0 >= 0.0
     c_out[0, :] = c0
@@ -211,42 +264,12 @@ def extrapolate(c0, fields_row, p, t_out, rtol, atol, order, t_col, max_steps, c
             fr[0, t_col] = t
             prescribe(fr, p)
         jacobian(y, fr, p, J)
-        ok = True
-        for j in range(order):
-            hj = H / (j + 1)
-            for a in range(ns):
-                for b in range(ns):
-                    A[a, b] = -hj * J[0, a, b]
-                A[a, a] += 1.0
-            if not lu_factor(A, piv):
-                ok = False
-                break
-            z[0, :] = y[0, :]
-            for m in range(j + 1):
-                _rhs(z, fr, p, t + m * hj, t_col, fz)
-                for k in range(ns):
-                    d[k] = hj * fz[0, k]
-                lu_solve(A, piv, d)
-                for k in range(ns):
-                    z[0, k] += d[k]
-            T[j, 0, :] = z[0, :]
-            for l in range(1, j + 1):
-                q = (j + 1.0) / (j + 1.0 - l) - 1.0
-                for k in range(ns):
-                    T[j, l, k] = T[j, l - 1, k] + (T[j, l - 1, k] - T[j - 1, l - 1, k]) / q
+        ok = _tableau(y, fr, p, t, H, t_col, J, A, piv, d, z, fz, T)
         err = 0.0
         if ok:
-            for k in range(ns):
-                new = T[order - 1, order - 1, k]
-                sc = atol + rtol * max(abs(y[0, k]), abs(new))
-                err += ((new - T[order - 1, order - 2, k]) / sc) ** 2
-                if nonneg[k] and new < -atol:
-                    ok = False
-            err = np.sqrt(err / ns)
+            err, ok = _error(y, T, nonneg, rtol, atol)
             ok = ok and err == err and err <= 1.0
-        fac = 0.25  # step-size factor: standard controller, limited to [0.2, 4]
-        if err == err:
-            fac = min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order)))
+        fac = _step_factor(err, order)
         if not ok:
             h = H * min(fac, 0.5)
             if h <= 1e-14 * max(abs(t), span):

@@ -50,6 +50,63 @@ def _factor(A: scipy.sparse.csc_array):
     return solve
 
 
+class _Point:
+    """The kernels at one well-mixed point: rates and the sparse Jacobian at time t (a time
+    column of fields follows t and re-runs prescribe)."""
+
+    def __init__(self, compiled: CompiledSystem, fields_row, p, t_col: int):
+        self.compiled, self.kernels, self.p, self.t_col = compiled, compiled.kernels, p, t_col
+        ns = compiled.ns
+        self.fr = np.ascontiguousarray(fields_row, dtype=np.float64).reshape(
+            1, compiled.nf).copy()
+        self.values = np.empty((1, compiled.nnz))
+        self.fz = np.empty((1, ns))
+        self.identity = scipy.sparse.identity(ns, format="csr")
+
+    def _set_time(self, t: float) -> None:
+        if self.t_col >= 0:
+            self.fr[0, self.t_col] = t
+            self.kernels.prescribe(self.fr, self.p)
+
+    def rates(self, z: np.ndarray, t: float) -> np.ndarray:
+        """dc/dt [ns] at state z [ns] and time t."""
+        self._set_time(t)
+        self.kernels.rates(z.reshape(1, -1), self.fr, self.p, self.fz)
+        return self.fz[0].copy()
+
+    def jacobian(self, y: np.ndarray, t: float) -> scipy.sparse.csr_array:
+        """d rates / d c [ns, ns] at y [ns] and t (CSR)."""
+        self._set_time(t)
+        ns = self.compiled.ns
+        self.kernels.jacobian_values(y.reshape(1, ns), self.fr, self.p, self.values)
+        return scipy.sparse.csr_array((self.values[0], self.compiled.jacobian_indices,
+                                       self.compiled.jacobian_indptr), shape=(ns, ns))
+
+
+def _tableau(point: _Point, y: np.ndarray, t: float, H: float, order: int):
+    """The extrapolation tableau (rows of arrays [ns]) of one macro step H from y at t, or None
+    when some I - h_j J is exactly singular or a substep is not finite."""
+    J, identity = point.jacobian(y, t), point.identity
+    T = []
+    for j in range(order):
+        hj = H / (j + 1)
+        z = y.copy()
+        try:
+            solve = _factor(scipy.sparse.csc_array(identity - hj * J))
+            for m in range(j + 1):
+                z += solve(hj * point.rates(z, t + m * hj))
+        except RuntimeError:          # exactly singular
+            return None
+        row = [z]
+        for l in range(1, j + 1):
+            q = (j + 1.0) / (j + 1.0 - l) - 1.0
+            row.append(row[l - 1] + (row[l - 1] - T[j - 1][l - 1]) / q)
+        T.append(row)
+        if not np.all(np.isfinite(z)):
+            return None
+    return T
+
+
 def integrate_sparse(compiled: CompiledSystem, c0, fields_row, p, t_out, *, rtol: float = 1e-6,
                      atol: float = 1e-9, order: int | None = None,
                      max_steps: int = 1_000_000) -> np.ndarray:
@@ -58,27 +115,11 @@ def integrate_sparse(compiled: CompiledSystem, c0, fields_row, p, t_out, *, rtol
     fields_row [nf] with prescribed columns filled (a time column follows t and re-runs
     prescribe); order defaults to 4 for rtol >= 1e-7, else 6. Raises SolverError on failure.
     """
-    k = compiled.kernels
-    ns = compiled.ns
     t_out, p, order, t_col = request(compiled, t_out, p, rtol, order)
-    y = np.ascontiguousarray(c0, dtype=np.float64).reshape(ns).copy()
-    fr = np.ascontiguousarray(fields_row, dtype=np.float64).reshape(1, compiled.nf).copy()
-    identity = scipy.sparse.identity(ns, format="csr")
-    values = np.empty((1, compiled.nnz))
-    fz = np.empty((1, ns))
-
-    def set_time(t: float) -> None:
-        if t_col >= 0:
-            fr[0, t_col] = t
-            k.prescribe(fr, p)
-
-    def rates(z: np.ndarray, t: float) -> np.ndarray:
-        set_time(t)
-        k.rates(z.reshape(1, ns), fr, p, fz)
-        return fz[0].copy()
-
+    y = np.ascontiguousarray(c0, dtype=np.float64).reshape(compiled.ns).copy()
+    point = _Point(compiled, fields_row, p, t_col)
     nonneg = y >= 0.0
-    c_out = np.empty((t_out.size, ns))
+    c_out = np.empty((t_out.size, compiled.ns))
     c_out[0] = y
     t, span = t_out[0], t_out[-1] - t_out[0]
     h = 1e-3 * span if span > 0.0 else 0.0
@@ -88,45 +129,21 @@ def integrate_sparse(compiled: CompiledSystem, c0, fields_row, p, t_out, *, rtol
             return c_out
         last = t_out[j_out] - t <= h * (1.0 + 1e-12)
         H = t_out[j_out] - t if last else h
-        set_time(t)
-        k.jacobian_values(y.reshape(1, ns), fr, p, values)
-        J = scipy.sparse.csr_array((values[0], compiled.jacobian_indices,
-                                    compiled.jacobian_indptr), shape=(ns, ns))
-        ok, T = True, []
-        for j in range(order):
-            hj = H / (j + 1)
-            z = y.copy()
-            try:
-                solve = _factor(scipy.sparse.csc_array(identity - hj * J))
-                for m in range(j + 1):
-                    z += solve(hj * rates(z, t + m * hj))
-            except RuntimeError:          # exactly singular
-                ok = False
-                break
-            row = [z]
-            for l in range(1, j + 1):
-                q = (j + 1.0) / (j + 1.0 - l) - 1.0
-                row.append(row[l - 1] + (row[l - 1] - T[j - 1][l - 1]) / q)
-            T.append(row)
-            if not np.all(np.isfinite(z)):
-                ok = False
-                break
-        err = np.nan
+        T = _tableau(point, y, t, H, order)
+        ok, err = T is not None, np.nan
         if ok:
             new, prev = T[-1][-1], T[-1][-2]
             scale = atol + rtol * np.maximum(np.abs(y), np.abs(new))
             err = float(np.sqrt(np.mean(((new - prev) / scale) ** 2)))
             ok = bool(np.all(~nonneg | (new >= -atol))) and err == err and err <= 1.0
-        fac = 0.25
-        if err == err:
-            fac = min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order)))
+        fac = min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order))) if err == err \
+            else 0.25
         if not ok:
             h = H * min(fac, 0.5)
             if h <= 1e-14 * max(abs(t), span):
                 break
             continue
-        new = T[-1][-1]
-        y = np.where(nonneg & (new < 0.0), 0.0, new)
+        y = np.where(nonneg & (T[-1][-1] < 0.0), 0.0, T[-1][-1])
         if last:
             t = t_out[j_out]
             c_out[j_out] = y
