@@ -26,7 +26,7 @@ from netdsl import __version__
 from netdsl.codegen import tape
 from netdsl.codegen.derive import Derivatives
 from netdsl.codegen.numba_helpers import JIT, PREAMBLE
-from netdsl.codegen.printing import NamedPrinter, Progress, print_or_fail, symbol_names
+from netdsl.codegen.printing import NamedPrinter, Progress, cse_code, loads, symbol_names
 from netdsl.network.odesystem import OdeSystem
 
 #: Bump whenever the generated text changes, so cached modules are regenerated.
@@ -67,25 +67,20 @@ class NumbaPrinter(NamedPrinter):
 def _assignments(targets: list[str], exprs: list[sp.Expr], printer: NumbaPrinter,
                  optimizations: str | None) -> tuple[set, list[str]]:
     """(symbols used, lines): the cse temporaries of ``exprs``, then target = reduced expr."""
-    temps = sp.numbered_symbols("t_")
-    subs, reduced = sp.cse(exprs, symbols=temps, optimizations=optimizations) if exprs \
-        else ([], [])
-    used = set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))
-    code = lambda e: print_or_fail(printer, e, "numba code")  # noqa: E731
-    lines = [f"{printer.doprint(t)} = {code(e)}" for t, e in subs]
-    return used, lines + [f"{t} = {code(e)}" for t, e in zip(targets, reduced)]
+    used, lines, codes = cse_code(exprs, printer, "numba code", optimizations)
+    return used, lines + [f"{t} = {c}" for t, c in zip(targets, codes)]
 
 
 def _param_loads(system: OdeSystem, used: set) -> list[str]:
     """p_k = p[k] for the parameters in ``used``."""
-    return [f"p_{k} = p[{k}]" for k, s in enumerate(system.params) if s in used]
+    return loads(system.params, used, "p_{k} = p[{k}]")
 
 
 def _point_loads(system: OdeSystem, used: set, row: str) -> list[str]:
     """c_k, f_k of the states and input columns in ``used``; ``row`` indexes the point
     ("i, " inside a point loop, "" in a row function)."""
-    lines = [f"c_{k} = c[{row}{k}]" for k, s in enumerate(system.states) if s in used]
-    return lines + [f"f_{k} = fields[{row}{k}]" for k, s in enumerate(system.inputs) if s in used]
+    return (loads(system.states, used, "c_{k} = c[" + row + "{k}]")
+            + loads(system.inputs, used, "f_{k} = fields[" + row + "{k}]"))
 
 
 def _kernel(name: str, args: str, doc: str, loop_array: str, targets: list[str],

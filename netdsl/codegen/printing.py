@@ -56,6 +56,24 @@ def print_or_fail(printer: NamedPrinter, expr: sp.Expr, language: str) -> str:
         raise NetdslError(f"cannot print {expr} as {language}: {exc}") from exc
 
 
+def cse_code(exprs: list[sp.Expr], printer: NamedPrinter, language: str,
+             optimizations: str | None) -> tuple[set, list[str], list[str]]:
+    """(symbols used, ``t_k = ...`` lines of the cse temporaries, the code of each reduced
+    expression) of ``exprs`` (sympy.cse with these pre-``optimizations``)."""
+    temps = sp.numbered_symbols("t_")
+    subs, reduced = sp.cse(exprs, symbols=temps, optimizations=optimizations) if exprs \
+        else ([], [])
+    used = set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))
+    temporaries = [f"{printer.doprint(t)} = {print_or_fail(printer, e, language)}"
+                   for t, e in subs]
+    return used, temporaries, [print_or_fail(printer, e, language) for e in reduced]
+
+
+def loads(symbols, used: set, template: str) -> list[str]:
+    """``template.format(k=k)`` for each symbols[k] in ``used`` (e.g. "c_{k} = c[{k}]")."""
+    return [template.format(k=k) for k, s in enumerate(symbols) if s in used]
+
+
 class Progress:
     """Progress of a long compile step on stderr: a start line, at most one line per
     ``every`` seconds while it runs, and a closing line with the elapsed time."""

@@ -23,7 +23,7 @@ from sympy.printing.pycode import _known_constants_math, _known_functions, _know
 
 from netdsl.codegen import cache
 from netdsl.codegen.derive import Derivatives
-from netdsl.codegen.printing import NamedPrinter, print_or_fail, symbol_names
+from netdsl.codegen.printing import NamedPrinter, cse_code, loads, symbol_names
 from netdsl.errors import NetdslError
 from netdsl.network.odesystem import OdeSystem
 
@@ -129,18 +129,13 @@ def _function(name: str, doc: str, exprs: list[sp.Expr], shape: tuple[int, ...],
               system: OdeSystem, printer: UFLPrinter) -> str:
     """def name(c, x, p): cse of the non-zero exprs, returned as a (nested) list."""
     nonzero = [k for k, e in enumerate(exprs) if e != 0]
-    temps = sp.numbered_symbols("t_")
-    subs, reduced = (sp.cse([exprs[k] for k in nonzero], symbols=temps, optimizations="basic")
-                     if nonzero else ([], []))
-    used = set().union(*(e.free_symbols for e in reduced), *(e.free_symbols for _, e in subs))
-    body = [f"c_{k} = c[{k}]" for k, s in enumerate(system.states) if s in used]
-    body += [f"x_{k} = x[{k}]" for k, s in enumerate(system.inputs) if s in used]
-    body += [f"p_{k} = p[{k}]" for k, s in enumerate(system.params) if s in used]
-    code = lambda e: print_or_fail(printer, e, "UFL")  # noqa: E731
-    body += [f"{printer.doprint(t)} = {code(e)}" for t, e in subs]
+    used, temporaries, codes = cse_code([exprs[k] for k in nonzero], printer, "UFL", "basic")
+    body = (loads(system.states, used, "c_{k} = c[{k}]")
+            + loads(system.inputs, used, "x_{k} = x[{k}]")
+            + loads(system.params, used, "p_{k} = p[{k}]") + temporaries)
     flat = ["None"] * len(exprs)
-    for k, e in zip(nonzero, reduced):
-        flat[k] = code(e)
+    for k, code in zip(nonzero, codes):
+        flat[k] = code
     if len(shape) == 1:
         result = "[" + ", ".join(flat) + "]"
     else:
