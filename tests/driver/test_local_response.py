@@ -94,13 +94,13 @@ def test_the_local_response_settles_where_extrapolated_inputs_saw(tmp_path, monk
     the extrapolated stress saws about the steady state and does not settle, while the local
     response decays to the fixed point of the fully coupled (Aitken) scheme."""
     coupled = _feedback(tmp_path, "aitken", "coupling.iterations=30")[-1]
-    local = _feedback(tmp_path, "local", 'time.scheme="trbdf2"')
+    local = _feedback(tmp_path, "local", 'time.scheme="trbdf2"', "time.rtol=0")
     assert local[-1] == pytest.approx(coupled, rel=2e-3)
     assert np.all(np.diff(local[1:]) < 0)                     # monotone decay after step 1
     slopes = Coupling.slopes
     monkeypatch.setattr(Coupling, "slopes",
                         lambda self: {m: 0 * v for m, v in slopes(self).items()})
-    explicit = _feedback(tmp_path, "explicit", 'time.scheme="trbdf2"')
+    explicit = _feedback(tmp_path, "explicit", 'time.scheme="trbdf2"', "time.rtol=0")
     d = np.diff(explicit[6:])
     assert np.all(d[1:] * d[:-1] < 0)                         # sawtooth from t = 3 year
     assert abs(explicit[-1] - coupled) > 0.3 * coupled

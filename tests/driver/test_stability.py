@@ -329,6 +329,7 @@ z1 = "z"
 end = 5.0
 dt = 0.5
 output_every = 0.5
+scheme = "euler"
 """
 
 

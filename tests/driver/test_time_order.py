@@ -147,7 +147,7 @@ def test_scene_is_second_order_in_time_one_way_and_two_way(tmp_path, case, end, 
     for dt in ("0.2", "0.1", "0.05", "0.0125"):
         _, report = simulate(tmp_path, case, f"{case}_{dt}", "--set", f"time.end={end}",
                              "--set", f"time.dt={dt}", "--set", f"time.output_every={end}",
-                             "--set", 'time.scheme="trbdf2"', *extra)
+                             "--set", 'time.scheme="trbdf2"', "--set", "time.rtol=0", *extra)
         assert report["time_steps"]["scheme"] == "trbdf2"
         assert report["time_steps"]["rejected"] == 0
         runs[dt] = final_fields(tmp_path / f"{case}_{dt}", names)
@@ -161,7 +161,7 @@ def test_scene_is_second_order_in_time_one_way_and_two_way(tmp_path, case, end, 
 def test_error_control_hits_the_output_times_and_reports_its_steps(tmp_path):
     ref, _ = simulate(tmp_path, "graft_case1", "ref", "--set", "time.end=2.0", "--set",
                       "time.dt=0.0125", "--set", "time.output_every=0.5", "--set",
-                      'time.scheme="trbdf2"')
+                      'time.scheme="trbdf2"', "--set", "time.rtol=0")
     errors = {}
     for rtol in ("1e-3", "1e-4"):
         s, report = simulate(tmp_path, "graft_case1", rtol, "--set", "time.end=2.0",
