@@ -94,7 +94,7 @@ def test_skfem_and_dolfinx_agree_on_an_hgo_tube_inflation():
 
 
 def test_ufl_prestretch_of_the_natural_state_at_a_homogeneous_state():
-    from tests.test_materials import FIBRE, _prestretched_state
+    from tests.mechanics.test_materials import FIBRE, _prestretched_state
     st = _prestretched_state()
     mesh_ = graft_mesh(1, 1, 1)
     mesh = compat.create_tet_mesh(MPI.COMM_SELF, mesh_.points, mesh_.tets)
