@@ -11,7 +11,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from netdsl.errors import SceneError
+from netdsl.errors import ModelError, SceneError
 
 #: time.rtol when a scene sets none and steps by TR-BDF2 (the accurate default).
 DEFAULT_RTOL = 1e-3
@@ -98,10 +98,13 @@ class Facts(Scene):
 
     @cached_property
     def system(self):
-        """The ODE system with the scene's parameter values (ModelError at the .net line of a
-        value that the model refuses). The rules build it only for a scene without mechanics
-        (a bad value in a sweep's variant is that variant's failure, netdsl.sweep)."""
-        return self.network.to_ode_system(self.data["parameters"])
+        """The ODE system with the scene's parameter values. A value of [parameters] or
+        `settings` that the model refuses is a SceneError naming where it was set and the
+        .net lines of the refusal and of the declaration (refused_value)."""
+        try:
+            return self.network.to_ode_system(self.data["parameters"])
+        except ModelError as err:
+            raise refused_value(self, err) from None
 
     @property
     def solved_species(self) -> list[str]:
@@ -169,3 +172,53 @@ class Facts(Scene):
 
     def fail(self, key: str, message: str) -> SceneError:
         return SceneError(message, file=self.file, key=key)
+
+
+def _accepted(network, values: dict) -> bool:
+    """The model converts with these parameter values."""
+    try:
+        network.to_ode_system(values)
+    except ModelError:
+        return False
+    return True
+
+
+def _where(facts: Facts, name: str) -> tuple[str | None, str]:
+    """(dotted key or None, how it was set) of a [parameters] name: by `--set NAME=VALUE`
+    (either spelling of the key) or in the scene's [parameters]."""
+    for key in (name, f"parameters.{name}"):
+        if key in facts.settings:
+            return None, f"--set {key}={facts.settings[key]}: the model refuses this value"
+    return (f"parameters.{name}", f"the model refuses this value ({facts['parameters'][name]!r}"
+            ", from the scene's [parameters])")
+
+
+def _code(line: str) -> str:
+    """A .net line without its comment, its spaces collapsed."""
+    return " ".join(line.split("#", 1)[0].split())
+
+
+def refused_value(facts: Facts, err) -> Exception:
+    """The ModelError `err` of the model at the scene's parameter values, as a SceneError
+    naming the value that caused it (tried one at a time), how it was set and the .net lines
+    of the refusal and of the parameter's declaration; `err` itself when the model refuses
+    its own values or no single value is to blame."""
+    network, values = facts.network, facts.data["parameters"]
+    if not values or not _accepted(network, {}):
+        return err
+    culprit = next((n for n in values if not _accepted(network, {n: values[n]})), None)
+    if culprit is None:
+        return err
+    key, how = _where(facts, culprit)
+    model = Path(err.file or facts.model_path).name
+    at = f" at {model}:{err.line}" if err.line is not None else ""
+    if err.source_line is not None:
+        at += f" ({_code(err.source_line)})"
+    declared = network.locations.get(culprit)
+    decl = ""
+    if declared is not None and declared.line is not None:
+        decl = (f"; {culprit} is declared at {Path(declared.file or model).name}:"
+                f"{declared.line}" + (f" ({_code(declared.text)})" if declared.text else ""))
+    hint = f"; hint: {err.hint}" if err.hint else ""
+    return SceneError(f"{how}: {err.message}{at}{decl}{hint}",
+                      file=facts.file, key=key)

@@ -272,6 +272,9 @@ RULES: list[Rule] = [
          lambda f: f": {f.model_path}"),
     Rule("parameters.NAME", "each name is a parameter of the model",
          lambda f: names.parameters_known(f, SCENE_KEYS)),
+    Rule("parameters", "the model accepts the parameter values (e.g. no negative rate "
+         "constant); the error names the value's key or --set and the .net lines",
+         lambda f: made(f.system)),
     Rule("growth.species", "must be a solved species of the model",
          _growth(lambda f: f["growth.species"] in f.solved_species),
          lambda f: f" (of {f.model_path.name}: {', '.join(f.solved_species)})"),

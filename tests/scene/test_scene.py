@@ -273,3 +273,35 @@ def test_names_that_a_law_or_energy_reads_are_accepted(scene_file):
     hgo = load_scene(scene_file(GRAFT + '[material]\nmodel = "holzapfel-gasser-ogden"\n'
                                         'a0 = "helical:29"\nkappa = 0.1\n'))
     assert hgo["material.kappa"] == 0.1
+
+
+@pytest.mark.parametrize("edit, settings, key, how", [
+    (lambda s: s, {"kdA": "-1"}, None, "--set kdA=-1: the model refuses this value: "),
+    (lambda s: s, {"parameters.kdA": "-1"}, None,
+     "--set parameters.kdA=-1: the model refuses this value: "),
+    (lambda s: s + "[parameters]\nkdA = -1\n", {}, "parameters.kdA",
+     "the model refuses this value (-1, from the scene's [parameters]): "),
+])
+def test_a_parameter_value_the_model_refuses_names_where_it_was_set(scene_file, edit, settings,
+                                                                    key, how):
+    """Checked in load_scene for a scene with mechanics too (before any mesh): the key or
+    --set, the .net line that refuses the value and the line that declares the parameter."""
+    with pytest.raises(SceneError) as info:
+        load_scene(scene_file(edit(GRAFT)), settings)
+    assert info.value.key == key and "\n" not in str(info.value)
+    assert str(info.value).split(": error: ")[1] == (
+        f"{how}negative rate constant (kdA = -1) at graft.net:31 (A -> @ kdA); kdA is "
+        "declared at graft.net:13 (param kdA = 1); hint: rate constants must be >= 0; write "
+        "the reverse reaction instead")
+
+
+def test_a_refused_derived_value_blames_the_parameter_that_was_set(tmp_path):
+    (tmp_path / "m.net").write_text("species A\nparam kk = 1\nparam k = 2*kk\nA -> @ k\n")
+    (tmp_path / "s.toml").write_text(GRAFT.format(model="m.net").replace('"C"', '"A"')
+                                     + "[parameters]\nkk = 0.5\n")
+    load_scene(tmp_path / "s.toml")
+    with pytest.raises(SceneError) as info:
+        load_scene(tmp_path / "s.toml", {"kk": "-0.5"})
+    assert str(info.value).split(": error: ")[1].startswith(
+        "--set kk=-0.5: the model refuses this value: negative rate constant (2*kk = -1) at "
+        "m.net:4 (A -> @ k); kk is declared at m.net:2 (param kk = 1)")

@@ -142,7 +142,8 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
 def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_path):
     out = tmp_path / "sweep"
     settings = {**SHORT, "time.end": "2", "time.output_every": "0.5"}
-    grid = {"kd": ["1", "-1", "0.5"]}
+    # 50 MPa on the inner surface fails at run time, in the first step of the pressure ramp
+    grid = {"boundary.pressure.value": ["0.016", "50", "0.01"]}
     killed = {}
 
     def kill_first_running():
@@ -175,15 +176,17 @@ def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_pa
         finished.append(True)
         killer.join()
     assert "worker" in killed, f"no worker was killed: {killed}"
-    status = {r["kd"]: r for r in rows}
-    assert status["1"]["status"] == "ok" and status["0.5"]["status"] == "ok"
-    assert status["-1"]["status"] == "failed" and "negative rate constant" in status["-1"]["error"]
+    key = "boundary.pressure.value"
+    status = {r[key]: r for r in rows}
+    assert status["0.016"]["status"] == "ok" and status["0.01"]["status"] == "ok"
+    assert status["50"]["status"] == "failed"
+    assert "pressure ramp step 1/10 did not converge" in status["50"]["error"]
     table = _rows(out / "sweep.csv")
-    assert [r["kd"] for r in table] == ["1", "-1", "0.5"]
-    assert table[1]["status"] == "failed" and "negative" in table[1]["error"]
+    assert [r[key] for r in table] == ["0.016", "50", "0.01"]
+    assert table[1]["status"] == "failed" and "did not converge" in table[1]["error"]
     assert float(table[0]["thickness_z0"]) > 0 and float(table[0]["inner_radius_z0"]) > 0.5
-    assert (out / "kd=-1" / variants.FAILED_FILE).read_text().strip() == table[1]["error"]
-    for folder in ("kd=1", "kd=0.5"):
+    assert (out / f"{key}=50" / variants.FAILED_FILE).read_text().strip() == table[1]["error"]
+    for folder in (f"{key}=0.016", f"{key}=0.01"):
         assert (out / folder / "summary.csv").is_file()
         assert json.loads((out / folder / "variant.json").read_text())["result"]["status"] == "ok"
     assert not list(out.glob(".*"))
@@ -191,6 +194,18 @@ def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_pa
     deadline = time.time() + 30
     while len(executor.worker_pids()) < 2 and time.time() < deadline:
         time.sleep(0.2)
+
+
+def test_a_value_the_model_refuses_exits_2_before_any_variant_runs(tmp_path, capsys):
+    from netdsl.cli.main import main
+
+    out = tmp_path / "s"
+    assert main(["sweep", ANEURYSM, "--grid", "kd=1,-1", "--out", str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert "kd=-1" in lines[0] and "negative rate constant (kd = -1)" in lines[0], lines
+    assert "aneurysm.net:19" in lines[0], lines        # where kd is declared
+    assert not (out / "kd=1").exists() and not list(tmp_path.rglob("*.partial"))
 
 
 @pytest.mark.parametrize("args, message", [
