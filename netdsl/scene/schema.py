@@ -223,6 +223,70 @@ def _backend_runs_scenes(f: Facts) -> bool:
     return True
 
 
+def _text(value) -> str:
+    """A value as --set takes it: a number in %g, anything else as it is."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return f"{value:g}" if number else str(value)
+
+
+def _values(f: Facts, *keys: str) -> str:
+    """"time.dt = 0.1, time.end = 0.5 from --set": the values of `keys`, marked when --set
+    gave them."""
+    return ", ".join(f"{k} = {_text(f[k])}" + (" from --set" if k in f.settings else "")
+                     for k in keys)
+
+
+def _change(f: Facts, key: str, value, *involved: str, example: bool = True) -> str:
+    """How to give `key` `value` ("e.g." unless `example` is false): "--set KEY=VALUE" when
+    --set gave `key`; "set KEY too, --set KEY=VALUE" when --set gave one of the other keys
+    `involved`; else "`NAME = VALUE` in [TABLE]" (the scene file)."""
+    text, eg = _text(value), "e.g. " if example else ""
+    if key in f.settings:
+        return f"{eg}--set {key}={text}"
+    if any(k in f.settings for k in involved):
+        return f"set {key} too ({eg}--set {key}={text})"
+    table, name = key.rsplit(".", 1)
+    shown = f'"{text}"' if isinstance(value, str) else text
+    return f"{eg}`{name} = {shown}` in [{table}]"
+
+
+def _drop(f: Facts, key: str) -> str:
+    """"drop --set KEY" when --set gave it, else "drop KEY"."""
+    return f"drop --set {key}" if key in f.settings else f"drop {key}"
+
+
+def _divisor(end: float, dt: float) -> float:
+    """A time step near `dt`, at most it, that divides `end` and reads well in %g."""
+    first = max(1, math.ceil(end / dt - 1e-9))
+    for n in range(first, 4 * first + 1):
+        step = float(f"{end / n:g}")
+        if abs(round(end / step) * step - end) <= 1e-9 * end:
+            return step
+    return end / first
+
+
+def _dt_hint(f: Facts) -> str:
+    """time.end not a whole multiple of time.dt: change the key that --set did not give."""
+    end, dt = f["time.end"], f["time.dt"]
+    if "time.dt" in f.settings and "time.end" not in f.settings:
+        return _change(f, "time.end", max(1, round(end / dt)) * dt, "time.dt")
+    return _change(f, "time.dt", _divisor(end, dt), "time.end")
+
+
+def _output_hint(f: Facts) -> str:
+    """time.output_every outside [dt, end] or not a whole multiple of dt: the nearest valid."""
+    dt, end, every = f["time.dt"], f["time.end"], f["time.output_every"]
+    every = min(max(every, dt), end)
+    return _change(f, "time.output_every", max(1, math.floor(every / dt + 1e-9)) * dt,
+                   "time.dt", "time.end")
+
+
+def _mesh_hint(f: Facts) -> str:
+    if f["mesh.builtin"] is None:
+        return ": " + _change(f, "mesh.builtin", "graft") + ", or a mesh.file"
+    return f": both are given, {_drop(f, 'mesh.builtin')} or {_drop(f, 'mesh.file')}"
+
+
 def _builtin_only(key: str) -> Rule:
     return Rule(f"mesh.{key}", "applies to built-in meshes only; a file mesh (mesh.file) is "
                 "used as it is: remove the key, or refine the mesh in the program that made it",
@@ -238,35 +302,52 @@ def _growth(check):
 
 RULES: list[Rule] = [
     Rule("mesh", "give exactly one of mesh.builtin or mesh.file",
-         lambda f: (f["mesh.builtin"] is None) != (f["mesh.file"] is None)),
+         lambda f: (f["mesh.builtin"] is None) != (f["mesh.file"] is None), _mesh_hint),
     Rule("mesh.divisions", "expected three positive integers",
-         lambda f: _divisions_ok(f["mesh.divisions"])),
+         lambda f: _divisions_ok(f["mesh.divisions"]),
+         lambda f: f", got {f['mesh.divisions']!r}: e.g. [4, 4, 8]"),
     Rule("mesh.divisions", f"at most {MAX_TETS:g} tetrahedra (6 per hexahedron)",
-         lambda f: f["mesh.divisions"] is None or 6 * math.prod(f["mesh.divisions"]) <= MAX_TETS),
+         lambda f: f["mesh.divisions"] is None or 6 * math.prod(f["mesh.divisions"]) <= MAX_TETS,
+         lambda f: f"; {f['mesh.divisions']} makes {6 * math.prod(f['mesh.divisions']):.3g}"),
     *(_builtin_only(key) for key in BUILTIN_ONLY),
-    Rule("mesh.bias_ratio", "grades a mesh with mesh.bias = \"center\" only: set that, or "
-         "drop bias_ratio",
-         lambda f: f["mesh.bias"] == "center" or "mesh.bias_ratio" not in f.given),
-    Rule("time.dt", "must be <= time.end", lambda f: f["time.dt"] <= f["time.end"]),
+    Rule("mesh.bias_ratio", "grades a mesh with mesh.bias = \"center\" only",
+         lambda f: f["mesh.bias"] == "center" or "mesh.bias_ratio" not in f.given,
+         lambda f: f": {_change(f, 'mesh.bias', 'center', 'mesh.bias_ratio', example=False)}, or "
+         f"{_drop(f, 'mesh.bias_ratio')}"),
+    Rule("time.dt", "must be <= time.end", lambda f: f["time.dt"] <= f["time.end"],
+         lambda f: f" ({_values(f, 'time.dt', 'time.end')}): "
+         + _change(f, "time.dt", _divisor(f["time.end"], f["time.end"] / 10), "time.end")),
     Rule("time.dt", f"at most {MAX_STEPS:g} steps (time.end / time.dt) are allowed",
-         lambda f: f.steps <= MAX_STEPS, lambda f: f"; this is {f.steps:.3g}"),
+         lambda f: f.steps <= MAX_STEPS,
+         lambda f: f"; this is {f.steps:.3g} ({_values(f, 'time.end', 'time.dt')}): time.dt "
+         f"must be at least {f['time.end'] / MAX_STEPS:.3g}, or time.end smaller"),
     Rule("time.end", "must be a whole multiple of time.dt",
-         lambda f: abs(round(f.steps) * f["time.dt"] - f["time.end"]) <= 1e-9 * f["time.end"]),
+         lambda f: abs(round(f.steps) * f["time.dt"] - f["time.end"]) <= 1e-9 * f["time.end"],
+         lambda f: f" ({_values(f, 'time.end', 'time.dt')}): {_dt_hint(f)}"),
     Rule("time.output_every", "must lie between time.dt and time.end",
-         lambda f: f["time.dt"] <= f["time.output_every"] <= f["time.end"] + 1e-12),
+         lambda f: f["time.dt"] <= f["time.output_every"] <= f["time.end"] + 1e-12,
+         lambda f: f" ({_values(f, 'time.output_every', 'time.dt', 'time.end')}): "
+         + _output_hint(f)),
     Rule("time.output_every", "must be a whole multiple of time.dt",
-         lambda f: _multiple(f["time.output_every"], f["time.dt"], 1e-9)),
+         lambda f: _multiple(f["time.output_every"], f["time.dt"], 1e-9),
+         lambda f: f" ({_values(f, 'time.output_every', 'time.dt')}): " + _output_hint(f)),
     Rule("coupling.relaxation", "applies to the fixed-point iteration of time.scheme = "
          "'euler'; TR-BDF2 repeats a two-way step with the solved stress instead "
-         "(docs/theory.md §8.6): drop coupling.relaxation",
-         lambda f: f.scheme != "trbdf2" or f["coupling.relaxation"] == "aitken"),
+         "(docs/theory.md §8.6)",
+         lambda f: f.scheme != "trbdf2" or f["coupling.relaxation"] == "aitken",
+         lambda f: f": {_drop(f, 'coupling.relaxation')}, or "
+         + _change(f, "time.scheme", "euler", "coupling.relaxation", example=False)),
     Rule("growth.law", "a law written in the scene has no trapezoidal rule yet, so it runs "
-         "with time.scheme = 'euler' and fixed steps only: drop time.scheme = 'trbdf2' and "
-         "time.rtol", _growth(lambda f: f["growth.law"] is None
-                              or (f.scheme != "trbdf2" and not f["time.rtol"]))),
+         "with time.scheme = 'euler' and fixed steps only",
+         _growth(lambda f: f["growth.law"] is None
+                 or (f.scheme != "trbdf2" and not f["time.rtol"])),
+         lambda f: ": " + " and ".join(_drop(f, k) for k in ("time.scheme", "time.rtol")
+                                       if k in f.given and f[k])),
     Rule("time.rtol", "time.rtol sets an error target, which the fixed steps of "
-         "time.scheme = 'euler' do not have: use time.scheme = 'trbdf2', or drop time.rtol",
-         lambda f: not f["time.rtol"] or f.scheme == "trbdf2"),
+         "time.scheme = 'euler' do not have",
+         lambda f: not f["time.rtol"] or f.scheme == "trbdf2",
+         lambda f: f": {_change(f, 'time.scheme', 'trbdf2', 'time.rtol', example=False)}, or "
+         f"{_drop(f, 'time.rtol')}"),
     Rule("backend", "the backend must be able to run scenes", _backend_runs_scenes),
     Rule("model", "model file not found", lambda f: f.model_path.is_file(),
          lambda f: f": {f.model_path}"),
@@ -277,7 +358,8 @@ RULES: list[Rule] = [
          lambda f: made(f.system)),
     Rule("growth.species", "must be a solved species of the model",
          _growth(lambda f: f["growth.species"] in f.solved_species),
-         lambda f: f" (of {f.model_path.name}: {', '.join(f.solved_species)})"),
+         lambda f: suggestion(f["growth.species"], f.solved_species)
+         + f" (of {f.model_path.name}: {', '.join(f.solved_species)})"),
     Rule("growth.law", "reads only theta, dc, tr_sigma, J, the driving species and the "
          "table's numbers, and is finite at theta = 1", lambda f: made(f.growth_law)),
     Rule("growth.NAME", "without growth.law only the keys of [growth]; with it no band-pass "
@@ -293,14 +375,18 @@ RULES: list[Rule] = [
     Rule("material.a0", "an energy that reads I4, I6 or I8 needs a0 (and b0 for I6, I8 "
          "unless a0 is helical)", lambda f: made(f.fibres)),
     Rule("material.a0", "is read only by an energy with I4, I6 or I8 (e.g. "
-         "holzapfel-gasser-ogden): drop it, or choose such a model or energy",
-         lambda f: any(f.law.fibres) or "material.a0" not in f.given),
+         "holzapfel-gasser-ogden)",
+         lambda f: any(f.law.fibres) or "material.a0" not in f.given,
+         lambda f: f": {_drop(f, 'material.a0')}, or choose such a model or energy"),
     Rule("material.b0", "is read only by an energy with I6 or I8 (e.g. "
-         "holzapfel-gasser-ogden): drop it, or choose such a model or energy",
-         lambda f: f.law.fibres[1] or "material.b0" not in f.given),
+         "holzapfel-gasser-ogden)",
+         lambda f: f.law.fibres[1] or "material.b0" not in f.given,
+         lambda f: f": {_drop(f, 'material.b0')}, or choose such a model or energy"),
     Rule("material.prestretch_direction", "is read only with a material.prestretch other "
-         "than 1: drop it, or set the prestretch",
-         lambda f: f["material.prestretch"] != 1 or "material.prestretch_direction" not in f.given),
+         "than 1",
+         lambda f: f["material.prestretch"] != 1 or "material.prestretch_direction" not in f.given,
+         lambda f: f": {_drop(f, 'material.prestretch_direction')}, or set "
+         "material.prestretch"),
     Rule("material.prestretch_direction", "a valid direction",
          lambda f: made(f.prestretch)),
     Rule("boundary", "the boundary conditions name surfaces of the mesh (of a file mesh: "
@@ -310,7 +396,9 @@ RULES: list[Rule] = [
     Rule("growth", "the network reads a mechanical input (tr_sigma, J, theta) but the scene "
          "has no mechanics (no [growth], no pressure)",
          lambda f: f.has_mechanics or not f.system.two_way,
-         lambda f: ": it reads " + ", ".join(m.name for m in f.system.mechanical_inputs)),
+         lambda f: ": it reads " + ", ".join(m.name for m in f.system.mechanical_inputs)
+         + "; add a [growth] table or a [boundary.pressure] load, or set the parameters "
+         "values at which their influence vanishes"),
 ]
 
 

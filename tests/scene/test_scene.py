@@ -1,5 +1,7 @@
 """Scene loading: validation errors name the key; overrides; the plan says what is on."""
 
+import re
+
 import pytest
 
 from netdsl.errors import SceneError
@@ -305,3 +307,54 @@ def test_a_refused_derived_value_blames_the_parameter_that_was_set(tmp_path):
     assert str(info.value).split(": error: ")[1].startswith(
         "--set kk=-0.5: the model refuses this value: negative rate constant (2*kk = -1) at "
         "m.net:4 (A -> @ k); kk is declared at m.net:2 (param kk = 1)")
+
+
+@pytest.mark.parametrize("settings, key, message", [
+    ({"time.end": "0.3"}, "time.output_every",
+     "must lie between time.dt and time.end (time.output_every = 0.5, time.dt = 0.1, time.end = "
+     "0.3 from --set): set time.output_every too (e.g. --set time.output_every=0.3)"),
+    ({"time.output_every": "0.33"}, "time.output_every",
+     "must be a whole multiple of time.dt (time.output_every = 0.33 from --set, time.dt = 0.1): "
+     "e.g. --set time.output_every=0.3"),
+    ({"time.dt": "0.3"}, "time.end", "must be a whole multiple of time.dt (time.end = 1, "
+     "time.dt = 0.3 from --set): set time.end too (e.g. --set time.end=0.9)"),
+    ({"time.end": "1.1", "time.dt": "0.3", "time.output_every": "0.3"}, "time.end",
+     "must be a whole multiple of time.dt (time.end = 1.1 from --set, time.dt = 0.3 from --set): "
+     "e.g. --set time.dt=0.275"),
+    ({"time.dt": "3"}, "time.dt", "must be <= time.end (time.dt = 3 from --set, time.end = 1): "
+     "e.g. --set time.dt=0.1"),
+    ({"time.rtol": "1e-3", "time.scheme": "euler"}, "time.rtol",
+     "time.rtol sets an error target, which the fixed steps of time.scheme = 'euler' do not "
+     "have: --set time.scheme=trbdf2, or drop --set time.rtol"),
+    ({"time.scheme": "trbdf2", "coupling.relaxation": "none"}, "coupling.relaxation",
+     "(docs/theory.md §8.6): drop --set coupling.relaxation, or --set time.scheme=euler"),
+    ({"mesh.bias_ratio": "3"}, "mesh.bias_ratio", "grades a mesh with mesh.bias = \"center\" "
+     "only: set mesh.bias too (--set mesh.bias=center), or drop --set mesh.bias_ratio"),
+])
+def test_a_rule_across_keys_names_the_values_and_what_to_set(scene_file, settings, key,
+                                                             message):
+    """The hint names the values, the keys to change and a value that passes the rule."""
+    with pytest.raises(SceneError) as info:
+        load_scene(scene_file(), settings)
+    assert info.value.key == key and "\n" not in str(info.value)
+    text = str(info.value).split(": error: ")[1]
+    assert text.endswith(message), text
+    for _ in range(3):              # following the hints (a fix may meet the next rule) ends
+        try:                        # in a valid scene
+            load_scene(scene_file(), settings)
+            break
+        except SceneError as err:
+            fixed, value = re.search(r"(?<!drop )--set ([\w.]+)=([^\s,)]+)", str(err)).groups()
+            settings = {**settings, fixed: value}
+    else:
+        pytest.fail(f"the hints did not lead to a valid scene: {settings}")
+
+
+def test_a_rule_broken_in_the_scene_file_says_what_to_write_there(scene_file):
+    euler = GRAFT.replace("output_every = 0.5", 'output_every = 0.5\nscheme = "euler"\n'
+                          'rtol = 1e-3')
+    with pytest.raises(SceneError, match=r"do not have: `scheme = \"trbdf2\"` in \[time\], or "
+                       r"drop time.rtol$"):
+        load_scene(scene_file(euler))
+    with pytest.raises(SceneError, match=r"time.dt = 0.3\): e.g. `dt = 0.25` in \[time\]$"):
+        load_scene(scene_file(GRAFT.replace("dt = 0.1", "dt = 0.3")))
