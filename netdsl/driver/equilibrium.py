@@ -29,8 +29,8 @@ class Equilibrium:
                 try:
                     info = self.solver.solve(theta, self.pressure * i / n)
                 except SolverError as err:
-                    raise SolverError(f"pressure ramp step {i}/{n} did not converge: {err}") \
-                        from None
+                    raise SolverError(f"pressure ramp step {i}/{n} did not converge: {err}; "
+                                      + self.hint(ramp=True)) from None
                 self._account(info)
 
     def solve(self, state: StepState, t: float, all_fields: bool = False,
@@ -54,7 +54,7 @@ class Equilibrium:
                     if cuts > self.max_cuts:
                         raise SolverError(f"mechanics did not converge at t = {t:g} year after "
                                           f"{self.max_cuts} cuts of the growth increment: "
-                                          f"{err}") from None
+                                          f"{err}; {self.hint(ramp=False)}") from None
                     fraction /= 2
                     continue
                 self._account(info)
@@ -62,6 +62,24 @@ class Equilibrium:
                 state.theta_mech = trial
             state.mech_fields = self.solver.vertex_fields(None if all_fields
                                                           else COUPLING_FIELDS)
+
+    def hint(self, ramp: bool) -> str:
+        """What to try after a failed solve of the pressure ramp (`ramp`) or of a growth
+        increment, naming the scene keys and their values."""
+        tries = []
+        if ramp and self.ramp_steps < 10000:
+            tries.append(f"more load steps (boundary.pressure.ramp_steps = {self.ramp_steps}, "
+                         f"e.g. --set boundary.pressure.ramp_steps="
+                         f"{min(10000, 2 * self.ramp_steps)})")
+        if not ramp:
+            if self.max_cuts < 30:
+                tries.append(f"more halvings of the increment (solver.max_cuts = "
+                             f"{self.max_cuts}, e.g. --set solver.max_cuts="
+                             f"{min(30, self.max_cuts + 4)})")
+            tries.append("a smaller time.dt")
+        if self.pressure:
+            tries.append(f"a lower pressure (boundary.pressure.value = {self.pressure:g} MPa)")
+        return "try " + ", ".join(tries[:-1]) + (" or " if len(tries) > 1 else "") + tries[-1]
 
     def _account(self, info: SolveInfo) -> None:
         self.newton_total += info.iterations
