@@ -15,7 +15,8 @@ Every key of a scene file (TOML), with its type, default, unit and allowed value
 stands for any name; "—" is no default (the key is optional). `netdsl simulate SCENE --set
 KEY=VALUE` sets a key (or, for a name that is not a scene key, a model parameter). Units: mm,
 MPa, year. `load_scene` checks every key and every rule below before any mesh is built; an
-unknown key is an error that suggests the nearest known one.
+unknown key is an error that suggests the nearest known one, and a broken rule's error names
+the values and what to change (`--set KEY=VALUE` when `--set` gave one of its keys).
 """
 
 

@@ -308,7 +308,7 @@ RULES: list[Rule] = [
          lambda f: f", got {f['mesh.divisions']!r}: e.g. [4, 4, 8]"),
     Rule("mesh.divisions", f"at most {MAX_TETS:g} tetrahedra (6 per hexahedron)",
          lambda f: f["mesh.divisions"] is None or 6 * math.prod(f["mesh.divisions"]) <= MAX_TETS,
-         lambda f: f"; {f['mesh.divisions']} makes {6 * math.prod(f['mesh.divisions']):.3g}"),
+         lambda f: f"; {f['mesh.divisions']} makes {6 * math.prod(f['mesh.divisions']):.3g} tetrahedra"),
     *(_builtin_only(key) for key in BUILTIN_ONLY),
     Rule("mesh.bias_ratio", "grades a mesh with mesh.bias = \"center\" only",
          lambda f: f["mesh.bias"] == "center" or "mesh.bias_ratio" not in f.given,
@@ -341,8 +341,9 @@ RULES: list[Rule] = [
          "with time.scheme = 'euler' and fixed steps only",
          _growth(lambda f: f["growth.law"] is None
                  or (f.scheme != "trbdf2" and not f["time.rtol"])),
-         lambda f: ": " + " and ".join(_drop(f, k) for k in ("time.scheme", "time.rtol")
-                                       if k in f.given and f[k])),
+         lambda f: ": " + " and ".join(_drop(f, k) for k, bad in (
+             ("time.scheme", f["time.scheme"] == "trbdf2"), ("time.rtol", bool(f["time.rtol"])))
+             if bad)),
     Rule("time.rtol", "time.rtol sets an error target, which the fixed steps of "
          "time.scheme = 'euler' do not have",
          lambda f: not f["time.rtol"] or f.scheme == "trbdf2",
@@ -397,7 +398,7 @@ RULES: list[Rule] = [
          "has no mechanics (no [growth], no pressure)",
          lambda f: f.has_mechanics or not f.system.two_way,
          lambda f: ": it reads " + ", ".join(m.name for m in f.system.mechanical_inputs)
-         + "; add a [growth] table or a [boundary.pressure] load, or set the parameters "
+         + "; add a [growth] table or a [boundary.pressure] load, or give the parameters "
          "values at which their influence vanishes"),
 ]
 

@@ -358,3 +358,10 @@ def test_a_rule_broken_in_the_scene_file_says_what_to_write_there(scene_file):
         load_scene(scene_file(euler))
     with pytest.raises(SceneError, match=r"time.dt = 0.3\): e.g. `dt = 0.25` in \[time\]$"):
         load_scene(scene_file(GRAFT.replace("dt = 0.1", "dt = 0.3")))
+    law = GRAFT.replace('species = "C"', 'species = "C"\nlaw = "(1 - theta)/tau"\ntau = 2')
+    with pytest.raises(SceneError, match=r"fixed steps only: drop --set time.scheme and drop "
+                       r"time.rtol$"):
+        load_scene(scene_file(law.replace("dt = 0.1", "dt = 0.1\nrtol = 1e-3")),
+                   {"time.scheme": "trbdf2"})
+    with pytest.raises(SceneError, match=r"fixed steps only: drop --set time.rtol$"):
+        load_scene(scene_file(law), {"time.scheme": "euler", "time.rtol": "1e-3"})
