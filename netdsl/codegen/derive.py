@@ -146,7 +146,21 @@ def _monomial_diff(term: sp.Expr, x: sp.Symbol) -> sp.Expr | None:
 
 def _diff1(term: sp.Expr, x: sp.Symbol) -> sp.Expr:
     d = _monomial_diff(term, x)
-    return term.diff(x) if d is None else d
+    return _merge_powers(term.diff(x)) if d is None else d
+
+
+def _merge_powers(expr: sp.Expr) -> sp.Expr:
+    """b**e * b**-k -> b**(e - k) for a symbolic exponent e: sympy writes d(b**e)/db as
+    e b**e / b, which is 0/0 (NaN) at b = 0 where e b**(e-1) is finite for e >= 1."""
+    def paired(m) -> bool:
+        if not m.is_Mul:
+            return False
+        symbolic = {a.base for a in m.args if a.is_Pow and not a.exp.is_Number}
+        return any(a.is_Pow and a.exp.is_Integer and a.exp < 0 and a.base in symbolic
+                   for a in m.args)
+    if not expr.has(sp.Pow):
+        return expr
+    return expr.replace(paired, lambda m: sp.powsimp(m, combine="exp", deep=False))
 
 
 def _diff(terms: list[tuple[sp.Expr, set]], x: sp.Symbol) -> sp.Expr:
