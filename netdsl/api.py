@@ -170,7 +170,7 @@ class Model:
         t, c = simulate_well_mixed(compiled, c0, system.input_row(x),
                                    np.array(system.param_values), t_end, dt, rtol=rtol,
                                    atol=atol)
-        return Trajectory(t, c, names)
+        return _with_derived_columns(self.network, system, Trajectory(t, c, names))
 
     # steady states --------------------------------------------------------------------------
     def equilibrium(self, input: str, values, *, params: Mapping | None = None,
@@ -239,6 +239,16 @@ def _column(names: tuple[str, ...], name: str, what: str) -> int:
     if name not in names:
         raise ModelError(f"{what}: no species named {name!r}", hint="species: " + ", ".join(names))
     return names.index(name)
+
+
+def _with_derived_columns(network, system, run: "Trajectory") -> "Trajectory":
+    """The run with the model's derived columns after its species (BioNetGen groups, SBML
+    species set by assignment rules), as in the CSV of ``netdsl simulate``."""
+    from netdsl.formats import derived_columns
+    extra, values = derived_columns(network, system, run.c)
+    if not extra:
+        return run
+    return Trajectory(run.t, np.hstack([run.c, values]), run.names + tuple(extra))
 
 
 @dataclass(frozen=True)

@@ -119,19 +119,25 @@ def load_model(path: str | Path, fmt: str | None = None) -> Network:
 
 def output_columns(network: Network, system, c: np.ndarray) -> tuple[list[str], np.ndarray]:
     """Column names (original ids where renamed) and values of a well-mixed run: the species
-    c [nt, ns], then each extra output (e.g. BioNetGen groups) evaluated on the states."""
-    import sympy as sp
+    c [nt, ns], then the derived columns (:func:`derived_columns`)."""
     display = getattr(network, "display_names", {}) or {}
     names = [display.get(s.name, s.name) for s in system.states]
     names = [n if n != "t" else s.name for n, s in zip(names, system.states)]  # t is time
+    extra, values = derived_columns(network, system, c)
+    return names + [display.get(n, n) for n in extra], np.hstack([c, values])
+
+
+def derived_columns(network: Network, system, c: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """The network's extra outputs (BioNetGen groups, SBML species set by assignment rules:
+    derived parameters named by ``# output:`` lines) evaluated on the states c [nt, ns]:
+    (their netdsl names, values [nt, k])."""
+    import sympy as sp
     outputs = getattr(network, "outputs", []) or []
-    if not outputs:
-        return names, c
     values = dict(zip((p.name for p in system.params), system.param_values))
-    columns = [c]
     numbers = {sp.Symbol(k): sp.Float(v) for k, v in values.items()}
     derived = {sp.Symbol(k): v for k, v in list(network.params.items()) +
                list(network.fields.items()) if sp.Symbol(k) not in numbers}
+    columns = [np.zeros((c.shape[0], 0))]
     for out in outputs:
         expr = network.params[out]
         for _ in range(len(derived) + 2):          # derived parameters, then numbers
@@ -143,5 +149,4 @@ def output_columns(network: Network, system, c: np.ndarray) -> tuple[list[str], 
         f = sp.lambdify([list(system.states)], expr, "numpy")
         col = np.broadcast_to(np.asarray(f(c.T), dtype=float), (c.shape[0],))
         columns.append(col.reshape(-1, 1))
-        names.append(display.get(out, out))
-    return names, np.hstack(columns)
+    return list(outputs), np.hstack(columns)

@@ -9,7 +9,8 @@ Semantics (README "Bring your model"):
   any other law becomes ``param <reaction id> = <law>`` and a rate term of each species it changes.
 - boundary or constant species without rules are prescribed inputs (their initial value, so
   ``--set`` can change them); a species set by an assignment rule is prescribed by that rule,
-  or a derived parameter when the rule reads solved species; rate rules are rates; parameters
+  or a derived parameter when the rule reads solved species (then an output column all the
+  same, after the solved species); rate rules are rates; parameters
   with a rate rule are solved species; assignment rules give derived parameters; initial
   assignments give initial values; function definitions are expanded; reaction-local parameters
   keep their id unless it clashes (then ``<reaction>_<id>``).
@@ -288,6 +289,7 @@ class _Import:
             if kind == "derived":
                 net.param(name, self.assign[sid], f"species {sid}: assignment rule (reads "
                                                    "solved species, so not an input)")
+                net.outputs.append(name)                  # still a column of the output
             elif kind == "prescribed":
                 value = self.assign[sid] if sid in self.assign else \
                     self._init_constant(self._initial(sid, s))
