@@ -11,6 +11,13 @@ netdsl mass-action reactions. Species names such as ``A(b!1).B(a!1)`` get identi
 the name map; groups become derived parameters and extra output columns named after them.
 Expressions are read with libsbml's infix parser (BioNetGen's syntax: ``^``, ``ln``, ``if()``,
 ``&&``, comparisons; ``_pi`` and ``_e`` are the constants).
+
+Parameters, functions and groups are separate namespaces, so a name is resolved by where it
+stands: parameter values and species concentrations read parameters; a rate field reads
+functions, then parameters; a function body reads groups, then parameters, then functions
+(``f()`` is always the function). A line ending in a backslash continues on the next one;
+blocks the network does not need (reaction rules, molecule types, observables, ...) are
+skipped.
 """
 
 from __future__ import annotations
@@ -28,10 +35,25 @@ from netdsl.formats.names import NameMap
 from netdsl.formats.netfile import NetFile, UnsupportedMath
 
 BLOCK = re.compile(r"^\s*(begin|end)\s+([A-Za-z ]+?)\s*$", re.IGNORECASE)
-KNOWN = {"parameters", "functions", "species", "seed species", "reactions", "groups",
-         "molecule types", "observables", "compartments", "reaction rules", "model",
-         "energy patterns", "population maps"}
 RATE_LAWS = re.compile(r"^(Sat|MM|Hill|Arrhenius|FunctionProduct|Ele)\s*\((.*)\)\s*$")
+CONSTANTS = {"_pi": sp.pi, "_e": sp.E}
+
+
+def _logical_lines(text: str):
+    """(first line number, text without its comment) of each line, a line ending in a
+    backslash joined with the next."""
+    pending, start = [], 0
+    for number, raw in enumerate(text.splitlines(), 1):
+        code = raw.split("#", 1)[0].rstrip()
+        if not pending:
+            start = number
+        if code.endswith("\\"):
+            pending.append(code[:-1])
+            continue
+        yield start, " ".join(pending + [code]).strip()
+        pending = []
+    if pending:
+        yield start, " ".join(pending).strip()
 
 
 class _Lines:
@@ -39,11 +61,7 @@ class _Lines:
         self.file = file
         self.blocks: dict[str, list[tuple[int, str]]] = {}
         current = None
-        for number, raw in enumerate(text.splitlines(), 1):
-            line = raw.split("#", 1)[0].strip()
-            if raw.rstrip().endswith("\\"):
-                raise ModelError("continued lines are not supported in a BioNetGen .net "
-                                 "network", file=file, line=number, source_line=raw)
+        for number, line in _logical_lines(text):
             if not line:
                 continue
             m = BLOCK.match(line)
@@ -78,20 +96,39 @@ class _Import:
     def __init__(self, src: _Lines):
         self.src = src
         self.names = NameMap()
-        self.sym: dict[str, sp.Expr] = {"_pi": sp.pi, "_e": sp.E}
         self.net = NetFile(self.names, source=src.file, fmt="BioNetGen", description=[
             "BioNetGen network: every reaction is mass action, rate field x prod(reactants)",
             "(symmetry factors are part of the rate field); groups are derived parameters and "
             "output columns"])
         self._note_ignored()
         self.params, self.functions = self._parameters(), self._functions()
-        for _, name, _ in self.params + self.functions:
-            self.sym[name] = sp.Symbol(self.names.add(name, prefix="p"))
+        self.psym = self._symbols("parameter", "p", [n for _, n, _ in self.params])
+        self.fsym = self._symbols("function", "f", [n for _, n, _ in self.functions])
         self.species = self._species()
         self.groups = self._groups()
-        self.math = MathConverter(self.sym, {})
+        self.gsym = self._symbols("group", "G", [g for g, _ in self.groups])
+        self.values = MathConverter({**CONSTANTS, **self.psym}, {}, calls={})
+        self.rates = MathConverter({**CONSTANTS, **self.psym, **self.fsym}, {}, calls=self.fsym)
+        self.bodies = MathConverter({**CONSTANTS, **self.fsym, **self.psym, **self.gsym}, {},
+                                    calls=self.fsym)
         self.species_syms = {s["sym"] for s in self.species.values()}
-        self.derived: dict[sp.Symbol, sp.Expr] = {self.sym[g]: e for g, e in self.groups}
+        self.derived: dict[sp.Symbol, sp.Expr] = {self.gsym[g]: e for g, e in self.groups}
+        self._note_clashes()
+
+    def _symbols(self, kind: str, prefix: str, names: list[str]) -> dict[str, sp.Symbol]:
+        """original name -> symbol of one namespace (its own netdsl names)."""
+        return {n: sp.Symbol(self.names.add(n, prefix=prefix, key=(kind, n))) for n in names}
+
+    def _note_clashes(self) -> None:
+        """A note for each name of more than one namespace (each read where it stands)."""
+        tables = {"parameter": self.psym, "function": self.fsym, "group": self.gsym}
+        for name in sorted(set().union(*tables.values())):
+            kinds = [k for k, table in tables.items() if name in table]
+            if len(kinds) > 1:
+                self.net.notes.append(
+                    f"'{name}' names a {' and a '.join(kinds)} (here "
+                    + ", ".join(f"{tables[k][name]}" for k in kinds) + "): values read "
+                    "parameters, rate fields functions, function bodies groups first")
 
     def _note_ignored(self) -> None:
         ignored = sorted(b for b in self.src.blocks if b not in (
@@ -157,7 +194,6 @@ class _Import:
             total = sp.Integer(0)
             for item in filter(None, members.split(",")):
                 total += self._group_weight(number, gname, item)
-            self.sym[gname] = sp.Symbol(self.names.add(gname, prefix="G"))
             groups.append((gname, total))
         return groups
 
@@ -175,13 +211,16 @@ class _Import:
         return w * self.species[index]["sym"]
 
     # ----- values ---------------------------------------------------------------------------
-    def parse(self, text: str, number: int, what: str) -> sp.Expr:
+    def parse(self, text: str, number: int, what: str,
+              math: MathConverter | None = None) -> sp.Expr:
+        """The expression `text` (line `number`) read in the namespace of `math` (default:
+        parameters only)."""
         ast = libsbml.parseL3Formula(text)
         if ast is None:
             raise self.src.error(number, f"cannot read the {what} {text!r}: "
                                          f"{libsbml.getLastParseL3Error().strip()}")
         try:
-            return self.math.convert(ast)
+            return (math or self.values).convert(ast)
         except UnsupportedMath as err:
             raise self.src.error(number, f"{what} {text!r}: {err}") from None
 
@@ -196,24 +235,20 @@ class _Import:
 
     def write_values(self) -> None:
         """Parameters, functions and groups as parameters; groups also as output columns."""
-        by_original = self.names.by_original
         for number, name, value in self.params:
-            self.net.param(by_original[name], self.parse(value, number, f"value of parameter "
-                                                                         f"'{name}'"))
+            self.net.param(self.psym[name].name,
+                           self.parse(value, number, f"value of parameter '{name}'"))
         for number, name, body in self.functions:
-            expr = self.parse(body, number, f"function '{name}'")
-            self.derived[self.sym[name]] = expr
-            self.net.param(by_original[name], expr, f"function {name}()")
+            expr = self.parse(body, number, f"function '{name}'", self.bodies)
+            self.derived[self.fsym[name]] = expr
+            self.net.param(self.fsym[name].name, expr, f"function {name}()")
         for gname, total in self.groups:
-            self.net.param(by_original[gname], total, f"group {gname}")
-        self.net.outputs = [by_original[g] for g, _ in self.groups]
+            self.net.param(self.gsym[gname].name, total, f"group {gname}")
+        self.net.outputs = [self.gsym[g].name for g, _ in self.groups]
 
     def write_species(self) -> None:
         for s in self.species.values():
             init = self.parse(s["conc"], s["line"], f"concentration of species '{s['label']}'")
-            if self.reads_species(init):
-                raise self.src.error(s["line"], f"the concentration of '{s['label']}' reads "
-                                                "species")
             comment = s["label"] if s["label"] != s["name"] else None
             if s["fixed"]:
                 self.net.add_species(s["name"], prescribed=init,
@@ -238,14 +273,14 @@ class _Import:
         """The rate field: an expression, or Sat(kcat, Km) = kcat / (Km + first reactant)."""
         law = RATE_LAWS.match(rate)
         if not law:
-            return self.parse(rate, number, f"rate of reaction {index}")
+            return self.parse(rate, number, f"rate of reaction {index}", self.rates)
         kind, args = law.group(1), [a.strip() for a in law.group(2).split(",")]
         if kind != "Sat" or len(args) != 2 or not reactants:
             raise self.src.error(number, f"reaction {index}: rate law {kind}() is not supported "
                                          "(use an elementary rate or a function)")
-        k = self.parse(args[0], number, "rate constant")
+        k = self.parse(args[0], number, "rate constant", self.rates)
         first = self.species[next(iter(reactants))]["sym"]
-        return k * (1 / (self.parse(args[1], number, "Km") + first))
+        return k * (1 / (self.parse(args[1], number, "Km", self.rates) + first))
 
     def write_reaction(self, number: int, line: str) -> None:
         """A netdsl mass-action reaction, or rate terms when the rate reads species, the

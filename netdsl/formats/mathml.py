@@ -91,11 +91,13 @@ def _geq(a, b):
 
 class MathConverter:
     """Converts ASTs to sympy; `symbols` maps SBML ids to expressions, `functions` holds the
-    function definitions (id -> lambda AST); `used` collects the ids read."""
+    function definitions (id -> lambda AST), `calls` the values of calls without arguments
+    ``f()`` (default: `symbols`, so ``f()`` is ``f``); `used` collects the ids read."""
 
     def __init__(self, symbols: dict[str, sp.Expr], functions: dict[str, libsbml.ASTNode],
-                 time: sp.Expr = sp.Symbol("t")):
+                 time: sp.Expr = sp.Symbol("t"), calls: dict[str, sp.Expr] | None = None):
         self.symbols, self.functions, self.time = symbols, functions, time
+        self.calls = symbols if calls is None else calls
         self.used: set[str] = set()
 
     def convert(self, node, local: dict[str, sp.Expr] | None = None, depth: int = 0) -> sp.Expr:
@@ -168,9 +170,9 @@ class MathConverter:
         if name == "if" and name not in self.functions and len(args) == 3:   # BioNetGen's if()
             c = args[0]
             return c * args[1] + (1 - c) * args[2]
-        if name not in self.functions and not args and name in self.symbols:  # f() = f
+        if name not in self.functions and not args and name in self.calls:    # f() = f
             self.used.add(name)
-            return self.symbols[name]
+            return self.calls[name]
         if name not in self.functions:
             raise UnsupportedMath(f"unknown function '{name}'")
         lam = self.functions[name]
