@@ -10,6 +10,7 @@ The returned Network carries ``display_names`` (netdsl name -> original id, from
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,11 @@ def detect_format(path: str | Path) -> str:
     text = head.decode("utf-8", errors="replace").lstrip("\ufeff").lstrip()
     if text.startswith("<"):
         if "<sbml" not in text:
-            raise ModelError("an XML file that is not SBML (no <sbml> element)", file=str(path))
+            line, column = _root_element(head.decode("utf-8", errors="replace"))
+            raise ModelError("an XML file that is not SBML (no <sbml> element)", file=str(path),
+                             line=line, column=column,
+                             hint="netdsl reads SBML and SBML-qual XML (and .net, Netflux "
+                                  ".xlsx, BioNetGen .net)")
         return "sbml-qual" if QUAL_NS in text and "qualitativeSpecies" in _full_text(path) \
             else "sbml"
     if BIONETGEN.search(text):
@@ -47,11 +52,38 @@ def detect_format(path: str | Path) -> str:
     return "net"
 
 
+def _root_element(text: str) -> tuple[int, int]:
+    """(line, column) of the first element of XML text (after declarations and comments)."""
+    m = re.search(r"<(?![?!])", re.sub(r"<!--.*?-->", lambda c: " " * len(c.group()), text,
+                                      flags=re.DOTALL))
+    at = m.start() if m else 0
+    return text.count("\n", 0, at) + 1, at - (text.rfind("\n", 0, at) + 1) + 1
+
+
 def _full_text(path: Path) -> str:
     try:
         return path.read_text(errors="replace")
     except OSError as err:
         raise ModelError(f"cannot read model file: {err.strerror}", file=str(path)) from None
+
+
+def read_utf8(path: str | Path) -> str:
+    """The text of a model file; bytes that are not UTF-8 are one error naming their line,
+    column and byte offset (the line itself is not echoed: it is not printable text)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise ModelError(f"cannot read model file: {err.strerror}", file=str(path)) from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        start = data.rfind(b"\n", 0, err.start) + 1
+        column = len(data[start:err.start].decode("utf-8", errors="replace")) + 1
+        raise ModelError(f"the file is not UTF-8 text (byte 0x{data[err.start]:02x} at byte "
+                         f"offset {err.start} cannot be decoded)", file=str(path),
+                         line=data.count(b"\n", 0, err.start) + 1, column=column,
+                         hint="save the file as UTF-8 (plain ASCII is UTF-8)") from None
 
 
 def convert(path: str | Path, fmt: str | None = None) -> str:
@@ -64,7 +96,7 @@ def convert(path: str | Path, fmt: str | None = None) -> str:
     if not path.exists():
         raise ModelError("no such file", file=str(path))
     if fmt == "net":
-        return _full_text(path)
+        return read_utf8(path)
     from netdsl.formats.netfile import UnsupportedMath
     try:
         return _convert(path, fmt)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from pathlib import Path
 
 import libsbml
 import sympy as sp
@@ -313,11 +312,9 @@ class _Import:
 
 def bionetgen_to_net(path: str) -> str:
     """The `.net` text of the BioNetGen network at ``path``."""
+    from netdsl.formats import read_utf8
     file = str(path)
-    try:
-        text = Path(file).read_text(encoding="utf-8", errors="replace")
-    except OSError as err:
-        raise ModelError(f"cannot read model file: {err.strerror}", file=file) from None
+    text = read_utf8(file)
     src = _Lines(text, file)
     for name in ("species", "reactions"):
         if name not in src.blocks:

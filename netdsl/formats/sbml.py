@@ -42,9 +42,10 @@ def read_document(path: str) -> libsbml.SBMLDocument:
         err = problems[0]
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise ModelError(f"not valid SBML: {err.getMessage().strip()}{more}", file=str(path),
-                         line=err.getLine() or None)
+                         line=err.getLine() or 1)
     if doc.getModel() is None:
-        raise ModelError("the SBML document has no <model>", file=str(path))
+        raise ModelError("the SBML document has no <model>", file=str(path),
+                         line=doc.getLine() or 1, column=doc.getColumn() or None)
     return doc
 
 
