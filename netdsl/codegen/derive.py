@@ -146,19 +146,20 @@ def _monomial_diff(term: sp.Expr, x: sp.Symbol) -> sp.Expr | None:
 
 def _diff1(term: sp.Expr, x: sp.Symbol) -> sp.Expr:
     d = _monomial_diff(term, x)
-    return _merge_powers(term.diff(x)) if d is None else d
+    return term.diff(x) if d is None else d
 
 
 def _merge_powers(expr: sp.Expr) -> sp.Expr:
     """b**e * b**-k -> b**(e - k) for a symbolic exponent e: sympy writes d(b**e)/db as
-    e b**e / b, which is 0/0 (NaN) at b = 0 where e b**(e-1) is finite for e >= 1."""
+    e b**e / b, which is 0/0 (NaN) at b = 0 where e b**(e-1) is finite for e >= 1 (a Jacobian
+    entry at a species that starts at 0)."""
     def paired(m) -> bool:
         if not m.is_Mul:
             return False
         symbolic = {a.base for a in m.args if a.is_Pow and not a.exp.is_Number}
         return any(a.is_Pow and a.exp.is_Integer and a.exp < 0 and a.base in symbolic
                    for a in m.args)
-    if not expr.has(sp.Pow):
+    if all(a.exp.is_Number for a in expr.atoms(sp.Pow)):
         return expr
     return expr.replace(paired, lambda m: sp.powsimp(m, combine="exp", deep=False))
 
@@ -258,7 +259,7 @@ def derive(system: OdeSystem, progress: bool | None = None) -> Derivatives:
     for i, fi in enumerate(f):
         terms, free = _terms(fi), fi.free_symbols
         for j, e in _gradient(terms, free, state_ix).items():
-            jac[i, j] = e
+            jac[i, j] = _merge_powers(e)       # states start at 0, parameters do not
         row_x = _gradient(terms, free, input_ix)
         row_p = _gradient(terms, free, param_ix)
         chain.apply(terms, free, row_x, row_p)
