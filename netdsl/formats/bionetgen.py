@@ -22,6 +22,7 @@ skipped.
 
 from __future__ import annotations
 
+import difflib
 import re
 from collections import Counter
 
@@ -218,10 +219,29 @@ class _Import:
         if ast is None:
             raise self.src.error(number, f"cannot read the {what} {text!r}: "
                                          f"{libsbml.getLastParseL3Error().strip()}")
+        math = math or self.values
         try:
-            return (math or self.values).convert(ast)
+            return math.convert(ast)
         except UnsupportedMath as err:
-            raise self.src.error(number, f"{what} {text!r}: {err}") from None
+            raise self.src.error(number, f"{what} {text!r}: {err}",
+                                 self._unknown_hint(str(err), math)) from None
+
+    def _unknown_hint(self, message: str, math: MathConverter) -> str | None:
+        """For an unknown name: the namespaces it stands in, or the nearest name it may mean."""
+        m = re.match(r"unknown (identifier|function) '(.*)'$", message)
+        if not m:
+            return None
+        name, call = m.group(2), m.group(1) == "function"
+        where = {self.values: "parameters", self.rates: "functions and parameters",
+                 self.bodies: "groups, parameters and functions"}[math]
+        other = [kind for kind, table in (("a parameter", self.psym), ("a function", self.fsym),
+                                          ("a group", self.gsym)) if name in table]
+        if other:
+            return f"'{name}' is {' and '.join(other)}; here only {where} are read"
+        known = list(math.calls if call else math.symbols)
+        close = difflib.get_close_matches(name, [k for k in known if k not in CONSTANTS], n=1,
+                                          cutoff=0.6)
+        return f"did you mean '{close[0]}'?" if close else f"this reads {where}"
 
     def reads_species(self, expr: sp.Expr) -> bool:
         """Whether expr depends on species, through functions and groups."""

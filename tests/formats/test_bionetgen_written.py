@@ -157,19 +157,23 @@ def test_cli_columns_and_set_reach_the_parameter(bng, tmp_path):
     assert row["L(r)"] == 40 and row["L_tot"] == 40 and row["R_tot"] == 50
 
 
-@pytest.mark.parametrize("change, expected", [
+@pytest.mark.parametrize("change, expected, hint", [
     (("    1 L(r)                     L_tot", "    1 L(r)                     Rp"),
-     "error: concentration of species 'L(r)' 'Rp': unknown identifier 'Rp'"),
+     "error: concentration of species 'L(r)' 'Rp': unknown identifier 'Rp'",
+     "'Rp' is a group; here only parameters are read"),
     (("    1 R_act() Rp/R_tot", "    1 R_act() Rp/R_act2()"),
-     "error: function 'R_act' 'Rp/R_act2()': unknown function 'R_act2'"),
+     "error: function 'R_act' 'Rp/R_act2()': unknown function 'R_act2'",
+     "did you mean 'R_act'?"),
     (("    8 0 1 \\\n      ksyn_L #Rule5", "    8 0 1 \\\n      ksyn #Rule5"),
-     "error: rate of reaction 8 'ksyn': unknown identifier 'ksyn'"),
+     "error: rate of reaction 8 'ksyn': unknown identifier 'ksyn'", "did you mean 'ksyn_L'?"),
 ])
-def test_errors_give_the_first_line_of_a_continued_line(change, expected, tmp_path, capsys):
+def test_errors_give_the_first_line_of_a_continued_line(change, expected, hint, tmp_path,
+                                                         capsys):
     path = tmp_path / "bad.net"
     assert change[0] in NETWORK
     path.write_text(NETWORK.replace(*change))
     assert main(["import", str(path), "-o", str(tmp_path / "out.net")]) == 2
-    err = capsys.readouterr().err
     line = NETWORK.splitlines().index(change[0].split("\n")[0]) + 1   # a continued line: its first
-    assert f"bad.net:{line}: {expected}" in err and "Traceback" not in err and len(err.strip().splitlines()) <= 2
+    assert capsys.readouterr().err.splitlines() == [f"{path}:{line}: {expected}",
+                                                    f"  hint: {hint}"]
+    assert not (tmp_path / "out.net").exists()
