@@ -170,7 +170,8 @@ class Model:
         t, c = simulate_well_mixed(compiled, c0, system.input_row(x),
                                    np.array(system.param_values), t_end, dt, rtol=rtol,
                                    atol=atol)
-        return _with_derived_columns(self.network, system, Trajectory(t, c, names))
+        return _with_derived_columns(self.network, system, Trajectory(t, c, names),
+                                     system.input_row(x))
 
     # steady states --------------------------------------------------------------------------
     def equilibrium(self, input: str, values, *, params: Mapping | None = None,
@@ -241,11 +242,11 @@ def _column(names: tuple[str, ...], name: str, what: str) -> int:
     return names.index(name)
 
 
-def _with_derived_columns(network, system, run: "Trajectory") -> "Trajectory":
-    """The run with the model's derived columns after its species (BioNetGen groups, SBML
-    species set by assignment rules), as in the CSV of ``netdsl simulate``."""
+def _with_derived_columns(network, system, run: "Trajectory", x: np.ndarray) -> "Trajectory":
+    """The run (input row x [nf]) with the model's derived columns after its species
+    (BioNetGen groups, SBML species set by assignment rules), as in ``netdsl simulate``'s CSV."""
     from netdsl.formats import derived_columns
-    extra, values = derived_columns(network, system, run.c)
+    extra, values = derived_columns(network, system, run.c, run.t, x)
     if not extra:
         return run
     return Trajectory(run.t, np.hstack([run.c, values]), run.names + tuple(extra))

@@ -11,11 +11,12 @@ The returned Network carries ``display_names`` (netdsl name -> original id, from
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from netdsl.errors import ModelError
+from netdsl.errors import ModelError, ModelWarning
 from netdsl.language.parser import BIONETGEN, parse_network
 from netdsl.network.model import Network
 
@@ -128,6 +129,16 @@ def _convert(path: Path, fmt: str) -> str:
     return bionetgen_to_net(str(path))
 
 
+def _input_column(system, s, nt: int, t, x) -> np.ndarray | None:
+    """Values [nt] of the input `s` an output column reads (time, an input of the system, or a
+    reserved input the rates do not read: 0, J and theta 1); None when t or x is not given."""
+    if s.name == "t":
+        return None if t is None else np.asarray(t, dtype=float)
+    if s in system.inputs:
+        return None if x is None else np.full(nt, float(x[system.inputs.index(s)]))
+    return np.full(nt, 1.0 if s.name in ("J", "theta") else 0.0)
+
+
 def network_from_text(text: str, file: str, name: str | None = None) -> Network:
     """Parse `.net` text and attach its name map and extra output columns."""
     from netdsl.formats.names import read_directives
@@ -149,36 +160,50 @@ def load_model(path: str | Path, fmt: str | None = None) -> Network:
     return network_from_text(text, label, path.stem)
 
 
-def output_columns(network: Network, system, c: np.ndarray) -> tuple[list[str], np.ndarray]:
+def output_columns(network: Network, system, c: np.ndarray, t: np.ndarray | None = None,
+                   x: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
     """Column names (original ids where renamed) and values of a well-mixed run: the species
-    c [nt, ns], then the derived columns (:func:`derived_columns`)."""
+    c [nt, ns], then the derived columns (:func:`derived_columns`, which `t` and `x` serve)."""
     display = getattr(network, "display_names", {}) or {}
     names = [display.get(s.name, s.name) for s in system.states]
     names = [n if n != "t" else s.name for n, s in zip(names, system.states)]  # t is time
-    extra, values = derived_columns(network, system, c)
+    extra, values = derived_columns(network, system, c, t, x)
     return names + [display.get(n, n) for n in extra], np.hstack([c, values])
 
 
-def derived_columns(network: Network, system, c: np.ndarray) -> tuple[list[str], np.ndarray]:
+def derived_columns(network: Network, system, c: np.ndarray, t: np.ndarray | None = None,
+                    x: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
     """The network's extra outputs (BioNetGen groups, SBML species set by assignment rules:
-    derived parameters named by ``# output:`` lines) evaluated on the states c [nt, ns]:
-    (their netdsl names, values [nt, k])."""
+    derived parameters named by ``# output:`` lines) on the states c [nt, ns]: (their netdsl
+    names, values [nt, k]). A column that reads time or an input needs the times t [nt] and
+    the run's input row x [nf] (``system.input_row(inputs)``); without them it is left out
+    with a warning."""
     import sympy as sp
     outputs = getattr(network, "outputs", []) or []
-    values = dict(zip((p.name for p in system.params), system.param_values))
-    numbers = {sp.Symbol(k): sp.Float(v) for k, v in values.items()}
+    numbers = {sp.Symbol(p.name): sp.Float(v) for p, v in zip(system.params, system.param_values)}
     derived = {sp.Symbol(k): v for k, v in list(network.params.items()) +
                list(network.fields.items()) if sp.Symbol(k) not in numbers}
-    columns = [np.zeros((c.shape[0], 0))]
+    derived.update(system.resolved_prescribed())
+    columns, kept = [np.zeros((c.shape[0], 0))], []
     for out in outputs:
         expr = network.params[out]
-        for _ in range(len(derived) + 2):          # derived parameters, then numbers
+        for _ in range(len(derived) + 2):          # derived parameters and inputs, then numbers
             new = expr.xreplace(derived)
             if new == expr:
                 break
             expr = new
         expr = expr.xreplace(numbers)
-        f = sp.lambdify([list(system.states)], expr, "numpy")
-        col = np.broadcast_to(np.asarray(f(c.T), dtype=float), (c.shape[0],))
+        values = {s: c[:, k] for k, s in enumerate(system.states)}
+        values.update({s: _input_column(system, s, c.shape[0], t, x)
+                       for s in expr.free_symbols - set(values)})
+        missing = sorted(s.name for s, v in values.items() if v is None)
+        if missing:
+            warnings.warn(ModelWarning(f"output column '{out}' left out: its value needs "
+                                       f"{', '.join(missing)}, which this command does not "
+                                       "give the output"))
+            continue
+        kept.append(out)
+        f = sp.lambdify(list(values), expr, "numpy")
+        col = np.broadcast_to(np.asarray(f(*values.values()), dtype=float), (c.shape[0],))
         columns.append(col.reshape(-1, 1))
-    return list(outputs), np.hstack(columns)
+    return kept, np.hstack(columns)

@@ -18,7 +18,7 @@ def run_netdsl(network, t_end: float, dt: float, inputs: dict | None = None,
     t, c = simulate_well_mixed(compiled, np.array(system.initial, float),
                                system.input_row(inputs), np.array(system.param_values),
                                t_end, dt, rtol=rtol, atol=rtol * 1e-3)
-    names, c = output_columns(network, system, c)
+    names, c = output_columns(network, system, c, t, system.input_row(inputs))
     return t, {n: c[:, i] for i, n in enumerate(names)}
 
 

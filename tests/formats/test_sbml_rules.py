@@ -69,6 +69,12 @@ end
 """
 
 
+# the total also reads a boundary species (an input, --set-able) and time
+TOTALS_WITH_INPUTS = TOTALS.replace("species KT in cell, $S in cell;",
+                                    "species KT in cell, $S in cell, $B in cell = 2;").replace(
+    "KT := K + KP + KPP;", "KT := K + KP + KPP + B + 0.1*time;")
+
+
 def _file(tmp_path, name, text):
     path = tmp_path / f"{name}.xml"
     path.write_text(antimony_sbml(text))
@@ -136,3 +142,16 @@ def test_aneurysm_exported_to_sbml_runs_like_the_net_file(tmp_path, capsys):
     assert x.shape == (21, 5) and y[-1, 1] > 0.4             # MAPK rises from 0
     for k in range(1, 5):
         assert_close_to_peak(x[:, k], y[:, k], f"column {k}", tol=1e-8)
+
+
+def test_a_rule_species_reading_inputs_and_time(tmp_path):
+    path = _file(tmp_path, "totals", TOTALS_WITH_INPUTS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")            # B is never produced or consumed
+        network = load_model(path)
+        t, cols = run_netdsl(network, 10.0, 0.5)
+        ref = run_roadrunner(path.read_text(), t, ["[KT]", "[S]"])
+        assert_close_to_peak(cols["KT"], ref["[KT]"], "KT")
+        assert_close_to_peak(cols["S"], ref["[S]"], "S")
+        run = load_api_model(path).simulate(10.0, 0.5, inputs={"B": 5.0})
+    assert np.allclose(run["KT"], 1 + 5 + 0.1 * run.t, rtol=1e-9)
