@@ -164,7 +164,17 @@ class _Import:
                 f"{m.getNumSpecies()} species, {m.getNumReactions()} reactions, "
                 f"{m.getNumRules()} rules",
                 "species are concentrations (amounts where hasOnlySubstanceUnits); a kinetic law "
-                "is divided by its compartment's size"]
+                "is divided by its compartment's size"] + self._time_unit()
+
+    def _time_unit(self) -> list[str]:
+        """A line naming the model's time unit (netdsl's t and --t-end/--dt are in it)."""
+        m = self.model
+        unit = m.getTimeUnits() if m.getLevel() >= 3 and m.isSetTimeUnits() else ""
+        if not unit:
+            return []
+        ud = m.getUnitDefinition(unit)
+        meaning = f" = {libsbml.UnitDefinition.printUnits(ud, True).strip()}" if ud else ""
+        return [f"time is in the model's unit '{unit}'{meaning}: read t, --t-end and --dt in it"]
 
     # ----- values ---------------------------------------------------------------------------
     def _value(self, sid: str, element, value, is_set: bool) -> sp.Expr:

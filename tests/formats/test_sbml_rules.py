@@ -94,6 +94,7 @@ def test_repressilator_oscillates_like_roadrunner(tmp_path):
 
 def test_repressilator_from_the_cli(tmp_path):
     path = _file(tmp_path, "repressilator", REPRESSILATOR)
+    assert "# time is in the model's unit 'minute' = (60 second)^1" in convert(path)
     out = tmp_path / "run.csv"
     assert main(["simulate", str(path), "--t-end", "10", "--dt", "5", "--out", str(out)]) == 0
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
