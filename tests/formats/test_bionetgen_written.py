@@ -155,6 +155,11 @@ def test_cli_columns_and_set_reach_the_parameter(bng, tmp_path):
                       "R(l,Y~P)", "L_tot", "R_tot", "Rp"]
     row = dict(zip(header, map(float, first)))
     assert row["L(r)"] == 40 and row["L_tot"] == 40 and row["R_tot"] == 50
+    imported, again = tmp_path / "receptor_netdsl.net", tmp_path / "again.csv"
+    assert main(["import", str(bng), "-o", str(imported)]) == 0
+    assert main(["simulate", str(imported), "--t-end", "1", "--dt", "1", "--set", "L_tot=40",
+                 "--out", str(again)]) == 0
+    assert again.read_text() == csv.read_text()        # the written file reads back the same
 
 
 @pytest.mark.parametrize("change, expected, hint", [
