@@ -10,11 +10,13 @@ The returned Network carries ``display_names`` (netdsl name -> original id, from
 
 from __future__ import annotations
 
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from netdsl.errors import ModelError
+from netdsl.errors import ModelError, ModelWarning
 from netdsl.language.parser import BIONETGEN, parse_network
 from netdsl.network.model import Network
 
@@ -39,7 +41,11 @@ def detect_format(path: str | Path) -> str:
     text = head.decode("utf-8", errors="replace").lstrip("\ufeff").lstrip()
     if text.startswith("<"):
         if "<sbml" not in text:
-            raise ModelError("an XML file that is not SBML (no <sbml> element)", file=str(path))
+            line, column = _root_element(head.decode("utf-8", errors="replace"))
+            raise ModelError("an XML file that is not SBML (no <sbml> element)", file=str(path),
+                             line=line, column=column,
+                             hint="netdsl reads SBML and SBML-qual XML (and .net, Netflux "
+                                  ".xlsx, BioNetGen .net)")
         return "sbml-qual" if QUAL_NS in text and "qualitativeSpecies" in _full_text(path) \
             else "sbml"
     if BIONETGEN.search(text):
@@ -47,11 +53,38 @@ def detect_format(path: str | Path) -> str:
     return "net"
 
 
+def _root_element(text: str) -> tuple[int, int]:
+    """(line, column) of the first element of XML text (after declarations and comments)."""
+    m = re.search(r"<(?![?!])", re.sub(r"<!--.*?-->", lambda c: " " * len(c.group()), text,
+                                      flags=re.DOTALL))
+    at = m.start() if m else 0
+    return text.count("\n", 0, at) + 1, at - (text.rfind("\n", 0, at) + 1) + 1
+
+
 def _full_text(path: Path) -> str:
     try:
         return path.read_text(errors="replace")
     except OSError as err:
         raise ModelError(f"cannot read model file: {err.strerror}", file=str(path)) from None
+
+
+def read_utf8(path: str | Path) -> str:
+    """The text of a model file; bytes that are not UTF-8 are one error naming their line,
+    column and byte offset (the line itself is not echoed: it is not printable text)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise ModelError(f"cannot read model file: {err.strerror}", file=str(path)) from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        start = data.rfind(b"\n", 0, err.start) + 1
+        column = len(data[start:err.start].decode("utf-8", errors="replace")) + 1
+        raise ModelError(f"the file is not UTF-8 text (byte 0x{data[err.start]:02x} at byte "
+                         f"offset {err.start} cannot be decoded)", file=str(path),
+                         line=data.count(b"\n", 0, err.start) + 1, column=column,
+                         hint="save the file as UTF-8 (plain ASCII is UTF-8)") from None
 
 
 def convert(path: str | Path, fmt: str | None = None) -> str:
@@ -64,7 +97,7 @@ def convert(path: str | Path, fmt: str | None = None) -> str:
     if not path.exists():
         raise ModelError("no such file", file=str(path))
     if fmt == "net":
-        return _full_text(path)
+        return read_utf8(path)
     from netdsl.formats.netfile import UnsupportedMath
     try:
         return _convert(path, fmt)
@@ -96,6 +129,16 @@ def _convert(path: Path, fmt: str) -> str:
     return bionetgen_to_net(str(path))
 
 
+def _input_column(system, s, nt: int, t, x) -> np.ndarray | None:
+    """Values [nt] of the input `s` an output column reads (time, an input of the system, or a
+    reserved input the rates do not read: 0, J and theta 1); None when t or x is not given."""
+    if s.name == "t":
+        return None if t is None else np.asarray(t, dtype=float)
+    if s in system.inputs:
+        return None if x is None else np.full(nt, float(x[system.inputs.index(s)]))
+    return np.full(nt, 1.0 if s.name in ("J", "theta") else 0.0)
+
+
 def network_from_text(text: str, file: str, name: str | None = None) -> Network:
     """Parse `.net` text and attach its name map and extra output columns."""
     from netdsl.formats.names import read_directives
@@ -117,31 +160,50 @@ def load_model(path: str | Path, fmt: str | None = None) -> Network:
     return network_from_text(text, label, path.stem)
 
 
-def output_columns(network: Network, system, c: np.ndarray) -> tuple[list[str], np.ndarray]:
+def output_columns(network: Network, system, c: np.ndarray, t: np.ndarray | None = None,
+                   x: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
     """Column names (original ids where renamed) and values of a well-mixed run: the species
-    c [nt, ns], then each extra output (e.g. BioNetGen groups) evaluated on the states."""
-    import sympy as sp
+    c [nt, ns], then the derived columns (:func:`derived_columns`, which `t` and `x` serve)."""
     display = getattr(network, "display_names", {}) or {}
     names = [display.get(s.name, s.name) for s in system.states]
     names = [n if n != "t" else s.name for n, s in zip(names, system.states)]  # t is time
+    extra, values = derived_columns(network, system, c, t, x)
+    return names + [display.get(n, n) for n in extra], np.hstack([c, values])
+
+
+def derived_columns(network: Network, system, c: np.ndarray, t: np.ndarray | None = None,
+                    x: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
+    """The network's extra outputs (BioNetGen groups, SBML species set by assignment rules:
+    derived parameters named by ``# output:`` lines) on the states c [nt, ns]: (their netdsl
+    names, values [nt, k]). A column that reads time or an input needs the times t [nt] and
+    the run's input row x [nf] (``system.input_row(inputs)``); without them it is left out
+    with a warning."""
+    import sympy as sp
     outputs = getattr(network, "outputs", []) or []
-    if not outputs:
-        return names, c
-    values = dict(zip((p.name for p in system.params), system.param_values))
-    columns = [c]
-    numbers = {sp.Symbol(k): sp.Float(v) for k, v in values.items()}
+    numbers = {sp.Symbol(p.name): sp.Float(v) for p, v in zip(system.params, system.param_values)}
     derived = {sp.Symbol(k): v for k, v in list(network.params.items()) +
                list(network.fields.items()) if sp.Symbol(k) not in numbers}
+    derived.update(system.resolved_prescribed())
+    columns, kept = [np.zeros((c.shape[0], 0))], []
     for out in outputs:
         expr = network.params[out]
-        for _ in range(len(derived) + 2):          # derived parameters, then numbers
+        for _ in range(len(derived) + 2):          # derived parameters and inputs, then numbers
             new = expr.xreplace(derived)
             if new == expr:
                 break
             expr = new
         expr = expr.xreplace(numbers)
-        f = sp.lambdify([list(system.states)], expr, "numpy")
-        col = np.broadcast_to(np.asarray(f(c.T), dtype=float), (c.shape[0],))
+        values = {s: c[:, k] for k, s in enumerate(system.states)}
+        values.update({s: _input_column(system, s, c.shape[0], t, x)
+                       for s in expr.free_symbols - set(values)})
+        missing = sorted(s.name for s, v in values.items() if v is None)
+        if missing:
+            warnings.warn(ModelWarning(f"output column '{out}' left out: its value needs "
+                                       f"{', '.join(missing)}, which this command does not "
+                                       "give the output"))
+            continue
+        kept.append(out)
+        f = sp.lambdify(list(values), expr, "numpy")
+        col = np.broadcast_to(np.asarray(f(*values.values()), dtype=float), (c.shape[0],))
         columns.append(col.reshape(-1, 1))
-        names.append(display.get(out, out))
-    return names, np.hstack(columns)
+    return kept, np.hstack(columns)

@@ -9,7 +9,8 @@ Semantics (README "Bring your model"):
   any other law becomes ``param <reaction id> = <law>`` and a rate term of each species it changes.
 - boundary or constant species without rules are prescribed inputs (their initial value, so
   ``--set`` can change them); a species set by an assignment rule is prescribed by that rule,
-  or a derived parameter when the rule reads solved species; rate rules are rates; parameters
+  or a derived parameter when the rule reads solved species (then an output column all the
+  same, after the solved species); rate rules are rates; parameters
   with a rate rule are solved species; assignment rules give derived parameters; initial
   assignments give initial values; function definitions are expanded; reaction-local parameters
   keep their id unless it clashes (then ``<reaction>_<id>``).
@@ -41,9 +42,10 @@ def read_document(path: str) -> libsbml.SBMLDocument:
         err = problems[0]
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise ModelError(f"not valid SBML: {err.getMessage().strip()}{more}", file=str(path),
-                         line=err.getLine() or None)
+                         line=err.getLine() or 1)
     if doc.getModel() is None:
-        raise ModelError("the SBML document has no <model>", file=str(path))
+        raise ModelError("the SBML document has no <model>", file=str(path),
+                         line=doc.getLine() or 1, column=doc.getColumn() or None)
     return doc
 
 
@@ -162,7 +164,17 @@ class _Import:
                 f"{m.getNumSpecies()} species, {m.getNumReactions()} reactions, "
                 f"{m.getNumRules()} rules",
                 "species are concentrations (amounts where hasOnlySubstanceUnits); a kinetic law "
-                "is divided by its compartment's size"]
+                "is divided by its compartment's size"] + self._time_unit()
+
+    def _time_unit(self) -> list[str]:
+        """A line naming the model's time unit (netdsl's t and --t-end/--dt are in it)."""
+        m = self.model
+        unit = m.getTimeUnits() if m.getLevel() >= 3 and m.isSetTimeUnits() else ""
+        if not unit:
+            return []
+        ud = m.getUnitDefinition(unit)
+        meaning = f" = {libsbml.UnitDefinition.printUnits(ud, True).strip()}" if ud else ""
+        return [f"time is in the model's unit '{unit}'{meaning}: read t, --t-end and --dt in it"]
 
     # ----- values ---------------------------------------------------------------------------
     def _value(self, sid: str, element, value, is_set: bool) -> sp.Expr:
@@ -288,6 +300,7 @@ class _Import:
             if kind == "derived":
                 net.param(name, self.assign[sid], f"species {sid}: assignment rule (reads "
                                                    "solved species, so not an input)")
+                net.outputs.append(name)                  # still a column of the output
             elif kind == "prescribed":
                 value = self.assign[sid] if sid in self.assign else \
                     self._init_constant(self._initial(sid, s))
