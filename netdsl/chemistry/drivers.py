@@ -11,7 +11,7 @@ from pathlib import Path
 from types import ModuleType
 
 from netdsl.codegen import CompiledSystem
-from netdsl.codegen import cache
+from netdsl.codegen import cache, notice
 
 _HERE = Path(__file__).parent
 _TEMPLATE = _HERE / "_drivers_src.py"
@@ -24,7 +24,10 @@ def drivers(compiled: CompiledSystem) -> ModuleType:
     """The driver module (be_step, trbdf2_step, extrapolate) for ``compiled``, cached beside
     its kernels."""
     if compiled.path not in _LOADED:
-        _LOADED[compiled.path] = cache.load_module(
+        module = cache.load_module(
             cache.bind(_TEMPLATE, compiled.kernels, _KERNELS), "netdsl_ode", depends=_CALLED,
             directory=compiled.path.parent)
+        # one notice with the kernels: the drivers compile them in
+        notice.join(module.__name__, compiled.kernels.__name__)
+        _LOADED[compiled.path] = module
     return _LOADED[compiled.path]

@@ -8,7 +8,7 @@ from types import ModuleType
 import numpy as np
 import sympy as sp
 
-from netdsl.codegen import cache, numba_helpers, numba_printer, printing, tape
+from netdsl.codegen import cache, notice, numba_helpers, numba_printer, printing, tape
 from netdsl.codegen import derive as derivation
 from netdsl.codegen.numba_printer import PRINTER_VERSION, module_source
 from netdsl.errors import NetdslError
@@ -36,7 +36,8 @@ class CompiledSystem:
         self.input_names: tuple[str, ...] = module.INPUTS
         self.param_names: tuple[str, ...] = module.PARAMS
         self.prescribed_columns: tuple[int, ...] = module.PRESCRIBED_COLUMNS
-        self.p_default = np.array(module.PARAM_VALUES, dtype=np.float64)
+        #: the parameter values of ``system`` (the module serves every value)
+        self.p_default = np.array(system.param_values, dtype=np.float64)
         #: Jacobian pattern in CSR form: indptr int64 [ns + 1], indices int64 [nnz]
         self.jacobian_indptr = np.array(module.JAC_INDPTR, dtype=np.int64)
         self.jacobian_indices = np.array(module.JAC_INDICES, dtype=np.int64)
@@ -154,11 +155,14 @@ class CompiledSystem:
 
 
 def compile_system(system: OdeSystem, cache_dir: str | Path | None = None) -> CompiledSystem:
-    """Derive, print and import the kernels of ``system`` through the code cache (keyed by the
-    system, so a cached module is neither re-derived nor recompiled); cache_dir overrides
-    ``cache.cache_dir()``."""
+    """Derive, print and import the kernels of ``system`` through the code cache, keyed by the
+    system's structure (not its parameter values, which the kernels take as ``p``), so a cached
+    module is neither re-derived nor recompiled; cache_dir overrides ``cache.cache_dir()``. The
+    first numba compile of the module says so on stderr (``netdsl.codegen.notice``)."""
     key = cache.system_key(system, PRINTER_VERSION + cache.source_digest(
         numba_printer, numba_helpers, tape, printing, derivation, functions))
     module = cache.load_module(lambda: module_source(system, derivation.derive(system)),
                                "netdsl_kernels", key=key, directory=cache_dir)
+    notice.watch(module.__name__, f"kernels for {len(system.states)} species of network "
+                                  f"{system.name!r} (once per network structure, then cached)")
     return CompiledSystem(system, module, Path(module.__file__), key)

@@ -5,9 +5,10 @@ scikit-fem element kernels, a network's UFL forms) is written once as ``<tag>_<k
 the cache directory and imported from there as a top-level module of that name. The key (first
 24 hex digits of a sha256) is the hash of the source text, or a hash the caller computes from
 what determines the text, so that the text need not be generated again when the file exists
-(a network's kernels are keyed by the system: a later process neither re-derives nor
-recompiles). numba kernels in these modules use ``cache=True``, so numba stores their machine
-code beside the module (``__pycache__``).
+(a network's kernels are keyed by the system's structure, not its parameter values: a later
+process, or a new parameter value, neither re-derives nor recompiles). numba kernels in these
+modules use ``cache=True``, so numba stores their machine code beside the module
+(``__pycache__``).
 
 Environment variable ``NETDSL_CACHE``: the cache directory (default ``~/.cache/netdsl``). It is
 safe to delete; it is shared by concurrent processes (files are written atomically).
@@ -46,10 +47,16 @@ def cache_dir(explicit: str | Path | None = None) -> Path:
 
 
 def system_key(system: OdeSystem, printer_version: str) -> str:
-    """sha256 hex digest of (netdsl version, srepr of every field of the system, printer)."""
-    fields = (system.states, system.inputs, system.params, tuple(system.param_values),
-              system.rhs, tuple(system.prescribed.items()), tuple(system.diffusivity),
-              tuple(system.initial), system.name)
+    """sha256 hex digest of (netdsl version, srepr of the system's structure, printer).
+
+    The structure is what the generated text depends on: the states, inputs and parameter
+    symbols, the rates, the prescribed inputs and the name. Parameter values, diffusivities
+    and initial values are not part of it (the kernels take p at run time), so a new value
+    reuses the compiled module; values that change the structure (an overridden derived
+    parameter, a mechanical input folded away at these values) change the rates and so the key.
+    """
+    fields = (system.states, system.inputs, system.params, system.rhs,
+              tuple(system.prescribed.items()), system.name)
     text = "\n".join([__version__, sp.srepr(fields), printer_version])
     return hashlib.sha256(text.encode()).hexdigest()
 

@@ -30,7 +30,7 @@ from netdsl.codegen.printing import NamedPrinter, Progress, cse_code, loads, sym
 from netdsl.network.odesystem import OdeSystem
 
 #: Bump whenever the generated text changes, so cached modules are regenerated.
-PRINTER_VERSION = "3"
+PRINTER_VERSION = "4"
 
 #: Largest number of statements printed into one numba function (before cse temporaries).
 CHUNK = 200
@@ -178,6 +178,7 @@ def _header(system: OdeSystem, d: Derivatives) -> list[str]:
         f'"""netdsl {__version__} kernels for network {system.name!r} (printer {PRINTER_VERSION}).',
         "",
         "Columns: c[:, k] = STATES[k], fields[:, k] = INPUTS[k], p[k] = PARAMS[k]; float64.",
+        "Parameter values are arguments (p), not part of the text: one module serves every value.",
         "Jacobian pattern (CSR): row i has entries JAC_INDPTR[i]:JAC_INDPTR[i + 1], columns",
         "JAC_INDICES[...]; jacobian_values(c, fields, p, out[N, NNZ]) gives them in that order.",
         '"""',
@@ -189,7 +190,6 @@ def _header(system: OdeSystem, d: Derivatives) -> list[str]:
         f"STATES = {tuple(s.name for s in system.states)!r}",
         f"INPUTS = {tuple(s.name for s in system.inputs)!r}",
         f"PARAMS = {tuple(s.name for s in system.params)!r}",
-        f"PARAM_VALUES = {tuple(float(v) for v in system.param_values)!r}",
         f"PRESCRIBED_COLUMNS = {tuple(sorted(d.prescribe))!r}",
         f"NNZ = {len(d.jacobian_entries)}",
         f"JAC_INDPTR = {tuple(int(v) for v in indptr)!r}",

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from netdsl.codegen import cache, compile_system, derive
+from netdsl.network.functions import hill_value
 
 PROBE = """
 import importlib.util, json, sys, time
@@ -53,12 +54,27 @@ def test_second_compile_in_process_does_not_rederive(systems, tmp_path):
     assert second.path == first.path and second.key == first.key
 
 
-def test_key_depends_on_content(systems):
-    aneurysm = systems["aneurysm"]
+def test_key_depends_on_structure_not_on_values(systems):
+    aneurysm, graft = systems["aneurysm"], systems["graft"]
     a = cache.system_key(aneurysm(), "1")
-    assert a == cache.system_key(aneurysm(), "1")
-    assert a != cache.system_key(aneurysm(n=1.3), "1")
+    assert a == cache.system_key(aneurysm(n=1.3, ec50=0.7), "1")
+    assert a != cache.system_key(graft(), "1")
     assert a != cache.system_key(aneurysm(), "2")
+
+
+def test_a_new_parameter_value_reuses_the_module(systems, tmp_path):
+    aneurysm = systems["aneurysm"]
+    before = derive.DERIVATIONS
+    first = compile_system(aneurysm(n=1.3), tmp_path)
+    second = compile_system(aneurysm(n=1.7, ec50=0.6), tmp_path)
+    assert derive.DERIVATIONS == before + 1
+    assert second.kernels is first.kernels and len(list(tmp_path.glob("*.py"))) == 1
+    assert "1.3" not in first.source and "1.7" not in first.source
+    assert second.p_default.tolist() == [1.7, 0.6, 1.0, 1.0]
+    assert first.p_default.tolist() == [1.3, 0.5, 1.0, 1.0]
+    c, f = np.full((1, 4), 0.2), np.full((1, 1), 0.5)
+    assert second.rates(c, f)[0, 0] == pytest.approx(hill_value(0.5, 1.7, 0.6) - 0.2, rel=1e-12)
+    assert first.rates(c, f)[0, 0] == pytest.approx(hill_value(0.5, 1.3, 0.5) - 0.2, rel=1e-12)
 
 
 @pytest.mark.slow
@@ -136,3 +152,27 @@ def test_load_module_writes_once_and_keys_by_content_and_dependencies(tmp_path):
     dependency.write_text("A = 2\n")
     assert cache.load_module(source, "netdsl_test", depends=[dependency],
                              directory=tmp_path) not in (first, other)
+
+
+def test_a_new_parameter_value_in_a_new_process_compiles_nothing(tmp_path):
+    """The issue's reproducer: netdsl simulate MODEL.net --set kd=... with a value not seen."""
+    model = Path(__file__).parents[2] / "models" / "aneurysm.net"
+    env = {**os.environ, "NETDSL_CACHE": str(tmp_path / "cache")}
+
+    def simulate(kd: str) -> tuple[str, np.ndarray]:
+        out = tmp_path / f"kd{kd}.csv"
+        run = subprocess.run([sys.executable, "-m", "netdsl", "simulate", str(model),
+                              "--t-end", "2", "--dt", "0.5", "--set", "TGFb=0.5",
+                              "--set", f"kd={kd}", "--out", str(out)],
+                             capture_output=True, text=True, check=True, env=env)
+        return run.stderr, np.loadtxt(out, delimiter=",", skiprows=1)
+
+    cold, first = simulate("1.3")
+    assert "netdsl: compiling kernels for 4 species of network 'aneurysm'" in cold
+    warm, second = simulate("1.4")
+    assert "compiling" not in warm
+    assert len(list((tmp_path / "cache").glob("netdsl_kernels_*.py"))) == 1
+    # MAPK' = Hill(0.5) - kd MAPK from 0: MAPK(t) = 0.5 (1 - exp(-kd t)) / kd
+    for kd, table in ((1.3, first), (1.4, second)):
+        assert table[:, 1] == pytest.approx(0.5 * (1 - np.exp(-kd * table[:, 0])) / kd,
+                                            rel=1e-6, abs=1e-9)
