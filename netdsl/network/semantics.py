@@ -12,8 +12,10 @@ its Reactions and ``rule`` its Rules; a logic expression is nested tuples ("var"
 
 from __future__ import annotations
 
+import difflib
 import math
 import warnings
+
 import sympy as sp
 
 from netdsl.errors import Location, ModelError, ModelWarning
@@ -81,12 +83,19 @@ def combine(combined: dict[str, sp.Expr], target: str, term: sp.Expr) -> None:
 
 
 # ----- checks of one conversion ---------------------------------------------------------------
+def suggestion(name: str, candidates) -> str | None:
+    """"did you mean 'X'?" for the candidate nearest to ``name`` (difflib), or None."""
+    close = difflib.get_close_matches(name, sorted(candidates), n=1)
+    return f"did you mean '{close[0]}'?" if close else None
+
+
 class Scope:
     """The lookup tables of one conversion, built once (not per expression): tunable values,
     their sympy Floats (symbol -> Float), derived parameters and fields (symbol ->
-    definition) and every name allowed in a resolved expression."""
+    definition), every name allowed in a resolved expression and the names of the overridden
+    parameters with the model's own definition of each."""
 
-    def __init__(self, network, values: dict[str, float]):
+    def __init__(self, network, values: dict[str, float], overridden=()):
         self.values = values
         self.numeric = {sp.Symbol(k): sp.Float(v) for k, v in values.items()}
         self.derived = {sp.Symbol(k): v for k, v in network.params.items() if k not in values}
@@ -94,25 +103,40 @@ class Scope:
         self.allowed = set(values) | set(network.species) | set(RESERVED)
         self.species = set(network.species)
         self.depth = len(network.params) + len(network.fields) + 2
+        self.overridden = {k: network.params[k] for k in overridden}
+
+    def error(self, loc: Location, message: str, *exprs: sp.Expr, hint: str | None = None
+              ) -> ModelError:
+        """loc.error(message); when the (resolved) exprs read overridden parameters, the
+        message says that their values came from an override, not from this line."""
+        names = sorted({s.name for e in exprs for s in sp.sympify(e).free_symbols}
+                       & set(self.overridden))
+        if names:
+            message += "; " + ", ".join(f"{n} = {self.values[n]:g}" for n in names) + \
+                " comes from --set / the scene's [parameters] (params= in Python)"
+            hint = "the model's own definition: " + ", ".join(
+                f"{n} = {_shown(self.overridden[n])}" for n in names) + \
+                (f"; {hint}" if hint else "")
+        return loc.error(message, hint=hint)
 
     def resolve(self, expr: sp.Expr, loc: Location, what: str) -> sp.Expr:
-        """Substitute derived parameters and fields (recursively); check every name is known."""
+        """Substitute derived parameters and fields (recursively; ``check_definitions`` has
+        excluded cycles); check every name is known."""
         for _ in range(self.depth):
             derived = {s: self.derived[s] for s in expr.free_symbols if s in self.derived}
             if not derived:
                 break
             expr = expr.xreplace(derived)
-        else:
-            raise loc.error(f"circular definition in {what}")
         unknown = sorted(s.name for s in expr.free_symbols if s.name not in self.allowed)
         if unknown:
             raise loc.error(f"undeclared name '{unknown[0]}' in {what}",
-                            hint=f"declare it with 'param {unknown[0]} = ...' or as a species")
+                            hint=_declare_hint(unknown[0], self.allowed))
         return expr
 
     def constant(self, expr: sp.Expr, loc: Location, what: str) -> float:
         """Evaluate an expression that must depend on parameters only."""
-        expr = self.resolve(expr, loc, what).xreplace(self.numeric)
+        resolved = self.resolve(expr, loc, what)
+        expr = resolved.xreplace(self.numeric)
         if expr.free_symbols:
             names = ", ".join(sorted(s.name for s in expr.free_symbols))
             raise loc.error(f"{what} must be a constant, but depends on {names}")
@@ -121,13 +145,14 @@ class Scope:
         except TypeError:              # zoo, nan or a complex number
             value = math.nan
         if not math.isfinite(value):
-            raise loc.error(f"{what} is not a finite real number ({expr})")
+            raise self.error(loc, f"{what} is not a finite real number ({expr})", resolved)
         return value
 
     def nonnegative(self, expr: sp.Expr, loc: Location, what: str) -> float:
         value = self.constant(expr, loc, what)
         if value < 0:
-            raise loc.error(f"{what} must be >= 0 (got {value:g})")
+            raise self.error(loc, f"{what} must be >= 0 (got {value:g})",
+                             self.resolve(expr, loc, what))
         return value
 
     def rate(self, k: sp.Expr, loc: Location) -> sp.Expr:
@@ -136,10 +161,12 @@ class Scope:
         numeric = k.xreplace(self.numeric)
         if not numeric.free_symbols and (numeric.is_finite is False or numeric.is_real is False
                                          or numeric.has(sp.zoo, sp.nan, sp.I)):
-            raise loc.error(f"rate constant {k} is not a finite real number ({numeric})")
+            raise self.error(loc, f"rate constant {k} is not a finite real number ({numeric})",
+                             k)
         if numeric.is_Number and float(numeric) < 0:
-            raise loc.error(f"negative rate constant ({k} = {float(numeric):g})",
-                            hint="rate constants must be >= 0; write the reverse reaction instead")
+            raise self.error(loc, f"negative rate constant ({k} = {float(numeric):g})", k,
+                             hint="rate constants must be >= 0; write the reverse reaction "
+                                  "instead")
         species_in_rate = sorted(s.name for s in k.free_symbols if s.name in self.species)
         if species_in_rate:
             raise loc.error(f"rate expression reads species '{species_in_rate[0]}'",
@@ -148,13 +175,79 @@ class Scope:
         return k
 
 
+def _shown(expr: sp.Expr) -> str:
+    """A definition as the user wrote it: a number by %g, else the expression."""
+    return f"{float(expr):g}" if expr.is_Number else str(expr)
+
+
+def _declare_hint(name: str, candidates) -> str:
+    """Did-you-mean (difflib) and how to declare ``name``, for an undeclared name."""
+    declare = f"declare it with 'param {name} = ...' or as a species"
+    close = suggestion(name, candidates)
+    return f"{close} (or {declare})" if close else declare
+
+
+def _cycle(reads: dict[str, list[str]]) -> list[str] | None:
+    """A loop a -> b -> ... -> a of the graph name -> names it reads (declaration order
+    first), or None."""
+    state: dict[str, int] = {}          # 1: on the current path, 2: finished
+    path: list[str] = []
+
+    def visit(name: str) -> list[str] | None:
+        state[name] = 1
+        path.append(name)
+        for other in reads[name]:
+            if state.get(other) == 1:
+                return path[path.index(other):] + [other]
+            if other not in state:
+                found = visit(other)
+                if found:
+                    return found
+        state[name] = 2
+        path.pop()
+        return None
+
+    for name in reads:
+        found = None if name in state else visit(name)
+        if found:
+            return found
+    return None
+
+
+def check_definitions(network, values: dict[str, float]) -> None:
+    """Each derived parameter and field reads only declared names and none is defined through
+    itself; errors are located at the definition (a loop is named: a -> b -> a)."""
+    derived = {k: v for k, v in network.params.items() if k not in values}
+    derived.update(network.fields)
+    order = {n: i for i, n in enumerate(network.locations)}      # declaration order
+    derived = dict(sorted(derived.items(), key=lambda item: order.get(item[0], len(order))))
+    known = set(network.params) | set(network.fields) | set(network.species) | set(RESERVED)
+    reads = {}
+    for name, expr in derived.items():
+        loc = network.locations.get(name, Location(file=network.file))
+        names = sorted(s.name for s in expr.free_symbols)
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise loc.error(f"undeclared name '{unknown[0]}' in the definition of '{name}'",
+                            hint=_declare_hint(unknown[0], known - {name}))
+        reads[name] = [n for n in names if n in derived]
+    loop = _cycle(reads)
+    if loop:
+        loc = network.locations.get(loop[0], Location(file=network.file))
+        raise loc.error(f"circular definition: {' -> '.join(loop)}",
+                        hint="a parameter or field cannot be defined through itself; "
+                             "give one of them a number")
+
+
 def _known(network, name: str, loc: Location, what: str) -> None:
     if name not in network.species:
-        hint = None
         if name in network.params or name in network.fields:
             hint = f"'{name}' is a parameter/field, not a species"
-        raise loc.error(f"unknown species '{name}' in {what}",
-                        hint=hint or f"declare it: species {name}")
+        else:
+            close = suggestion(name, network.species)
+            hint = f"{close} (or declare it: species {name})" if close \
+                else f"declare it: species {name}"
+        raise loc.error(f"unknown species '{name}' in {what}", hint=hint)
 
 
 def _logic_names(expr) -> list[str]:
@@ -213,14 +306,14 @@ def _checked_rule_term(network, scope: Scope, rule) -> sp.Expr:
     w_value = w.xreplace(scope.numeric)
     if w_value.is_number and not (w_value.is_real and 0 <= float(w_value) <= 1):
         shown = f"{float(w_value):g}" if w_value.is_real else "not a real number"
-        raise rule.loc.error(f"logic weight w = {shown} is outside [0, 1]",
-                             hint="a rule contributes w*L(expr), combined by OR; "
-                                  "the normalized-Hill semantics defines 0 <= w <= 1")
+        raise scope.error(rule.loc, f"logic weight w = {shown} is outside [0, 1]", w,
+                          hint="a rule contributes w*L(expr), combined by OR; "
+                               "the normalized-Hill semantics defines 0 <= w <= 1")
     if rule.expr is not None:
         reason = check_hill_parameters(scope.constant(n, rule.loc, "Hill n"),
                                        scope.constant(ec50, rule.loc, "EC50"))
         if reason:
-            raise rule.loc.error(reason)
+            raise scope.error(rule.loc, reason, n, ec50)
     return rule_term(rule, n, ec50, w)
 
 
@@ -269,7 +362,8 @@ def ode_system(network, overrides: dict[str, float] | None = None) -> OdeSystem:
         raise ModelError("no species declared", file=network.file,
                          hint="a network needs at least one species, e.g. 'species A'")
     values = network.parameter_values(overrides)
-    scope = Scope(network, values)
+    check_definitions(network, values)
+    scope = Scope(network, values, overrides or {})
     solved = network.solved_species
     terms = _Terms(solved)
     _add_reactions(network, scope, terms)

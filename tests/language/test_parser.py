@@ -92,12 +92,65 @@ def test_expression_syntax():
     ("species T [prescribed = 1], A\nA -> T @ 1\n", "cannot be a product", 2),
     ("species A\n-> A @ foo(1)\n", "unknown function 'foo'", 2),
     ("species A, B\nA -> B @ k*A\nparam k = 1\n", "reads species 'A'", 2),
-    ("species A\nparam p = q\nparam q = p\n-> A @ p\n", "circular", 4),
+    ("species A\nparam p = q\nparam q = p\n-> A @ p\n", "circular definition: p -> q -> p", 2),
+    ("species A\nparam k = kk*2\n-> A @ k\n", "undeclared name 'kk' in the definition of 'k'", 2),
 ])
 def test_semantic_errors_are_located(text, message, line):
     with pytest.raises(ModelError, match=message) as info:
         system(text)
     assert info.value.line == line and info.value.file == "m.net"
+
+
+def test_a_loop_of_definitions_is_named_where_it_starts():
+    text = "species A\nfield f = 2*c\nparam a = b + 1\nparam b = f*3\nparam c = a\n-> A @ a\n"
+    with pytest.raises(ModelError) as info:
+        system(text)
+    assert info.value.message == "circular definition: f -> c -> a -> b -> f"
+    assert (info.value.line, info.value.column) == (2, 7)
+    assert system(text, c=1.0).rhs == (6 * sp.Symbol("c") + 1,)   # overriding c breaks it
+
+
+@pytest.mark.parametrize("text, message, hint", [
+    ("species pSmad, B\npSmd -> B @ 1\n", "unknown species 'pSmd' in reaction",
+     "did you mean 'pSmad'? (or declare it: species pSmd)"),
+    ("species pSmad, B\npSmd => B\n", "unknown species 'pSmd' in rule",
+     "did you mean 'pSmad'?"),
+    ("species A\nparam kdeg = 1\nA -> @ kdg\n", "undeclared name 'kdg' in rate",
+     "did you mean 'kdeg'? (or declare it with 'param kdg = ...' or as a species)"),
+    ("species A\nparam kdeg = 1\nparam k = 2*kdg\nA -> @ k\n",
+     "undeclared name 'kdg' in the definition of 'k'", "did you mean 'kdeg'?"),
+    ("species A\nA -> @ 1\nzzz -> A @ 1\n", "unknown species 'zzz' in reaction",
+     "declare it: species zzz"),
+])
+def test_unknown_names_suggest_the_nearest_known_one(text, message, hint):
+    with pytest.raises(ModelError) as info:
+        system(text)
+    assert info.value.message == message and info.value.hint.startswith(hint), info.value.hint
+
+
+@pytest.mark.parametrize("override, message, hint", [
+    ({"Dm": -1e-3}, "diffusivity D of 'A' must be >= 0 (got -0.001); Dm = -0.001 comes from "
+                    "--set / the scene's [parameters] (params= in Python)",
+     "the model's own definition: Dm = 0"),
+    ({"kd": -2}, "negative rate constant (kd = -2); kd = -2 comes from --set", "the model's "
+                 "own definition: kd = 0.5; rate constants must be >= 0"),
+    ({"e": 1.5}, "EC50 must be < 1 for the normalized Hill function (got EC50 = 1.5); e = 1.5 "
+                 "comes from --set", "the model's own definition: e = 0.4"),
+])
+def test_an_overridden_value_is_blamed_on_the_override(override, message, hint):
+    text = "species A [D = Dm], B\nparam Dm = 0\nparam kd = 0.5\nparam e = 0.4\n" \
+           "A -> @ kd\nA => B [EC50 = e]\n"
+    with pytest.raises(ModelError) as info:
+        system(text, **override)
+    assert info.value.message.startswith(message) and info.value.hint.startswith(hint), \
+        str(info.value)
+
+
+def test_a_bad_value_in_the_file_is_not_blamed_on_an_override():
+    with pytest.raises(ModelError) as info:
+        system("species A [D = Dm]\nparam Dm = -1\nparam k = 1\nA -> @ k\n", k=2.0)
+    assert info.value.message == "diffusivity D of 'A' must be >= 0 (got -1)"
+    assert info.value.line == 1 and info.value.hint is None
 
 
 def test_species_never_produced_or_consumed_warns():
