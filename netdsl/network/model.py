@@ -24,7 +24,7 @@ import sympy as sp
 from netdsl.errors import NOWHERE, Location, ModelError
 from netdsl.language.expressions import parse_expression
 from netdsl.network.odesystem import RESERVED, OdeSystem
-from netdsl.network.semantics import DEFAULT_HILL, ode_system
+from netdsl.network.semantics import DEFAULT_HILL, ode_system, suggestion
 
 HILL_OPTIONS = ("n", "EC50", "w")
 
@@ -172,10 +172,13 @@ class Network:
             elif name in self.prescribed_species or name in RESERVED:
                 inputs[name] = value
             else:
+                inputs_known = self.prescribed_species + list(RESERVED)
+                close = suggestion(name, list(self.params) + inputs_known)
                 raise ModelError(f"--set {name}: not a parameter or input of the model",
                                  file=self.file,
-                                 hint=f"parameters: {', '.join(self.params) or 'none'}; inputs: "
-                                      f"{', '.join(self.prescribed_species + list(RESERVED))}")
+                                 hint=(f"{close} " if close else "") +
+                                      f"parameters: {', '.join(self.params) or 'none'}; inputs: "
+                                      f"{', '.join(inputs_known)}")
         return params, inputs
 
     def parameter_values(self, overrides: dict[str, float] | None = None) -> dict[str, float]:
@@ -183,9 +186,10 @@ class Network:
         values = self.tunable_parameters()
         for key, value in (overrides or {}).items():
             if key not in self.params:
+                close = suggestion(key, self.params)
                 raise ModelError(f"--set {key}: no parameter named '{key}' in the model",
-                                 file=self.file,
-                                 hint="known parameters: " + ", ".join(self.params) or "none")
+                                 file=self.file, hint=(f"{close} " if close else "")
+                                 + "known parameters: " + (", ".join(self.params) or "none"))
             values[key] = float(value)
         return values
 

@@ -163,6 +163,18 @@ def test_unknown_override_is_an_error():
         system("species A\nA -> @ 1\n", nope=1)
 
 
+def test_a_misspelt_override_suggests_the_name():
+    net = parse_network("species A, T [prescribed = 1]\nparam kdeg = 1\nA -> @ kdeg\n", "m.net")
+    for call in (lambda: net.to_ode_system({"kdg": 1.0}),
+                 lambda: net.split_assignments({"kdg": "1"})):
+        with pytest.raises(ModelError) as info:
+            call()
+        assert info.value.hint.startswith("did you mean 'kdeg'? "), info.value.hint
+    with pytest.raises(ModelError) as info:
+        net.split_assignments({"TT": "1"})
+    assert info.value.hint.startswith("did you mean 'T'? parameters: kdeg; inputs: T, X")
+
+
 def test_mass_action_convention_is_plain_k_a_squared():
     s = system("species A, B\nparam k = 3\n2 A -> B @ k\n")
     assert sp.simplify(s.rhs[0] - (-2 * k * A**2)) == 0
