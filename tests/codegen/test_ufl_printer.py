@@ -61,3 +61,11 @@ def test_compile_emits_the_ufl_module(tmp_path, capsys):
     assert "import ufl" in source and "HillDc(" in source and "ufl.conditional" in source
     assert main(["compile", "models/aneurysm.net", "--emit", "c", str(target)]) == 2
     assert "expected py" in capsys.readouterr().err
+
+
+def test_parameters_are_operands_not_numbers_in_the_ufl_text(systems):
+    """DOLFINx reads p from a vector Constant: the forms do not change with a value."""
+    first, second = systems["aneurysm"](n=1.3), systems["aneurysm"](n=1.7, ec50=0.6)
+    source = ufl_source(first, derive(first))
+    assert source == ufl_source(second, derive(second))
+    assert "p_0 = p[0]" in source and "1.3" not in source
