@@ -104,8 +104,11 @@ class Model:
         known_inputs = list(self.inputs) + list(_RESERVED)
         for name in params:
             if name not in self.network.params:
+                from netdsl.network.semantics import suggestion
+                close = suggestion(name, self.network.params)
                 raise ModelError(f"no parameter named {name!r} in the model", file=self._where(),
-                                 hint="parameters: " + (", ".join(self.network.params) or "none"))
+                                 hint=(f"{close} " if close else "") + "parameters: "
+                                 + (", ".join(self.network.params) or "none"))
         for name in inputs:
             if name not in known_inputs:
                 extra = " (it is a parameter: pass it in params=)" \

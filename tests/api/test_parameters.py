@@ -26,3 +26,10 @@ def test_new_values_share_one_compiled_module(tmp_path, monkeypatch, capfd):
         # MAPK' = kH Hill(TGFb) - kd MAPK, Hill(0.5) = 0.5 at EC50 = 0.5, from MAPK(0) = 0
         assert run["MAPK"] == pytest.approx(0.5 * (1 - np.exp(-kd * run.t)) / kd,
                                             rel=1e-6, abs=1e-9)
+
+
+def test_a_misspelt_parameter_suggests_the_name():
+    model = netdsl.load_model(ANEURYSM)
+    with pytest.raises(netdsl.NetdslError) as info:
+        model.simulate(1, 0.5, params={"kdd": 1})
+    assert str(info.value).splitlines()[1].startswith("  hint: did you mean 'kd'? parameters:")
