@@ -57,9 +57,8 @@ def guarded(action, argv: list[str] = (), out=None) -> int:
             warnings.simplefilter("always")
             warnings.showwarning = _show_warning
             status = action()
-    except Interrupted as err:
-        resume = "; continue with --resume" if "SIG" in str(err) else ""
-        print(f"{err}; completed outputs are readable{resume}", file=sys.stderr)
+    except Interrupted as err:          # its message says what was kept and how to go on
+        print(str(err), file=sys.stderr)
         return 128 + err.signum
     except NetdslError as err:
         print(str(err), file=sys.stderr)

@@ -22,6 +22,7 @@ from netdsl.driver.stepper import GrowthStepper
 from netdsl.driver.timing import Progress, Timer
 from netdsl.errors import Interrupted, NetdslError
 from netdsl.output.tube import measures_for
+from netdsl.output.variants import FAILED_FILE
 from netdsl.output.writers import (SummaryWriter, TimeSeriesWriter, atomic_write_text,
                                    prepare_folder, summary_columns, summary_row)
 from netdsl.scene.plan import Plan
@@ -84,24 +85,50 @@ def _stop_on_sigterm():
 
 
 RESULT_FILES = ("fields.xdmf", "fields.h5", "summary.csv", "run.json", "checkpoint.npz",
-                "thickness_vs_z.csv")
+                "thickness_vs_z.csv", FAILED_FILE)
 """What a run writes into its folder (plus ``*.png`` plots); --overwrite removes these."""
 
 
-def _previous_results(out: Path) -> list[Path]:
-    if not out.is_dir():
-        return []
-    return sorted([p for p in (out / name for name in RESULT_FILES) if p.exists()]
-                  + list(out.glob("*.png")))
+class _Earlier:
+    """What an earlier run left in a folder: its files (`found`), its status from ``run.json``
+    ("completed", "interrupted", "failed"; "failed" too when ``FAILED`` is there; None when
+    unknown) and whether it holds outputs worth keeping (`blocks`): a failed run, or one that
+    stopped before its first output, never blocks its rerun."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.found = sorted([p for p in (out / name for name in RESULT_FILES) if p.exists()]
+                            + list(out.glob("*.png"))) if out.is_dir() else []
+        self.status = _status(out / "run.json")
+        if (out / FAILED_FILE).exists():
+            self.status = "failed"
+        self.resumable = (out / "checkpoint.npz").is_file() and self.status != "completed"
+        self.blocks = self.status != "failed" and any(
+            p.name not in ("run.json", FAILED_FILE) for p in self.found)
+
+    def refusal(self) -> NetdslError:
+        names = ", ".join(p.name for p in self.found[:4]) + (", ..." if len(self.found) > 4
+                                                             else "")
+        cont = "--resume to continue that run, " if self.resumable else ""
+        return NetdslError(f"{self.out}: error: the folder holds the results of an earlier "
+                           f"run ({names})\n  hint: pass {cont}--overwrite to replace them, "
+                           "or choose another --out")
+
+    def clear(self) -> None:
+        for path in self.found:
+            try:
+                path.unlink()
+            except OSError as err:
+                raise NetdslError(f"{path}: error: cannot remove the earlier result: "
+                                  f"{err.strerror}") from None
 
 
-def _clear_results(out: Path, found: list[Path]) -> None:
-    for path in found:
-        try:
-            path.unlink()
-        except OSError as err:
-            raise NetdslError(f"{path}: error: cannot remove the earlier result: "
-                              f"{err.strerror}") from None
+def _status(path: Path) -> str | None:
+    try:
+        status = json.loads(path.read_text(encoding="utf-8")).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return status if isinstance(status, str) else None
 
 
 class _NullWriter:
@@ -114,6 +141,9 @@ class _NullWriter:
         return None
 
     def write(self, *args) -> None:
+        return None
+
+    def close(self) -> None:
         return None
 
 
@@ -143,8 +173,8 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
     try:
         outputs.loop(first, fresh=not resume)
     except Interrupted as err:
-        reports.partial("interrupted", err, stepper, outputs.series)
-        raise
+        raise Interrupted(reports.partial("interrupted", err, stepper, outputs.series),
+                          signum=err.signum) from None
     except NetdslError as err:
         reports.partial("failed", err, stepper, outputs.series)
         raise
@@ -157,21 +187,27 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
 def _prepare(out: Path, root: bool, checkpoint: Checkpoint, resume: bool,
              overwrite: bool) -> None:
     """Check the checkpoint to resume from, or refuse (``overwrite=False``) or clear an earlier
-    run's results; then create the folder."""
+    run's results (a failed run's always); then create the folder. Touches nothing on disk
+    before every check has passed."""
+    earlier = _Earlier(out)
+    if resume and not checkpoint.path.is_file():
+        again = ("run without --resume and with --overwrite to start again" if earlier.blocks
+                 else "run without --resume to start the run")
+        raise NetdslError(f"--resume: no checkpoint at {checkpoint.path} (nothing to resume)"
+                          f"\n  hint: {again}")
     if resume:
         checkpoint.check()
-    elif root:
-        found = _previous_results(out)
-        if found and not overwrite:
-            raise NetdslError(f"{out}: error: the folder holds the results of an earlier run "
-                              f"({', '.join(p.name for p in found[:4])}"
-                              f"{', ...' if len(found) > 4 else ''})\n  hint: pass --overwrite "
-                              "to replace them, --resume to continue that run, or choose "
-                              "another --out")
-        if found:
-            _clear_results(out, found)
-    if root:
-        prepare_folder(out)
+    elif earlier.blocks and not overwrite:
+        raise earlier.refusal()
+    if not root:
+        return
+    if resume:
+        (out / FAILED_FILE).unlink(missing_ok=True)
+    elif earlier.found:
+        if earlier.status == "failed" and not overwrite:
+            print(f"replacing the failed run in {out}", file=sys.stderr)
+        earlier.clear()
+    prepare_folder(out)
 
 
 class _Reports:
@@ -188,28 +224,37 @@ class _Reports:
         timings["total"] = time.perf_counter() - self.started
         return timings
 
-    def partial(self, status: str, err: Exception, stepper: GrowthStepper, series) -> None:
+    def partial(self, status: str, err: Exception, stepper: GrowthStepper, series) -> str:
         """Write the report of a run that stopped: `status` "interrupted" or "failed", the
-        error's first line, the last output time the checkpoint (else the series) holds."""
-        if not self.root:
-            return
+        error's first line, the last output time the checkpoint (else the series) holds; a
+        failed run also gets ``FAILED`` with that line. Returns what to tell the user of an
+        interruption (where the outputs end, and how to continue)."""
         plan, checkpoint = self.plan, self.checkpoint
         written = [float(t) for t in getattr(series, "times", [])]
         try:
             written = [float(plan.times[int(checkpoint.check()["step"])])]
         except NetdslError:
             pass                   # no checkpoint yet: the series' times
-        report = {"status": status, "message": str(err).splitlines()[0] if str(err) else "",
+        message = str(err).splitlines()[0] if str(err) else ""
+        resume = (f"netdsl simulate {plan.scene.path} --out {self.out} --resume (with the "
+                  "same --set options)") if checkpoint.path.exists() else None
+        report = {"status": status, "message": message,
                   "last_output_time": written[-1] if written else None,
                   "timings_s": self._timings(), "newton_iterations": stepper.newton_total,
                   "backend": plan.backend, "settings": self.settings}
-        if status == "interrupted" and checkpoint.path.exists():
-            report["resume"] = (f"netdsl simulate {plan.scene.path} --out {self.out} --resume "
-                                "(with the same --set options)")
-        try:
-            atomic_write_text(self.out / "run.json", json.dumps(report, indent=2) + "\n")
-        except NetdslError:
-            pass
+        if status == "interrupted" and resume:
+            report["resume"] = resume
+        if self.root:
+            try:
+                if status == "failed":
+                    atomic_write_text(self.out / FAILED_FILE, message + "\n")
+                atomic_write_text(self.out / "run.json", json.dumps(report, indent=2) + "\n")
+            except NetdslError:
+                pass
+        if resume is None or not written:
+            return f"{message} before the first output; nothing to resume: rerun to start"
+        return (f"{message}; the outputs up to t = {written[-1]:g} year are readable\n"
+                f"  hint: continue with {resume}")
 
     def completed(self, stepper: GrowthStepper) -> dict:
         """The report of a completed run (written by `_Outputs.finish`)."""
@@ -235,6 +280,7 @@ class _Outputs:
         self.species = stepper.names + plan.prescribed
         self.weights = plan.mesh.lumped_vertex_volumes()
         self.series = self.summary = _NullWriter()
+        self.opened, self.resume_until = False, None
 
     def open(self, resume: bool) -> int:
         """Restore the stepper from the checkpoint (`resume`) and open the writers (appending
@@ -244,32 +290,47 @@ class _Outputs:
             done = self.checkpoint.load(self.stepper)
             first, resume_until = done + 1, float(self.plan.times[done])
             print(f"resuming after t = {resume_until:g} year", file=sys.stderr)
-        if not self.root:
-            return first
-        columns = summary_columns(self.species, [c for h in self.hooks for c in h.columns])
-        self.series = TimeSeriesWriter(self.out, self.plan.mesh, resume_until=resume_until)
-        self.summary = SummaryWriter(self.out / "summary.csv", columns,
-                                     resume_until=resume_until)
+        self.resume_until = resume_until
+        if resume:
+            self._open_writers()
         return first
+
+    def _open_writers(self) -> None:
+        """The time series and the summary, on the root rank: at a resume, or at a fresh
+        run's first output (a run that stops before it leaves no empty series)."""
+        self.opened = True
+        if not self.root:
+            return
+        columns = summary_columns(self.species, [c for h in self.hooks for c in h.columns])
+        self.series = TimeSeriesWriter(self.out, self.plan.mesh,
+                                       resume_until=self.resume_until)
+        self.summary = SummaryWriter(self.out / "summary.csv", columns,
+                                     resume_until=self.resume_until)
 
     def loop(self, first: int, fresh: bool) -> None:
         """Step through the plan's times from times[first], writing every output time (a
         `fresh` run first its start at t = 0); closes the writers."""
         plan, stepper = self.plan, self.stepper
-        with _stop_on_sigterm() as signals, self.series, self.summary:
-            if fresh:
-                stepper.start()
-                self._write(0, signals)
-            for n in range(first, len(plan.times)):
-                stepper.step(n)
-                if n in plan.output_steps:
-                    stepper.at_output(n)
-                    self._write(n, signals)
+        with _stop_on_sigterm() as signals:
+            try:
+                if fresh:
+                    stepper.start()
+                    self._write(0, signals)
+                for n in range(first, len(plan.times)):
+                    stepper.step(n)
+                    if n in plan.output_steps:
+                        stepper.at_output(n)
+                        self._write(n, signals)
+            finally:
+                self.series.close()
+                self.summary.close()
 
     def _write(self, n: int, signals: _Signals) -> None:
         plan, stepper = self.plan, self.stepper
         t = float(plan.times[n])
         with signals.critical(), self.timer("output"):
+            if not self.opened:
+                self._open_writers()
             fields = stepper.output_fields()
             extra = {k: v for h in self.hooks for k, v in h.row(fields).items()}
             extra.update(stepper.summary_extremes())   # J/theta/trsig of the discrete solution

@@ -314,3 +314,63 @@ def test_a_misspelt_key_in_set_or_grid_is_an_error_before_any_run(scratch, capsy
                    "[growth.gian]", "did you mean growth.gain?")
     _one_line(err)
     assert not (scratch / "o").exists()
+
+
+# ----------------------------------------------------------------------------- issue 29.2
+
+def _report(folder):
+    return json.loads((folder / "run.json").read_text())
+
+
+@pytest.mark.slow
+def test_a_run_that_fails_before_its_first_output_never_blocks_its_rerun(scratch, capsys):
+    """A pressure that cannot be carried fails in the ramp, before t = 0 is written: the
+    folder says so (FAILED, run.json) and holds no series; the rerun runs (and fails the same
+    way), and --resume points at a plain rerun, which is not refused."""
+    argv = ["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse", "--set",
+            "boundary.pressure.value=50", "--out", "x"]
+    first = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
+    out = scratch / "x"
+    assert sorted(p.name for p in out.iterdir()) == ["FAILED", "run.json"]
+    assert (out / "FAILED").read_text().startswith("pressure ramp step 1/10 did not converge")
+    assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] is None
+    again = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
+    assert "earlier run" not in again and first.splitlines()[-1] == again.splitlines()[-1]
+    resume = expect_2(argv + ["--resume"], capsys, "no checkpoint",
+                      "hint: run without --resume to start the run")
+    assert "--overwrite" not in resume
+
+
+FAILING = ["simulate", "models/graft_case1.toml", "--resolution", "coarse", "--set",
+           "time.end=2", "--out", "g"]
+
+
+def test_a_run_that_fails_midway_is_readable_says_so_and_is_rerun(scratch, capsys):
+    """A growth gain that shrinks the tissue to nothing fails at t = 0.75: the outputs before
+    it are readable, FAILED holds the message, and the same command (then a good gain) runs
+    again without --overwrite."""
+    import netdsl
+
+    bad = FAILING + ["--set", "growth.gain=-50"]
+    expect_2(bad, capsys, "growth stretch theta = -0.1241 <= 0 at t = 0.75 year")
+    out = scratch / "g"
+    assert (out / "FAILED").read_text().startswith("growth stretch theta = -0.1241 <= 0")
+    assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] == 0.5
+    assert netdsl.read_run(out).times.tolist() == [0.0, 0.5]
+    err = expect_2(bad, capsys, "replacing the failed run in g", "theta = -0.1241 <= 0")
+    assert "earlier run" not in err
+    assert run(FAILING, capsys)[0] == 0
+    assert not (out / "FAILED").exists() and _report(out)["status"] == "completed"
+    assert netdsl.read_run(out).times.tolist() == [0.0, 0.5, 1.0, 1.5, 2.0]
+
+
+def test_hints_for_a_completed_run_do_not_offer_resume(scratch, capsys):
+    scene = chem_scene(scratch)
+    assert run(["simulate", scene, "--out", "r"], capsys)[0] == 0
+    err = expect_2(["simulate", scene, "--out", "r"], capsys, "earlier run",
+                   "hint: pass --overwrite to replace them, or choose another --out")
+    assert "--resume" not in err
+    (scratch / "r" / "checkpoint.npz").unlink()
+    expect_2(["simulate", scene, "--out", "r", "--resume"], capsys, "no checkpoint",
+             "hint: run without --resume and with --overwrite to start again")
+    assert run(["simulate", scene, "--out", "r", "--overwrite"], capsys)[0] == 0
