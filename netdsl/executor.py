@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import time
 import uuid
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
@@ -201,3 +202,54 @@ def _task_error(err: BaseException) -> str:
 def _first_line(err: BaseException) -> str:
     text = str(err).strip()
     return text.splitlines()[0] if text else type(err).__name__
+
+
+class TaskProgress:
+    """Progress of tasks that finish one by one (variants, samples): `finished(text)` prints
+    the task's line, then a bar with done/total, the failures, the wall time so far and an
+    estimate of the time left (the mean wall time per finished task so far times the tasks
+    left); on a terminal the bar is one line rewritten in place below the tasks' lines.
+    ``log`` None prints nothing."""
+
+    WIDTH = 30
+
+    def __init__(self, total: int, what: str = "variants", log=sys.stderr):
+        self.total, self.what, self.log = total, what, log
+        self.done = self.failed = 0
+        self.start = time.perf_counter()
+        self.tty = log is not None and getattr(log, "isatty", lambda: False)()
+
+    def finished(self, text: str | None = None, ok: bool = True) -> None:
+        """One more task has finished; ``text`` is its line (name and outcome), or None for
+        the bar alone (off a terminal then at every tenth of the tasks only)."""
+        self.done += 1
+        self.failed += not ok
+        last = self.done == self.total
+        if self.log is None or (text is None and not self.tty and not last
+                                and self.done % max(1, self.total // 10)):
+            return
+        line = "" if text is None else f"  {text}\n"
+        self.log.write(("\r\033[K" if self.tty else "") + line + self.bar()
+                       + ("\n" if not self.tty or last else ""))
+        self.log.flush()
+
+    def bar(self) -> str:
+        """``[####......] 3/8 variants (1 failed), 25 s, about 41 s left``."""
+        filled = self.WIDTH * self.done // max(self.total, 1)
+        elapsed = time.perf_counter() - self.start
+        left = self.total - self.done
+        failed = f" ({self.failed} failed)" if self.failed else ""
+        eta = (f", about {_duration(elapsed / self.done * left)} left" if left and self.done
+               else "")
+        return (f"[{'#' * filled}{'.' * (self.WIDTH - filled)}] {self.done}/{self.total} "
+                f"{self.what}{failed}, {_duration(elapsed)}{eta}")
+
+
+def _duration(seconds: float) -> str:
+    """'41 s', '12 min 5 s', '3 h 20 min'."""
+    seconds = int(round(seconds))
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60} min {seconds % 60} s"
+    return f"{seconds // 3600} h {seconds % 3600 // 60} min"

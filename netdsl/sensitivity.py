@@ -479,7 +479,7 @@ class SceneModel:
         self.settings = dict(settings or {})
         self.column, self.at = parse_observe_at(observe)
         self.names, self.bounds = list(vary), [vary[n] for n in vary]
-        check_keys(self.scene, self.settings, self.names)
+        check_keys(self.scene, self.settings, self.names, "--vary")
         base = load_scene(self.scene, self.settings)
         end, every = base["time.end"], base["time.output_every"]
         if self.at is not None:
@@ -505,16 +505,16 @@ class SceneModel:
         tasks = {i: (self.scene, {**self.settings, **{n: repr(float(v)) for n, v in
                                                      zip(self.names, x)}}, self.column, self.at)
                  for i, x in enumerate(np.atleast_2d(X))}
+        from netdsl.executor import TaskProgress
+
         Y = np.full(len(tasks), math.nan)
-        done = 0
+        progress = TaskProgress(len(tasks), "samples", self.log)
         for i, value, error in self.executor.run(scene_sample, tasks):
             if error is not None:
                 at = ", ".join(f"{k}={v}" for k, v in tasks[i][1].items() if k in self.names)
                 raise NetdslError(f"sample {i} ({at}) failed: {error}")
             Y[i] = value
-            done += 1
-            if self.log is not None and (done % max(1, len(tasks) // 10) == 0):
-                print(f"  {done} of {len(tasks)} samples", file=self.log)
+            progress.finished()
         return Y
 
     def local(self) -> np.ndarray:
@@ -540,13 +540,16 @@ def index_rows(a: Analysis, nominal, local) -> tuple[list[str], list[list]]:
     return header, rows
 
 
+OUTPUT_FILES = ("indices.csv", "second_order.csv", "samples.csv", "indices.png")
+
+
 def write_outputs(a: Analysis, out: str | Path, nominal, local, output_name: str,
-                  title: str) -> list[list]:
-    """indices.csv, second_order.csv (Sobol, d > 1), samples.csv and indices.png in out."""
+                  title: str, plot: bool = False) -> list[list]:
+    """indices.csv, second_order.csv (Sobol, d > 1), samples.csv and (``plot``) indices.png
+    in out (an existing folder)."""
     from netdsl.output.writers import write_csv
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     header, rows = index_rows(a, nominal, local)
     write_csv(out / "indices.csv", header, rows)
     if a.method == "sobol" and "S2" in a.indices:
@@ -557,7 +560,8 @@ def write_outputs(a: Analysis, out: str | Path, nominal, local, output_name: str
                   pairs)
     write_csv(out / "samples.csv", [*a.names, output_name],
               np.column_stack([a.X, a.Y]).tolist())
-    plot_indices(a, header, rows, out / "indices.png", title)
+    if plot:
+        plot_indices(a, header, rows, out / "indices.png", title)
     return rows
 
 
@@ -599,9 +603,14 @@ def run_sensitivity(model: str | Path, observe: str, vary: dict[str, tuple[float
                     out: str | Path, *, method: str = "sobol", samples: int | None = None,
                     at_equilibrium: bool = False, t_end: float | None = None,
                     settings: dict[str, str] | None = None, seed: int = 0, executor=None,
+                    overwrite: bool = True, plot: bool = False,
                     log=sys.stderr) -> tuple[Analysis, list[list]]:
     """The command: a network (vectorized chunks, on executor when given) or a scene (Dask
-    tasks on executor); writes the outputs."""
+    tasks on executor); writes the outputs into out (an earlier sensitivity's outputs there
+    are replaced with ``overwrite``, refused otherwise: `netdsl.output.writers.claim_folder`)
+    and, with ``plot``, indices.png."""
+    from netdsl.output.writers import claim_folder
+
     if method not in METHODS:
         raise NetdslError(f"--method {method!r}: expected one of {', '.join(METHODS)}")
     scene = str(model).endswith(".toml")
@@ -620,8 +629,17 @@ def run_sensitivity(model: str | Path, observe: str, vary: dict[str, tuple[float
         what = (f"{observe} at {'equilibrium' if t_end is None else f't = {t_end:g}'}"
                 + (f" ({held})" if held else ""))
     sample(fn.names, fn.bounds, method, samples, seed)       # check the options first
+    if method == "sobol" and samples & (samples - 1):
+        low = 1 << (samples.bit_length() - 1)
+        warnings.warn(f"--samples {samples}: Sobol' sampling is balanced only for a power of "
+                      f"2; use --samples {low} or {2 * low} (with {samples} the indices are "
+                      "less accurate for the same cost)")
+    earlier = [Path(out) / name for name in OUTPUT_FILES if (Path(out) / name).exists()]
+    claim = dict(blocks=bool(earlier), overwrite=overwrite)
+    claim_folder(out, "sensitivity", earlier, **claim, create=False)    # before any work
     local = fn.local()              # (networks: also compiles the kernels before any timing)
     analysis = analyse(fn.names, fn.bounds, fn, method, samples, seed)
+    claim_folder(out, "sensitivity", earlier, **claim)
     rows = write_outputs(analysis, out, fn.nominal, local, observe,
-                         f"{Path(model).name}: {what}")
+                         f"{Path(model).name}: {what}", plot=plot)
     return analysis, rows

@@ -96,10 +96,10 @@ def parse_list(text: str, kind=str, option: str = "") -> list:
         raise NetdslError(f"{option} {text!r}: expected a comma-separated list") from None
 
 
-def grid(levels, biases, dts, backends, orders=(2,)) -> list[Variant]:
+def grid(levels, biases, time_steps, backends, orders=(2,)) -> list[Variant]:
     """The Cartesian product of the axes (each a list; [None] keeps the scene's value)."""
     return [Variant(k, b, dt, be, o) for b in biases for be in backends for o in orders
-            for k in levels for dt in dts]
+            for k in levels for dt in time_steps]
 
 
 def variant_settings(variant: Variant, scene) -> dict[str, str]:
@@ -423,34 +423,41 @@ def plot_error_vs_time(study: Study, path: Path) -> None:
 
 # ----------------------------------------------------------------------------- driver
 
-def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, backends=None,
-              orders=None, workers: int | None = None, scheduler: str | None = None,
-              executor=None, out: str | Path | None = None,
+def run_study(scene_path: str | Path, *, levels=None, biases=None, time_steps=None,
+              backends=None, orders=None, workers: int | None = None,
+              scheduler: str | None = None, executor=None, out: str | Path | None = None,
               settings: dict[str, str] | None = None, reuse: bool = False,
-              log=sys.stderr) -> Study:
-    """Run the grid on the Dask executor and write study.csv, study.md, error_vs_time.png.
+              overwrite: bool = True, plot: bool = False, log=sys.stderr) -> Study:
+    """Run the grid on the Dask executor and write study.csv, study.md and (``plot``)
+    error_vs_time.png.
 
-    levels [int] (None: the scene's mesh), biases ["none" | "center"], dts [year], backends [str],
-    orders [1 | 2] (None: the scene's mesh.element_order);
-    workers: processes of a local cluster (default: the cores),
+    levels [int] (None: the scene's mesh), biases ["none" | "center"], time_steps [year]
+    (time.dt of the variants), backends [str], orders [1 | 2] (None: the scene's
+    mesh.element_order); workers: processes of a local cluster (default: the cores),
     scheduler: address of a running one, executor: an open netdsl.executor.Executor;
-    settings: --set overrides applied to every variant; reuse: take a variant's costs and QoIs
-    from its folder's variant.json when it finished there with the same record (settings,
-    scene and model files; extending a study by a level reruns nothing else). Returns the
+    out: the folder (default: the scene's output + "_study"); settings: --set overrides
+    applied to every variant; reuse: take a variant's costs and QoIs from its folder's
+    variant.json when it finished there with the same record (settings, scene and model
+    files; extending a study by a level reruns nothing else); overwrite: replace an earlier
+    study in out (else it is refused: `netdsl.output.writers.claim_folder`). Returns the
     analysed Study.
     """
+    from netdsl.output.variants import earlier_variants
+    from netdsl.output.writers import claim_folder
     from netdsl.scene.schema import load_scene
-    from netdsl.sweep import reused_results
+    from netdsl.sweep import default_out, reused_results
 
     settings = dict(settings or {})
     base = load_scene(scene_path, settings)
     if levels and (not base["mesh.builtin"] or base["mesh.divisions"] is not None):
         raise NetdslError("--mesh-levels needs a scene with mesh.builtin and no mesh.divisions")
-    variants = grid(levels or [None], biases or [None], dts or [base["time.dt"]],
+    variants = grid(levels or [None], biases or [None], time_steps or [base["time.dt"]],
                     backends or [base["backend"]], orders or [base["mesh.element_order"]])
-    out = Path(out or base.path.parent / (base["output"] + "_study"))
+    out = Path(out) if out is not None else default_out(scene_path, settings, "study")
     jobs = _jobs(scene_path, settings, base, variants)
-    out.mkdir(parents=True, exist_ok=True)
+    earlier, blocks = earlier_variants(out, ("study.csv", "study.md", "error_vs_time.png"))
+    claim_folder(out, "study", earlier, blocks=blocks, overwrite=overwrite, keeping=reuse,
+                 keep_hint="--reuse to keep its finished variants")
     results: dict[Variant, dict] = {}
     if reuse:
         saved = reused_results(out, {v.name: jobs[v][1] for v in variants},
@@ -462,7 +469,8 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, dts=None, bac
     study = analyse([_row(v, results[v]) for v in variants])
     write_csv(study, out / "study.csv")
     write_markdown(study, out / "study.md", f"Convergence study of {base.path.name}")
-    plot_error_vs_time(study, out / "error_vs_time.png")
+    if plot:
+        plot_error_vs_time(study, out / "error_vs_time.png")
     return study
 
 
@@ -474,11 +482,16 @@ def _jobs(scene_path, settings: dict[str, str], base, variants: list[Variant]
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
+    from netdsl.sweep import blamed
+
     jobs = {}
     for v in variants:
         s = {**settings, **variant_settings(v, base)}
-        scene = load_scene(scene_path, s)
-        make_plan(scene)
+        try:
+            scene = load_scene(scene_path, s)
+            make_plan(scene)
+        except NetdslError as err:
+            raise blamed(f"study variant {v.name}", [], err) from None
         jobs[v] = (s, variant_record(s, scene.path, scene.model_path))
     return jobs
 
@@ -487,8 +500,8 @@ def _run_variants(scene_path: str, jobs: dict[Variant, tuple[dict, dict]], out: 
                   executor, *, log, **options) -> dict[Variant, dict]:
     """Run the variants (the longest first) as tasks on executor, or on an
     ``Executor(**options)`` started for them; {variant: result}."""
-    from netdsl.executor import executor_for
-    from netdsl.sweep import mark_failed, run_scene_variant
+    from netdsl.executor import TaskProgress, executor_for
+    from netdsl.sweep import mark_failed, run_scene_variant, variant_line
 
     order = sorted(jobs, key=lambda v: (v.level or 0) / v.dt, reverse=True)
     tasks = {v: (scene_path, jobs[v][0], str(out / v.name), jobs[v][1], True, None,
@@ -496,15 +509,14 @@ def _run_variants(scene_path: str, jobs: dict[Variant, tuple[dict, dict]], out: 
     results = {}
     if not tasks:
         return results
+    progress = TaskProgress(len(tasks), "variants", log)
     with executor_for(executor, log=log, **options) as ex:
         for v, result, error in ex.run(run_scene_variant, tasks):
             if error is not None:              # the task itself failed (its workers killed)
                 result = {"status": "failed", "error": error}
                 mark_failed(out / v.name, jobs[v][1], result)
             results[v] = result
-            print(f"  {v.name}: {result['status']}" + (
-                f", {result['run_s']:.1f} s, {result['peak_mb']:.0f} MB"
-                if result["status"] == "ok" else f": {result['error']}"), file=log)
+            progress.finished(variant_line(v.name, result, "run_s"), result["status"] == "ok")
     return results
 
 

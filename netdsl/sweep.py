@@ -116,8 +116,10 @@ def variant_name(values: dict[str, str]) -> str:
     return re.sub(r"[^A-Za-z0-9._=+-]", "-", re.sub(r"[\"']", "", text))
 
 
-def check_keys(scene_path: str | Path, settings: dict[str, str], keys) -> None:
-    """Each key must be a scene key or a parameter of the scene's model (else NetdslError)."""
+def check_keys(scene_path: str | Path, settings: dict[str, str], keys,
+               option: str = "--grid") -> None:
+    """Each key must be a scene key or a parameter of the scene's model (else NetdslError
+    naming ``option``)."""
     from netdsl.formats import load_model
     from netdsl.scene.schema import SCHEMA, load_scene
 
@@ -129,8 +131,22 @@ def check_keys(scene_path: str | Path, settings: dict[str, str], keys) -> None:
         if params is None:
             params = load_model(scene.model_path).params
         if key not in params:
-            raise NetdslError(f"--grid {key}: not a scene key nor a parameter of "
+            raise NetdslError(f"{option} {key}: not a scene key nor a parameter of "
                               f"{scene.model_path.name} (parameters: {', '.join(params)})")
+
+
+def blamed(what: str, keys, err: NetdslError) -> NetdslError:
+    """``err`` of a scene loaded with an option's values, blamed on the option (``what``, e.g.
+    "--grid Dm=abc"): a scene error at one of ``keys`` (a dotted key, or a model parameter's
+    ``parameters.NAME``) loses the scene file's location, which the option replaces."""
+    from netdsl.errors import SceneError
+
+    text = str(err)
+    if isinstance(err, SceneError) and err.key is not None:
+        prefix = f"{err.file or '<scene>'}: [{err.key}]: error: "
+        if text.startswith(prefix) and any(err.key in (k, f"parameters.{k}") for k in keys):
+            return NetdslError(f"{what}: error: {text[len(prefix):]}")
+    return NetdslError(f"{what}: {text}")
 
 
 def fingerprint(scene_path: str | Path, settings: dict[str, str]) -> dict:
@@ -400,28 +416,65 @@ class Job(NamedTuple):
     record: dict
 
 
-def run_sweep(scene_path: str | Path, grid: dict[str, list[str]], out: str | Path, *,
-              zip_lists: bool = False, settings: dict[str, str] | None = None,
-              executor=None, workers: int | None = None, scheduler: str | None = None,
-              reuse: bool = False, plot: bool = True, mpi: int | None = None,
-              log=sys.stderr) -> list[dict]:
-    """Run every variant (see the module docstring); returns the rows of sweep.csv.
+def default_out(scene_path: str | Path, settings: dict[str, str], command: str) -> Path:
+    """The output folder of a many-run command without --out: the scene's ``output`` (relative
+    to the scene file) + "_" + command (``runs/graft_case1_sweep``)."""
+    from netdsl.scene.schema import load_scene
 
-    mpi: run each variant as `mpirun -n MPI netdsl simulate` from its task (mpi_launcher).
-    """
-    from netdsl.executor import executor_for
+    scene = load_scene(scene_path, settings)
+    return scene.path.parent / f"{scene['output']}_{command}"
 
-    settings = dict(settings or {})
+
+def sweep_jobs(scene_path: str, grid: dict[str, list[str]], settings: dict[str, str],
+               zip_lists: bool = False) -> list[Job]:
+    """The variants as jobs, every one loaded (`load_scene`) first: a bad value is an error of
+    its --grid option before any variant runs."""
     if not grid:
         raise NetdslError("nothing to sweep: give at least one --grid KEY=V1,V2,...")
     check_keys(scene_path, settings, grid)
+    for key, values in grid.items():
+        for value in values:
+            try:
+                fingerprint(scene_path, {**settings, key: value})
+            except NetdslError as err:
+                raise blamed(f"--grid {key}={value}", [key], err) from None
+    jobs = []
+    for values in variants(grid, zip_lists):
+        name = variant_name(values)
+        try:
+            record = fingerprint(scene_path, {**settings, **values})
+        except NetdslError as err:
+            raise blamed(f"--grid variant {name}", list(values), err) from None
+        jobs.append(Job(name, values, {**settings, **values}, record))
+    return jobs
+
+
+def run_sweep(scene_path: str | Path, grid: dict[str, list[str]],
+              out: str | Path | None = None, *, zip_lists: bool = False,
+              settings: dict[str, str] | None = None, executor=None,
+              workers: int | None = None, scheduler: str | None = None, reuse: bool = False,
+              overwrite: bool = True, plot: bool = False, mpi: int | None = None,
+              log=sys.stderr) -> list[dict]:
+    """Run every variant (see the module docstring); returns the rows of sweep.csv.
+
+    out: the folder (default `default_out`); a folder holding an earlier sweep with finished
+    variants is kept with ``reuse``, replaced with ``overwrite`` and refused otherwise
+    (`netdsl.output.writers.claim_folder`; the CLI passes ``overwrite=False`` unless
+    --overwrite). plot: write sweep.png. mpi: run each variant as `mpirun -n MPI netdsl
+    simulate` from its task (mpi_launcher).
+    """
+    from netdsl.executor import TaskProgress, executor_for
+    from netdsl.output.variants import earlier_variants
+    from netdsl.output.writers import claim_folder
+
+    settings = dict(settings or {})
     launcher = mpi_launcher(mpi) if mpi else None
     scene_path = str(Path(scene_path).resolve())
-    jobs = [Job(variant_name(values), values, {**settings, **values},
-                fingerprint(scene_path, {**settings, **values}))
-            for values in variants(grid, zip_lists)]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    jobs = sweep_jobs(scene_path, grid, settings, zip_lists)
+    out = Path(out) if out is not None else default_out(scene_path, settings, "sweep")
+    earlier, blocks = earlier_variants(out, ("sweep.csv", "sweep.png"))
+    claim_folder(out, "sweep", earlier, blocks=blocks, overwrite=overwrite, keeping=reuse,
+                 keep_hint="--reuse to keep its finished variants")
     say = _sayer(log)
     results = reused_results(out, {j.name: j.record for j in jobs}, say) if reuse else {}
 
@@ -433,9 +486,10 @@ def run_sweep(scene_path: str | Path, grid: dict[str, list[str]], out: str | Pat
     tasks = {j.name: (scene_path, j.settings, str(out / j.name), j.record, True, launcher)
              for j in jobs if j.name not in results}
     if tasks:
+        progress = TaskProgress(len(tasks), "variants", log)
         with executor_for(executor, workers=workers, scheduler=scheduler, log=log,
                           quiet=log is None) as ex:
-            for name, result in _finished(ex, tasks, out, say):
+            for name, result in _finished(ex, tasks, out, progress):
                 results[name] = result
                 table()
     if plot:
@@ -466,17 +520,24 @@ def reused_results(out: Path, records: dict[str, dict], say) -> dict[str, dict]:
     return results
 
 
-def _finished(executor, tasks: dict[str, tuple], out: Path, say):
-    """(name, result) of each variant task as it finishes; a task that failed itself (e.g.
-    its workers killed) is marked failed in its folder."""
+def _finished(executor, tasks: dict[str, tuple], out: Path, progress):
+    """(name, result) of each variant task as it finishes, shown on `progress`
+    (`netdsl.executor.TaskProgress`); a task that failed itself (e.g. its workers killed) is
+    marked failed in its folder."""
     for name, result, error in executor.run(run_scene_variant, tasks):
         if error is not None:
             result = {"status": "failed", "error": error}
             mark_failed(out / name, tasks[name][3], result)
-        say(f"  {name}: {result['status']}" + (
-            f", {result['wall_s']:.1f} s, {result['peak_mb']:.0f} MB"
-            if result["status"] == "ok" else f": {result['error']}"))
+        progress.finished(variant_line(name, result, "wall_s"), result["status"] == "ok")
         yield name, result
+
+
+def variant_line(name: str, result: dict, seconds: str) -> str:
+    """``name: ok, 12.3 s, 150 MB`` (the result's ``seconds`` figure) or ``name: failed:
+    why``."""
+    if result["status"] != "ok":
+        return f"{name}: failed: {result['error']}"
+    return f"{name}: ok, {result[seconds]:.1f} s, {result['peak_mb']:.0f} MB"
 
 
 def mark_failed(folder: Path, record: dict, result: dict) -> None:

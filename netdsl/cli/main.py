@@ -21,6 +21,7 @@ from pathlib import Path
 
 from netdsl.cli import compare, compile, equilibrium, sensitivity, simulate, study, sweep
 from netdsl.cli import export, import_
+from netdsl import __version__
 from netdsl.errors import Interrupted, NetdslError
 
 COMMANDS = {"compile": compile, "simulate": simulate, "equilibrium": equilibrium,
@@ -32,6 +33,7 @@ COMMANDS.update({"import": import_, "export": export})   # other tools' formats 
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="netdsl", description="Reaction networks coupled to "
                                   "kinematic growth: compile, simulate, find steady states.")
+    top.add_argument("--version", action="version", version=f"netdsl {__version__}")
     sub = top.add_subparsers(dest="command", required=True)
     for name, module in COMMANDS.items():
         module.add_arguments(sub.add_parser(

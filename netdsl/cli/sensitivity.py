@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from netdsl.cli.sweep import add_executor_arguments
+from netdsl.cli.sweep import add_executor_arguments, add_folder_arguments
 from netdsl.errors import NetdslError
 from netdsl.scene.schema import parse_assignments
 
 HELP = ("Global sensitivity (SALib: Sobol, Morris, FAST) of a species of a network at "
         "equilibrium or at a time, or of a scene's summary column; indices.csv, indices.png.")
 EXAMPLE = ("netdsl sensitivity models/aneurysm.net --observe MMP --at-equilibrium "
-           "--vary kd=0.5:2 --vary c_max=0.3:0.7 --out runs/sa\n"
+           "--vary kd=0.5:2 --vary c_max=0.3:0.7 --out runs/sa --plot\n"
            "  netdsl sensitivity models/aneurysm_case1.toml --observe theta_max@8 "
            "--vary Dm=0:1e-3 --samples 16 --workers 8 --out runs/sa_scene")
 
@@ -45,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     parser.add_argument("--resolution",
                         help="scenes: built-in mesh level of every sample")
-    parser.add_argument("--out", required=True, help="output folder")
+    add_folder_arguments(parser, "sensitivity", keep=None, plots="indices.png",
+                         note="; required for a network")
     add_executor_arguments(parser)
 
 
@@ -53,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from netdsl.cli.sweep import base_settings
     from netdsl.executor import Executor
     from netdsl.sensitivity import parse_vary, run_sensitivity
+    from netdsl.sweep import default_out
 
     vary = parse_vary(args.vary)
     scene = args.model.endswith(".toml")
@@ -60,7 +62,11 @@ def run(args: argparse.Namespace) -> int:
         if args.input:
             raise NetdslError("--input is for networks; on a scene use --set")
         settings = base_settings(args)
+        args.out = args.out or str(default_out(args.model, settings, "sensitivity"))
     else:
+        if args.out is None:
+            raise NetdslError("sensitivity MODEL.net needs --out DIR (only a scene has a "
+                              "default: its output folder + '_sensitivity')")
         if args.resolution:
             raise NetdslError("--resolution is for scenes")
         if not args.at_equilibrium and args.t_end is None:
@@ -75,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         analysis, rows = run_sensitivity(
             args.model, args.observe, vary, args.out, method=args.method, samples=args.samples,
             at_equilibrium=args.at_equilibrium, t_end=args.t_end, settings=settings,
-            seed=args.seed, executor=executor)
+            seed=args.seed, executor=executor, overwrite=args.overwrite, plot=args.plot)
     finally:
         if executor is not None:
             executor.close()
@@ -85,5 +91,6 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:            # parameter, low, high, nominal, index, conf, index, conf, ...
         print(f"  {r[0]:<14} " + "".join(f"{v:12.4g}" for v in (r[4], r[6]))
               + f"{r[-2]:14.4g}")
-    print(f"wrote {args.out}/indices.csv, indices.png, samples.csv", file=sys.stderr)
+    print(f"wrote {args.out}/indices.csv, samples.csv" + (", indices.png" if args.plot
+                                                          else ""), file=sys.stderr)
     return 0

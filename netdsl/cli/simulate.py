@@ -25,8 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a parameter, or set an input (prescribed species, X, Y, "
                              "Z, tr_sigma, J, theta); for scenes any scene key (repeatable)")
     parser.add_argument("--out", help="CSV file (.net; default: stdout) or output folder "
-                        "(.toml; default: the scene's output, relative to the scene file); "
-                        "relative to the working folder")
+                        "(.toml; default: the scene's output folder, relative to the scene "
+                        "file); relative to the working folder")
     parser.add_argument("--plot", nargs="?", const=True, default=None,
                         help="write plots: .net: a PNG file (default: --out with .png); "
                              "scenes: into the output folder (takes no file name)")
@@ -37,10 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rtol", type=float, default=None,
                         help=f"relative tolerance (well-mixed; default {RTOL:g})")
     parser.add_argument("--resume", action="store_true",
-                        help="scenes: continue from the checkpoint in the output folder")
+                        help="scenes: continue an interrupted run from the checkpoint in the "
+                             "output folder")
     parser.add_argument("--overwrite", action="store_true",
-                        help="scenes: replace the results of an earlier run in the output "
-                             "folder (removed first)")
+                        help="scenes: replace an earlier simulate's results in the output "
+                             "folder (removed first; a failed run's are replaced anyway)")
 
 
 RTOL = 1e-8

@@ -24,7 +24,7 @@ from netdsl.errors import Interrupted, NetdslError
 from netdsl.output.tube import measures_for
 from netdsl.output.variants import FAILED_FILE
 from netdsl.output.writers import (SummaryWriter, TimeSeriesWriter, atomic_write_text,
-                                   prepare_folder, summary_columns, summary_row)
+                                   check_foreign, prepare_folder, summary_columns, summary_row)
 from netdsl.scene.plan import Plan
 
 
@@ -189,6 +189,7 @@ def _prepare(out: Path, root: bool, checkpoint: Checkpoint, resume: bool,
     """Check the checkpoint to resume from, or refuse (``overwrite=False``) or clear an earlier
     run's results (a failed run's always); then create the folder. Touches nothing on disk
     before every check has passed."""
+    check_foreign(out, "simulate")
     earlier = _Earlier(out)
     if resume and not checkpoint.path.is_file():
         again = ("run without --resume and with --overwrite to start again" if earlier.blocks

@@ -77,3 +77,23 @@ def saved_result(folder: str | Path, record: dict) -> dict | None:
             or not (Path(folder) / "summary.csv").is_file()):
         return None
     return result
+
+
+def earlier_variants(folder: str | Path, tables: tuple[str, ...]) -> tuple[list[Path], bool]:
+    """What an earlier sweep or study left in folder: its ``tables`` (sweep.csv, ...), its
+    variants' folders (those holding variant.json or FAILED) and the ``.NAME.partial`` /
+    ``.NAME.old`` folders of its runs; and whether any variant finished ok (only then is the
+    folder worth keeping: see `netdsl.output.writers.claim_folder`)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return [], False
+    found = [folder / t for t in tables if (folder / t).exists()]
+    ok = False
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+        if (sub / RESULT_FILE).exists() or (sub / FAILED_FILE).exists():
+            found.append(sub)
+            saved = read_variant(sub)
+            ok = ok or (saved is not None and saved[1].get("status") == "ok")
+        elif sub.name.startswith(".") and sub.name.endswith((".partial", ".old")):
+            found.append(sub)
+    return found, ok

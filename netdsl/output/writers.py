@@ -95,6 +95,67 @@ def prepare_folder(folder: str | Path) -> Path:
     return folder
 
 
+#: the file that says which command's results a folder holds
+FOLDER_MARKERS = {"run.json": "simulate", "sweep.csv": "sweep", "study.csv": "study",
+                  "indices.csv": "sensitivity"}
+
+
+def folder_owner(folder: str | Path) -> tuple[str, str] | None:
+    """(command, marker file) of the results ``folder`` holds (`FOLDER_MARKERS`), or None."""
+    for marker, command in FOLDER_MARKERS.items():
+        if (Path(folder) / marker).is_file():
+            return command, marker
+    return None
+
+
+def claim_folder(folder: str | Path, command: str, earlier: list[Path], *, blocks: bool,
+                 overwrite: bool, keeping: bool = False, keep_hint: str | None = None,
+                 create: bool = True) -> Path:
+    """Check and create the output folder of ``netdsl COMMAND``: the one rule of every command
+    that writes a folder. A folder holding another command's results (`folder_owner`) is
+    refused. ``earlier`` (files and folders) is what an earlier run of this command left: it
+    is kept when the command continues it (``keeping``: --resume, --reuse), removed with
+    ``overwrite`` or when it is not worth keeping (not ``blocks``: a failed run's leftovers),
+    and refused otherwise, with ``keep_hint`` (how to continue it) in the hint. With
+    ``create`` False only the checks are made (nothing on disk changes)."""
+    folder = Path(folder)
+    check_foreign(folder, command)
+    if earlier and blocks and not (overwrite or keeping):
+        names = ", ".join(p.name for p in earlier[:4]) + (", ..." if len(earlier) > 4 else "")
+        cont = f"{keep_hint}, " if keep_hint else ""
+        raise PathError(folder, f"it holds the results of an earlier {command} ({names})",
+                        what="refusing to replace",
+                        hint=f"pass {cont}--overwrite to replace them, or choose another --out")
+    if not create:
+        return folder
+    if not keeping:
+        for path in earlier:
+            _remove(path)
+    return prepare_folder(folder)
+
+
+def check_foreign(folder: Path, command: str) -> None:
+    """A PathError when ``folder`` holds another command's results than ``command``'s."""
+    owner = folder_owner(folder)
+    if owner is not None and owner[0] != command:
+        raise PathError(folder, f"it holds the results of netdsl {owner[0]} ({owner[1]})",
+                        what=f"not an output folder for netdsl {command}",
+                        hint=f"choose another --out (--overwrite replaces only an earlier "
+                             f"{command}'s results)")
+
+
+def _remove(path: Path) -> None:
+    import shutil
+
+    try:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+    except OSError as err:
+        raise PathError.from_os(path, err, what="cannot remove the earlier result") from None
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (:func:`atomic_write`)."""
     atomic_write(path, lambda f: f.write(text))

@@ -310,8 +310,9 @@ def test_a_misspelt_scene_key_is_an_error_in_every_command(scratch, capsys, comm
 @pytest.mark.parametrize("option", [["--set", "growth.gian=2"], ["--grid", "growth.gian=1,2"]])
 def test_a_misspelt_key_in_set_or_grid_is_an_error_before_any_run(scratch, capsys, option):
     command = "simulate" if option[0] == "--set" else "sweep"
+    where = "[growth.gian]" if option[0] == "--set" else "--grid growth.gian=1: error: unknown"
     err = expect_2([command, "models/graft_case1.toml", *option, "--out", "o"], capsys,
-                   "[growth.gian]", "did you mean growth.gain?")
+                   where, "did you mean growth.gain?")
     _one_line(err)
     assert not (scratch / "o").exists()
 

@@ -72,7 +72,7 @@ def test_sobol_indices_of_the_ishigami_function_match_the_analytic_values():
 def test_aneurysm_mmp_at_equilibrium_with_only_tgfb_varied_has_s1_one(tmp_path):
     out = tmp_path / "sa"
     assert main(["sensitivity", ANEURYSM, "--observe", "MMP", "--at-equilibrium",
-                 "--vary", "TGFb=0.3:0.7", "--samples", "256", "--out", str(out)]) == 0
+                 "--vary", "TGFb=0.3:0.7", "--samples", "256", "--out", str(out), "--plot"]) == 0
     rows = _csv(out / "indices.csv")
     assert list(rows[0]) == ["parameter", "low", "high", "nominal", "S1", "S1_conf", "ST",
                              "ST_conf", "local_dY_du", "local_range_effect"]

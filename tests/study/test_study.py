@@ -110,8 +110,8 @@ def test_parse_levels_and_lists():
         with pytest.raises(NetdslError):
             study.parse_levels(bad)
     assert study.parse_list("0.2, 0.1", float) == [0.2, 0.1]
-    with pytest.raises(NetdslError, match="--dt"):
-        study.parse_list("0.2,x", float, "--dt")
+    with pytest.raises(NetdslError, match="--time-steps"):
+        study.parse_list("0.2,x", float, "--time-steps")
 
 
 def test_probe_points_are_mesh_vertices_on_every_level():
@@ -126,8 +126,8 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     parser = argparse.ArgumentParser()
     study_cli.add_arguments(parser)
     out = tmp_path / "study"
-    sys_args = ["models/graft_case1.toml", "--mesh-levels", "1..2", "--dt", "0.2,0.1",
-                "--order", "1,2", "--workers", "2", "--out", str(out),
+    sys_args = ["models/graft_case1.toml", "--mesh-levels", "1..2", "--time-steps", "0.2,0.1",
+                "--order", "1,2", "--workers", "2", "--out", str(out), "--plot",
                 "--set", "time.end=0.4", "--set", "time.output_every=0.4"]
     args = parser.parse_args(sys_args)
     assert study_cli.run(args) == 0
@@ -161,6 +161,10 @@ def test_tiny_graft_study_writes_csv_markdown_and_plot(tmp_path):
     assert study_cli.run(parser.parse_args([*sys_args, "--reuse"])) == 0
     assert {n: (out / n / "fields.h5").stat().st_mtime_ns for n in stamps} == stamps
     assert (out / "study.csv").read_text() == before
+    # neither --reuse nor --overwrite: refused before any work, nothing touched
+    with pytest.raises(NetdslError, match="refusing to replace.*earlier study"):
+        study_cli.run(parser.parse_args(sys_args))
+    assert {n: (out / n / "fields.h5").stat().st_mtime_ns for n in stamps} == stamps
     # the variant's record: the schema sweeps write too
     from netdsl.output.variants import read_variant
     record, result = read_variant(out / rows[0]["name"])

@@ -70,7 +70,7 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
         executor, tmp_path):
     out = tmp_path / "sweep"
     grid = {"kdC": ["0.25", "0.5"], "time.dt": ["0.2", "0.1"]}
-    rows = sweep.run_sweep(GRAFT, grid, out, settings=SHORT, executor=executor)
+    rows = sweep.run_sweep(GRAFT, grid, out, settings=SHORT, executor=executor, plot=True)
     assert [(r["kdC"], r["time.dt"], r["status"]) for r in rows] == [
         ("0.25", "0.2", "ok"), ("0.25", "0.1", "ok"), ("0.5", "0.2", "ok"), ("0.5", "0.1", "ok")]
     table = _rows(out / "sweep.csv")
