@@ -375,3 +375,25 @@ def test_hints_for_a_completed_run_do_not_offer_resume(scratch, capsys):
     expect_2(["simulate", scene, "--out", "r", "--resume"], capsys, "no checkpoint",
              "hint: run without --resume and with --overwrite to start again")
     assert run(["simulate", scene, "--out", "r", "--overwrite"], capsys)[0] == 0
+
+
+@pytest.mark.slow
+def test_a_run_stopped_before_its_first_output_says_so_and_does_not_block(scratch):
+    """SIGTERM in the pressure ramp (before t = 0 is written): the message does not offer
+    --resume (there is no checkpoint), and the folder does not block a rerun."""
+    argv = [sys.executable, "-m", "netdsl", "simulate", "models/aneurysm_case1.toml", "--set",
+            "boundary.pressure.value=50", "--out", "z"]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:                 # the plan is printed before the ramp starts
+        if line.strip().startswith("time:"):
+            break
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 143
+    err = proc.stderr.read()
+    assert "interrupted by SIGTERM before the first output; nothing to resume: rerun to " \
+           "start" in err and "--resume" not in err, err
+    assert sorted(p.name for p in (scratch / "z").iterdir()) == ["run.json"]
+    assert json.loads((scratch / "z" / "run.json").read_text())["status"] == "interrupted"
+    assert main(["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse", "--set",
+                 "time.end=0.5", "--out", "z"]) == 0
