@@ -24,7 +24,7 @@ from netdsl.errors import Interrupted, NetdslError
 from netdsl.output.tube import measures_for
 from netdsl.output.variants import FAILED_FILE
 from netdsl.output.writers import (SummaryWriter, TimeSeriesWriter, atomic_write_text,
-                                   check_foreign, prepare_folder, summary_columns, summary_row)
+                                   claim_folder, summary_columns, summary_row)
 from netdsl.scene.plan import Plan
 
 
@@ -92,11 +92,10 @@ RESULT_FILES = ("fields.xdmf", "fields.h5", "summary.csv", "run.json", "checkpoi
 class _Earlier:
     """What an earlier run left in a folder: its files (`found`), its status from ``run.json``
     ("completed", "interrupted", "failed"; "failed" too when ``FAILED`` is there; None when
-    unknown) and whether it holds outputs worth keeping (`blocks`): a failed run, or one that
-    stopped before its first output, never blocks its rerun."""
+    unknown), whether it holds outputs worth keeping (`blocks`: a failed run, or one that
+    stopped before its first output, never blocks its rerun) and can be resumed."""
 
     def __init__(self, out: Path):
-        self.out = out
         self.found = sorted([p for p in (out / name for name in RESULT_FILES) if p.exists()]
                             + list(out.glob("*.png"))) if out.is_dir() else []
         self.status = _status(out / "run.json")
@@ -105,22 +104,6 @@ class _Earlier:
         self.resumable = (out / "checkpoint.npz").is_file() and self.status != "completed"
         self.blocks = self.status != "failed" and any(
             p.name not in ("run.json", FAILED_FILE) for p in self.found)
-
-    def refusal(self) -> NetdslError:
-        names = ", ".join(p.name for p in self.found[:4]) + (", ..." if len(self.found) > 4
-                                                             else "")
-        cont = "--resume to continue that run, " if self.resumable else ""
-        return NetdslError(f"{self.out}: error: the folder holds the results of an earlier "
-                           f"run ({names})\n  hint: pass {cont}--overwrite to replace them, "
-                           "or choose another --out")
-
-    def clear(self) -> None:
-        for path in self.found:
-            try:
-                path.unlink()
-            except OSError as err:
-                raise NetdslError(f"{path}: error: cannot remove the earlier result: "
-                                  f"{err.strerror}") from None
 
 
 def _status(path: Path) -> str | None:
@@ -189,7 +172,6 @@ def _prepare(out: Path, root: bool, checkpoint: Checkpoint, resume: bool,
     """Check the checkpoint to resume from, or refuse (``overwrite=False``) or clear an earlier
     run's results (a failed run's always); then create the folder. Touches nothing on disk
     before every check has passed."""
-    check_foreign(out, "simulate")
     earlier = _Earlier(out)
     if resume and not checkpoint.path.is_file():
         again = ("run without --resume and with --overwrite to start again" if earlier.blocks
@@ -198,17 +180,13 @@ def _prepare(out: Path, root: bool, checkpoint: Checkpoint, resume: bool,
                           f"\n  hint: {again}")
     if resume:
         checkpoint.check()
-    elif earlier.blocks and not overwrite:
-        raise earlier.refusal()
-    if not root:
-        return
-    if resume:
+    claim_folder(out, "simulate", earlier.found, blocks=earlier.blocks, overwrite=overwrite,
+                 keeping=resume, create=root,
+                 keep_hint="--resume to continue that run" if earlier.resumable else None)
+    if root and resume:
         (out / FAILED_FILE).unlink(missing_ok=True)
-    elif earlier.found:
-        if earlier.status == "failed" and not overwrite:
-            print(f"replacing the failed run in {out}", file=sys.stderr)
-        earlier.clear()
-    prepare_folder(out)
+    elif root and earlier.status == "failed" and not overwrite:
+        print(f"replacing the failed run in {out}", file=sys.stderr)
 
 
 class _Reports:

@@ -222,7 +222,7 @@ def test_rerun_refuses_an_earlier_runs_folder_unless_overwrite(scratch, capsys):
     assert list((scratch / "r").glob("*.png"))
     (scratch / "r" / "notes.txt").write_text("mine")
     before = (scratch / "r" / "summary.csv").stat().st_mtime_ns
-    expect_2(["simulate", scene, "--out", "r"], capsys, "earlier run", "--overwrite")
+    expect_2(["simulate", scene, "--out", "r"], capsys, "earlier simulate", "--overwrite")
     assert (scratch / "r" / "summary.csv").stat().st_mtime_ns == before
     assert run(["simulate", scene, "--out", "r", "--overwrite"], capsys)[0] == 0
     assert not list((scratch / "r").glob("*.png"))          # old plots removed
@@ -336,7 +336,7 @@ def test_a_run_that_fails_before_its_first_output_never_blocks_its_rerun(scratch
     assert (out / "FAILED").read_text().startswith("pressure ramp step 1/10 did not converge")
     assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] is None
     again = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
-    assert "earlier run" not in again and first.splitlines()[-1] == again.splitlines()[-1]
+    assert "earlier simulate" not in again and first.splitlines()[-1] == again.splitlines()[-1]
     resume = expect_2(argv + ["--resume"], capsys, "no checkpoint",
                       "hint: run without --resume to start the run")
     assert "--overwrite" not in resume
@@ -359,7 +359,7 @@ def test_a_run_that_fails_midway_is_readable_says_so_and_is_rerun(scratch, capsy
     assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] == 0.5
     assert netdsl.read_run(out).times.tolist() == [0.0, 0.5]
     err = expect_2(bad, capsys, "replacing the failed run in g", "theta = -0.1241 <= 0")
-    assert "earlier run" not in err
+    assert "earlier simulate" not in err
     assert run(FAILING, capsys)[0] == 0
     assert not (out / "FAILED").exists() and _report(out)["status"] == "completed"
     assert netdsl.read_run(out).times.tolist() == [0.0, 0.5, 1.0, 1.5, 2.0]
@@ -368,7 +368,7 @@ def test_a_run_that_fails_midway_is_readable_says_so_and_is_rerun(scratch, capsy
 def test_hints_for_a_completed_run_do_not_offer_resume(scratch, capsys):
     scene = chem_scene(scratch)
     assert run(["simulate", scene, "--out", "r"], capsys)[0] == 0
-    err = expect_2(["simulate", scene, "--out", "r"], capsys, "earlier run",
+    err = expect_2(["simulate", scene, "--out", "r"], capsys, "earlier simulate",
                    "hint: pass --overwrite to replace them, or choose another --out")
     assert "--resume" not in err
     (scratch / "r" / "checkpoint.npz").unlink()
