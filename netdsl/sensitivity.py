@@ -32,7 +32,7 @@ What ``evaluate`` is:
 Outputs: ``indices.csv`` (``parameter, low, high, nominal, S1, S1_conf, ST, ST_conf``, for
 Morris ``mu_star, mu_star_conf, sigma, mu``, then ``local_dY_du`` and ``local_range_effect`` =
 dY/du (high - low)), for Sobol ``second_order.csv`` (``parameter_1, parameter_2, S2, S2_conf``),
-``samples.csv`` (every sample and its output) and ``indices.png`` (the indices as bars with
+``samples.csv`` (every sample and its output) and (``plot``) ``indices.png`` (the indices as bars with
 their confidence intervals beside the local effects).
 """
 

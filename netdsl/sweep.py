@@ -21,7 +21,7 @@ in grid order: one column per grid key (its value text), ``status`` (ok / failed
 ``wall_s`` (the task's wall time, s, including kernel loading), ``peak_mb`` (the worker's peak
 resident memory during the task, sampled every 50 ms), ``folder``, then the final-time row of
 the run's ``summary.csv`` (``t`` and every column; ``inner_radius_z0`` for tubes) and, for tubes,
-``thickness_z0`` (wall thickness at Z = 0, mm). ``OUT/sweep.png`` overlays the variants'
+``thickness_z0`` (wall thickness at Z = 0, mm). ``OUT/sweep.png`` (``plot``) overlays the variants'
 final profiles (tubes: along Z at the inner wall; other meshes, the graft block: along X on
 the top face at Y = 0): theta, the growth species and, for tubes, thickness vs Z (paper
 Fig. 10), and the growth species' minimum and maximum over the mesh vs time (paper Fig. 7).

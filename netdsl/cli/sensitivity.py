@@ -10,7 +10,8 @@ from netdsl.errors import NetdslError
 from netdsl.scene.schema import parse_assignments
 
 HELP = ("Global sensitivity (SALib: Sobol, Morris, FAST) of a species of a network at "
-        "equilibrium or at a time, or of a scene's summary column; indices.csv, indices.png.")
+        "equilibrium or at a time, or of a scene's summary column; indices.csv (indices.png "
+        "with --plot).")
 EXAMPLE = ("netdsl sensitivity models/aneurysm.net --observe MMP --at-equilibrium "
            "--vary kd=0.5:2 --vary c_max=0.3:0.7 --out runs/sa --plot\n"
            "  netdsl sensitivity models/aneurysm_case1.toml --observe theta_max@8 "

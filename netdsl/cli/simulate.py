@@ -66,6 +66,9 @@ def run(args: argparse.Namespace) -> int:
         raise NetdslError(f"--plot {args.plot}: for a scene --plot takes no file name (the "
                           "plots are written into the output folder); use --plot alone, and "
                           "--out to choose the folder")
+    if scene and args.resume and args.overwrite:
+        raise NetdslError("--resume and --overwrite exclude each other: --resume continues the "
+                          "earlier run, --overwrite removes it")
     if scene:
         return _scene(args)
     return _well_mixed(args)

@@ -9,7 +9,8 @@ from netdsl.errors import NetdslError
 from netdsl.scene.schema import parse_assignments
 
 HELP = ("Parameter sweep of a scene: the product (or --zip) of --grid lists, each variant one "
-        "task on a local Dask cluster or an existing scheduler; sweep.csv and sweep.png.")
+        "task on a local Dask cluster or an existing scheduler; sweep.csv (sweep.png with "
+        "--plot).")
 EXAMPLE = ("netdsl sweep models/graft_case1.toml --grid Dc=0,1e-5,1e-4,1e-3 "
            "--out runs/graft1_sweep --workers 4 --plot")
 

@@ -190,3 +190,13 @@ def test_a_failed_simulates_folder_is_rerun_into_without_overwrite(scratch, caps
     (scratch / "r" / "FAILED").write_text("diverged\n")
     assert run(["simulate", "chem.toml", "--out", "r"], capsys)[0] == 0
     assert not (scratch / "r" / "FAILED").exists()
+
+
+@pytest.mark.parametrize("command, keep, extra", [
+    ("simulate", "--resume", []), ("sweep", "--reuse", ["--grid", "kdC=1,2"]),
+    ("study", "--reuse", [])])
+def test_keeping_and_overwriting_exclude_each_other(scratch, capsys, command, keep, extra):
+    status, err = run([command, "chem.toml", *extra, keep, "--overwrite", "--out", "o"],
+                      capsys)
+    assert status == 2 and f"{keep} and --overwrite exclude each other" in err, err
+    assert not (scratch / "o").exists()
