@@ -3,8 +3,10 @@ equal plain `netdsl simulate` runs bit for bit, failures are rows, a killed work
 is rerun, --reuse runs nothing, bad input exits 2 with one line."""
 
 import csv
+import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -70,7 +72,13 @@ def test_four_variants_equal_plain_runs_to_the_last_bit_and_reuse_runs_nothing(
         executor, tmp_path):
     out = tmp_path / "sweep"
     grid = {"kdC": ["0.25", "0.5"], "time.dt": ["0.2", "0.1"]}
-    rows = sweep.run_sweep(GRAFT, grid, out, settings=SHORT, executor=executor, plot=True)
+    log = io.StringIO()
+    rows = sweep.run_sweep(GRAFT, grid, out, settings=SHORT, executor=executor, plot=True,
+                           log=log)
+    shown = log.getvalue().splitlines()       # a line per variant, then the progress bar
+    assert len(shown) == 8 and shown[0].startswith("  kdC=") and ": ok, " in shown[0]
+    assert re.fullmatch(r"\[#{7}\.{23}\] 1/4 variants, \d+ s, about \d+ s left", shown[1])
+    assert re.fullmatch(r"\[#{30}\] 4/4 variants, \d+ s", shown[7])
     assert [(r["kdC"], r["time.dt"], r["status"]) for r in rows] == [
         ("0.25", "0.2", "ok"), ("0.25", "0.1", "ok"), ("0.5", "0.2", "ok"), ("0.5", "0.1", "ok")]
     table = _rows(out / "sweep.csv")
