@@ -222,7 +222,7 @@ def test_rerun_refuses_an_earlier_runs_folder_unless_overwrite(scratch, capsys):
     assert list((scratch / "r").glob("*.png"))
     (scratch / "r" / "notes.txt").write_text("mine")
     before = (scratch / "r" / "summary.csv").stat().st_mtime_ns
-    expect_2(["simulate", scene, "--out", "r"], capsys, "earlier run", "--overwrite")
+    expect_2(["simulate", scene, "--out", "r"], capsys, "earlier simulate", "--overwrite")
     assert (scratch / "r" / "summary.csv").stat().st_mtime_ns == before
     assert run(["simulate", scene, "--out", "r", "--overwrite"], capsys)[0] == 0
     assert not list((scratch / "r").glob("*.png"))          # old plots removed
@@ -310,7 +310,90 @@ def test_a_misspelt_scene_key_is_an_error_in_every_command(scratch, capsys, comm
 @pytest.mark.parametrize("option", [["--set", "growth.gian=2"], ["--grid", "growth.gian=1,2"]])
 def test_a_misspelt_key_in_set_or_grid_is_an_error_before_any_run(scratch, capsys, option):
     command = "simulate" if option[0] == "--set" else "sweep"
+    where = "[growth.gian]" if option[0] == "--set" else "--grid growth.gian=1: error: unknown"
     err = expect_2([command, "models/graft_case1.toml", *option, "--out", "o"], capsys,
-                   "[growth.gian]", "did you mean growth.gain?")
+                   where, "did you mean growth.gain?")
     _one_line(err)
     assert not (scratch / "o").exists()
+
+
+# ----------------------------------------------------------------------------- issue 29.2
+
+def _report(folder):
+    return json.loads((folder / "run.json").read_text())
+
+
+@pytest.mark.slow
+def test_a_run_that_fails_before_its_first_output_never_blocks_its_rerun(scratch, capsys):
+    """A pressure that cannot be carried fails in the ramp, before t = 0 is written: the
+    folder says so (FAILED, run.json) and holds no series; the rerun runs (and fails the same
+    way), and --resume points at a plain rerun, which is not refused."""
+    argv = ["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse", "--set",
+            "boundary.pressure.value=50", "--out", "x"]
+    first = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
+    out = scratch / "x"
+    assert sorted(p.name for p in out.iterdir()) == ["FAILED", "run.json"]
+    assert (out / "FAILED").read_text().startswith("pressure ramp step 1/10 did not converge")
+    assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] is None
+    again = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
+    assert "earlier simulate" not in again and first.splitlines()[-1] == again.splitlines()[-1]
+    resume = expect_2(argv + ["--resume"], capsys, "no checkpoint",
+                      "hint: run without --resume to start the run")
+    assert "--overwrite" not in resume
+
+
+FAILING = ["simulate", "models/graft_case1.toml", "--resolution", "coarse", "--set",
+           "time.end=2", "--out", "g"]
+
+
+def test_a_run_that_fails_midway_is_readable_says_so_and_is_rerun(scratch, capsys):
+    """A growth gain that shrinks the tissue to nothing fails at t = 0.75: the outputs before
+    it are readable, FAILED holds the message, and the same command (then a good gain) runs
+    again without --overwrite."""
+    import netdsl
+
+    bad = FAILING + ["--set", "growth.gain=-50"]
+    expect_2(bad, capsys, "growth stretch theta = -0.1241 <= 0 at t = 0.75 year")
+    out = scratch / "g"
+    assert (out / "FAILED").read_text().startswith("growth stretch theta = -0.1241 <= 0")
+    assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] == 0.5
+    assert netdsl.read_run(out).times.tolist() == [0.0, 0.5]
+    err = expect_2(bad, capsys, "replacing the failed run in g", "theta = -0.1241 <= 0")
+    assert "earlier simulate" not in err
+    assert run(FAILING, capsys)[0] == 0
+    assert not (out / "FAILED").exists() and _report(out)["status"] == "completed"
+    assert netdsl.read_run(out).times.tolist() == [0.0, 0.5, 1.0, 1.5, 2.0]
+
+
+def test_hints_for_a_completed_run_do_not_offer_resume(scratch, capsys):
+    scene = chem_scene(scratch)
+    assert run(["simulate", scene, "--out", "r"], capsys)[0] == 0
+    err = expect_2(["simulate", scene, "--out", "r"], capsys, "earlier simulate",
+                   "hint: pass --overwrite to replace them, or choose another --out")
+    assert "--resume" not in err
+    (scratch / "r" / "checkpoint.npz").unlink()
+    expect_2(["simulate", scene, "--out", "r", "--resume"], capsys, "no checkpoint",
+             "hint: run without --resume and with --overwrite to start again")
+    assert run(["simulate", scene, "--out", "r", "--overwrite"], capsys)[0] == 0
+
+
+@pytest.mark.slow
+def test_a_run_stopped_before_its_first_output_says_so_and_does_not_block(scratch):
+    """SIGTERM in the pressure ramp (before t = 0 is written): the message does not offer
+    --resume (there is no checkpoint), and the folder does not block a rerun."""
+    argv = [sys.executable, "-m", "netdsl", "simulate", "models/aneurysm_case1.toml", "--set",
+            "boundary.pressure.value=50", "--out", "z"]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:                 # the plan is printed before the ramp starts
+        if line.strip().startswith("time:"):
+            break
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 143
+    err = proc.stderr.read()
+    assert "interrupted by SIGTERM before the first output; nothing to resume: rerun to " \
+           "start" in err and "--resume" not in err, err
+    assert sorted(p.name for p in (scratch / "z").iterdir()) == ["run.json"]
+    assert json.loads((scratch / "z" / "run.json").read_text())["status"] == "interrupted"
+    assert main(["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse", "--set",
+                 "time.end=0.5", "--out", "z"]) == 0
