@@ -46,7 +46,7 @@ def run_study(name: str, args) -> str:
     out = Path(args.out) / name
     cmd = [sys.executable, "-m", "netdsl", "sweep", f"models/{scene}.toml", "--grid", grid,
            "--resolution", resolution, "--workers", str(args.workers), "--out", str(out),
-           "--reuse"]
+           "--reuse", "--plot"]
     start = time.perf_counter()
     subprocess.run(cmd, check=True, cwd=ROOT)
     wall = time.perf_counter() - start
@@ -77,7 +77,7 @@ def run_hill(args) -> str:
     """The Sobol indices of the aneurysm network's steady MMP in its Hill parameters."""
     out = Path(args.out) / "hill"
     subprocess.run([sys.executable, "-m", "netdsl", "sensitivity", "models/aneurysm.net", *HILL,
-                    "--out", str(out)], check=True, cwd=ROOT)
+                    "--out", str(out), "--overwrite"], check=True, cwd=ROOT)
     with open(out / "indices.csv") as f:
         rows = list(csv.DictReader(f))
     lines = ["## hill: which Hill parameters control MMP at TGFb = 0.5?\n",

@@ -53,7 +53,8 @@ def bench_sobol() -> None:
             load = os.getloadavg()[0]
             cpu0 = _children_cpu()
             start = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "netdsl", *SOBOL, "--out", out], env=env,
+            subprocess.run([sys.executable, "-m", "netdsl", *SOBOL, "--out", out, "--overwrite"],
+                           env=env,
                            check=True, capture_output=True)
             wall = time.perf_counter() - start
             print(f"| {label} | {wall:.2f} | {_children_cpu() - cpu0:.2f} | {load:.2f} |")

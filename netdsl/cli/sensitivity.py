@@ -79,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
                         timeout=args.scheduler_timeout) \
         if scene or args.workers is not None or args.scheduler else None
     try:
+        if args.scheduler:
+            executor.start()      # an unreachable scheduler is the first and only message
         analysis, rows = run_sensitivity(
             args.model, args.observe, vary, args.out, method=args.method, samples=args.samples,
             at_equilibrium=args.at_equilibrium, t_end=args.t_end, settings=settings,

@@ -109,9 +109,8 @@ def _scene(args: argparse.Namespace) -> int:
 def _well_mixed(args: argparse.Namespace) -> int:
     from netdsl.chemistry.wellmixed import simulate_well_mixed
     from netdsl.codegen import compile_system
-    from netdsl.formats import load_model, output_columns
-
     from netdsl.chemistry.wellmixed import output_times
+    from netdsl.formats import load_model, output_columns
     from netdsl.output.writers import check_writable_file
 
     if args.t_end is None or args.dt is None:
@@ -131,7 +130,7 @@ def _well_mixed(args: argparse.Namespace) -> int:
     t, c = simulate_well_mixed(compiled, np.array(system.initial, float),
                                system.input_row(inputs), np.array(system.param_values),
                                args.t_end, args.dt, rtol=rtol, atol=rtol * 1e-3)
-    names, c = output_columns(network, system, c)    # original ids, extra outputs (groups)
+    names, c = output_columns(network, system, c, t, system.input_row(inputs))  # + derived
     write_table(args.out, ["t"] + names, np.column_stack([t, c]))
     if args.plot:
         from netdsl.output.plots import plot_lines

@@ -60,7 +60,8 @@ def test_empty_model_is_an_error_or_a_clean_compile(scratch, capsys, text, comma
 
 
 def test_non_utf8_model(scratch, capsys):
-    (scratch / "b.net").write_bytes(os.urandom(2000))
+    # bytes that are not UTF-8 (0xff never is) and not XML (no leading "<")
+    (scratch / "b.net").write_bytes(b"species A\n" + bytes(range(128, 256)) * 8)
     expect_2(["compile", "b.net"], capsys, "b.net:", "not UTF-8")
     (scratch / "latin1.net").write_bytes("species A\nspecies caf\xe9\n".encode("latin-1"))
     expect_2(["compile", "latin1.net"], capsys, "latin1.net:2:", "not UTF-8")

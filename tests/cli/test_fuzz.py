@@ -79,7 +79,7 @@ def check_located(err: NetdslError, types: tuple[type, ...]) -> None:
     else:
         assert "\n" not in err.message and err.message.strip() and err.file, str(err)
         if err.line is None:
-            assert err.message == "no species declared" or "not SBML" in err.message, str(err)
+            assert err.message == "no species declared", str(err)
         else:
             where = f"{err.file}:{err.line}" + (f":{err.column}" if err.column else "")
             assert str(err).startswith(f"{where}: error: {err.message}"), str(err)
