@@ -30,12 +30,19 @@ class ModelError(NetdslError):
                 where += f":{self.column}"
         text = f"{where}: error: {self.message}"
         if self.source_line is not None:
-            text += "\n    " + self.source_line.rstrip("\n")
+            line = self.source_line.rstrip("\n")
+            text += "\n    " + _printable(line)
             if self.column is not None:
-                text += "\n    " + " " * (self.column - 1) + "^"
+                text += "\n    " + " " * len(_printable(line[:self.column - 1])) + "^"
         if self.hint:
             text += f"\n  hint: {self.hint}"
         return text
+
+
+def _printable(text: str) -> str:
+    """`text` with control characters escaped (an ESC in a file never reaches the terminal)."""
+    return "".join(c if c.isprintable() or c == "\t" else c.encode("unicode_escape").decode()
+                   for c in text)
 
 
 class NetSyntaxError(ModelError):

@@ -67,6 +67,14 @@ def test_non_utf8_model(scratch, capsys):
     expect_2(["compile", "latin1.net"], capsys, "latin1.net:2:", "not UTF-8")
 
 
+def test_control_characters_of_a_model_line_are_escaped_and_the_caret_follows(scratch, capsys):
+    (scratch / "esc.net").write_text("species A\nA -> @ k\x1b[31m\n")
+    err = expect_2(["compile", "esc.net"], capsys, "esc.net:2:9:", "A -> @ k\\x1b[31m")
+    assert "\x1b" not in err and all(c.isprintable() for c in err.replace("\n", ""))
+    source, caret = err.splitlines()[1:3]
+    assert source.index("\\x1b") == caret.index("^")
+
+
 def test_misspelt_keyword_names_it_and_suggests_the_keyword(scratch, capsys):
     (scratch / "k.net").write_text("specis A\n")
     expect_2(["compile", "k.net"], capsys, "k.net:1:1", "unknown keyword 'specis'",
