@@ -111,13 +111,16 @@ class Scope:
         message says that their values came from an override, not from this line."""
         names = sorted({s.name for e in exprs for s in sp.sympify(e).free_symbols}
                        & set(self.overridden))
+        own = (message, hint)
         if names:
             message += "; " + ", ".join(f"{n} = {self.values[n]:g}" for n in names) + \
                 " comes from --set / the scene's [parameters] (params= in Python)"
             hint = "the model's own definition: " + ", ".join(
                 f"{n} = {_shown(self.overridden[n])}" for n in names) + \
                 (f"; {hint}" if hint else "")
-        return loc.error(message, hint=hint)
+        err = loc.error(message, hint=hint)
+        err.without_override = own   # (message, hint) for a caller that names the override
+        return err
 
     def resolve(self, expr: sp.Expr, loc: Location, what: str) -> sp.Expr:
         """Substitute derived parameters and fields (recursively; ``check_definitions`` has

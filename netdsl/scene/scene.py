@@ -219,6 +219,7 @@ def refused_value(facts: Facts, err) -> Exception:
     if declared is not None and declared.line is not None:
         decl = (f"; {culprit} is declared at {Path(declared.file or model).name}:"
                 f"{declared.line}" + (f" ({_code(declared.text)})" if declared.text else ""))
-    hint = f"; hint: {err.hint}" if err.hint else ""
-    return SceneError(f"{how}: {err.message}{at}{decl}{hint}",
+    message, hint = getattr(err, "without_override", (err.message, err.hint))
+    hint = f"; hint: {hint}" if hint else ""
+    return SceneError(f"{how}: {message}{at}{decl}{hint}",
                       file=facts.file, key=key)
