@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {
     "netdsl": 0, "netdsl.errors": 0, "netdsl.network.functions": 0,
     "netdsl.network.odesystem": 0,
-    "netdsl.language.expressions": 1,
+    "netdsl.language.expressions": 1, "netdsl.language.source": 1,
     "netdsl.network": 2,
     "netdsl.language.parser": 3,
     "netdsl.formats": 4,

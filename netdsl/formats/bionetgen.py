@@ -332,7 +332,7 @@ class _Import:
 
 def bionetgen_to_net(path: str) -> str:
     """The `.net` text of the BioNetGen network at ``path``."""
-    from netdsl.formats import read_utf8
+    from netdsl.language.source import read_utf8
     file = str(path)
     text = read_utf8(file)
     src = _Lines(text, file)

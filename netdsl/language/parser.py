@@ -13,6 +13,7 @@ import sympy as sp
 
 from netdsl.errors import Location, ModelError
 from netdsl.language.expressions import CONSTANTS, expression, parse_tree
+from netdsl.language.source import read_utf8
 from netdsl.network.model import Network
 
 SPECIES_ATTRIBUTES = ("init", "D", "kH", "prescribed")
@@ -178,17 +179,5 @@ def parse_network(text: str, file: str = "<string>", name: str | None = None) ->
 def load_network(path: str | Path) -> Network:
     """Read and parse a `.net` file."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise ModelError(f"cannot read model file: {err.strerror}", file=str(path)) from None
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        before = data[:err.start]
-        line = before.count(b"\n") + 1
-        column = err.start - (before.rfind(b"\n") + 1) + 1
-        raise ModelError(f"the file is not UTF-8 text (byte 0x{data[err.start]:02x} cannot be "
-                         "decoded)", file=str(path), line=line, column=column,
-                         hint="save the file as UTF-8 (plain ASCII is UTF-8)") from None
+    text = read_utf8(path)
     return parse_network(text, file=str(path), name=path.stem)
