@@ -127,7 +127,8 @@ def network_from_text(text: str, file: str, name: str | None = None) -> Network:
     network = parse_network(text, file=file, name=name)
     renames, outputs = read_directives(text)
     network.display_names = renames
-    network.outputs = [o for o in outputs if o in network.params]
+    network.outputs = [o for o in outputs
+                       if o in network.params or o in network.prescribed_species]
     return network
 
 
@@ -156,7 +157,7 @@ def output_columns(network: Network, system, c: np.ndarray, t: np.ndarray | None
 def derived_columns(network: Network, system, c: np.ndarray, t: np.ndarray | None = None,
                     x: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
     """The network's extra outputs (BioNetGen groups, SBML species set by assignment rules:
-    derived parameters named by ``# output:`` lines) on the states c [nt, ns]: (their netdsl
+    derived parameters and prescribed species named by ``# output:`` lines) on the states c [nt, ns]: (their netdsl
     names, values [nt, k]). A column that reads time or an input needs the times t [nt] and
     the run's input row x [nf] (``system.input_row(inputs)``); without them it is left out
     with a warning."""
@@ -168,7 +169,7 @@ def derived_columns(network: Network, system, c: np.ndarray, t: np.ndarray | Non
     derived.update(system.resolved_prescribed())
     columns, kept = [np.zeros((c.shape[0], 0))], []
     for out in outputs:
-        expr = network.params[out]
+        expr = network.params.get(out, sp.Symbol(out))    # a parameter or a prescribed species
         for _ in range(len(derived) + 2):          # derived parameters and inputs, then numbers
             new = expr.xreplace(derived)
             if new == expr:

@@ -9,8 +9,8 @@ Semantics (README "Bring your model"):
   any other law becomes ``param <reaction id> = <law>`` and a rate term of each species it changes.
 - boundary or constant species without rules are prescribed inputs (their initial value, so
   ``--set`` can change them); a species set by an assignment rule is prescribed by that rule,
-  or a derived parameter when the rule reads solved species (then an output column all the
-  same, after the solved species); rate rules are rates; parameters
+  or a derived parameter when the rule reads solved species; either way an output column,
+  after the solved species; rate rules are rates; parameters
   with a rate rule are solved species; assignment rules give derived parameters; initial
   assignments give initial values; function definitions are expanded; reaction-local parameters
   keep their id unless it clashes (then ``<reaction>_<id>``).
@@ -307,6 +307,8 @@ class _Import:
                 why = "assignment rule" if sid in self.assign else \
                     ("boundary" if s.getBoundaryCondition() else "constant") + " species"
                 net.add_species(name, prescribed=value, comment=f"{comment}; {why}")
+                if sid in self.assign:
+                    net.outputs.append(name)              # a column, as other tools show it
             else:
                 net.add_species(name, init=self._init_constant(self._initial(sid, s)),
                                 comment=comment)

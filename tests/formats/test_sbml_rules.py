@@ -138,9 +138,11 @@ def test_aneurysm_exported_to_sbml_runs_like_the_net_file(tmp_path, capsys):
         assert main(["simulate", str(xml), "--t-end", "10", "--dt", "0.5", "--out", str(a)]) == 0
     assert main(["simulate", str(MODELS / "aneurysm.net"), "--t-end", "10", "--dt", "0.5",
                  "--set", "Z=0", "--out", str(b)]) == 0
-    assert a.read_text().splitlines()[0] == b.read_text().splitlines()[0]
+    # the export writes the prescribed TGFb as a rule species: a column of the SBML run, as
+    # roadrunner and COPASI show it
+    assert a.read_text().splitlines()[0] == b.read_text().splitlines()[0] + ",TGFb"
     x, y = (np.loadtxt(p, delimiter=",", skiprows=1) for p in (a, b))
-    assert x.shape == (21, 5) and y[-1, 1] > 0.4             # MAPK rises from 0
+    assert x.shape == (21, 6) and y[-1, 1] > 0.4             # MAPK rises from 0
     for k in range(1, 5):
         assert_close_to_peak(x[:, k], y[:, k], f"column {k}", tol=1e-8)
 
@@ -156,3 +158,33 @@ def test_a_rule_species_reading_inputs_and_time(tmp_path):
         assert_close_to_peak(cols["S"], ref["[S]"], "S")
         run = load_api_model(path).simulate(10.0, 0.5, inputs={"B": 5.0})
     assert np.allclose(run["KT"], 1 + 5 + 0.1 * run.t, rtol=1e-9)
+
+
+# a boundary species driven by a rule of parameters and time only: a prescribed input of the
+# network that roadrunner and COPASI still report as a species column
+DRIVEN = """
+model driven
+  compartment cell = 1;
+  species A in cell = 0, $L in cell;
+  L := L0*(1 + sin(w*time));
+  L0 = 2; w = 0.5; kon = 0.3; koff = 0.2;
+  R1: -> A; cell*kon*L;
+  R2: A -> ; cell*koff*A;
+end
+"""
+
+
+def test_a_boundary_species_driven_by_parameters_and_time_is_a_column(tmp_path):
+    path = _file(tmp_path, "driven", DRIVEN)
+    assert "# output: L" in convert(path)
+    out = tmp_path / "run.csv"
+    assert main(["simulate", str(path), "--t-end", "20", "--dt", "0.5", "--out", str(out)]) == 0
+    assert out.read_text().splitlines()[0] == "t,A,L"
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    t = table[:, 0]
+    np.testing.assert_allclose(table[:, 2], 2 * (1 + np.sin(0.5 * t)), rtol=1e-10)
+    ref = run_roadrunner(path.read_text(), t, ["[A]", "[L]"])
+    assert_close_to_peak(table[:, 1], ref["[A]"], "A")
+    assert_close_to_peak(table[:, 2], ref["[L]"], "L")
+    run = load_api_model(path).simulate(20.0, 0.5)
+    assert run.names == ("A", "L") and np.allclose(run["L"], table[:, 2], rtol=1e-12)
