@@ -10,6 +10,7 @@ internal error (a one-line summary and the path of a full report: traceback, arg
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
 import platform
 import sys
@@ -30,22 +31,50 @@ COMMANDS = {"compile": compile, "simulate": simulate, "equilibrium": equilibrium
 COMMANDS.update({"import": import_, "export": export})   # other tools' formats in and out
 
 
-def parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(prog="netdsl", description="Reaction networks coupled to "
-                                  "kinematic growth: compile, simulate, find steady states.")
+class Parser(argparse.ArgumentParser):
+    """argparse with a usage mistake as one line and exit status 2 (no usage block)."""
+
+    commands: dict[str, argparse.ArgumentParser]
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def parser() -> Parser:
+    top = Parser(prog="netdsl", description="Reaction networks coupled to "
+                 "kinematic growth: compile, simulate, find steady states.")
     top.add_argument("--version", action="version", version=f"netdsl {__version__}")
     sub = top.add_subparsers(dest="command", required=True)
+    top.commands = {}
     for name, module in COMMANDS.items():
-        module.add_arguments(sub.add_parser(
+        top.commands[name] = sub.add_parser(
             name, help=module.HELP, description=module.HELP,
             epilog="example:\n  " + module.EXAMPLE,
-            formatter_class=argparse.RawDescriptionHelpFormatter))
+            formatter_class=argparse.RawDescriptionHelpFormatter)
+        module.add_arguments(top.commands[name])
     return top
+
+
+def _unknown_options(command: argparse.ArgumentParser, extra: list[str]) -> str:
+    """The message for arguments ``command`` does not take, with the nearest option names."""
+    known = [o for action in command._actions for o in action.option_strings]
+    hints = []
+    for word in extra:
+        if word.startswith("-"):
+            near = difflib.get_close_matches(word.split("=")[0], known, n=1, cutoff=0.75)
+            hints.append(f"did you mean {near[0]} for {word}?" if near else
+                         f"{command.prog} has no option {word}")
+    return f"unrecognized arguments: {' '.join(extra)}" + (f"; {'; '.join(hints)}"
+                                                           if hints else "")
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = parser().parse_args(argv)
+    top = parser()
+    args, extra = top.parse_known_args(argv)
+    if extra:
+        top.commands[args.command].error(_unknown_options(top.commands[args.command], extra))
     return guarded(lambda: COMMANDS[args.command].run(args), argv,
                    lambda: getattr(args, "out", None))     # a command may resolve it
 

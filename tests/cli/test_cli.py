@@ -73,3 +73,22 @@ def test_jobs_is_not_an_option_any_more(command, capsys):
               *(["--observe", "theta_max"] if command == "sensitivity" else [])])
     assert exit_.value.code == 2
     assert "unrecognized arguments: --jobs 2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["sweep", "models/graft_case1.toml", "--no-plot"],
+     "netdsl sweep: error: unrecognized arguments: --no-plot; did you mean --plot for "
+     "--no-plot? (see netdsl sweep --help)"),
+    (["study", "models/graft_case1.toml", "--dt", "0.1"],
+     "netdsl study: error: unrecognized arguments: --dt 0.1; netdsl study has no option --dt "
+     "(see netdsl study --help)"),
+    (["simulate"], "netdsl simulate: error: the following arguments are required: model "
+     "(see netdsl simulate --help)"),
+    (["bogus"], "netdsl: error: argument command: invalid choice: 'bogus'"),
+])
+def test_a_usage_mistake_is_one_line_with_exit_2(argv, line, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith(line), err
