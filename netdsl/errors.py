@@ -13,7 +13,13 @@ class ModelError(NetdslError):
     """A problem in a `.net` model, located by file, line and column when known.
 
     `source_line` is the text of the offending line; the message then shows it with a caret.
+    A value the model refuses names in `overrides` the overridden parameters it reads
+    (``--set``, a scene's [parameters], ``params=``), and `without_override` is the (message,
+    hint) without the generic note on them, for a caller that says where each was set.
     """
+
+    overrides: tuple[str, ...] = ()
+    without_override: tuple[str, str | None] | None = None
 
     def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
                  column: int | None = None, source_line: str | None = None,

@@ -111,15 +111,14 @@ class Scope:
         message says that their values came from an override, not from this line."""
         names = sorted({s.name for e in exprs for s in sp.sympify(e).free_symbols}
                        & set(self.overridden))
-        own = (message, hint)
-        if names:
-            message += "; " + ", ".join(f"{n} = {self.values[n]:g}" for n in names) + \
-                " comes from --set / the scene's [parameters] (params= in Python)"
-            hint = "the model's own definition: " + ", ".join(
-                f"{n} = {_shown(self.overridden[n])}" for n in names) + \
-                (f"; {hint}" if hint else "")
-        err = loc.error(message, hint=hint)
-        err.without_override = own   # (message, hint) for a caller that names the override
+        if not names:
+            return loc.error(message, hint=hint)
+        noted = message + "; " + ", ".join(f"{n} = {self.values[n]:g}" for n in names) + \
+            " comes from --set / the scene's [parameters] (params= in Python)"
+        own = "the model's own definition: " + ", ".join(
+            f"{n} = {_shown(self.overridden[n])}" for n in names)
+        err = loc.error(noted, hint=own + (f"; {hint}" if hint else ""))
+        err.overrides, err.without_override = tuple(names), (message, hint)
         return err
 
     def resolve(self, expr: sp.Expr, loc: Location, what: str) -> sp.Expr:

@@ -174,15 +174,6 @@ class Facts(Scene):
         return SceneError(message, file=self.file, key=key)
 
 
-def _accepted(network, values: dict) -> bool:
-    """The model converts with these parameter values."""
-    try:
-        network.to_ode_system(values)
-    except ModelError:
-        return False
-    return True
-
-
 def _where(facts: Facts, name: str) -> tuple[str | None, str]:
     """(dotted key or None, how it was set) of a [parameters] name: by `--set NAME=VALUE`
     (either spelling of the key) or in the scene's [parameters]."""
@@ -200,13 +191,11 @@ def _code(line: str) -> str:
 
 def refused_value(facts: Facts, err) -> Exception:
     """The ModelError `err` of the model at the scene's parameter values, as a SceneError
-    naming the value that caused it (tried one at a time), how it was set and the .net lines
+    naming the overridden value it reads (`err.overrides`), how it was set and the .net lines
     of the refusal and of the parameter's declaration; `err` itself when the model refuses
-    its own values or no single value is to blame."""
+    its own values."""
     network, values = facts.network, facts.data["parameters"]
-    if not values or not _accepted(network, {}):
-        return err
-    culprit = next((n for n in values if not _accepted(network, {n: values[n]})), None)
+    culprit = next((n for n in err.overrides if n in values), None)
     if culprit is None:
         return err
     key, how = _where(facts, culprit)
@@ -219,7 +208,7 @@ def refused_value(facts: Facts, err) -> Exception:
     if declared is not None and declared.line is not None:
         decl = (f"; {culprit} is declared at {Path(declared.file or model).name}:"
                 f"{declared.line}" + (f" ({_code(declared.text)})" if declared.text else ""))
-    message, hint = getattr(err, "without_override", (err.message, err.hint))
+    message, hint = err.without_override
     hint = f"; hint: {hint}" if hint else ""
     return SceneError(f"{how}: {message}{at}{decl}{hint}",
                       file=facts.file, key=key)
