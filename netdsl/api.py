@@ -29,7 +29,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from netdsl.errors import ModelError, NetdslError, SceneError
+from netdsl.errors import ModelError, NetdslError, SceneError, finite_number
 from netdsl.scene.scene import Scene as SceneBase
 
 __all__ = ["Model", "Trajectory", "Equilibrium", "Scene", "Run", "load_model", "load_scene",
@@ -39,16 +39,6 @@ __all__ = ["Model", "Trajectory", "Equilibrium", "Scene", "Run", "load_model", "
 _RESERVED = ("X", "Y", "Z", "t", "tr_sigma", "J", "theta")
 
 
-def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool):
-        raise NetdslError(f"{what}: expected a number, got {value!r}")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise NetdslError(f"{what}: expected a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise NetdslError(f"{what}: expected a finite number, got {value!r}")
-    return x
 
 
 # ----- models -------------------------------------------------------------------------------
@@ -115,8 +105,8 @@ class Model:
                     if name in self.network.params else ""
                 raise ModelError(f"no input named {name!r} in the model{extra}",
                                  file=self._where(), hint="inputs: " + ", ".join(known_inputs))
-        text = {k: repr(_number(v, f"params[{k!r}]")) for k, v in params.items()}
-        text.update({k: repr(_number(v, f"inputs[{k!r}]")) for k, v in inputs.items()})
+        text = {k: repr(finite_number(v, f"params[{k!r}]")) for k, v in params.items()}
+        text.update({k: repr(finite_number(v, f"inputs[{k!r}]")) for k, v in inputs.items()})
         return self.network.split_assignments(text)
 
     def _system(self, params: dict, fixed: Iterable[str]):
@@ -155,12 +145,12 @@ class Model:
         """
         from netdsl.chemistry.wellmixed import simulate_well_mixed
 
-        t_end, dt = _number(t_end, "t_end"), _number(dt, "dt")
+        t_end, dt = finite_number(t_end, "t_end"), finite_number(dt, "dt")
         if not (t_end > 0 and dt > 0):
             raise NetdslError(f"t_end and dt must be positive (got t_end = {t_end:g}, "
                               f"dt = {dt:g})")
-        rtol = _number(rtol, "rtol")
-        atol = rtol * 1e-3 if atol is None else _number(atol, "atol")
+        rtol = finite_number(rtol, "rtol")
+        atol = rtol * 1e-3 if atol is None else finite_number(atol, "atol")
         p, x = self._split(params, inputs)
         system, compiled = self._system(p, x)
         names = tuple(s.name for s in system.states)
@@ -169,7 +159,7 @@ class Model:
             if name not in names:
                 raise ModelError(f"initial: no solved species named {name!r}",
                                  file=self._where(), hint="species: " + ", ".join(names))
-            c0[names.index(name)] = _number(value, f"initial[{name!r}]")
+            c0[names.index(name)] = finite_number(value, f"initial[{name!r}]")
         t, c = simulate_well_mixed(compiled, c0, system.input_row(x),
                                    np.array(system.param_values), t_end, dt, rtol=rtol,
                                    atol=atol)
@@ -210,7 +200,7 @@ class Model:
                 if name not in names:
                     raise ModelError(f"guess: no solved species named {name!r}",
                                      file=self._where(), hint="species: " + ", ".join(names))
-                c_guess[names.index(name)] = _number(value, f"guess[{name!r}]")
+                c_guess[names.index(name)] = finite_number(value, f"guess[{name!r}]")
         result = sweep(compiled, input, values, system.input_row(x),
                        np.array(system.param_values), c_guess=c_guess)
         return Equilibrium(input, result.values, tuple(result.state_names), result.states,

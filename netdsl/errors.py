@@ -116,3 +116,18 @@ class Location:
 
 
 NOWHERE = Location()
+
+
+def finite_number(value, what: str) -> float:
+    """A user's value as a finite float; a NetdslError naming `what` otherwise (a bool, text
+    that is not a number, nan or inf)."""
+    import math
+    if isinstance(value, bool):
+        raise NetdslError(f"{what}: expected a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise NetdslError(f"{what}: expected a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise NetdslError(f"{what}: expected a finite number, got {value!r}")
+    return x

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field as dataclass_field
 from pathlib import Path
 
 import numpy as np
 
-from netdsl.errors import NetdslError
+from netdsl.errors import NetdslError, finite_number
 
 
 class RunFolderError(NetdslError):
@@ -87,7 +86,7 @@ class Run:
     def step_of(self, time: float) -> int:
         """Index of the output time equal to ``time`` (year, to 1e-9 relative); else an error
         listing the output times."""
-        t = _time_value(time)
+        t = finite_number(time, "time")
         hits = np.flatnonzero(np.abs(self.times - t) <= 1e-9 * max(1.0, abs(t)))
         if hits.size == 0:
             raise RunFolderError(f"{self.path}: no output at t = {t:g} (output times: "
@@ -115,17 +114,6 @@ class Run:
         return self.read(step, name)
 
 
-def _time_value(time) -> float:
-    """A time (year) given as a number; NetdslError otherwise."""
-    if isinstance(time, bool):
-        raise NetdslError(f"time: expected a number, got {time!r}")
-    try:
-        t = float(time)
-    except (TypeError, ValueError):
-        raise NetdslError(f"time: expected a number, got {time!r}") from None
-    if not math.isfinite(t):
-        raise NetdslError(f"time: expected a finite number, got {time!r}")
-    return t
 
 
 def read_run(path: str | Path) -> Run:
