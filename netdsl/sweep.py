@@ -432,21 +432,26 @@ def sweep_jobs(scene_path: str, grid: dict[str, list[str]], settings: dict[str, 
     if not grid:
         raise NetdslError("nothing to sweep: give at least one --grid KEY=V1,V2,...")
     check_keys(scene_path, settings, grid)
-    for key, values in grid.items():
-        for value in values:
-            try:
-                fingerprint(scene_path, {**settings, key: value})
-            except NetdslError as err:
-                raise blamed(f"--grid {key}={value}", [key], err) from None
     jobs = []
     for values in variants(grid, zip_lists):
         name = variant_name(values)
         try:
             record = fingerprint(scene_path, {**settings, **values})
         except NetdslError as err:
-            raise blamed(f"--grid variant {name}", list(values), err) from None
+            raise _blamed_variant(values, name, err) from None
         jobs.append(Job(name, values, {**settings, **values}, record))
     return jobs
+
+
+def _blamed_variant(values: dict[str, str], name: str, err: NetdslError) -> NetdslError:
+    """`err` of loading a variant, blamed on its one --grid value at fault (the key the error
+    names, or the only key), else on the variant."""
+    key = getattr(err, "key", None)
+    culprit = next((k for k in values if key in (k, f"parameters.{k}")),
+                   next(iter(values)) if len(values) == 1 else None)
+    if culprit is None:
+        return blamed(f"--grid variant {name}", list(values), err)
+    return blamed(f"--grid {culprit}={values[culprit]}", [culprit], err)
 
 
 def run_sweep(scene_path: str | Path, grid: dict[str, list[str]],

@@ -200,3 +200,11 @@ def test_keeping_and_overwriting_exclude_each_other(scratch, capsys, command, ke
                       capsys)
     assert status == 2 and f"{keep} and --overwrite exclude each other" in err, err
     assert not (scratch / "o").exists()
+
+
+def test_a_bad_value_of_a_two_key_grid_is_blamed_on_its_key(tmp_path, capsys):
+    status, err = run(["sweep", MODELS / "aneurysm_case1.toml", "--grid", "time.dt=0.1,0.05",
+                       "--grid", "Dm=0,abc", "--out", tmp_path / "s"], capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("--grid Dm=abc: error: expected number, got str 'abc'"), err
+    assert not (tmp_path / "s").exists()
