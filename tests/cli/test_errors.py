@@ -389,14 +389,17 @@ def test_hints_for_a_completed_run_do_not_offer_resume(scratch, capsys):
 @pytest.mark.slow
 def test_a_run_stopped_before_its_first_output_says_so_and_does_not_block(scratch):
     """SIGTERM in the pressure ramp (before t = 0 is written): the message does not offer
-    --resume (there is no checkpoint), and the folder does not block a rerun."""
-    argv = [sys.executable, "-m", "netdsl", "simulate", "models/aneurysm_case1.toml", "--set",
-            "boundary.pressure.value=50", "--out", "z"]
+    --resume (there is no checkpoint), and the folder does not block a rerun. The coarse ramp
+    of 10,000 steps (about 15 s) is still running when the signal comes 3 s after the plan (a
+    diverging pressure could end the run first; a reference mesh's set-up could outlast 1 s)."""
+    argv = [sys.executable, "-m", "netdsl", "simulate", "models/aneurysm_case1.toml",
+            "--resolution", "coarse", "--set", "boundary.pressure.ramp_steps=10000",
+            "--out", "z"]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
     for line in proc.stderr:                 # the plan is printed before the ramp starts
         if line.strip().startswith("time:"):
             break
-    time.sleep(1.0)
+    time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=120) == 143
     err = proc.stderr.read()
