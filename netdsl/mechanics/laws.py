@@ -3,8 +3,13 @@
 A law is a strain energy W per unit intermediate volume (MPa) written in netdsl's expression
 syntax in the invariants of Ce = FeᵀFe and named parameters:
 
-  I1 = tr Ce,  I2 = ½ (I1² − tr Ce²),  J = det Fe,  I4 = a·Ce a,  I6 = b·Ce b,  I8 = a·Ce b,
+  I1 = tr Ce,  I2 = ½ (I1² − tr Ce²),  J = det Fe,  I4 = a·Ce a,  I5 = a·Ce² a,
+  I6 = b·Ce b,  I7 = b·Ce² b,  I8 = a·Ce b,
 
+and the isochoric invariants of C̄e = J^(−2/3) Ce: I1bar = J^(−2/3) I1, I2bar = J^(−4/3) I2,
+I4bar = J^(−2/3) I4, I5bar = J^(−4/3) I5, I6bar = J^(−2/3) I6, I7bar = J^(−4/3) I7,
+I8bar = J^(−2/3) I8. A law may give a separate volumetric energy U(J) (`volumetric`); the
+energy W is then `energy` + U, and the mixed formulation evaluates U at each element's mean J.
 a and b the unit directions of two fibre families in the intermediate configuration,
 a = Fg a0/|Fg a0| and b = Fg b0/|Fg b0| for a0, b0 fields of the reference coordinates
 (`netdsl.mechanics.directions`): growth carries the fibres with it. Stress and
@@ -33,8 +38,15 @@ import sympy as sp
 
 from netdsl.errors import ModelError, NetdslError, SceneError
 
-INVARIANTS = ("I1", "I2", "J", "I4", "I6", "I8")
-FIBRE_INVARIANTS = {"I4": "a", "I6": "b", "I8": "ab"}
+ISOCHORIC = ("I1bar", "I2bar", "I4bar", "I5bar", "I6bar", "I7bar", "I8bar")
+INVARIANTS = ("I1", "I2", "J", "I4", "I5", "I6", "I7", "I8") + ISOCHORIC
+# which fibre directions an invariant reads
+FIBRE_INVARIANTS = {"I4": "a", "I5": "a", "I6": "b", "I7": "b", "I8": "ab",
+                    "I4bar": "a", "I5bar": "a", "I6bar": "b", "I7bar": "b", "I8bar": "ab"}
+# (power of J, the invariant of Ce) of each isochoric invariant: I1bar = J^(-2/3) I1, ...
+ISOCHORIC_OF = {"I1bar": (-2 / 3, "I1"), "I2bar": (-4 / 3, "I2"), "I4bar": (-2 / 3, "I4"),
+                "I5bar": (-4 / 3, "I5"), "I6bar": (-2 / 3, "I6"), "I7bar": (-4 / 3, "I7"),
+                "I8bar": (-2 / 3, "I8")}
 
 _HGO_FIBRE = ("k1/(2*k2)*(step({E})*(exp(k2*({E})^2) - 1))")
 _E4 = "kappa*(I1 - 3) + (1 - 3*kappa)*(I4 - 1)"
@@ -51,7 +63,8 @@ BUILTIN = {
 }
 DEFAULT_MODEL = "neo-hookean"
 # keys of a [material] table that are not parameters
-RESERVED = ("model", "energy", "a0", "b0", "prestretch", "prestretch_direction")
+RESERVED = ("model", "energy", "volumetric", "formulation", "a0", "b0", "prestretch",
+            "prestretch_direction")
 
 
 @dataclass(frozen=True)
@@ -59,27 +72,42 @@ class Law:
     """One strain energy: its text, parameter names (kernel order) and values.
 
     `source` determines the generated code (not the values, which are kernel arguments).
+    `volumetric` is the text of a separate volumetric energy U(J) ("" for none).
     """
 
     model: str                       # a BUILTIN name, or "energy" for a user energy
     energy: str
     params: tuple[str, ...]
     values: tuple[float, ...]
+    volumetric: str = ""
 
     @property
     def source(self) -> str:
-        return f"{self.energy}\n{','.join(self.params)}"
+        return f"{self.energy}\n{self.volumetric}\n{','.join(self.params)}"
 
     @property
     def expression(self) -> sp.Expr:
-        """W as a sympy expression of the invariant and parameter symbols of `symbols()`."""
+        """The `energy` part of W as a sympy expression of the invariant and parameter symbols
+        of `symbols()` (without the volumetric part)."""
         return _energy(self.energy, self.params)
+
+    @property
+    def volumetric_expression(self) -> sp.Expr:
+        """U(J) as a sympy expression of the symbol J of `symbols()` and the parameters (0 when
+        the law has no separate volumetric part)."""
+        return _energy(self.volumetric, self.params) if self.volumetric else sp.Integer(0)
+
+    @property
+    def total_expression(self) -> sp.Expr:
+        """W = energy + U(J): the pointwise strain energy (MPa)."""
+        return self.expression + self.volumetric_expression
 
     @property
     def fibres(self) -> tuple[bool, bool]:
         """(uses a, uses b): which fibre directions the energy reads."""
-        names = {s.name for s in self.expression.free_symbols}
-        return ("I4" in names or "I8" in names, "I6" in names or "I8" in names)
+        reads = "".join(FIBRE_INVARIANTS.get(s.name, "")
+                        for s in self.total_expression.free_symbols)
+        return ("a" in reads, "b" in reads)
 
     def parameter(self, name: str) -> float:
         return self.values[self.params.index(name)]
@@ -88,7 +116,8 @@ class Law:
 def symbols(params) -> tuple[dict[str, sp.Symbol], dict[str, sp.Symbol]]:
     """Symbols of the invariants (I1, ..., J: positive/real) and of the parameters (c1, K
     positive as in the neo-Hookean of material.py, others real)."""
-    inv = {n: sp.Symbol(n, positive=True) if n in ("I1", "J") else sp.Symbol(n, real=True)
+    inv = {n: sp.Symbol(n, positive=True) if n in ("I1", "J", "I1bar")
+           else sp.Symbol(n, real=True)
            for n in INVARIANTS}
     par = {n: sp.Symbol(n, positive=True) if n in ("c1", "K") else sp.Symbol(n, real=True)
            for n in params}
@@ -124,9 +153,9 @@ def user_energy(energy: str, **values: float) -> Law:
 
 
 def make_law(table: dict, *, file: str | None = None, prefix: str = "material") -> Law:
-    """The law of a [material] table (model or energy, and numeric parameters), checked.
-
-    Raises SceneError naming the key (and the column inside an expression)."""
+    """The law of a [material] table (model or energy, an optional volumetric U(J), and numeric
+    parameters), checked. Raises SceneError naming the key (and the column inside an
+    expression)."""
     def fail(key, message):
         raise SceneError(message, file=file, key=f"{prefix}.{key}" if key else prefix)
 
@@ -135,6 +164,7 @@ def make_law(table: dict, *, file: str | None = None, prefix: str = "material") 
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
             fail(k, f"a parameter must be a finite number, got {v!r}")
     model, energy = table.get("model"), table.get("energy")
+    volumetric = table.get("volumetric") or ""
     if model is not None and energy is not None:
         fail("energy", "give either model or energy, not both")
     if energy is None:
@@ -142,6 +172,9 @@ def make_law(table: dict, *, file: str | None = None, prefix: str = "material") 
         if model not in BUILTIN:
             fail("model", f"unknown model {model!r} (one of {', '.join(BUILTIN)}, or write "
                           "energy = \"...\")")
+        if volumetric:
+            fail("volumetric", f"the built-in model {model!r} has its own volumetric part; "
+                               "give energy = \"...\" with the volumetric one")
         text, defaults = BUILTIN[model]
         unknown = sorted(set(numbers) - set(defaults))
         if unknown:
@@ -150,39 +183,50 @@ def make_law(table: dict, *, file: str | None = None, prefix: str = "material") 
         merged = {**defaults, **numbers}
         params = tuple(defaults)
     else:
-        if not isinstance(energy, str) or not energy.strip():
-            fail("energy", "expected a strain-energy expression")
         text, model, merged = energy, "energy", dict(numbers)
-        try:
-            from netdsl.language.expressions import parse_expression
-            expr = parse_expression(text)
-        except ModelError as err:
-            column = max((err.column or 17) - len("param __value = "), 1)
-            fail("energy", f"column {column}: {err.message}")
-        names = {s.name for s in expr.free_symbols}
         clash = sorted(set(merged) & set(INVARIANTS))
         if clash:
             fail(clash[0], f"{clash[0]!r} is an invariant, not a parameter name")
-        undefined = sorted(names - set(INVARIANTS) - set(merged))
-        if undefined:
-            fail("energy", f"undefined name(s) {', '.join(map(repr, undefined))} (invariants: "
-                           f"{', '.join(INVARIANTS)}; parameters given in the table: "
-                           f"{', '.join(merged) or 'none'})")
+        names = _names_read(fail, "energy", text, INVARIANTS, merged)
+        if volumetric:
+            names |= _names_read(fail, "volumetric", volumetric, ("J",), merged)
         params = tuple(sorted(n for n in merged if n in names))
-    law = Law(model, text, params, tuple(float(merged[k]) for k in params))
+    law = Law(model, text, params, tuple(float(merged[k]) for k in params), volumetric)
     reason = check_reference_state(law)
     if reason:
         fail("energy" if model == "energy" else "model", reason)
     return law
 
 
+def _names_read(fail, key: str, text, invariants, params: dict) -> set[str]:
+    """The names an energy text reads, each an invariant of `invariants` or a parameter."""
+    if not isinstance(text, str) or not text.strip():
+        fail(key, "expected a strain-energy expression")
+    from netdsl.language.expressions import parse_expression
+    try:
+        expr = parse_expression(text)
+    except ModelError as err:
+        column = max((err.column or 17) - len("param __value = "), 1)
+        fail(key, f"column {column}: {err.message}")
+    names = {s.name for s in expr.free_symbols}
+    undefined = sorted(names - set(invariants) - set(params))
+    if undefined:
+        fail(key, f"undefined name(s) {', '.join(map(repr, undefined))} (invariants: "
+                  f"{', '.join(invariants)}; parameters given in the table: "
+                  f"{', '.join(params) or 'none'})")
+    return names
+
+
 def reference_derivatives(law: Law, cos_ab: float):
-    """W, dW/dI (dict) and d²W/dI² (dict of pairs) at F = I (I1 = I2 = 3, J = I4 = I6 = 1,
-    I8 = cos_ab) for the law's parameter values, as floats."""
+    """W, dW/dI (dict) and d²W/dI² (dict of pairs) at F = I (I1 = I2 = 3, J = I4 = I5 = I6 =
+    I7 = 1, I8 = cos_ab, the same for the isochoric ones) for the law's parameter values, as
+    complex numbers."""
     inv, par = symbols(law.params)
-    W = law.expression
-    at = {inv["I1"]: 3, inv["I2"]: 3, inv["J"]: 1, inv["I4"]: 1, inv["I6"]: 1,
-          inv["I8"]: sp.Float(cos_ab)}
+    W = law.total_expression
+    at = {inv[n]: 3 for n in ("I1", "I2", "I1bar", "I2bar")}
+    at.update({inv[n]: 1 for n in ("J", "I4", "I5", "I6", "I7", "I4bar", "I5bar", "I6bar",
+                                   "I7bar")})
+    at.update({inv["I8"]: sp.Float(cos_ab), inv["I8bar"]: sp.Float(cos_ab)})
     at.update({par[n]: sp.Float(v) for n, v in zip(law.params, law.values)})
     names = [n for n in INVARIANTS if inv[n] in W.free_symbols]
     d1 = {n: sp.diff(W, inv[n]) for n in names}
@@ -214,7 +258,11 @@ def check_reference_state(law: Law) -> str | None:
     a = np.array([1.0, 0.0, 0.0])
     b = np.array([cos_ab, math.sin(math.radians(58.0)), 0.0])
     dI = {"I1": 2 * np.eye(3), "I2": 4 * np.eye(3), "J": np.eye(3), "I4": 2 * np.outer(a, a),
-          "I6": 2 * np.outer(b, b), "I8": np.outer(a, b) + np.outer(b, a)}
+          "I5": 4 * np.outer(a, a), "I6": 2 * np.outer(b, b), "I7": 4 * np.outer(b, b),
+          "I8": np.outer(a, b) + np.outer(b, a)}
+    values = {"I1": 3.0, "I2": 3.0, "I4": 1.0, "I5": 1.0, "I6": 1.0, "I7": 1.0, "I8": cos_ab}
+    for name, (power, of) in ISOCHORIC_OF.items():     # d(J^k I)/dF = J^k (dI + k I dJ) at I
+        dI[name] = dI[of] + power * values[of] * np.eye(3)
     P = sum((g[n].real * dI[n] for n in g), np.zeros((3, 3)))
     if np.abs(P).max() > 1e-10 * scale:
         return (f"the energy is not stress-free at F = I (|P| = {np.abs(P).max():.6g} MPa "

@@ -120,16 +120,24 @@ def fibre_symbols() -> tuple[sp.Matrix, sp.Matrix]:
 
 
 def invariants(Fe: sp.Matrix, a: sp.Matrix, b: sp.Matrix) -> dict:
-    """I1, I2, J, I4, I6, I8 of Ce = FeᵀFe as sympy expressions of Fe, a, b (laws.INVARIANTS)."""
+    """The invariants of laws.INVARIANTS (I1, I2, J, I4, I5, I6, I7, I8 of Ce = FeᵀFe and the
+    isochoric I1bar, ...) as sympy expressions of Fe, a, b."""
     C = Fe.T * Fe
+    C2 = C * C
     I1 = C.trace()
-    return {"I1": I1, "I2": (I1**2 - (C * C).trace()) / 2, "J": Fe.det(),
-            "I4": (a.T * C * a)[0], "I6": (b.T * C * b)[0], "I8": (a.T * C * b)[0]}
+    J = Fe.det()
+    inv = {"I1": I1, "I2": (I1**2 - C2.trace()) / 2, "J": J, "I4": (a.T * C * a)[0],
+           "I5": (a.T * C2 * a)[0], "I6": (b.T * C * b)[0], "I7": (b.T * C2 * b)[0],
+           "I8": (a.T * C * b)[0]}
+    for name, (power, of) in laws.ISOCHORIC_OF.items():
+        inv[name] = J**sp.Rational(round(3 * power), 3) * inv[of]
+    return inv
 
 
 def law_energy(law: laws.Law, Fe: sp.Matrix, a: sp.Matrix, b: sp.Matrix) -> sp.Expr:
-    """W(Fe; a, b) of a law (parameters as the symbols of `laws.symbols`)."""
-    W = law.expression
+    """W(Fe; a, b) = energy + volumetric of a law (parameters as the symbols of
+    `laws.symbols`)."""
+    W = law.total_expression
     inv, _ = laws.symbols(law.params)
     used = {n: e for n, e in invariants(Fe, a, b).items() if inv[n] in W.free_symbols}
     return W.xreplace({inv[n]: e for n, e in used.items()})
@@ -232,7 +240,8 @@ def _law_module_source(law: laws.Law) -> str:
     """Module text: imports, the generated law functions, each wrapped by numba.njit(cache=True)."""
     wraps = "\n".join(f"{name} = numba.njit(cache=True)({name})" for name in LAW_FUNCTIONS)
     imports = "import math\n\nimport numba\nimport numpy as np\n"
-    header = f'"""Law {law.model!r}: W = {law.energy} (printed by netdsl)."""\n'
+    header = (f'"""Law {law.model!r}: W = {law.energy}'
+              + (f' + {law.volumetric}' if law.volumetric else '') + ' (printed by netdsl)."""\n')
     return f"{header}{imports}{_HELPERS}\n{_generate_law_source(law)}\n{wraps}\n"
 
 
@@ -240,8 +249,9 @@ DEFAULT_LAW = laws.neo_hookean()
 
 
 @functools.lru_cache(maxsize=None)
-def _law_module(source: str, model: str, energy: str, params: tuple) -> ModuleType:
-    law = laws.Law(model, energy, params, (0.0,) * len(params))
+def _law_module(source: str, model: str, energy: str, params: tuple, volumetric: str
+                ) -> ModuleType:
+    law = laws.Law(model, energy, params, (0.0,) * len(params), volumetric)
     key = cache.text_key(Path(__file__).read_text(), Path(laws.__file__).read_text(),
                          source, sp.__version__)
     return cache.load_module(lambda: _law_module_source(law), "netdsl_law", key=key)
@@ -252,7 +262,7 @@ def law_module(law: laws.Law | None = None) -> ModuleType:
     the law's text, the text of this file and of laws.py and the sympy version, so the
     generation runs once per key (default: the neo-Hookean law)."""
     law = law or DEFAULT_LAW
-    return _law_module(law.source, law.model, law.energy, law.params)
+    return _law_module(law.source, law.model, law.energy, law.params, law.volumetric)
 
 
 def compiled_law(law: laws.Law | None = None) -> dict:

@@ -49,25 +49,30 @@ class Setup:
     predictor: bool = True          # extrapolate Newton's start along the path (`predict`)
     element_order: int = 2          # displacement: 2 (P2) or 1 (P1)
     quadrature_degree: int = 2      # 2: the 4-point rule (exact for the small-strain P2 stiffness)
+    formulation: str = "displacement"   # or "mixed": the law's volumetric part at each
+                                        # element's mean Je (docs/theory.md)
 
 
 def setup(points, growth: str = "line", direction=(0, 0, 1), c1: float = 1.6667,
           K: float = 1.0, law=None, fibres=None, prestretch=None, predictor: bool = True,
           element_order: int = 2, quadrature_degree: int = 2, atol: float | None = None,
-          reuse_factorization: bool = NewtonOptions.reuse, **newton) -> Setup:
+          reuse_factorization: bool = NewtonOptions.reuse, formulation: str = "displacement",
+          **newton) -> Setup:
     """The `Setup` of a backend's GrowthMechanics keywords, with the defaults of both:
     kinematics by `make_kinematics` (c1, K in MPa for the default neo-Hookean), Newton by the
     fields of `netdsl.mechanics.newton.NewtonOptions` (`newton`: rtol, itol, max_iterations,
     max_line_search, refactor_ratio, krylov, krylov_rtol, ...; `reuse_factorization` is its
     `reuse`) with atol (N) 1e-12·modulus·L² by default (`Kinematics.modulus`, L the largest
-    extent of points [nv,3], mm)."""
+    extent of points [nv,3], mm); `formulation` "displacement" or "mixed" (`Setup`)."""
     if element_order not in (1, 2):
         raise ValueError(f"element order must be 1 or 2, got {element_order!r}")
+    if formulation not in ("displacement", "mixed"):
+        raise ValueError(f"formulation must be 'displacement' or 'mixed', got {formulation!r}")
     kinematics = make_kinematics(growth, direction, c1, K, law, fibres, prestretch)
     if atol is None:
         atol = 1e-12 * kinematics.modulus() * np.ptp(np.asarray(points, float), axis=0).max()**2
     options = NewtonOptions(atol=atol, reuse=reuse_factorization, **newton)
-    return Setup(kinematics, options, predictor, element_order, quadrature_degree)
+    return Setup(kinematics, options, predictor, element_order, quadrature_degree, formulation)
 
 
 class Discretization(Protocol):
