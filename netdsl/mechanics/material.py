@@ -302,3 +302,23 @@ def first_piola(F: np.ndarray, theta: float, n, growth: str, c1: float, K: float
 def cauchy(F: np.ndarray, P: np.ndarray) -> np.ndarray:
     """σ = P Fᵀ / J (3x3, MPa) from F and P at one point."""
     return P @ F.T / np.linalg.det(F)
+
+
+@functools.lru_cache(maxsize=None)
+def _volumetric_numpy(volumetric: str, params: tuple):
+    law = laws.Law("energy", "0", params, (0.0,) * len(params), volumetric)
+    inv, par = laws.symbols(params)
+    U = law.volumetric_expression
+    derivatives = [U, sp.diff(U, inv["J"]), sp.diff(U, inv["J"], 2)]
+    return sp.lambdify([inv["J"], [par[n] for n in params]], derivatives, "numpy")
+
+
+def volumetric_derivatives(law: laws.Law, J, params=None) -> np.ndarray:
+    """[3, n] values U, U', U'' (MPa) of the law's volumetric energy at the dilatations J [n]
+    (parameters: law.values, in law.params order); zero for a law without one."""
+    J = np.asarray(J, float)
+    if not law.volumetric:
+        return np.zeros((3, *J.shape))
+    f = _volumetric_numpy(law.volumetric, law.params)
+    values = f(J, list(law.values if params is None else params))
+    return np.array([np.broadcast_to(np.asarray(v, float), J.shape) for v in values])
