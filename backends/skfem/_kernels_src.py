@@ -3,7 +3,8 @@
 ``backends.skfem.assembly.kernels`` binds it to the generated law module of
 ``netdsl.mechanics.material`` (``netdsl.codegen.cache.bind`` prepends ``from <law module> import
 stress_tangent, stress, energy, growth_line, growth_area, growth_volume, growth_transverse``;
-one law module per strain energy) and loads the text through the
+one law module per strain energy; for the mixed formulation that of the law's `energy` part
+alone, `volumetric_kernel` adding the rest) and loads the text through the
 code cache, so numba compiles the law into these kernels and caches them beside the module.
 Local element dof order 3·a + i; lengths mm, stresses MPa, residual entries N (MPa·mm²).
 """
@@ -145,3 +146,66 @@ def element_kernel(dN, wdx, u3, sdofs, G, Jg, p, fa, fb, tangent, re, ke, jmin, 
             if tangent:
                 _add_tangent(dN[e, q], A, w, B, ke[e])
         jmin[e] = jm
+
+
+@numba.njit(cache=True, inline="always")
+def _cofactor(F, H):
+    """H = det F · F⁻ᵀ (out, 3×3), the cofactor matrix of F: ∂ det F / ∂F."""
+    H[0, 0] = F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1]
+    H[0, 1] = F[1, 2] * F[2, 0] - F[1, 0] * F[2, 2]
+    H[0, 2] = F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]
+    H[1, 0] = F[0, 2] * F[2, 1] - F[0, 1] * F[2, 2]
+    H[1, 1] = F[0, 0] * F[2, 2] - F[0, 2] * F[2, 0]
+    H[1, 2] = F[0, 1] * F[2, 0] - F[0, 0] * F[2, 1]
+    H[2, 0] = F[0, 1] * F[1, 2] - F[0, 2] * F[1, 1]
+    H[2, 1] = F[0, 2] * F[1, 0] - F[0, 0] * F[1, 2]
+    H[2, 2] = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
+
+
+@numba.njit(cache=True, inline="always")
+def _add_pressure_curvature(g, c, ke):
+    """ke[3n,3n] += c (g_a,i g_b,k − g_a,k g_b,i): ∇δu : p ∂²J/∂F∂F : ∇du w at one point, with
+    g[n,3] = H ∇N_a (H the cofactor of F) and c = w p / det F."""
+    nn = g.shape[0]
+    for a in range(nn):
+        for i in range(3):
+            for b in range(nn):
+                for k in range(3):
+                    ke[3 * a + i, 3 * b + k] += c * (g[a, i] * g[b, k] - g[a, k] * g[b, i])
+
+
+@numba.njit(parallel=True, cache=True)
+def volumetric_kernel(dN, wdx, u3, sdofs, pe, kv, tangent, re, ke):
+    """Add the volumetric terms of the mixed formulation (docs/theory.md) to the residual
+    re[ne,3n] and, if `tangent`, the tangent ke[ne,3n,3n] of `element_kernel` (the energy part):
+    re += p_e b_e, ke += p_e ∫ ∇δu : ∂²J/∂F∂F : ∇du dX + kv_e b_e ⊗ b_e, with
+    b_e = ∫ J F⁻ᵀ : ∇N dX over the element's dofs, pe[ne] = U'(Θ_e) (MPa) and
+    kv[ne] = U''(Θ_e) / V_e (MPa/mm³); the other arguments are `element_kernel`'s. Points with
+    det F ≤ 0 add nothing (the state is inadmissible)."""
+    ne, nq, nn = dN.shape[0], dN.shape[1], dN.shape[2]
+    for e in numba.prange(ne):
+        F = np.empty((3, 3))
+        H = np.empty((3, 3))
+        g = np.empty((nn, 3))
+        b = np.zeros(3 * nn)
+        for q in range(nq):
+            det = _deformation(u3, sdofs[e], dN[e, q], F)
+            if det <= 0.0:
+                continue
+            _cofactor(F, H)
+            w = wdx[e, q]
+            for a in range(nn):
+                for i in range(3):
+                    s = 0.0
+                    for j in range(3):
+                        s += H[i, j] * dN[e, q, a, j]
+                    g[a, i] = s
+                    b[3 * a + i] += w * s
+            if tangent:
+                _add_pressure_curvature(g, w * pe[e] / det, ke[e])
+        for r in range(3 * nn):
+            re[e, r] += pe[e] * b[r]
+        if tangent:
+            for r in range(3 * nn):
+                for c in range(3 * nn):
+                    ke[e, r, c] += kv[e] * b[r] * b[c]

@@ -24,7 +24,7 @@ _TEMPLATE = Path(__file__).with_name("_kernels_src.py")
 
 def kernels(law: laws.Law | None = None) -> ModuleType:
     """Compiled kernels (module) of one strain energy (default: neo-Hookean): element_kernel,
-    growth_fill, stress_fill, coupling_fill.
+    growth_fill, stress_fill, coupling_fill and the mixed formulation's volumetric_kernel.
 
     The template ``_kernels_src.py`` bound to the generated law module (``material.law_module``)
     and loaded through the code cache; the law module's name is in the text, so any change to

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from skfem import Basis
 
-from netdsl.mechanics import solver
+from netdsl.mechanics import material, solver
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import KEPT
 
@@ -29,7 +29,9 @@ class GrowthMechanics(solver.GrowthMechanics):
     against the outward normal, e.g. a tube's inner wall outward). linear_solver: "pardiso"
     (default if installed; LDLᵀ of the tangent's symmetric part, FGMRES corrects for the rest),
     "superlu", "amg-cg", "amg-gmres". Every other keyword (growth, direction, law, fibres,
-    prestretch, Newton tolerances, element_order, ...) is `netdsl.mechanics.solver.setup`'s.
+    prestretch, Newton tolerances, element_order, formulation, ...) is
+    `netdsl.mechanics.solver.setup`'s; the mixed formulation needs P2 and a law with a
+    volumetric part whose energy does not read J (ValueError otherwise).
     """
 
     def __init__(self, points, tets, boundary_facets, rollers=None, fixed=(),
@@ -40,6 +42,16 @@ class GrowthMechanics(solver.GrowthMechanics):
         super().__init__(disc, setup, len(points))
 
 
+def _check_mixed(setup: solver.Setup) -> None:
+    """ValueError unless the mixed formulation applies: P2 and a law that takes it."""
+    if setup.element_order != 2:
+        raise ValueError("the mixed formulation needs element_order = 2 (J is constant in a "
+                         "linear tetrahedron, so its mean is no relief and P1 still locks)")
+    problem = setup.kinematics.law.mixed_problem()
+    if problem:
+        raise ValueError(problem)
+
+
 class SkfemDiscretization:
     """`netdsl.mechanics.solver.Discretization` on numpy arrays: u [3N] are the vector dofs
     3·s + i of the scalar P1/P2 dofs s of `space`."""
@@ -48,7 +60,10 @@ class SkfemDiscretization:
                  pressure_surface, linear_solver: str):
         self.kinematics = kin = setup.kinematics
         self._p = np.array(kin.law.values, float)
-        self._kernels = kernels(kin.law)
+        self._mixed = setup.formulation == "mixed"
+        if self._mixed:
+            _check_mixed(setup)
+        self._kernels = kernels(kin.law.energy_part if self._mixed else kin.law)
         self._points = np.asarray(points, float)
         self.space = sp_ = LagrangeSpace(points, tets, setup.quadrature_degree,
                                          setup.element_order)
@@ -106,6 +121,11 @@ class SkfemDiscretization:
         self._kernels.element_kernel(sp_.dN, sp_.wdx, u.reshape(-1, 3), sp_.sdofs, self._G,
                                      self._Jg, self._p, self._fa, self._fb, tangent, self._re,
                                      self._ke, self._jmin, self._qc)
+        if self._mixed:
+            pe, kv = self.element_pressure(self._qc[:, :, 0])
+            self._qc[:, :, 1] += 3 * pe[:, None]
+            self._kernels.volumetric_kernel(sp_.dN, sp_.wdx, u.reshape(-1, 3), sp_.sdofs, pe,
+                                            kv, tangent, self._re, self._ke)
         self._qc_at = u
         R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
         blocks = [self._ke]
@@ -120,6 +140,17 @@ class SkfemDiscretization:
         R[self.constrained] = 0.0
         Kmat = self._pattern.matrix(blocks) if tangent else None
         return R, Kmat, float(self._jmin.min())
+
+    def element_pressure(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The mixed formulation's p_e = U'(Θ_e) (MPa) and U''(Θ_e) / V_e (MPa/mm³) [ne] from
+        det F at the mechanics quadrature points J[ne,nq]: Θ_e = ∫ J dX / V_e, V_e = ∫ Jg dX
+        (zero pressure where Θ_e ≤ 0: such a state has det F ≤ 0 and is inadmissible)."""
+        w = self.space.wdx
+        V = (w * self._Jg).sum(axis=1)
+        theta = (w * J).sum(axis=1) / V
+        _, dU, d2U = material.volumetric_derivatives(self.kinematics.law,
+                                                     np.where(theta > 0, theta, 1.0), self._p)
+        return dU, d2U / V
 
     def residual(self, u: np.ndarray):
         R, _, jmin = self.assemble(u, tangent=False)
@@ -171,6 +202,8 @@ class SkfemDiscretization:
                 q = np.empty_like(self._qc)
                 self._kernels.coupling_fill(sp_.dN, u.reshape(-1, 3), sp_.sdofs, self._G,
                                             self._Jg, self._p, self._fa, self._fb, q)
+                if self._mixed:
+                    q[:, :, 1] += 3 * self.element_pressure(q[:, :, 0])[0][:, None]
             v = sp_.lumped_projection(q)
             return {"J": v[:, 0], "tr_sigma": v[:, 1]}
         F = sp_.gradient_at(sp_.basis, u)                       # [ne,nq,3,3]
@@ -179,7 +212,10 @@ class SkfemDiscretization:
                                   self._Jg.reshape(-1), self._p, self._fa.reshape(-1, 3),
                                   self._fb.reshape(-1, 3), P.reshape(-1, 3, 3))
         J = det3(F)
-        sig = solver.voigt(np.matmul(P, F.transpose(0, 1, 3, 2)) / J[:, :, None, None])
+        sigma = np.matmul(P, F.transpose(0, 1, 3, 2)) / J[:, :, None, None]
+        if self._mixed:                                     # σ = P_energy Fᵀ / J + p_e I
+            sigma += self.element_pressure(J)[0][:, None, None, None] * np.eye(3)
+        sig = solver.voigt(sigma)
         q = np.concatenate([np.stack([J, J / self._Jg, self._Jg, sig[..., :3].sum(axis=-1)],
                                      axis=-1), sig], axis=-1)
         return {"u": u.reshape(-1, 3)[sp_.vertex_dofs].copy(),
@@ -209,6 +245,9 @@ class SkfemDiscretization:
         self._kernels.coupling_fill(self.space.kept_gradients(b), u.reshape(-1, 3),
                                     self.space.sdofs, G, Jg, self._p,
                                     fa.reshape(ne, nm, 3), fb.reshape(ne, nm, 3), q)
+        if self._mixed:
+            J = det3(self.space.gradient_at(self.space.basis, u))
+            q[:, :, 1] += 3 * self.element_pressure(J)[0][:, None]
         return np.stack([q[..., 0], Jg, theta, q[..., 1]], axis=-1).reshape(-1, 4)
 
     def reduce(self, lo, hi):

@@ -112,6 +112,22 @@ class Law:
     def parameter(self, name: str) -> float:
         return self.values[self.params.index(name)]
 
+    @property
+    def energy_part(self) -> "Law":
+        """The law of the `energy` part alone (the same parameters, no volumetric part): the
+        pointwise energy of the mixed formulation."""
+        return Law(self.model, self.energy, self.params, self.values)
+
+    def mixed_problem(self) -> str | None:
+        """Why this law cannot take the mixed formulation, or None: it needs a volumetric
+        part U(J), and an `energy` that does not read J (its volume change is U's alone)."""
+        if not self.volumetric:
+            return "the mixed formulation needs a volumetric part U(J) (material.volumetric)"
+        if symbols(self.params)[0]["J"] in self.expression.free_symbols:
+            return ("the energy of a mixed law must not read J: write its volume change in "
+                    "material.volumetric and the rest in the isochoric invariants (I1bar, ...)")
+        return None
+
 
 def symbols(params) -> tuple[dict[str, sp.Symbol], dict[str, sp.Symbol]]:
     """Symbols of the invariants (I1, ..., J: positive/real) and of the parameters (c1, K
