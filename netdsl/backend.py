@@ -72,6 +72,7 @@ class MechanicsSettings:
     newton_max_iterations: int | None = None
     krylov: int | None = None                     # GMRES iterations on a kept factor (0: none)
     element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
+    formulation: str = "displacement"             # or "mixed" (mean dilatation, P2 only)
     # strain energy (netdsl.mechanics.laws.Law); None: neo-Hookean with c1, K
     law: Any = None
     # fibre directions (a0, b0) as netdsl.mechanics.directions.DirectionField (or None)
@@ -93,6 +94,7 @@ class MechanicsSettings:
                     else self.direction_field, c1=self.c1, K=self.K,
                     rollers=self.rollers, fixed=self.fixed,
                     pressure_surface=self.pressure_surface, element_order=self.element_order,
+                    formulation=self.formulation,
                     **{k: v for k, v in optional.items() if v is not None})
 
 

@@ -115,6 +115,8 @@ class Plan:
                                                       zip(m.law.params, m.law.values)))
             along = (m.direction if m.direction_field is None else
                      "(" + ", ".join(m.direction_field.components) + ")")
+            if m.formulation == "mixed":
+                material += " (mixed: the volumetric part at each element's mean dilatation)"
             lines.append(f"  mechanics: P{m.element_order} {material}; "
                          + (f"{m.growth} growth along {along} driven by {g.species} "
                             f"(gain {g.gain:g}, {g.update} update)" if g else "no growth"))
@@ -266,7 +268,7 @@ def _mechanics(scene: Scene, facts: Facts, grows: bool, rtol: float
         pressure_surface=pressure["surface"] if pressure else None,
         newton_rtol=solver["newton_rtol"], newton_itol=_newton_itol(rtol),
         newton_max_iterations=solver["newton_max_iterations"], krylov=solver["krylov"],
-        element_order=scene["mesh.element_order"],
+        element_order=scene["mesh.element_order"], formulation=scene["material.formulation"],
         law=law, fibres=facts.fibres, direction_field=field, prestretch=facts.prestretch)
 
 

@@ -68,8 +68,18 @@ SCHEMA: dict[str, Any] = {
                      "`mooney-rivlin` (c1, c2, K) or `holzapfel-gasser-ogden` (c1, K, k1, k2, "
                      "kappa; fibres a0, b0); or give `energy`", tuple(BUILTIN)),
         "energy": Key(str, None, "MPa", "a strain energy per unit intermediate volume in I1, "
-                      "I2, J, I4, I6, I8 of Ce and the table's parameters, e.g. `c1*(I1 - 3) - "
+                      "I2, J, I4, I5, I6, I7, I8 of Ce, the isochoric invariants of "
+                      "J^(-2/3) Ce (I1bar = J^(-2/3) I1, I2bar = J^(-4/3) I2, I4bar, I5bar, "
+                      "I6bar, I7bar, I8bar) and the table's parameters, e.g. `c1*(I1 - 3) - "
                       "2*c1*log(J) + K/2*log(J)^2`; zero and stress-free at F = I"),
+        "volumetric": Key(str, None, "MPa", "a separate volumetric energy U(J) in J and the "
+                          "table's parameters, added to `energy` (e.g. `K/2*log(J)^2` with "
+                          "energy = `c1*(I1bar - 3)`); needed by formulation = `mixed`"),
+        "formulation": Key(str, "displacement", "", "`displacement` (every energy pointwise) "
+                           "or `mixed`: `volumetric` at each element's mean dilatation "
+                           "(mean-dilatation P2-P0, no volumetric locking of nearly "
+                           "incompressible tissue; needs mesh.element_order = 2 and an "
+                           "`energy` that does not read J)", ("displacement", "mixed")),
         "a0": Key((list, str), None, "", "first fibre direction (I4): " + DIRECTION
                   + "; for `helical:ANGLE` b0 defaults to `helical:-ANGLE`"),
         "b0": Key((list, str), None, "", "second fibre direction (I6), as a0"),
@@ -295,6 +305,16 @@ def _builtin_only(key: str) -> Rule:
                 and "mesh.resolution" in f.settings else "")
 
 
+def _volumetric_hint(f: Facts) -> str:
+    """How to give the mixed formulation its volumetric part (a built-in model has none)."""
+    if f["material.energy"] is None:
+        return (": write the law as text, e.g. energy = \"c1*(I1bar - 3)\" and volumetric = "
+                "\"K/2*log(J)^2\" in [material] (not model), or "
+                + _change(f, "material.formulation", "displacement", example=False))
+    return (": e.g. volumetric = \"K/2*log(J)^2\" in [material] (with K), or "
+            + _change(f, "material.formulation", "displacement", example=False))
+
+
 def _growth(check):
     """A rule that applies when the scene has growth."""
     return lambda f: not f.has_growth or check(f)
@@ -373,6 +393,20 @@ RULES: list[Rule] = [
          names.material_names_read),
     Rule("material.model", "the model or energy is an admissible strain energy (zero and "
          "stress-free at F = I, finite second derivatives)", lambda f: made(f.law)),
+    Rule("material.formulation", "the mixed formulation needs P2 elements "
+         "(mesh.element_order = 2; J is constant in a linear tetrahedron, so P1 still locks)",
+         lambda f: f["material.formulation"] != "mixed" or f["mesh.element_order"] == 2,
+         lambda f: f": {_change(f, 'mesh.element_order', 2, 'material.formulation')}, or "
+         + _change(f, "material.formulation", "displacement", "mesh.element_order",
+                   example=False)),
+    Rule("material.volumetric", "the mixed formulation needs a volumetric part U(J)",
+         lambda f: f["material.formulation"] != "mixed" or bool(f.law.volumetric),
+         _volumetric_hint),
+    Rule("material.energy", "the energy of a mixed law must not read J (the volume change "
+         "is material.volumetric's)",
+         lambda f: f["material.formulation"] != "mixed" or f.law.mixed_problem() is None,
+         lambda f: ": write the rest in the isochoric invariants, e.g. energy = "
+         "\"c1*(I1bar - 3)\" with volumetric = \"K/2*log(J)^2\""),
     Rule("material.a0", "an energy that reads I4, I6 or I8 needs a0 (and b0 for I6, I8 "
          "unless a0 is helical)", lambda f: made(f.fibres)),
     Rule("material.a0", "is read only by an energy with I4, I6 or I8 (e.g. "
