@@ -93,7 +93,7 @@ def test_a_homogeneous_state_has_the_residual_of_the_displacement_formulation():
     pointwise value and both formulations give the same residual (and stress)."""
     points, tets, sets = box((2, 2, 2), (1.0, 0.7, 0.9))
     A = np.array([[1.1, 0.05, -0.02], [0.03, 0.92, 0.04], [-0.01, 0.02, 1.05]])
-    fields, residuals = [], []
+    fields, extremes, coupling, residuals = [], [], [], []
     for formulation in ("displacement", "mixed"):
         mech = GrowthMechanics(points, tets, sets, growth="line", direction=(0, 0, 1),
                                law=isochoric_law(), formulation=formulation)
@@ -101,14 +101,19 @@ def test_a_homogeneous_state_has_the_residual_of_the_displacement_formulation():
         mech.set_loads(np.full(len(points), 1.2), 0.0)
         u = (disc.space.coords @ (A - np.eye(3)).T).ravel()
         residuals.append(disc.residual(u)[0])
-        mech.u = u
+        mech.u = u                         # the assembly's quadrature values, then all anew
+        coupling.append(mech.vertex_fields(["J", "tr_sigma"])["tr_sigma"])
         fields.append(mech.vertex_fields())
+        extremes.append(mech.extremes())
     scale = np.abs(residuals[0]).max()
     assert scale > 0.5                     # a stressed state (N)
     np.testing.assert_allclose(residuals[1], residuals[0], atol=1e-12 * scale)
     np.testing.assert_allclose(fields[1]["sigma"], fields[0]["sigma"], rtol=1e-12,
                                atol=1e-12 * np.abs(fields[0]["sigma"]).max())
     np.testing.assert_allclose(fields[1]["tr_sigma"], fields[0]["tr_sigma"], rtol=1e-12)
+    np.testing.assert_allclose(coupling[1], fields[1]["tr_sigma"], rtol=1e-12)
+    assert extremes[0]["tr_sigma"][0] < -0.5                 # (min, max) over the points
+    np.testing.assert_allclose(extremes[1]["tr_sigma"], extremes[0]["tr_sigma"], rtol=1e-12)
 
 
 @pytest.mark.parametrize("options, message", [
