@@ -103,6 +103,8 @@ def test_a_homogeneous_state_has_the_residual_of_the_displacement_formulation():
         residuals.append(disc.residual(u)[0])
         mech.u = u                         # the assembly's quadrature values, then all anew
         coupling.append(mech.vertex_fields(["J", "tr_sigma"])["tr_sigma"])
+        mech.set_loads(np.full(len(points), 1.2), 0.0)
+        coupling.append(mech.vertex_fields(["J", "tr_sigma"])["tr_sigma"])
         fields.append(mech.vertex_fields())
         extremes.append(mech.extremes())
     scale = np.abs(residuals[0]).max()
@@ -111,7 +113,7 @@ def test_a_homogeneous_state_has_the_residual_of_the_displacement_formulation():
     np.testing.assert_allclose(fields[1]["sigma"], fields[0]["sigma"], rtol=1e-12,
                                atol=1e-12 * np.abs(fields[0]["sigma"]).max())
     np.testing.assert_allclose(fields[1]["tr_sigma"], fields[0]["tr_sigma"], rtol=1e-12)
-    np.testing.assert_allclose(coupling[1], fields[1]["tr_sigma"], rtol=1e-12)
+    np.testing.assert_allclose(coupling[2:], [fields[1]["tr_sigma"]] * 2, rtol=1e-12)
     assert extremes[0]["tr_sigma"][0] < -0.5                 # (min, max) over the points
     np.testing.assert_allclose(extremes[1]["tr_sigma"], extremes[0]["tr_sigma"], rtol=1e-12)
 
