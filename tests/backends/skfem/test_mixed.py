@@ -162,3 +162,19 @@ def test_the_mixed_cantilever_does_not_lock():
     np.testing.assert_allclose(p2, [0.9711, 0.9466, 0.9392, 0.9382], rtol=2e-4)
     np.testing.assert_allclose(p1, [0.2971, 0.01387], rtol=2e-3)
     assert mixed[0] / mixed[-1] < 1.01 and p2[0] / p2[-1] > 1.03
+
+
+def test_newton_on_the_mixed_formulation_converges_quadratically():
+    """Non-uniform line growth of a block on rollers at K = 130 μ: Newton steps, each
+    with a fresh tangent, square the residual."""
+    points, tets, sets = box((2, 2, 3), (0.5, 0.5, 1.0))
+    mech = GrowthMechanics(points, tets, sets, growth="line", law=isochoric_law(K=260.0),
+                           rollers={"x0": 0, "y0": 1, "z0": 2}, formulation="mixed",
+                           rtol=1e-14, itol=1e-15, reuse_factorization=False)
+    theta = 1 + 0.1 * np.exp(-4 * (points[:, 0] ** 2 + points[:, 1] ** 2)) * points[:, 2]
+    r = np.array(mech.solve(theta).residuals)
+    r = r[r > 1e-9 * r[0]]                 # above the single-precision factor's floor
+    orders = np.log(r[2:] / r[1:-1]) / np.log(r[1:-1] / r[:-2])
+    assert len(r) >= 4 and orders[-1] > 1.8, r
+    f = mech.vertex_fields()
+    assert abs(f["Je"] - 1).max() < 0.01 < abs(f["J"] - 1).max()   # the growth is in J, not Je
