@@ -407,13 +407,14 @@ RULES: list[Rule] = [
          lambda f: f["material.formulation"] != "mixed" or f.law.mixed_problem() is None,
          lambda f: ": write the rest in the isochoric invariants, e.g. energy = "
          "\"c1*(I1bar - 3)\" with volumetric = \"K/2*log(J)^2\""),
-    Rule("material.a0", "an energy that reads I4, I6 or I8 needs a0 (and b0 for I6, I8 "
-         "unless a0 is helical)", lambda f: made(f.fibres)),
-    Rule("material.a0", "is read only by an energy with I4, I6 or I8 (e.g. "
+    Rule("material.a0", "an energy that reads a fibre invariant (I4 to I8, or their isochoric "
+         "I4bar to I8bar) needs a0 (and b0 for I6, I7, I8 unless a0 is helical)",
+         lambda f: made(f.fibres)),
+    Rule("material.a0", "is read only by an energy with a fibre invariant, I4 to I8 (e.g. "
          "holzapfel-gasser-ogden)",
          lambda f: any(f.law.fibres) or "material.a0" not in f.given,
          lambda f: f": {_drop(f, 'material.a0')}, or choose such a model or energy"),
-    Rule("material.b0", "is read only by an energy with I6 or I8 (e.g. "
+    Rule("material.b0", "is read only by an energy with I6, I7 or I8 (e.g. "
          "holzapfel-gasser-ogden)",
          lambda f: f.law.fibres[1] or "material.b0" not in f.given,
          lambda f: f": {_drop(f, 'material.b0')}, or choose such a model or energy"),
