@@ -5,7 +5,8 @@ positively oriented tetrahedra ``tets[ne, 4]`` and named boundary triangles
 ``boundaries[name] -> [nf, 3]`` (vertex ids, ordered so the normal points out of the mesh).
 
 Generators: :func:`graft_mesh` (quarter of a unit cube, docs/theory.md §10.1), :func:`tube_mesh`
-(one octant of a tube, docs/theory.md §10.2), :func:`builtin_mesh` (named resolutions), and
+(one octant of a tube, docs/theory.md §10.2), :func:`box_mesh` (a box of any size),
+:func:`builtin_mesh` (named resolutions), and
 :meth:`TetMesh.from_file` (any meshio-readable tetrahedral mesh).
 """
 
@@ -25,6 +26,8 @@ TUBE_LENGTH = 3.0  # mm, octant 0 <= z <= 3
 # Paper convergence-study meshes, as hexahedra counts per direction (6 tets per hex).
 graft_levels = ((2, 2, 5), (3, 3, 6), (4, 4, 7), (5, 5, 8), (10, 10, 16), (15, 15, 24))
 tube_levels = ((1, 5, 15), (2, 10, 16), (3, 15, 20), (3, 18, 25), (4, 25, 40), (5, 35, 50))
+box_levels = (2, 3, 4, 5, 6, 8)  # hexes across the box's shortest side; the others in proportion
+BOX_SIZE = (1.0, 1.0, 1.0)  # mm, default box [0, 1]^3
 REFERENCE_LEVEL = 5  # 1-based index of the paper's reference meshes in the level tables (docs/theory.md §10)
 DEFAULT_BIAS_RATIO = 3.0  # largest / smallest cell size of a graded direction
 
@@ -173,20 +176,51 @@ def tube_mesh(nr: int, nc: int, na: int, bias: str | None = None,
     return mesh
 
 
-def builtin_mesh(kind: str, resolution: str | int = "reference", bias: str | None = None,
-                 ratio: float = DEFAULT_BIAS_RATIO) -> TetMesh:
-    """Built-in mesh ``kind`` ("graft" | "tube") at ``resolution``.
+def box_mesh(nx: int, ny: int, nz: int, size=BOX_SIZE) -> TetMesh:
+    """The box [0, Lx] x [0, Ly] x [0, Lz] mm (``size``), nx*ny*nz equal hexes of 6 tets each.
 
-    ``resolution``: "coarse" (level 1: 120 / 450 tets, for fast tests), "reference"
-    (the paper's reference meshes, level 5), "fine" (level 6), or a level 1..6 of ``graft_levels`` /
-    ``tube_levels``.
+    Boundaries: "xmin", "xmax", "ymin", "ymax", "zmin", "zmax".
     """
-    levels, make = {"graft": (graft_levels, graft_mesh), "tube": (tube_levels, tube_mesh)}[kind]
+    lengths = [float(x) for x in size]
+    axes = [length * _spacing(n, 1.0) for n, length in zip((nx, ny, nz), lengths)]
+    X, Y, Z = np.meshgrid(*axes, indexing="ij")
+    mesh = TetMesh(np.column_stack([X.ravel(), Y.ravel(), Z.ravel()]), _kuhn_tets(nx, ny, nz),
+                   kind="box")
+    index = [a.ravel() for a in np.meshgrid(*(np.arange(n + 1) for n in (nx, ny, nz)),
+                                            indexing="ij")]
+    mesh.boundaries = _classify_boundary(mesh, {
+        f"{axis}{end}": index[d] == (0 if end == "min" else n)
+        for d, (axis, n) in enumerate(zip("xyz", (nx, ny, nz))) for end in ("min", "max")})
+    return mesh
+
+
+def box_divisions(level: int, size=BOX_SIZE) -> tuple[int, int, int]:
+    """Hexes per direction of the box at ``level`` (1-based index of ``box_levels``): that many
+    across the shortest side, the other sides in proportion (at least one)."""
+    across = box_levels[level - 1] / min(size)
+    return tuple(max(1, round(length * across)) for length in size)
+
+
+def builtin_mesh(kind: str, resolution: str | int = "reference", bias: str | None = None,
+                 ratio: float = DEFAULT_BIAS_RATIO, size=BOX_SIZE) -> TetMesh:
+    """Built-in mesh ``kind`` ("graft" | "tube" | "box") at ``resolution``.
+
+    ``resolution``: "coarse" (level 1: 120 / 450 tets, for fast tests; the box: 2 hexes across
+    its shortest side), "reference" (the paper's reference meshes, level 5; the box: 6 across),
+    "fine" (level 6; the box: 8 across), or a level 1..6 of ``graft_levels`` / ``tube_levels``
+    / ``box_levels``. ``size`` (mm) is the box's; ``bias`` grades the graft and the tube only.
+    """
+    levels = {"graft": graft_levels, "tube": tube_levels, "box": box_levels}[kind]
     named = {"coarse": 1, "reference": REFERENCE_LEVEL, "fine": len(levels)}
     level = named.get(resolution, resolution)
     if not isinstance(level, (int, np.integer)) or not 1 <= level <= len(levels):
         raise ValueError(f"resolution must be one of {sorted(named)} or 1..{len(levels)}, "
                          f"got {resolution!r}")
+    if kind == "box":
+        if bias is not None:
+            raise ValueError("the box mesh is not graded (bias must be None)")
+        return box_mesh(*box_divisions(level, size), size=size)
+    make = graft_mesh if kind == "graft" else tube_mesh
     return make(*levels[level - 1], bias=bias, ratio=ratio)
 
 

@@ -417,12 +417,12 @@ class Job(NamedTuple):
 
 
 def default_out(scene_path: str | Path, settings: dict[str, str], command: str) -> Path:
-    """The output folder of a many-run command without --out: the scene's ``output`` (relative
-    to the scene file) + "_" + command (``runs/graft_case1_sweep``)."""
+    """The output folder of a many-run command without --out: the scene's ``output.folder``
+    (relative to the scene file) + "_" + command (``runs/graft_case1_sweep``)."""
     from netdsl.scene.schema import load_scene
 
     scene = load_scene(scene_path, settings)
-    return scene.path.parent / f"{scene['output']}_{command}"
+    return scene.path.parent / f"{scene['output.folder']}_{command}"
 
 
 def sweep_jobs(scene_path: str, grid: dict[str, list[str]], settings: dict[str, str],

@@ -93,7 +93,7 @@ def _scene(args: argparse.Namespace) -> int:
     settings = scene_settings(args)
     scene = load_scene(args.model, settings)
     plan = make_plan(scene)
-    out = args.out or str(scene.path.parent / scene["output"])
+    out = args.out or str(scene.path.parent / scene["output.folder"])
     args.out = out                       # where an internal error's report goes
     report = run_plan(plan, out, plot=bool(args.plot), resume=args.resume, settings=settings,
                       describe=True, overwrite=args.overwrite)

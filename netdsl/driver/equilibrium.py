@@ -21,13 +21,15 @@ class Equilibrium:
             plan.max_cuts
         self.newton_total = 0
 
-    def ramp(self, theta: np.ndarray) -> None:
-        """Apply the pressure load in `ramp_steps` equal increments at theta [nv]."""
-        n = self.ramp_steps
+    def ramp(self, theta: np.ndarray, start: float = 0.0, end: float = 1.0) -> None:
+        """Apply the pressure load from the fraction `start` to `end` of it at theta [nv], in
+        equal increments (`ramp_steps` over the whole load, at least one)."""
+        n = max(1, round(self.ramp_steps * (end - start)))
         for i in range(1, n + 1):
             with self.timer("mechanics"):
                 try:
-                    info = self.solver.solve(theta, self.pressure * i / n)
+                    info = self.solver.solve(theta, self.pressure
+                                             * (start + (end - start) * i / n))
                 except SolverError as err:
                     raise SolverError(f"pressure ramp step {i}/{n} did not converge: {err}; "
                                       + self.hint(ramp=True)) from None

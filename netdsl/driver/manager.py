@@ -18,6 +18,7 @@ from pathlib import Path
 
 from netdsl.backend import get_backend
 from netdsl.driver.checkpoint import Checkpoint
+from netdsl.driver.loading import LoadStepper
 from netdsl.driver.stepper import GrowthStepper
 from netdsl.driver.timing import Progress, Timer
 from netdsl.errors import Interrupted, NetdslError
@@ -149,7 +150,8 @@ def run(plan: Plan, out_dir: str | Path, *, progress: bool = True, plot: bool = 
     if describe and backend.is_root:
         print(plan.describe(), file=sys.stderr)
     reports = _Reports(plan, out, checkpoint, backend.is_root, settings)
-    stepper = GrowthStepper(plan, backend, reports.timer)
+    stepper = (LoadStepper if plan.system is None else GrowthStepper)(plan, backend,
+                                                                       reports.timer)
     outputs = _Outputs(plan, out, stepper, checkpoint, reports.timer, backend.is_root,
                        progress)
     first = outputs.open(resume)
@@ -280,7 +282,8 @@ class _Outputs:
         self.opened = True
         if not self.root:
             return
-        columns = summary_columns(self.species, [c for h in self.hooks for c in h.columns])
+        columns = summary_columns(self.species, [c for h in self.hooks for c in h.columns],
+                                  mechanics_only=self.plan.system is None)
         self.series = TimeSeriesWriter(self.out, self.plan.mesh,
                                        resume_until=self.resume_until)
         self.summary = SummaryWriter(self.out / "summary.csv", columns,

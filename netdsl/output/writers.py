@@ -388,10 +388,14 @@ class SummaryWriter:
         os.fsync(self._file.fileno())
 
 
-def summary_columns(species_names: list[str], extra: list[str] = ()) -> list[str]:
-    """Column names produced by :func:`summary_row` for these species and extra columns."""
+def summary_columns(species_names: list[str], extra: list[str] = (),
+                    mechanics_only: bool = False) -> list[str]:
+    """Column names produced by :func:`summary_row` for these species and extra columns;
+    `mechanics_only` (no model): no theta columns, and u_max (given in the row's extra)."""
     cols = ["t", "J_min", "J_max", "J_mean", "volume", "theta_min", "theta_max",
             "trsig_min", "trsig_max"]
+    if mechanics_only:
+        cols = [c for c in cols if not c.startswith("theta")] + ["u_max"]
     for s in species_names:
         cols += [f"{s}_min", f"{s}_max", f"{s}_mean"]
     return cols + list(extra)
@@ -402,8 +406,8 @@ def summary_row(t: float, fields: dict[str, np.ndarray], volume: float,
                 weights: np.ndarray | None = None) -> dict[str, float]:
     """One summary row from vertex fields.
 
-    ``fields`` must hold "J", "theta", "trsig" (trace of Cauchy stress, MPa) and each species,
-    all [nv]. ``volume`` is the deformed volume (mm^3). Means are weighted by ``weights`` [nv]
+    ``fields`` must hold "J", "theta" (unless absent from the run: mechanics alone), "trsig"
+    (trace of Cauchy stress, MPa) and each species, all [nv]. ``volume`` is the deformed volume (mm^3). Means are weighted by ``weights`` [nv]
     (e.g. :meth:`TetMesh.lumped_vertex_volumes`) when given, plain means otherwise.
     """
     w = None if weights is None else np.asarray(weights, dtype=np.float64)
@@ -416,10 +420,13 @@ def summary_row(t: float, fields: dict[str, np.ndarray], volume: float,
             raise KeyError(f"summary needs field {name!r}")
         return np.asarray(fields[name], dtype=np.float64).ravel()
 
-    J, theta, trsig = get("J"), get("theta"), get("trsig")
+    J, trsig = get("J"), get("trsig")
     row = {"t": float(t), "J_min": J.min(), "J_max": J.max(), "J_mean": mean(J),
-           "volume": float(volume), "theta_min": theta.min(), "theta_max": theta.max(),
-           "trsig_min": trsig.min(), "trsig_max": trsig.max()}
+           "volume": float(volume)}
+    if "theta" in fields:
+        theta = get("theta")
+        row.update(theta_min=theta.min(), theta_max=theta.max())
+    row.update(trsig_min=trsig.min(), trsig_max=trsig.max())
     for s in species_names:
         c = get(s)
         row.update({f"{s}_min": c.min(), f"{s}_max": c.max(), f"{s}_mean": mean(c)})

@@ -4,6 +4,7 @@
 - species with D > 0 are reaction-diffusion PDEs (one diffusion operator for them only);
 - prescribed species are evaluated, not solved;
 - mechanics only when the scene has growth or a pressure load;
+- a scene without a model is mechanics alone: its time is the load fraction 0..1;
 - coupling is two-way only when the compiled network reads a mechanical input (tr_sigma, J,
   theta): then mechanics is solved every step; one-way chemistry and theta are integrated
   without mechanics, which is solved at output times only.
@@ -19,7 +20,7 @@ import numpy as np
 from netdsl.backend import MechanicsSettings
 from netdsl.errors import SceneError
 from netdsl.mechanics.growth import GrowthLaw
-from netdsl.meshes import TetMesh, builtin_mesh, graft_mesh, tube_mesh
+from netdsl.meshes import TetMesh, box_mesh, builtin_mesh, graft_mesh, tube_mesh
 from netdsl.network.odesystem import OdeSystem
 from netdsl.scene.names import surfaces_exist
 from netdsl.scene.scene import Facts, Scene
@@ -43,7 +44,7 @@ class Plan:
     """What a scene calls for, derived before any work; the driver reads only this."""
 
     scene: Scene
-    system: OdeSystem
+    system: OdeSystem | None         # None: mechanics alone (no model)
     mesh: TetMesh
     nodal: list[str]                 # solved species with D = 0
     diffusing: list[str]             # solved species with D > 0
@@ -60,7 +61,8 @@ class Plan:
     fixed_point: FixedPoint          # two-way coupling iteration
     max_cuts: int                    # halvings of a failed mechanics increment
     force_mechanics: bool = False    # one-way, but mechanics every step anyway
-    scheme: str = "euler"            # time.scheme: "euler" (the paper's) | "trbdf2"
+    scheme: str = "euler"            # time.scheme: "euler" (the paper's) | "trbdf2";
+                                     # "load" for mechanics alone (times: load fractions)
     rtol: float = 0.0                # time.rtol: TR-BDF2 error target (0: fixed steps of dt)
     first_step: float = 0.0          # error control: the first step (year), time.dt
 
@@ -73,7 +75,8 @@ class Plan:
     def fingerprint(self) -> dict:
         """Everything that determines the results: the validated scene (defaults filled) and
         the model file's content hash; checkpoints and reuse compare it."""
-        model = hashlib.sha256(self.scene.model_path.read_bytes()).hexdigest()
+        path = self.scene.model_path
+        model = None if path is None else hashlib.sha256(path.read_bytes()).hexdigest()
         return {"scene": self.scene.data, "model_sha256": model}
 
     def _iteration(self) -> str:
@@ -94,17 +97,19 @@ class Plan:
 
     def describe(self) -> str:
         s = self.system
-        D = dict(zip((x.name for x in s.states), s.diffusivity))
-        lines = [
-            f"plan for {self.scene.path}",
-            f"  model     {self.scene.model_path.name}: {len(s.states)} solved species",
-            f"  mesh      {self.mesh.kind}: {self.mesh.num_tets} tets, "
-            f"{self.mesh.num_vertices} vertices",
-            f"  nodal ODE species (D = 0, no assembly): {', '.join(self.nodal) or 'none'}",
-            "  reaction-diffusion species: " + (", ".join(f"{n} (D = {D[n]:g})"
-                                                       for n in self.diffusing) or "none"),
-            f"  prescribed inputs: {', '.join(self.prescribed) or 'none'}",
-        ]
+        lines = [f"plan for {self.scene.path}"]
+        mesh = (f"  mesh      {self.mesh.kind}: {self.mesh.num_tets} tets, "
+                f"{self.mesh.num_vertices} vertices")
+        if s is None:
+            lines += ["  model     none: mechanics alone", mesh]
+        else:
+            D = dict(zip((x.name for x in s.states), s.diffusivity))
+            lines += [
+                f"  model     {self.scene.model_path.name}: {len(s.states)} solved species", mesh,
+                f"  nodal ODE species (D = 0, no assembly): {', '.join(self.nodal) or 'none'}",
+                "  reaction-diffusion species: " + (", ".join(f"{n} (D = {D[n]:g})"
+                                                           for n in self.diffusing) or "none"),
+                f"  prescribed inputs: {', '.join(self.prescribed) or 'none'}"]
         if self.mechanics is None:
             lines.append("  mechanics: off (no growth, no load)")
         else:
@@ -125,6 +130,10 @@ class Plan:
             if m.pressure_surface:
                 lines.append(f"  follower pressure {self.pressure:g} MPa on "
                              f"'{m.pressure_surface}', ramped in {self.ramp_steps} steps")
+        if s is None:
+            lines.append(f"  load: fractions 0 to 1 of the pressure, {len(self.output_steps)} "
+                         "outputs")
+            return "\n".join(lines)
         reads = ", ".join(x.name for x in s.mechanical_inputs)
         lines.append({"none": "  coupling: none",
                       "one-way": "  coupling: one-way (chemistry and theta first; mechanics at "
@@ -159,13 +168,16 @@ def _mesh(scene: Scene) -> TetMesh:
                              key="mesh.file") from None
         surfaces_exist(scene, mesh.boundary_names(), f"the mesh {m['file']}")
         return mesh
+    size = tuple(float(x) for x in m["size"])
+    if m["divisions"] is not None and m["builtin"] == "box":
+        return box_mesh(*m["divisions"], size=size)
     if m["divisions"] is not None:
         make = graft_mesh if m["builtin"] == "graft" else tube_mesh
         return make(*m["divisions"], bias=bias, **ratio)
     resolution = m["resolution"]
     if isinstance(resolution, str) and resolution.isdigit():
         resolution = int(resolution)
-    return builtin_mesh(m["builtin"], resolution, bias=bias, **ratio)
+    return builtin_mesh(m["builtin"], resolution, bias=bias, size=size, **ratio)
 
 
 RIGID_MODES = ("translation along x", "translation along y", "translation along z",
@@ -274,6 +286,8 @@ def make_plan(scene: Scene) -> Plan:
     """What a valid scene (netdsl.scene.schema.load_scene) calls for: load the model with
     the scene's parameter values, build the mesh and the laws, decide the coupling."""
     facts = scene.facts()
+    if not scene.has_model:
+        return _load_plan(scene, facts)
     system = facts.system
     names = [s.name for s in system.states]
     mesh = _mesh(scene)
@@ -304,6 +318,21 @@ def make_plan(scene: Scene) -> Plan:
                 force_mechanics=scene["coupling.mechanics_every_step"]
                 or bool(getattr(growth, "reads_mechanics", False)),
                 **scheme)
+
+
+def _load_plan(scene: Scene, facts: Facts) -> Plan:
+    """Mechanics alone (no model): the pressure ramped over the load fractions plan.times
+    (0..1, one step per output interval)."""
+    mesh = _mesh(scene)
+    mechanics = _mechanics(scene, facts, False, 0.0)
+    _check_constrained(scene, mesh, mechanics)
+    times, outputs = _times(scene, 0.0)
+    pressure = scene["boundary.pressure"]
+    return Plan(scene, None, mesh, nodal=[], diffusing=[], prescribed=[],
+                mechanics=mechanics, growth=None, pressure=float(pressure["value"]),
+                ramp_steps=int(pressure["ramp_steps"]), coupling="none", times=times,
+                output_steps=outputs, backend=scene["backend"], fixed_point=FixedPoint(),
+                max_cuts=scene["solver.max_cuts"], scheme="load")
 
 
 def _newton_itol(rtol: float) -> float:

@@ -40,8 +40,14 @@ class Scene:
         return value
 
     @property
-    def model_path(self) -> Path:
-        return (self.path.parent / self["model"]).resolve()
+    def has_model(self) -> bool:
+        """The scene names a .net model; without one it is mechanics alone."""
+        return self.data.get("model") is not None
+
+    @property
+    def model_path(self) -> Path | None:
+        """The .net model (absolute); None for mechanics alone."""
+        return (self.path.parent / self["model"]).resolve() if self.has_model else None
 
     @property
     def has_growth(self) -> bool:

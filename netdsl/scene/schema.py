@@ -37,28 +37,41 @@ DIRECTION = ("three numbers, three expressions of X, Y, Z, or `circumferential`,
 
 # Nested dicts are tables; "*" stands for any name of that table.
 SCHEMA: dict[str, Any] = {
-    "model": Key(str, REQUIRED, "", "the `.net` model file, relative to the scene file"),
+    "model": Key(str, None, "", "the `.net` model file, relative to the scene file; without "
+                 "it the scene is mechanics alone (no [growth]): its load is ramped from 0 to 1"),
     "backend": Key(str, "skfem", "", "finite-element backend (`skfem`, `dolfinx` or one "
                    "registered by a package); `--backend` overrides it"),
-    "output": Key(str, "runs/out", "", "output folder, relative to the scene file (`--out` "
-                  "overrides it, relative to the working folder)"),
+    "output": {
+        "folder": Key(str, "runs/out", "", "output folder, relative to the scene file (`--out` "
+                      "overrides it, relative to the working folder)"),
+        "probes": {"*": Key(list, None, "mm", "a named point `[X, Y, Z]` of the reference "
+                            "(mesh) configuration whose displacement, Cauchy stress and "
+                            "Green-Lagrange strain are written to `probes.csv` at every output "
+                            "time; it must lie in the mesh")},
+    },
     "title": Key(str, "", "", "free text"),
     "parameters": {"*": Key(NUMBER, None, "model's", "a model parameter's value (`--set "
                             "NAME=VALUE` overrides it); the name must be a `param` of the "
                             "model")},
     "mesh": {
         "builtin": Key(str, None, "", "built-in mesh: `graft` (quarter unit cube, 0.5 x 0.5 x "
-                       "1 mm) or `tube` (octant of a tube, radii 0.5-0.65 mm, length 3 mm); "
-                       "exactly one of `builtin` and `file`", ("graft", "tube")),
+                       "1 mm), `tube` (octant of a tube, radii 0.5-0.65 mm, length 3 mm) or "
+                       "`box` ([0, Lx] x [0, Ly] x [0, Lz], `size`); exactly one of `builtin` "
+                       "and `file`", ("graft", "tube", "box")),
+        "size": Key(list, [1.0, 1.0, 1.0], "mm", "`[Lx, Ly, Lz]` of the box mesh (`builtin = "
+                    "\"box\"` only)"),
         "file": Key(str, None, "", "a meshio-readable tetrahedral mesh (mm), relative to the "
                     "scene file; its surfaces are named in the file"),
         "resolution": Key((str, int), "reference", "", "built-in mesh level (built-in meshes "
-                          "only); `--resolution` overrides it",
+                          "only; the box: 2, 3, 4, 5, 6, 8 hexahedra across its shortest side "
+                          "at levels 1-6, the other sides in proportion); `--resolution` "
+                          "overrides it",
                           ("coarse", "reference", "fine", *range(1, len(graft_levels) + 1))),
         "divisions": Key(list, None, "", "explicit `[n1, n2, n3]` hexahedra (6 tets each) of "
                          "a built-in mesh, instead of `resolution` (built-in meshes only)"),
-        "bias": Key(str, "none", "", "grade a built-in mesh geometrically (`center`: finest "
-                    "at the axis and the top (graft) or at z = 0 (tube))", ("none", "center")),
+        "bias": Key(str, "none", "", "grade the graft or tube mesh geometrically (`center`: "
+                    "finest at the axis and the top (graft) or at z = 0 (tube))",
+                    ("none", "center")),
         "bias_ratio": Key(NUMBER, None, "", "largest/smallest cell size of the graded mesh "
                           "(default: the mesh's own)", range=Range(1, 1e3)),
         "element_order": Key(int, 2, "", "displacement element: 1 (P1) or 2 (P2)", (1, 2)),
@@ -123,13 +136,14 @@ SCHEMA: dict[str, Any] = {
         },
     },
     "time": {
-        "end": Key(NUMBER, REQUIRED, "year", "end time", range=POSITIVE),
-        "dt": Key(NUMBER, REQUIRED, "year", "time step, at most time.end, time.end a whole "
-                  "multiple of it, at most 1e6 steps; with time.rtol > 0 the first step",
-                  range=POSITIVE),
+        "end": Key(NUMBER, None, "year", "end time (required with a model)", range=POSITIVE),
+        "dt": Key(NUMBER, None, "year", "time step (required with a model), at most time.end, "
+                  "time.end a whole multiple of it, at most 1e6 steps; with time.rtol > 0 the "
+                  "first step", range=POSITIVE),
         "output_every": Key(NUMBER, None, "year", "output interval, a whole multiple of dt "
                             "(default: end; the last time is always written); with "
-                            "time.rtol > 0 also the largest step"),
+                            "time.rtol > 0 also the largest step; without a model the load "
+                            "fraction between outputs (default 1; 1 a whole multiple of it)"),
         "scheme": Key(str, None, "", "`trbdf2` (second-order TR-BDF2 chemistry, "
                       "trapezoidal theta, Strang-split diffusion, steps chosen by error control "
                       "at time.rtol) or `euler` (the paper's first-order scheme: backward-Euler "
@@ -176,16 +190,27 @@ SECTIONS = {
     "boundary": "boundary conditions",
     "boundary.rollers": "roller (symmetry) conditions",
     "boundary.pressure": "follower pressure (optional table)",
-    "time": "time stepping",
+    "time": "time stepping (without a model: only the load fractions written)",
     "coupling": "chemistry-mechanics coupling",
     "solver": "nonlinear solver",
+    "output": "what a run writes and where",
+    "output.probes": "named points written to probes.csv",
 }
 OPTIONAL_TABLES = {"growth", "boundary.pressure"}
 DERIVED_DEFAULTS = {"time.output_every": "time.end"}
 """A key without a default takes the value of another (after the checks of each key)."""
+LOAD_PATH = {"time.output_every": 1.0, "time.end": 1.0, "time.dt": "time.output_every"}
+"""A scene without a model (mechanics alone): its time is the load fraction from 0 to 1, one
+step per output interval. Each key without a value takes a number or another key's value."""
+MODEL_ONLY = ("parameters", "coupling", "time.end", "time.dt", "time.scheme", "time.rtol")
+"""Keys and tables that mean something only with a model (chemistry in time)."""
+TABLE_FORMS = {"output": "folder"}
+"""A table once written as one value: the table's key that value belongs to."""
 BUILTIN_ONLY = ("resolution", "divisions", "bias", "bias_ratio")
+BOX_ONLY = ("size",)
 BUILTIN_SURFACES = {"graft": ("x0", "x1", "y0", "y1", "z0", "z1"),
-                    "tube": ("inner", "outer", "x0", "y0", "z0", "z3")}
+                    "tube": ("inner", "outer", "x0", "y0", "z0", "z3"),
+                    "box": ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")}
 """The named surfaces of each built-in mesh (netdsl.meshes; a test compares them)."""
 BAND_PASS = ("gain", "k_min", "k_max", "theta_a", "gamma")
 MAX_STEPS = 1e6
@@ -295,12 +320,72 @@ def _builtin_only(key: str) -> Rule:
                 and "mesh.resolution" in f.settings else "")
 
 
+def _box_only(key: str) -> Rule:
+    return Rule(f"mesh.{key}", "applies to the box mesh only (mesh.builtin = \"box\")",
+                lambda f: f["mesh.builtin"] == "box" or f"mesh.{key}" not in f.given,
+                lambda f: f": {_drop(f, f'mesh.{key}')}")
+
+
+def _triple(value, low: float) -> bool:
+    """Three numbers, each > `low`."""
+    return (isinstance(value, list) and len(value) == 3
+            and all(isinstance(x, NUMBER) and not isinstance(x, bool) and math.isfinite(x)
+                    and x > low for x in value))
+
+
+def _written(f: Facts, key: str) -> bool:
+    """The scene file or --set gives `key` or a key of the table `key`."""
+    return any(g == key or g.startswith(key + ".") for g in f.given)
+
+
+def _model_only(key: str) -> Rule:
+    return Rule(key, "means nothing without a model: a scene of mechanics alone ramps its "
+                "load from 0 to 1 (time.output_every: the load fraction between outputs)",
+                lambda f: f.has_model or not _written(f, key),
+                lambda f: f": {_drop(f, key)}, or name the .net model (`model = \"...\"`)")
+
+
+def _required(key: str) -> Rule:
+    return Rule(key, "required key is missing", lambda f: not f.has_model or f[key] is not None,
+                lambda f: " (a scene with a model steps in time: give time.end and time.dt)")
+
+
+def _load_fraction_hint(f: Facts) -> str:
+    every = f["time.output_every"]
+    n = max(1, min(1000, round(1 / every))) if every > 0 else 4
+    return f", got {_text(every)}: " + _change(f, "time.output_every", float(f"{1 / n:g}"))
+
+
+def _probe_hint(f: Facts) -> str:
+    bad = next(k for k, v in f["output.probes"].items() if not _triple(v, -math.inf))
+    return f": {bad} = {f['output.probes'][bad]!r}, e.g. {bad} = [0.5, 0.5, 1]"
+
+
 def _growth(check):
     """A rule that applies when the scene has growth."""
     return lambda f: not f.has_growth or check(f)
 
 
 RULES: list[Rule] = [
+    Rule("model", "a scene with [growth] needs the .net model of the species that drive it",
+         lambda f: f.has_model or not f.has_growth,
+         lambda f: ": add `model = \"tissue.net\"` (relative to the scene file), or drop "
+         "[growth] for mechanics alone"),
+    Rule("boundary.pressure", "a scene without a model is mechanics alone and needs a load",
+         lambda f: f.has_model or f["boundary.pressure"] is not None,
+         lambda f: ": add [boundary.pressure] with surface and value, or name the .net model "
+         "(`model = \"...\"`)"),
+    *(_model_only(key) for key in MODEL_ONLY),
+    _required("time.end"),
+    _required("time.dt"),
+    Rule("time.output_every", "without a model it is the load fraction between outputs: "
+         "0.001 <= time.output_every <= 1, and 1 a whole multiple of it",
+         lambda f: f.has_model or (1e-3 - 1e-12 <= f["time.output_every"] <= 1
+                                   and _multiple(1.0, f["time.output_every"], 1e-9)),
+         _load_fraction_hint),
+    Rule("output.probes.NAME", "a point [X, Y, Z] of three numbers (mm)",
+         lambda f: all(_triple(v, -math.inf) for v in f["output.probes"].values()),
+         _probe_hint),
     Rule("mesh", "give exactly one of mesh.builtin or mesh.file",
          lambda f: (f["mesh.builtin"] is None) != (f["mesh.file"] is None), _mesh_hint),
     Rule("mesh.divisions", "expected three positive integers",
@@ -310,6 +395,14 @@ RULES: list[Rule] = [
          lambda f: f["mesh.divisions"] is None or 6 * math.prod(f["mesh.divisions"]) <= MAX_TETS,
          lambda f: f"; {f['mesh.divisions']} makes {6 * math.prod(f['mesh.divisions']):.3g} tetrahedra"),
     *(_builtin_only(key) for key in BUILTIN_ONLY),
+    *(_box_only(key) for key in BOX_ONLY),
+    Rule("mesh.size", "expected three positive numbers (mm)",
+         lambda f: _triple(f["mesh.size"], 0.0),
+         lambda f: f", got {f['mesh.size']!r}: e.g. [10, 1, 1]"),
+    Rule("mesh.bias", "grades the graft and tube meshes only; the box mesh is uniform (set "
+         "mesh.divisions instead)",
+         lambda f: f["mesh.builtin"] != "box" or f["mesh.bias"] == "none",
+         lambda f: f": {_drop(f, 'mesh.bias')}"),
     Rule("mesh.bias_ratio", "grades a mesh with mesh.bias = \"center\" only",
          lambda f: f["mesh.bias"] == "center" or "mesh.bias_ratio" not in f.given,
          lambda f: f": {_change(f, 'mesh.bias', 'center', 'mesh.bias_ratio', example=False)}, or "
@@ -350,13 +443,13 @@ RULES: list[Rule] = [
          lambda f: f": {_change(f, 'time.scheme', 'trbdf2', 'time.rtol', example=False)}, or "
          f"{_drop(f, 'time.rtol')}"),
     Rule("backend", "the backend must be able to run scenes", _backend_runs_scenes),
-    Rule("model", "model file not found", lambda f: f.model_path.is_file(),
+    Rule("model", "model file not found", lambda f: not f.has_model or f.model_path.is_file(),
          lambda f: f": {f.model_path}"),
     Rule("parameters.NAME", "each name is a parameter of the model",
-         lambda f: names.parameters_known(f, SCENE_KEYS)),
+         lambda f: not f.has_model or names.parameters_known(f, SCENE_KEYS)),
     Rule("parameters", "the model accepts the parameter values (e.g. no negative rate "
          "constant); the error names the value's key or --set and the .net lines",
-         lambda f: made(f.system)),
+         lambda f: not f.has_model or made(f.system)),
     Rule("growth.species", "must be a solved species of the model",
          _growth(lambda f: f["growth.species"] in f.solved_species),
          lambda f: suggestion(f["growth.species"], f.solved_species)
@@ -396,7 +489,7 @@ RULES: list[Rule] = [
              f, BUILTIN_SURFACES[f["mesh.builtin"]], f"the built-in {f['mesh.builtin']} mesh")),
     Rule("growth", "the network reads a mechanical input (tr_sigma, J, theta) but the scene "
          "has no mechanics (no [growth], no pressure)",
-         lambda f: f.has_mechanics or not f.system.two_way,
+         lambda f: not f.has_model or f.has_mechanics or not f.system.two_way,
          lambda f: ": it reads " + ", ".join(m.name for m in f.system.mechanical_inputs)
          + "; add a [growth] table or a [boundary.pressure] load, or give the parameters "
          "values at which their influence vanishes"),
@@ -455,16 +548,28 @@ def _read_toml(path: Path) -> dict:
         raise SceneError(f"invalid TOML: {err}", file=str(path)) from None
 
 
+def _check_table_forms(raw: dict, file: str) -> None:
+    """A table of TABLE_FORMS written as one value: a SceneError naming the table's key."""
+    for table, key in TABLE_FORMS.items():
+        value = raw.get(table)
+        if value is not None and not isinstance(value, dict):
+            shown = f'"{value}"' if isinstance(value, str) else repr(value)
+            raise SceneError(f"expected a table: write [{table}] {key} = {shown}", file=file,
+                             key=table)
+
+
 def load_scene(path: str | Path, settings: dict[str, str] | None = None) -> Scene:
     """Read a scene file, apply the `--set` settings (dotted key or parameter name -> TOML
     text), check every key and rule of SCHEMA and RULES and fill in the defaults."""
     path, settings = Path(path), dict(settings or {})
     raw = apply_settings(_read_toml(path), settings, str(path))
+    _check_table_forms(raw, str(path))
     facts = Facts(path, fill(SCHEMA, raw, "", str(path), OPTIONAL_TABLES), settings,
                   given=given_keys(raw))
-    for key, source in DERIVED_DEFAULTS.items():
+    derived = DERIVED_DEFAULTS if facts.has_model else LOAD_PATH
+    for key, source in derived.items():
         table, name = key.rsplit(".", 1)
         if facts[key] is None:
-            facts[table][name] = facts[source]
+            facts[table][name] = facts[source] if isinstance(source, str) else source
     check_rules(RULES, facts)
     return Scene(path, facts.data, settings)

@@ -308,7 +308,8 @@ param beta = 40      # 1/MPa
 C -> @ 1
 """
 FEEDBACK_SCENE = """model = "feedback.net"
-output = "out"
+[output]
+folder = "out"
 [mesh]
 builtin = "graft"
 resolution = "coarse"
