@@ -344,9 +344,10 @@ class Scene(SceneBase):
     the whole scene as a dict, ``describe()`` the plan (which effects are on), ``model()``
     the scene's model."""
 
-    def model(self) -> Model:
-        """The scene's model (without the scene's parameter overrides)."""
-        return load_model(self.model_path)
+    def model(self) -> Model | None:
+        """The scene's model (without the scene's parameter overrides); None for a scene of
+        mechanics alone."""
+        return None if self.model_path is None else load_model(self.model_path)
 
     def describe(self) -> str:
         """The plan: which effects are on (netdsl.scene.plan)."""

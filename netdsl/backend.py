@@ -130,6 +130,12 @@ class MechanicsSolver(Protocol):
         points (so peaks on edges and corners are kept). The same on every MPI rank. The run
         manager reports these in ``summary.csv`` (J, theta, trsig _min/_max)."""
 
+    def at_points(self, X: np.ndarray) -> dict[str, np.ndarray]:
+        """The current state at reference points X [np, 3] (mm) inside the mesh, interpolated
+        by the element's own basis functions: "u" [np, 3] (mm), "F" [np, 3, 3] = I + ∇u and
+        "theta" [np]; the same on every MPI rank. Read only for `[output] probes`
+        (`netdsl.output.probes`, which computes the stress from F)."""
+
 
 @runtime_checkable
 class DiffusionSolver(Protocol):

@@ -87,6 +87,20 @@ class TetMesh:
         np.add.at(w, self.tets, np.repeat(self.tet_volumes()[:, None] / 4.0, 4, axis=1))
         return w
 
+    def locate(self, X: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """The tetrahedron containing each point X [np, 3] (mm; the first one found, points on
+        a face or edge included within `tol` of the barycentric coordinates), -1 outside."""
+        p0 = self.points[self.tets[:, 0]]
+        edges = self.points[self.tets[:, 1:]] - p0[:, None, :]          # [ne, 3, 3] rows
+        inverse = np.linalg.inv(edges.transpose(0, 2, 1))
+        cells = np.full(len(X), -1, dtype=np.int64)
+        for k, x in enumerate(np.asarray(X, float).reshape(-1, 3)):
+            lam = np.einsum("eij,ej->ei", inverse, x - p0)
+            hits = np.flatnonzero((lam >= -tol).all(axis=1) & (lam.sum(axis=1) <= 1 + tol))
+            if hits.size:
+                cells[k] = hits[0]
+        return cells
+
     def boundary_names(self) -> list[str]:
         """Names of the boundary triangle sets, sorted."""
         return sorted(self.boundaries)

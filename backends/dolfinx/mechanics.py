@@ -52,6 +52,12 @@ class GrowthMechanics(solver.GrowthMechanics):
                                      fixed, pressure_surface, comm, linear_solver)
         super().__init__(disc, setup, len(points))
 
+    def at_points(self, X: np.ndarray) -> dict:
+        """{"u": [np, 3] (mm), "F": [np, 3, 3], "theta": [np]} of the current state at
+        reference points X [np, 3] (mm) inside the mesh (`netdsl.backend.MechanicsSolver`)."""
+        from .probes import at_points
+        return at_points(self.discretization, self.u, X)
+
 
 class DolfinxDiscretization:
     """`netdsl.mechanics.solver.Discretization` on DOLFINx forms: u, R, Δu are numpy arrays of

@@ -39,6 +39,12 @@ class GrowthMechanics(solver.GrowthMechanics):
                                    pressure_surface, linear_solver or default_solver_name())
         super().__init__(disc, setup, len(points))
 
+    def at_points(self, X: np.ndarray) -> dict:
+        """{"u": [np, 3] (mm), "F": [np, 3, 3], "theta": [np]} of the current state at
+        reference points X [np, 3] (mm) inside the mesh (`netdsl.backend.MechanicsSolver`)."""
+        from .probes import at_points
+        return at_points(self.discretization.space, self.u, self.theta, X)
+
 
 class SkfemDiscretization:
     """`netdsl.mechanics.solver.Discretization` on numpy arrays: u [3N] are the vector dofs

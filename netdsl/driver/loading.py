@@ -37,14 +37,14 @@ class LoadStepper:
         return self.equilibrium.newton_total
 
     @property
-    def solver(self):
+    def mechanics(self):
         """The backend's MechanicsSolver."""
         return self.equilibrium.solver
 
     def start(self) -> None:
         """The equilibrium without load (a prestretch alone may deform the body)."""
         with self.timer("mechanics"):
-            info = self.solver.solve(self.theta, 0.0)
+            info = self.mechanics.solve(self.theta, 0.0)
         self.equilibrium.newton_total += info.iterations
         self.fields = None
 
@@ -77,7 +77,7 @@ class LoadStepper:
     def output_fields(self) -> dict[str, np.ndarray]:
         """The vertex fields written at an output (u, J, Je, Jg, sigma, trsig)."""
         if self.fields is None:
-            m = self.solver.vertex_fields()
+            m = self.mechanics.vertex_fields()
             self.fields = {name: m[name] for name in FIELDS}
             self.fields["trsig"] = m["tr_sigma"]
         return self.fields

@@ -1,7 +1,7 @@
 """The run manager: drives a `GrowthStepper` through a plan's times and owns the run folder.
 
-It writes the time series (``fields.xdmf`` + ``fields.h5``), ``summary.csv`` and the geometry's
-measures (`netdsl.output.tube` for the built-in tube) at every output time, a checkpoint after
+It writes the time series (``fields.xdmf`` + ``fields.h5``), ``summary.csv``, ``probes.csv``
+(with ``[output] probes``) and the geometry's measures (`netdsl.output.tube` for the built-in tube) at every output time, a checkpoint after
 each (``checkpoint.npz``, `netdsl.driver.checkpoint`; ``resume=True`` continues from it),
 ``run.json`` at the end, and shows progress. Under MPI every rank steps; only the backend's
 root rank writes files.
@@ -22,6 +22,7 @@ from netdsl.driver.loading import LoadStepper
 from netdsl.driver.stepper import GrowthStepper
 from netdsl.driver.timing import Progress, Timer
 from netdsl.errors import Interrupted, NetdslError
+from netdsl.output.probes import PROBE_COLUMNS, Probes
 from netdsl.output.tube import measures_for
 from netdsl.output.variants import FAILED_FILE
 from netdsl.output.writers import (SummaryWriter, TimeSeriesWriter, atomic_write_text,
@@ -85,7 +86,8 @@ def _stop_on_sigterm():
             signal.signal(sig, old)
 
 
-RESULT_FILES = ("fields.xdmf", "fields.h5", "summary.csv", "run.json", "checkpoint.npz",
+RESULT_FILES = ("fields.xdmf", "fields.h5", "summary.csv", "probes.csv", "run.json",
+                "checkpoint.npz",
                 "thickness_vs_z.csv", FAILED_FILE)
 """What a run writes into its folder (plus ``*.png`` plots); --overwrite removes these."""
 
@@ -260,7 +262,8 @@ class _Outputs:
         self.hooks = measures_for(plan.mesh) if plan.mechanics is not None else []
         self.species = stepper.names + plan.prescribed
         self.weights = plan.mesh.lumped_vertex_volumes()
-        self.series = self.summary = _NullWriter()
+        self.series = self.summary = self.probe_rows = _NullWriter()
+        self.probes = Probes(plan.probes, plan.mechanics) if plan.probes else None
         self.opened, self.resume_until = False, None
 
     def open(self, resume: bool) -> int:
@@ -288,6 +291,9 @@ class _Outputs:
                                        resume_until=self.resume_until)
         self.summary = SummaryWriter(self.out / "summary.csv", columns,
                                      resume_until=self.resume_until)
+        if self.probes is not None:
+            self.probe_rows = SummaryWriter(self.out / "probes.csv", PROBE_COLUMNS,
+                                            resume_until=self.resume_until)
 
     def loop(self, first: int, fresh: bool) -> None:
         """Step through the plan's times from times[first], writing every output time (a
@@ -306,6 +312,7 @@ class _Outputs:
             finally:
                 self.series.close()
                 self.summary.close()
+                self.probe_rows.close()
 
     def _write(self, n: int, signals: _Signals) -> None:
         plan, stepper = self.plan, self.stepper
@@ -318,10 +325,13 @@ class _Outputs:
             extra.update(stepper.summary_extremes())   # J/theta/trsig of the discrete solution
             row = summary_row(t, fields, stepper.volume(), self.species, extra=extra or None,
                               weights=self.weights)
+            probed = [] if self.probes is None else self.probes.rows(t, stepper.mechanics)
             # everything computed first, so a kill that no handler can defer (SIGKILL)
             # falls between the two files' appends only in a short window
             self.series.write(t, fields)
             self.summary.write(row)
+            for probe in probed:
+                self.probe_rows.write(probe)
             self.checkpoint.save(stepper, n, write=self.root)
         self.show.show(t, stepper.newton_total, stepper.time_steps(),
                        final=n == len(plan.times) - 1)

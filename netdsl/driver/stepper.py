@@ -60,6 +60,12 @@ class GrowthStepper:
         return self.parts.state
 
     @property
+    def mechanics(self):
+        """The backend's MechanicsSolver (None without mechanics)."""
+        equilibrium = self.parts.equilibrium
+        return None if equilibrium is None else equilibrium.solver
+
+    @property
     def newton_total(self) -> int:
         """Newton iterations of every mechanics solve so far."""
         equilibrium = self.parts.equilibrium

@@ -340,7 +340,8 @@ class TimeSeriesWriter:
 # ----------------------------------------------------------------------------- CSV summary
 
 class SummaryWriter:
-    """CSV file with a fixed header, one row per output time, flushed and fsynced per row."""
+    """CSV file with a fixed header and a first column "t", rows of numbers (or text) appended
+    per output time, flushed and fsynced per row."""
 
     def __init__(self, path: str | Path, columns: list[str], resume_until: float | None = None):
         """With ``resume_until``, keep the existing rows with t <= it and append after them."""
@@ -369,7 +370,8 @@ class SummaryWriter:
             missing = sorted(set(self.columns) - set(row))
             unknown = sorted(set(row) - set(self.columns))
             raise ValueError(f"row columns mismatch: missing {missing}, unknown {unknown}")
-        self._csv.writerow([repr(float(row[c])) for c in self.columns])
+        self._csv.writerow([row[c] if isinstance(row[c], str) else repr(float(row[c]))
+                            for c in self.columns])
         self._sync()
 
     def close(self) -> None:

@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -65,6 +65,7 @@ class Plan:
                                      # "load" for mechanics alone (times: load fractions)
     rtol: float = 0.0                # time.rtol: TR-BDF2 error target (0: fixed steps of dt)
     first_step: float = 0.0          # error control: the first step (year), time.dt
+    probes: dict = field(default_factory=dict)   # [output] probes: name -> (X, Y, Z) mm
 
     @property
     def mechanics_every_step(self) -> bool:
@@ -235,6 +236,23 @@ def _check_constrained(scene: Scene, mesh: TetMesh, settings: MechanicsSettings)
                      file=str(scene.path), key=key)
 
 
+def _probes(scene: Scene, mesh: TetMesh) -> dict[str, tuple]:
+    """The [output] probes, each checked to lie in the mesh (a SceneError naming the probe and
+    the nearest mesh vertex otherwise)."""
+    probes = {name: tuple(float(x) for x in point)
+              for name, point in scene["output.probes"].items()}
+    if not probes:
+        return probes
+    cells = mesh.locate(np.array(list(probes.values())))
+    for (name, point), cell in zip(probes.items(), cells):
+        if cell < 0:
+            near = mesh.points[np.argmin(np.linalg.norm(mesh.points - point, axis=1))]
+            raise SceneError(f"the point [{', '.join(f'{x:g}' for x in point)}] lies outside "
+                             f"the mesh; nearest mesh point: [{', '.join(f'{x:g}' for x in near)}]",
+                             file=str(scene.path), key=f"output.probes.{name}")
+    return probes
+
+
 def _times(scene: Scene, rtol: float) -> tuple[np.ndarray, list[int]]:
     """Every step time (with error control: the output times, each covered by controlled
     steps) and the indices of the output times among them."""
@@ -317,7 +335,7 @@ def make_plan(scene: Scene) -> Plan:
                 max_cuts=scene["solver.max_cuts"],
                 force_mechanics=scene["coupling.mechanics_every_step"]
                 or bool(getattr(growth, "reads_mechanics", False)),
-                **scheme)
+                probes=_probes(scene, mesh), **scheme)
 
 
 def _load_plan(scene: Scene, facts: Facts) -> Plan:
@@ -332,7 +350,7 @@ def _load_plan(scene: Scene, facts: Facts) -> Plan:
                 mechanics=mechanics, growth=None, pressure=float(pressure["value"]),
                 ramp_steps=int(pressure["ramp_steps"]), coupling="none", times=times,
                 output_steps=outputs, backend=scene["backend"], fixed_point=FixedPoint(),
-                max_cuts=scene["solver.max_cuts"], scheme="load")
+                max_cuts=scene["solver.max_cuts"], scheme="load", probes=_probes(scene, mesh))
 
 
 def _newton_itol(rtol: float) -> float:

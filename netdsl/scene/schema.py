@@ -487,6 +487,10 @@ RULES: list[Rule] = [
          "checked once it is read)",
          lambda f: f["mesh.builtin"] is None or names.surfaces_exist(
              f, BUILTIN_SURFACES[f["mesh.builtin"]], f"the built-in {f['mesh.builtin']} mesh")),
+    Rule("output.probes", "probes read the mechanics, which is solved only with [growth] or a "
+         "[boundary.pressure] load",
+         lambda f: f.has_mechanics or not f["output.probes"],
+         lambda f: f": {_drop(f, 'output.probes')}, or add a [growth] table or a pressure"),
     Rule("growth", "the network reads a mechanical input (tr_sigma, J, theta) but the scene "
          "has no mechanics (no [growth], no pressure)",
          lambda f: not f.has_model or f.has_mechanics or not f.system.two_way,

@@ -3,6 +3,7 @@ opposite symmetry faces, is in uniaxial Cauchy stress sigma_xx = -p. The neo-Hoo
 form (stretches from sigma_yy = 0) and its small-load limit -p/E are compared with the run's
 files at every load fraction."""
 
+import csv
 import json
 
 import numpy as np
@@ -32,6 +33,8 @@ surface = "xmax"
 value = {P}
 [time]
 output_every = 0.25
+[output]
+probes = {{{{tip = [2, 1, 1], inner = [0.7, 0.3, 0.6]}}}}
 """
 
 
@@ -73,10 +76,35 @@ def check_uniaxial(out):
         assert s["trsig_max"][k] == pytest.approx(-P * fraction, abs=1e-9)
         u = r.field("u", time=fraction)
         assert np.allclose(u, X * [l1 - 1, l2 - 1, l2 - 1], atol=1e-10)
+    check_probes(out)
     report = json.loads((out / "run.json").read_text())
     assert report["coupling"] == "none" and report["time_steps"]["scheme"] == "load"
     assert report["time_steps"]["accepted"] == 4
     return s
+
+
+def check_probes(out):
+    """probes.csv: a row per probe and load fraction with the closed form's u, sigma, E."""
+    with open(out / "probes.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["t", "probe", "X", "Y", "Z", "ux", "uy", "uz", "sigma_xx",
+                             "sigma_yy", "sigma_zz", "sigma_yz", "sigma_xz", "sigma_xy",
+                             "E_xx", "E_yy", "E_zz", "E_yz", "E_xz", "E_xy"]
+    assert [(r["t"], r["probe"]) for r in rows[:4]] == [("0.0", "tip"), ("0.0", "inner"),
+                                                        ("0.25", "tip"), ("0.25", "inner")]
+    assert len(rows) == 10
+    for r in rows:
+        v = {k: float(x) for k, x in r.items() if k != "probe"}
+        l1, l2 = uniaxial(P * v["t"])
+        X = np.array([v["X"], v["Y"], v["Z"]])
+        assert X.tolist() == ([2, 1, 1] if r["probe"] == "tip" else [0.7, 0.3, 0.6])
+        assert [v["ux"], v["uy"], v["uz"]] == pytest.approx(X * [l1 - 1, l2 - 1, l2 - 1],
+                                                            abs=1e-10)
+        sigma = [v[f"sigma_{c}"] for c in ("xx", "yy", "zz", "yz", "xz", "xy")]
+        assert sigma == pytest.approx([-P * v["t"], 0, 0, 0, 0, 0], abs=1e-9)
+        E = [v[f"E_{c}"] for c in ("xx", "yy", "zz", "yz", "xz", "xy")]
+        assert E == pytest.approx([(l1 ** 2 - 1) / 2, (l2 ** 2 - 1) / 2, (l2 ** 2 - 1) / 2,
+                                   0, 0, 0], abs=1e-10)
 
 
 def test_box_under_follower_pressure_has_the_neo_hookean_uniaxial_answer(tmp_path):

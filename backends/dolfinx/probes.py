@@ -1,0 +1,72 @@
+"""Point evaluation on the DOLFINx backend: the displacement, its gradient and θ at reference
+points, by a UFL expression at the points' coordinates in the reference cell of the cell
+containing each (found with DOLFINx's bounding-box tree). Under MPI the rank owning the cell
+of a point evaluates it and the values are summed over the ranks."""
+
+from __future__ import annotations
+
+import dolfinx
+import dolfinx.geometry
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+from . import compat
+
+
+def _owned_cells(mesh, X: np.ndarray) -> np.ndarray:
+    """The owned local cell containing each point X [np, 3] (mm), -1 where none here."""
+    if hasattr(dolfinx.geometry, "bb_tree"):                     # DOLFINx >= 0.7
+        tree = dolfinx.geometry.bb_tree(mesh, 3)
+    else:
+        tree = dolfinx.geometry.BoundingBoxTree(mesh, 3)
+    candidates = dolfinx.geometry.compute_collisions(tree, X)
+    colliding = dolfinx.geometry.compute_colliding_cells(mesh, candidates, X)
+    owned = mesh.topology.index_map(3).size_local
+    cells = np.full(len(X), -1, np.int32)
+    for k in range(len(X)):
+        links = [c for c in colliding.links(k) if c < owned]
+        if links:
+            cells[k] = links[0]
+    return cells
+
+
+def _reference(mesh, cells: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Coordinates [np, 3] of the points X in the reference tetrahedron of their (affine) cells;
+    zero where the cell is -1."""
+    nodes = compat.geometry_dofmap(mesh)
+    x = mesh.geometry.x[:, :3]
+    ref = np.zeros((len(X), 3))
+    for k, cell in enumerate(cells):
+        if cell >= 0:
+            corner = x[nodes[cell]]
+            ref[k] = np.linalg.solve((corner[1:] - corner[0]).T, X[k] - corner[0])
+    return ref
+
+
+def at_points(disc, u: np.ndarray, X: np.ndarray) -> dict:
+    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np]} at reference points
+    X [np, 3] (mm) inside the mesh of the DolfinxDiscretization `disc` for its owned dofs u;
+    the same on every rank."""
+    X = np.ascontiguousarray(np.asarray(X, float).reshape(-1, 3))
+    disc._load(u)
+    mesh, comm = disc.mesh, disc.comm
+    cells = _owned_cells(mesh, X)
+    found = np.where(cells >= 0, comm.rank, comm.size)
+    owner = np.empty_like(found)
+    comm.Allreduce(found, owner, op=MPI.MIN)
+    if (owner == comm.size).any():
+        raise ValueError(f"points outside the mesh: {X[owner == comm.size].tolist()}")
+    mine = np.flatnonzero(owner == comm.rank)
+    values = np.zeros((len(X), 13))
+    if len(mine):
+        F = ufl.Identity(3) + ufl.grad(disc.u)
+        expr = ufl.as_vector([*(disc.u[i] for i in range(3)),
+                              *(F[i, j] for i in range(3) for j in range(3)), disc.theta])
+        reference = _reference(mesh, cells[mine], X[mine])
+        table = dolfinx.fem.Expression(expr, reference).eval(cells[mine])
+        table = np.asarray(table).reshape(len(mine), len(mine), 13)
+        values[mine] = table[np.arange(len(mine)), np.arange(len(mine))]
+    total = np.empty_like(values)
+    comm.Allreduce(values, total, op=MPI.SUM)
+    return {"u": total[:, :3], "F": total[:, 3:12].reshape(-1, 3, 3), "theta": total[:, 12]}
