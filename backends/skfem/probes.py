@@ -15,7 +15,7 @@ from .space import ELEMENTS
 def _values(basis: Basis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(dofs [n], values [n], gradients [n, 3]) of a one-element, one-point basis."""
     functions = [basis.basis[a][0] for a in range(len(basis.basis))]
-    return (basis.element_dofs[:, 0], np.array([f.value[0, 0] for f in functions]),
+    return (basis.element_dofs[:, 0], np.array([f[0, 0] for f in functions]),
             np.array([f.grad[:, 0, 0] for f in functions]))
 
 

@@ -123,3 +123,35 @@ def test_the_old_output_string_is_refused_with_the_table_form(tmp_path):
     assert err.value.key == "output"
     assert str(err.value).endswith('expected a table: write [output] folder = "runs/x"')
     assert "\n" not in str(err.value)
+
+
+def test_a_probe_outside_the_mesh_is_named_with_the_nearest_mesh_point(tmp_path):
+    scene = load_scene(write(tmp_path, BOX.format(
+        extra="[output]\nprobes = {inside = [2, 1, 0.5], tip = [2.2, 0.6, 0.1]}")))
+    with pytest.raises(SceneError) as err:
+        make_plan(scene)
+    assert err.value.key == "output.probes.tip"
+    assert str(err.value).endswith("the point [2.2, 0.6, 0.1] lies outside the mesh; nearest "
+                                   "mesh point: [2, 0.5, 0]")
+
+
+@pytest.mark.parametrize("probes, key, message", [
+    ("{tip = [1, 2]}", "output.probes.NAME", "a point [X, Y, Z] of three numbers (mm): tip = "
+     "[1, 2], e.g. tip = [0.5, 0.5, 1]"),
+    ("{tip = [1, \"a\", 2]}", "output.probes.NAME", "a point [X, Y, Z] of three numbers"),
+])
+def test_a_probe_is_three_numbers(tmp_path, probes, key, message):
+    with pytest.raises(SceneError) as err:
+        load_scene(write(tmp_path, BOX.format(extra=f"[output]\nprobes = {probes}")))
+    assert err.value.key == key and message in str(err.value), str(err.value)
+
+
+def test_probes_need_the_mechanics(tmp_path):
+    (tmp_path / "m.net").write_text("species A\nA -> @ 1\n")
+    text = ('model = "m.net"\n[mesh]\nbuiltin = "graft"\n[time]\nend = 1\ndt = 0.5\n'
+            '[output]\nprobes = {p = [0.1, 0.1, 0.1]}\n')
+    with pytest.raises(SceneError, match="probes read the mechanics, which is solved only "
+                       "with \\[growth\\] or a \\[boundary.pressure\\] load: drop "
+                       "output.probes") as err:
+        load_scene(write(tmp_path, text))
+    assert err.value.key == "output.probes"
