@@ -1,9 +1,12 @@
 """Point evaluation on the DOLFINx backend: the displacement, its gradient and θ at reference
 points, by a UFL expression at the points' coordinates in the reference cell of the cell
-containing each (found with DOLFINx's bounding-box tree). Under MPI the rank owning the cell
-of a point evaluates it and the values are summed over the ranks."""
+containing each (found with DOLFINx's bounding-box tree). Under MPI the expression is compiled
+on every rank (collectively, for the same points), the rank owning the cell of a point
+evaluates it and the values are summed over the ranks."""
 
 from __future__ import annotations
+
+import weakref
 
 import dolfinx
 import dolfinx.geometry
@@ -12,6 +15,9 @@ import ufl
 from mpi4py import MPI
 
 from . import compat
+
+_PREPARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""discretization -> (points, owned cells, owner ranks, compiled expression) of its probes"""
 
 
 def _owned_cells(mesh, X: np.ndarray) -> np.ndarray:
@@ -44,12 +50,8 @@ def _reference(mesh, cells: np.ndarray, X: np.ndarray) -> np.ndarray:
     return ref
 
 
-def at_points(disc, u: np.ndarray, X: np.ndarray) -> dict:
-    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np]} at reference points
-    X [np, 3] (mm) inside the mesh of the DolfinxDiscretization `disc` for its owned dofs u;
-    the same on every rank."""
-    X = np.ascontiguousarray(np.asarray(X, float).reshape(-1, 3))
-    disc._load(u)
+def _prepare(disc, X: np.ndarray) -> tuple:
+    """(owned cells [np], owner rank [np], compiled expression of u, F, θ) of the points X."""
     mesh, comm = disc.mesh, disc.comm
     cells = _owned_cells(mesh, X)
     found = np.where(cells >= 0, comm.rank, comm.size)
@@ -58,15 +60,32 @@ def at_points(disc, u: np.ndarray, X: np.ndarray) -> dict:
     if (owner == comm.size).any():
         raise ValueError(f"points outside the mesh: {X[owner == comm.size].tolist()}")
     mine = np.flatnonzero(owner == comm.rank)
+    local = np.zeros((len(X), 3))
+    local[mine] = _reference(mesh, cells[mine], X[mine])
+    reference = np.empty_like(local)
+    comm.Allreduce(local, reference, op=MPI.SUM)     # every rank compiles the same expression
+    F = ufl.Identity(3) + ufl.grad(disc.u)
+    expr = ufl.as_vector([*(disc.u[i] for i in range(3)),
+                          *(F[i, j] for i in range(3) for j in range(3)), disc.theta])
+    return cells, owner, dolfinx.fem.Expression(expr, reference)
+
+
+def at_points(disc, u: np.ndarray, X: np.ndarray) -> dict:
+    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np]} at reference points
+    X [np, 3] (mm) inside the mesh of the DolfinxDiscretization `disc` for its owned dofs u;
+    the same on every rank (collective). The cells and the expression are kept per `disc`."""
+    X = np.ascontiguousarray(np.asarray(X, float).reshape(-1, 3))
+    kept = _PREPARED.get(disc)
+    if kept is None or not np.array_equal(kept[0], X):
+        kept = _PREPARED[disc] = (X.copy(), *_prepare(disc, X))
+    _, cells, owner, compiled = kept
+    disc._load(u)
+    comm = disc.comm
+    mine = np.flatnonzero(owner == comm.rank)
     values = np.zeros((len(X), 13))
     if len(mine):
-        F = ufl.Identity(3) + ufl.grad(disc.u)
-        expr = ufl.as_vector([*(disc.u[i] for i in range(3)),
-                              *(F[i, j] for i in range(3) for j in range(3)), disc.theta])
-        reference = _reference(mesh, cells[mine], X[mine])
-        table = dolfinx.fem.Expression(expr, reference).eval(cells[mine])
-        table = np.asarray(table).reshape(len(mine), len(mine), 13)
-        values[mine] = table[np.arange(len(mine)), np.arange(len(mine))]
+        table = np.asarray(compiled.eval(cells[mine])).reshape(len(mine), len(X), 13)
+        values[mine] = table[np.arange(len(mine)), mine]
     total = np.empty_like(values)
     comm.Allreduce(values, total, op=MPI.SUM)
     return {"u": total[:, :3], "F": total[:, 3:12].reshape(-1, 3, 3), "theta": total[:, 12]}
