@@ -128,6 +128,9 @@ def check_keys(scene_path: str | Path, settings: dict[str, str], keys,
     for key in keys:
         if key.split(".")[0] in SCHEMA:
             continue
+        if scene.model_path is None:
+            raise NetdslError(f"{option} {key}: not a scene key (the scene has no model "
+                              "parameters: it is mechanics alone)")
         if params is None:
             params = load_model(scene.model_path).params
         if key not in params:

@@ -1,9 +1,11 @@
-"""The run manager: drives a `GrowthStepper` through a plan's times and owns the run folder.
+"""The run manager: drives a `GrowthStepper` (a `LoadStepper` for mechanics alone) through a
+plan's times and owns the run folder.
 
 It writes the time series (``fields.xdmf`` + ``fields.h5``), ``summary.csv``, ``probes.csv``
-(with ``[output] probes``) and the geometry's measures (`netdsl.output.tube` for the built-in tube) at every output time, a checkpoint after
-each (``checkpoint.npz``, `netdsl.driver.checkpoint`; ``resume=True`` continues from it),
-``run.json`` at the end, and shows progress. Under MPI every rank steps; only the backend's
+(with ``[output] probes``) and the geometry's measures (`netdsl.output.tube` for the built-in
+tube) at every output time, a checkpoint after each (``checkpoint.npz``,
+`netdsl.driver.checkpoint`; ``resume=True`` continues from it), ``run.json`` at the end, and
+shows progress. Under MPI every rank steps; only the backend's
 root rank writes files.
 """
 

@@ -37,10 +37,11 @@ def file_digest(path: str | Path) -> str:
 
 
 def variant_record(settings: dict[str, str], scene_path: str | Path,
-                   model_path: str | Path) -> dict:
-    """What a variant's result depends on: its settings and the scene and model files."""
+                   model_path: str | Path | None) -> dict:
+    """What a variant's result depends on: its settings and the scene and model files (no
+    model: a scene of mechanics alone)."""
     return {"settings": dict(settings), "scene_sha256": file_digest(scene_path),
-            "model_sha256": file_digest(model_path)}
+            "model_sha256": None if model_path is None else file_digest(model_path)}
 
 
 def write_variant(folder: str | Path, record: dict, result: dict) -> None:

@@ -409,8 +409,8 @@ def summary_row(t: float, fields: dict[str, np.ndarray], volume: float,
     """One summary row from vertex fields.
 
     ``fields`` must hold "J", "theta" (unless absent from the run: mechanics alone), "trsig"
-    (trace of Cauchy stress, MPa) and each species, all [nv]. ``volume`` is the deformed volume (mm^3). Means are weighted by ``weights`` [nv]
-    (e.g. :meth:`TetMesh.lumped_vertex_volumes`) when given, plain means otherwise.
+    (trace of Cauchy stress, MPa) and each species, all [nv]. ``volume`` is the deformed volume
+    (mm^3). Means are weighted by ``weights`` [nv] (e.g. :meth:`TetMesh.lumped_vertex_volumes`) when given, plain means otherwise.
     """
     w = None if weights is None else np.asarray(weights, dtype=np.float64)
 

@@ -71,7 +71,7 @@ def check_uniaxial(out):
         l1, l2 = uniaxial(P * fraction)
         J = l1 * l2 ** 2
         assert s["volume"][k] == pytest.approx(J * np.prod(SIZE), rel=1e-9)
-        assert s["J_min"][k] == pytest.approx(J, rel=1e-9) and s["J_max"][k] == pytest.approx(J, rel=1e-9)
+        assert [s["J_min"][k], s["J_max"][k]] == pytest.approx([J, J], rel=1e-9)
         assert s["trsig_min"][k] == pytest.approx(-P * fraction, abs=1e-9)
         assert s["trsig_max"][k] == pytest.approx(-P * fraction, abs=1e-9)
         u = r.field("u", time=fraction)
