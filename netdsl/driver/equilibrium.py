@@ -29,7 +29,7 @@ class Equilibrium:
             with self.timer("mechanics"):
                 try:
                     info = self.solver.solve(theta, self.pressure
-                                             * (start + (end - start) * i / n))
+                                             * (start * n + (end - start) * i) / n)
                 except SolverError as err:
                     raise SolverError(f"pressure ramp step {i}/{n} did not converge: {err}; "
                                       + self.hint(ramp=True)) from None
