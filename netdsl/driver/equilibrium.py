@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from netdsl.backend import VERTEX_FIELDS, MechanicsSolver, SolveInfo
@@ -23,8 +25,8 @@ class Equilibrium:
 
     def ramp(self, theta: np.ndarray, start: float = 0.0, end: float = 1.0) -> None:
         """Apply the pressure load from the fraction `start` to `end` of it at theta [nv], in
-        equal increments (`ramp_steps` over the whole load, at least one)."""
-        n = max(1, round(self.ramp_steps * (end - start)))
+        equal increments (`ramp_steps` over the whole load, rounded up, at least one)."""
+        n = max(1, math.ceil(self.ramp_steps * (end - start) - 1e-9))
         for i in range(1, n + 1):
             with self.timer("mechanics"):
                 try:
