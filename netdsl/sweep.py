@@ -128,6 +128,9 @@ def check_keys(scene_path: str | Path, settings: dict[str, str], keys,
     for key in keys:
         if key.split(".")[0] in SCHEMA:
             continue
+        if scene.model_path is None:
+            raise NetdslError(f"{option} {key}: not a scene key (the scene has no model "
+                              "parameters: it is mechanics alone)")
         if params is None:
             params = load_model(scene.model_path).params
         if key not in params:
@@ -417,12 +420,12 @@ class Job(NamedTuple):
 
 
 def default_out(scene_path: str | Path, settings: dict[str, str], command: str) -> Path:
-    """The output folder of a many-run command without --out: the scene's ``output`` (relative
-    to the scene file) + "_" + command (``runs/graft_case1_sweep``)."""
+    """The output folder of a many-run command without --out: the scene's ``output.folder``
+    (relative to the scene file) + "_" + command (``runs/graft_case1_sweep``)."""
     from netdsl.scene.schema import load_scene
 
     scene = load_scene(scene_path, settings)
-    return scene.path.parent / f"{scene['output']}_{command}"
+    return scene.path.parent / f"{scene['output.folder']}_{command}"
 
 
 def sweep_jobs(scene_path: str, grid: dict[str, list[str]], settings: dict[str, str],

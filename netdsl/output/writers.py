@@ -340,7 +340,8 @@ class TimeSeriesWriter:
 # ----------------------------------------------------------------------------- CSV summary
 
 class SummaryWriter:
-    """CSV file with a fixed header, one row per output time, flushed and fsynced per row."""
+    """CSV file with a fixed header and a first column "t", rows of numbers (or text) appended
+    per output time, flushed and fsynced per row."""
 
     def __init__(self, path: str | Path, columns: list[str], resume_until: float | None = None):
         """With ``resume_until``, keep the existing rows with t <= it and append after them."""
@@ -369,7 +370,8 @@ class SummaryWriter:
             missing = sorted(set(self.columns) - set(row))
             unknown = sorted(set(row) - set(self.columns))
             raise ValueError(f"row columns mismatch: missing {missing}, unknown {unknown}")
-        self._csv.writerow([repr(float(row[c])) for c in self.columns])
+        self._csv.writerow([row[c] if isinstance(row[c], str) else repr(float(row[c]))
+                            for c in self.columns])
         self._sync()
 
     def close(self) -> None:
@@ -388,10 +390,14 @@ class SummaryWriter:
         os.fsync(self._file.fileno())
 
 
-def summary_columns(species_names: list[str], extra: list[str] = ()) -> list[str]:
-    """Column names produced by :func:`summary_row` for these species and extra columns."""
+def summary_columns(species_names: list[str], extra: list[str] = (),
+                    mechanics_only: bool = False) -> list[str]:
+    """Column names produced by :func:`summary_row` for these species and extra columns;
+    `mechanics_only` (no model): no theta columns, and u_max (given in the row's extra)."""
     cols = ["t", "J_min", "J_max", "J_mean", "volume", "theta_min", "theta_max",
             "trsig_min", "trsig_max"]
+    if mechanics_only:
+        cols = [c for c in cols if not c.startswith("theta")] + ["u_max"]
     for s in species_names:
         cols += [f"{s}_min", f"{s}_max", f"{s}_mean"]
     return cols + list(extra)
@@ -402,9 +408,9 @@ def summary_row(t: float, fields: dict[str, np.ndarray], volume: float,
                 weights: np.ndarray | None = None) -> dict[str, float]:
     """One summary row from vertex fields.
 
-    ``fields`` must hold "J", "theta", "trsig" (trace of Cauchy stress, MPa) and each species,
-    all [nv]. ``volume`` is the deformed volume (mm^3). Means are weighted by ``weights`` [nv]
-    (e.g. :meth:`TetMesh.lumped_vertex_volumes`) when given, plain means otherwise.
+    ``fields`` must hold "J", "theta" (unless absent from the run: mechanics alone), "trsig"
+    (trace of Cauchy stress, MPa) and each species, all [nv]. ``volume`` is the deformed volume
+    (mm^3). Means are weighted by ``weights`` [nv] (e.g. :meth:`TetMesh.lumped_vertex_volumes`) when given, plain means otherwise.
     """
     w = None if weights is None else np.asarray(weights, dtype=np.float64)
 
@@ -416,10 +422,13 @@ def summary_row(t: float, fields: dict[str, np.ndarray], volume: float,
             raise KeyError(f"summary needs field {name!r}")
         return np.asarray(fields[name], dtype=np.float64).ravel()
 
-    J, theta, trsig = get("J"), get("theta"), get("trsig")
+    J, trsig = get("J"), get("trsig")
     row = {"t": float(t), "J_min": J.min(), "J_max": J.max(), "J_mean": mean(J),
-           "volume": float(volume), "theta_min": theta.min(), "theta_max": theta.max(),
-           "trsig_min": trsig.min(), "trsig_max": trsig.max()}
+           "volume": float(volume)}
+    if "theta" in fields:
+        theta = get("theta")
+        row.update(theta_min=theta.min(), theta_max=theta.max())
+    row.update(trsig_min=trsig.min(), trsig_max=trsig.max())
     for s in species_names:
         c = get(s)
         row.update({f"{s}_min": c.min(), f"{s}_max": c.max(), f"{s}_mean": mean(c)})
