@@ -46,13 +46,16 @@ class BackendUnavailable(NetdslError):
 @dataclass(frozen=True)
 class SolveInfo:
     """What one mechanics solve reports: Newton iterations, fresh factorizations of the
-    tangent, the residual norm history (N), and wall time (s) in assembly and linear solves."""
+    tangent, the residual norm history (N), wall time (s) in assembly and linear solves, and
+    the test that ended it (`stop`: "residual", "absolute", "increment" or "round-off", as in
+    `netdsl.mechanics.newton`; empty when not reported)."""
 
     iterations: int
     factorizations: int = 0
     residuals: tuple[float, ...] = ()
     time_assembly: float = 0.0
     time_solve: float = 0.0
+    stop: str = ""
 
 
 @dataclass(frozen=True)

@@ -10,56 +10,111 @@ from netdsl.driver.timing import Timer
 from netdsl.errors import SolverError
 
 
+# An increment that converges in at most this many Newton iterations lets the next one double.
+EASY_ITERATIONS = 5
+STOPS = ("residual", "absolute", "increment", "round-off")      # SolveInfo.stop
+
+
+class Stuck(SolverError):
+    """A load path that `advance` could not finish: the last error, the fraction of the path
+    reached, the increment last tried (fractions of the path), the increments that converged
+    and the halvings of the nominal increment that the last one was."""
+
+    def __init__(self, error: SolverError, reached: float, tried: float, steps: int,
+                 cuts: int):
+        super().__init__(str(error))
+        self.error, self.reached, self.tried, self.steps, self.cuts = (error, reached, tried,
+                                                                        steps, cuts)
+
+
+def advance(solve, divisions: int, max_cuts: int) -> list:
+    """Carry a load path from 0 to 1 in increments: `solve(k, n)` solves at the fraction k/n
+    (integers: the loads are computed from them as before any cut) and returns its SolveInfo.
+    The nominal increment is 1/`divisions`, the first one; a solve that fails (SolverError) is
+    retried with the increment halved, down to 1/2^`max_cuts` of the nominal one (a failure
+    there stops); a success in at most EASY_ITERATIONS Newton iterations doubles the next
+    increment, up to the nominal one. Returns the SolveInfo of each success; raises `Stuck`."""
+    k, n, step, nominal = 0, divisions, 1, 1         # position k/n, increment step/n
+    infos, cuts = [], 0                              # cuts: halvings of the nominal increment
+    while k < n:
+        step = min(step, n - k)
+        try:
+            info = solve(k + step, n)
+        except SolverError as err:
+            if cuts == max_cuts:
+                raise Stuck(err, k / n, step / n, len(infos), max_cuts) from None
+            cuts += 1
+            if step % 2:
+                k, n, step, nominal = 2 * k, 2 * n, 2 * step, 2 * nominal
+            step //= 2
+            continue
+        infos.append(info)
+        k += step
+        if info.iterations <= EASY_ITERATIONS and step < nominal:
+            step, cuts = 2 * step, cuts - 1
+    return infos
+
+
 class Equilibrium:
-    """The pressure ramp, the equilibrium at each new theta (a failed Newton solve retried with
-    the theta increment cut in halves, up to `plan.max_cuts` times), the Newton count, and what
-    outputs and checkpoints read of the mechanics. Collective under MPI."""
+    """The pressure ramp, the equilibrium at each new theta (both by `advance`: increments cut
+    on failure, down to 1/2^`plan.max_cuts` of the nominal one, grown back after easy solves), the
+    Newton count and its stops, and what outputs and checkpoints read of the mechanics.
+    Collective under MPI."""
 
     def __init__(self, solver: MechanicsSolver, plan, timer: Timer):
         self.solver, self.timer = solver, timer
         self.pressure, self.ramp_steps, self.max_cuts = plan.pressure, plan.ramp_steps, \
             plan.max_cuts
         self.newton_total = 0
+        self.stops = dict.fromkeys(STOPS, 0)    # solves ended by each Newton test
 
-    def ramp(self, theta: np.ndarray) -> None:
-        """Apply the pressure load in `ramp_steps` equal increments at theta [nv]."""
-        n = self.ramp_steps
-        for i in range(1, n + 1):
-            with self.timer("mechanics"):
-                try:
-                    info = self.solver.solve(theta, self.pressure * i / n)
-                except SolverError as err:
-                    raise SolverError(f"pressure ramp step {i}/{n} did not converge: {err}; "
-                                      + self.hint(ramp=True)) from None
-                self._account(info)
+    def ramp(self, theta: np.ndarray, start: float = 0.0, end: float = 1.0) -> None:
+        """Raise the pressure from start·p to end·p at theta [nv] by `advance`: first
+        increment (end − start)/ramp_steps of the load."""
+        p, span = self.pressure, end - start
+
+        def at(k: int, n: int):
+            info = self.solver.solve(theta, p * (start * n + span * k) / n)
+            self._account(info)
+            return info
+
+        with self.timer("mechanics"):
+            try:
+                advance(at, self.ramp_steps, self.max_cuts)
+            except Stuck as err:
+                reached = p * (start + span * err.reached)
+                raise SolverError(
+                    f"pressure ramp stopped at {reached:g} MPa of {p * end:g} MPa after "
+                    f"{err.steps} converged load steps, with the step halved {err.cuts} times "
+                    f"(last tried {p * span * err.tried:.3g} MPa): {err.error}; "
+                    + self.hint(ramp=True)) from None
 
     def solve(self, state: StepState, t: float, all_fields: bool = False,
               revision: bool = False) -> None:
         """Equilibrium at state.theta, from the last converged state at state.theta_mech
-        (updated); state.mech_fields then holds the coupling's fields "J" and "tr_sigma" (all
-        of them with `all_fields`). `revision`: the solve re-solves the step of the last one
-        with corrected theta (`MechanicsSolver.solve`)."""
-        theta = state.theta
-        start, fraction, done = state.theta_mech, 1.0, 0.0
-        cuts = 0
+        (updated; in increments by `advance`, the whole increment first); state.mech_fields
+        then holds the coupling's fields "J" and "tr_sigma" (all of them with `all_fields`).
+        `revision`: the solve re-solves the step of the last one with corrected theta
+        (`MechanicsSolver.solve`)."""
+        theta, start = state.theta, state.theta_mech
+
+        def at(k: int, n: int):
+            trial = start + (k / n) * (theta - start)
+            info = self.solver.solve(trial, self.pressure,      # revision: the first part only
+                                     revision=revision and state.theta_mech is start)
+            self._account(info)
+            state.theta_mech = trial
+            return info
+
         with self.timer("mechanics"):
-            while done < 1.0:
-                target = min(1.0, done + fraction)
-                trial = start + target * (theta - start)
-                try:
-                    info = self.solver.solve(trial, self.pressure,
-                                             revision=revision and not done)
-                except SolverError as err:
-                    cuts += 1
-                    if cuts > self.max_cuts:
-                        raise SolverError(f"mechanics did not converge at t = {t:g} year after "
-                                          f"{self.max_cuts} cuts of the growth increment: "
-                                          f"{err}; {self.hint(ramp=False)}") from None
-                    fraction /= 2
-                    continue
-                self._account(info)
-                done = target
-                state.theta_mech = trial
+            try:
+                advance(at, 1, self.max_cuts)
+            except Stuck as err:
+                raise SolverError(
+                    f"mechanics did not converge at t = {t:g} year after {err.steps} converged "
+                    f"parts ({err.reached:.3g} of the growth increment), with the increment "
+                    f"halved {err.cuts} times (last tried {err.tried:.3g} of it): {err.error}; "
+                    f"{self.hint(ramp=False)}") from None
             state.mech_fields = self.solver.vertex_fields(None if all_fields
                                                           else COUPLING_FIELDS)
 
@@ -67,15 +122,15 @@ class Equilibrium:
         """What to try after a failed solve of the pressure ramp (`ramp`) or of a growth
         increment, naming the scene keys and their values."""
         tries = []
+        if self.max_cuts < 30:
+            tries.append(f"more halvings of the {'load step' if ramp else 'increment'} "
+                         f"(solver.max_cuts = {self.max_cuts}, e.g. --set solver.max_cuts="
+                         f"{min(30, self.max_cuts + 4)})")
         if ramp and self.ramp_steps < 10000:
-            tries.append(f"more load steps (boundary.pressure.ramp_steps = {self.ramp_steps}, "
-                         f"e.g. --set boundary.pressure.ramp_steps="
-                         f"{min(10000, 2 * self.ramp_steps)})")
+            tries.append(f"a smaller first load step (boundary.pressure.ramp_steps = "
+                         f"{self.ramp_steps}, e.g. --set boundary.pressure.ramp_steps="
+                         f"{min(10000, 10 * self.ramp_steps)})")
         if not ramp:
-            if self.max_cuts < 30:
-                tries.append(f"more halvings of the increment (solver.max_cuts = "
-                             f"{self.max_cuts}, e.g. --set solver.max_cuts="
-                             f"{min(30, self.max_cuts + 4)})")
             tries.append("a smaller time.dt")
         if self.pressure:
             tries.append(f"a lower pressure (boundary.pressure.value = {self.pressure:g} MPa)")
@@ -83,6 +138,8 @@ class Equilibrium:
 
     def _account(self, info: SolveInfo) -> None:
         self.newton_total += info.iterations
+        if info.stop:
+            self.stops[info.stop] += 1
         self.timer.seconds["mechanics: assembly"] += info.time_assembly
         self.timer.seconds["mechanics: solve"] += info.time_solve
 
@@ -107,10 +164,15 @@ class Equilibrium:
                 for i, which in enumerate(("min", "max"))}
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The solver's converged state, keys prefixed "mech_" (checkpoints)."""
-        return {f"mech_{k}": v for k, v in self.solver.state().items()}
+        """The solver's converged state, keys prefixed "mech_", and "newton_stops" (the counts
+        of `stops` in the order of STOPS) (checkpoints)."""
+        return {**{f"mech_{k}": v for k, v in self.solver.state().items()},
+                "newton_stops": np.array([self.stops[s] for s in STOPS])}
 
     def restore(self, arrays: dict[str, np.ndarray], newton_total: int) -> None:
-        """Continue from the "mech_" arrays of a checkpoint, with its Newton count."""
+        """Continue from the "mech_" arrays and "newton_stops" of a checkpoint, with its Newton
+        count."""
         self.solver.restore({k[5:]: v for k, v in arrays.items() if k.startswith("mech_")})
         self.newton_total = newton_total
+        counts = arrays.get("newton_stops", np.zeros(len(STOPS)))  # none in older checkpoints
+        self.stops = dict(zip(STOPS, (int(n) for n in counts)))

@@ -220,6 +220,7 @@ class _Reports:
         report = {"status": status, "message": message,
                   "last_output_time": written[-1] if written else None,
                   "timings_s": self._timings(), "newton_iterations": stepper.newton_total,
+                  "newton_stops": stepper.newton_stops,
                   "backend": plan.backend, "settings": self.settings}
         if status == "interrupted" and resume:
             report["resume"] = resume
@@ -239,7 +240,8 @@ class _Reports:
         """The report of a completed run (written by `_Outputs.finish`)."""
         plan = self.plan
         return {"status": "completed", "timings_s": self._timings(),
-                "newton_iterations": stepper.newton_total, "time_steps": stepper.time_steps(),
+                "newton_iterations": stepper.newton_total, "newton_stops": stepper.newton_stops,
+                "time_steps": stepper.time_steps(),
                 "vertices": plan.mesh.num_vertices, "tets": plan.mesh.num_tets,
                 "coupling": plan.coupling, "backend": plan.backend,
                 "settings": self.settings, "root": self.root}

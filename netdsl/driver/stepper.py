@@ -65,6 +65,12 @@ class GrowthStepper:
         equilibrium = self.parts.equilibrium
         return 0 if equilibrium is None else equilibrium.newton_total
 
+    @property
+    def newton_stops(self) -> dict[str, int]:
+        """Mechanics solves so far ended by each Newton test (`Equilibrium.stops`)."""
+        equilibrium = self.parts.equilibrium
+        return {} if equilibrium is None else dict(equilibrium.stops)
+
     def start(self) -> None:
         """The state at t = 0: pressure ramp and the first equilibrium (when mechanics is on)."""
         parts, state = self.parts, self.parts.state

@@ -26,8 +26,17 @@ but needs more than half its budget (> m/2 iterations, `NewtonSystem.krylov_iter
 the factor as going stale: the next direction is a fresh factorization, in this solve or, if this
 one has converged, at the start of the next (every later Newton step would otherwise pay about as
 many back-substitutions again). `reuse=False` factors at every iteration.
-Convergence: ‖R‖ ≤ max(rtol·‖R₀‖, atol), or the error estimate ‖α Δu‖ (times ρ/(1−ρ) after a
-kept or Krylov step, ρ its residual ratio) ≤ itol·‖u‖.
+Globalisation: a step passes when ‖R(u + α Δu)‖ < (1 − 1e-4 α)‖R(u)‖ (Armijo, α = 1, 1/2, …).
+A full Newton step (fresh factorization) that fails it but is admissible is taken anyway under
+the watchdog rule (Chamberlain, Powell, Lemaréchal & Pedersen 1982): u is marked, and up to
+`watchdog` full Newton steps follow; as soon as ‖R‖ falls below (1 − 1e-4) of the marked ‖R‖ the
+iteration goes on from there, otherwise it returns to the marked u and takes the line search
+along the marked direction. (Hyperelastic Newton often raises ‖R‖ on its first step under a
+follower load and still converges quadratically a step later.)
+Convergence (`SolveInfo.stop`): ``residual`` ‖R‖ ≤ rtol·‖R₀‖ (or ``absolute``: ≤ atol, when
+that is larger); ``increment``: the error estimate ‖α Δu‖ (times ρ/(1−ρ) after a kept or
+Krylov step, ρ its residual ratio) ≤ itol·‖u‖; ``round-off``: a fresh full Newton step fails the
+Armijo test but is itself ≤ itol·‖u‖, so ‖R‖ is at the level of rounding and u is converged.
 """
 
 from __future__ import annotations
@@ -69,6 +78,13 @@ class NewtonSystem(Protocol):
     def accept(self, alpha: float) -> float:
         """Move to the last trial u ← u + α Δu (the last `residual_norm(alpha)`); return ‖u‖."""
 
+    def mark(self) -> float:
+        """Remember u, R(u) and the last direction Δu (the watchdog's return point); return
+        ‖u‖."""
+
+    def revert(self) -> None:
+        """Return to the marked u, R(u) and Δu (`residual_norm(α)` then tries u + α Δu)."""
+
 
 @dataclass(frozen=True)
 class NewtonOptions:
@@ -83,76 +99,174 @@ class NewtonOptions:
     krylov_rtol: float = 1e-6       # relative residual of a Krylov direction
     max_kept_ratio: float = 0.5     # kept steps reducing ‖R‖ by less never continue
     factor_cost: float = 30.0       # a fresh factorization's cost in kept steps (0: not used)
+    watchdog: int = 5               # full Newton steps tried after one that raises ‖R‖ (0: none)
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
-    """Drive `system` to ‖R‖ ≤ tolerance; returns iterations, factorizations and the residual
-    history (times are the caller's). Raises SolverError on an inadmissible start, a failed
-    line search after a fresh factorization, or too many iterations."""
-    res0 = res = system.residual_norm(0.0)
-    if not np.isfinite(res):
-        raise SolverError("invalid starting state (residual not finite or det F <= 0)")
-    history, nfact, it = [res], 0, 0
-    tol = max(opts.rtol * res0, opts.atol)
-    converged = res <= tol
-    kind = KEPT if opts.reuse and system.factored else FRESH
-    stats = getattr(system, "factor_stats", None)
-    stats = {} if stats is None else stats
-    if system.factored:
-        stats["age"] = stats.get("age", 0) + 1
-    factor_cost = opts.factor_cost / max(1, stats.get("life", 1), stats.get("age", 1))
-    while not converged:
-        if it == opts.max_iterations:
-            raise SolverError(f"Newton did not converge in {it} iterations "
-                              f"(|R| {res0:.3e} -> {res:.3e}, tolerance {tol:.3e})")
-        it += 1
-        step = system.direction(kind)
+    """Drive `system` to ‖R‖ ≤ tolerance; returns iterations, factorizations, the residual
+    history and the test that stopped it (times are the caller's). Raises SolverError on an
+    inadmissible start, a failed line search after a fresh factorization, or too many
+    iterations."""
+    return _Newton(system, opts).run()
+
+
+class _Newton:
+    """The state of one `newton` solve: iterate count, tolerance, direction kind, watchdog."""
+
+    def __init__(self, system: NewtonSystem, opts: NewtonOptions):
+        self.system, self.opts = system, opts
+        self.res0 = self.res = system.residual_norm(0.0)
+        if not np.isfinite(self.res):
+            raise SolverError("invalid starting state (residual not finite or det F <= 0)")
+        self.history, self.nfact, self.it = [self.res], 0, 0
+        self.tol = max(opts.rtol * self.res0, opts.atol)
+        self.stop = self._residual_stop() if self.res <= self.tol else None
+        self.kind = KEPT if opts.reuse and system.factored else FRESH
+        stats = getattr(system, "factor_stats", None)
+        self.stats = {} if stats is None else stats
+        if system.factored:
+            self.stats["age"] = self.stats.get("age", 0) + 1
+        self.factor_cost = opts.factor_cost / max(1, self.stats.get("life", 1),
+                                                  self.stats.get("age", 1))
+        self.watch = None           # [marked ‖R‖, full steps left, marked ‖Δu‖] (watchdog)
+        self.watched = self.reverted = 0
+
+    def run(self) -> SolveInfo:
+        while self.stop is None:
+            if self.it == self.opts.max_iterations:
+                raise SolverError(self._failed(f"Newton did not converge in {self.it} "
+                                               f"iterations (|R| {self.res0:.3e} -> "
+                                               f"{self.res:.3e}, tolerance {self.tol:.3e})"))
+            self.it += 1
+            step = self._direction()
+            if self.watch is not None:
+                self._watched_step(step)
+            else:
+                self._searched_step(step)
+        return SolveInfo(iterations=self.it, factorizations=self.nfact,
+                         residuals=tuple(self.history), stop=self.stop)
+
+    def _residual_stop(self) -> str:
+        return "residual" if self.opts.rtol * self.res0 >= self.opts.atol else "absolute"
+
+    def _direction(self) -> float:
+        """‖Δu‖ of the next direction (a fresh factorization when a Krylov one runs out)."""
+        step = self.system.direction(self.kind)
         if step is None:                                         # kept factor too stale
-            kind = FRESH
-            step = system.direction(kind)
-        nfact += kind == FRESH
-        if kind == FRESH:
-            if stats.get("age"):
-                stats["life"] = stats["age"]
-                factor_cost = opts.factor_cost / stats["life"]
-            stats["age"] = 1
-        alpha, res_t = _line_search(system, res, opts.max_line_search)
+            self.kind = FRESH
+            step = self.system.direction(self.kind)
+        self.nfact += self.kind == FRESH
+        if self.kind == FRESH:
+            if self.stats.get("age"):
+                self.stats["life"] = self.stats["age"]
+                self.factor_cost = self.opts.factor_cost / self.stats["life"]
+            self.stats["age"] = 1
+        return step
+
+    def _searched_step(self, step: float) -> None:
+        """The full step if it passes the Armijo test; else, after a fresh factorization, a
+        round-off stop (‖Δu‖ ≤ itol·‖u‖) or the watchdog's tentative full step (admissible);
+        else the line search from α = 1/2 (a kept factor that fails it is refreshed)."""
+        system, opts = self.system, self.opts
+        res_t = system.residual_norm(1.0)
+        if _armijo(res_t, self.res, 1.0):
+            self._accept(1.0, res_t, step)
+            return
+        if self.kind == FRESH:
+            if step <= opts.itol * system.mark():
+                self.stop = "round-off"
+                return
+            if opts.watchdog and np.isfinite(res_t):
+                self.watch, self.watched = [self.res, opts.watchdog, step], self.watched + 1
+                self._accept(1.0, res_t, step)
+                self.kind = FRESH
+                return
+        alpha, res_t = _line_search(system, self.res, opts.max_line_search)
+        if alpha is not None:
+            self._accept(alpha, res_t, step)
+            return
+        if self.kind != FRESH:
+            system.factored, self.kind = False, FRESH            # stale factor: refactor
+            return
+        raise SolverError(self._failed(f"line search failed at Newton iteration {self.it} "
+                                       f"(|R| = {self.res:.3e}; no shorter step reduced it "
+                                       "with det F > 0)"))
+
+    def _watched_step(self, step: float) -> None:
+        """A full Newton step of the watchdog: it ends when ‖R‖ falls below (1 − 1e-4) of the
+        marked ‖R‖; after `watchdog` steps without that (or an inadmissible one) the iterate
+        returns to the marked point and takes the line search along its direction."""
+        res_t = self.system.residual_norm(1.0)
+        if np.isfinite(res_t):
+            self._accept(1.0, res_t, step)
+            if self.stop is not None or res_t < (1 - 1e-4) * self.watch[0]:
+                self.watch = None
+                return
+            self.watch[1] -= 1
+            if self.watch[1] > 0:
+                self.kind = FRESH
+                return
+        res, _, step = self.watch
+        self.watch, self.reverted = None, self.reverted + 1
+        self.system.revert()
+        self.res, self.kind = res, FRESH
+        self.history.append(res)
+        alpha, res_t = _line_search(self.system, res, self.opts.max_line_search)
         if alpha is None:
-            if kind != FRESH:
-                system.factored, kind = False, FRESH             # stale factor: refactor
-                continue
-            raise SolverError(f"line search failed at Newton iteration {it} (|R| = {res:.3e}; "
-                              "no shorter step reduced it with det F > 0)")
-        rho = res_t / res
-        norm_u = system.accept(alpha)
-        res = res_t
-        history.append(res)
+            raise SolverError(self._failed(f"line search failed at Newton iteration {self.it} "
+                                           f"(|R| = {res:.3e}; no shorter step reduced it "
+                                           "with det F > 0)"))
+        self._accept(alpha, res_t, step)
+        self.kind = FRESH               # the kept factorization belongs to the undone steps
+
+    def _accept(self, alpha: float, res_t: float, step: float) -> None:
+        """Move to the trial at α; test convergence; choose the next direction's kind."""
+        opts, kind = self.opts, self.kind
+        rho = res_t / self.res
+        norm_u = self.system.accept(alpha)
+        self.res = res_t
+        self.history.append(res_t)
         err = alpha * step * (1.0 if kind == FRESH else rho / (1.0 - rho))
-        converged = res <= tol or err <= opts.itol * norm_u
-        slow = kind == KRYLOV and 2 * getattr(system, "krylov_iterations", 0) > opts.krylov
+        if res_t <= self.tol:
+            self.stop = self._residual_stop()
+        elif err <= opts.itol * norm_u:
+            self.stop = "increment"
+        converged = self.stop is not None
+        slow = kind == KRYLOV and 2 * getattr(self.system, "krylov_iterations", 0) > opts.krylov
         if (kind == KEPT and opts.refactor_ratio < rho < opts.max_kept_ratio and not converged
-                and _kept_pays(rho, _over(res, tol), _over(err, opts.itol * norm_u),
-                               factor_cost, opts.max_iterations - it)):
-            kind = KEPT
+                and _kept_pays(rho, _over(res_t, self.tol), _over(err, opts.itol * norm_u),
+                               self.factor_cost, opts.max_iterations - self.it)):
+            self.kind = KEPT
         else:
-            kind = _next_kind(kind, rho, opts)
+            self.kind = _next_kind(kind, rho, opts)
         if slow:                                     # the kept factor is going stale
-            kind = FRESH
+            self.kind = FRESH
             if converged:
-                system.factored = False              # the next solve starts with a fresh one
-    return SolveInfo(iterations=it, factorizations=nfact, residuals=tuple(history))
+                self.system.factored = False         # the next solve starts with a fresh one
+
+    def _failed(self, message: str) -> str:
+        """`message` with what the watchdog tried, if it ran."""
+        if not self.watched:
+            return message
+        return (f"{message}; the watchdog tried full Newton steps with rising |R| "
+                f"{self.watched} time(s) and undid {self.reverted}")
+
+
+def _armijo(res_t: float, res: float, alpha: float) -> bool:
+    """Whether a trial of ‖R‖ `res_t` at step α passes the sufficient decrease test."""
+    return bool(np.isfinite(res_t)) and res_t < (1 - 1e-4 * alpha) * res
 
 
 def _line_search(system: NewtonSystem, res: float, max_halvings: int
                  ) -> tuple[float | None, float]:
-    """The first step α = 1, 1/2, … (at most `max_halvings` halvings) that reduces ‖R‖ below
-    (1 − 1e-4 α)·res (Armijo): (α, its ‖R‖), or (None, the last trial's ‖R‖)."""
-    alpha = 1.0
-    for _ in range(max_halvings + 1):
-        res_t = system.residual_norm(alpha)
-        if np.isfinite(res_t) and res_t < (1 - 1e-4 * alpha) * res:
-            return alpha, res_t
+    """The first step α = 1/2, 1/4, … (at most `max_halvings` of them) that passes the Armijo
+    test from `res` (α = 1 was tried already): (α, its ‖R‖), or (None, the last trial's ‖R‖)."""
+    alpha, res_t = 1.0, math.inf
+    for _ in range(max_halvings):
         alpha *= 0.5
+        res_t = system.residual_norm(alpha)
+        if _armijo(res_t, res, alpha):
+            return alpha, res_t
     return None, res_t
 
 

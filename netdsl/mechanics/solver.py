@@ -252,6 +252,7 @@ class NewtonIterate:
         self.factor_stats = mech.factor_stats
         self._start = start
         self._K = None              # the tangent at u of a Krylov solve that ran out of budget
+        self._marked = None         # (u, R, Δu) of `mark`
 
     @property
     def factored(self) -> bool:
@@ -302,3 +303,11 @@ class NewtonIterate:
         self.mech.u = self.u_trial         # the array the last residual was assembled at
         self.R = self.R_trial
         return self.disc.norm(self.mech.u)
+
+    def mark(self) -> float:
+        self._marked = (self.mech.u, self.R, self.du)      # arrays are replaced, not changed
+        return self.disc.norm(self.mech.u)
+
+    def revert(self) -> None:
+        self.mech.u, self.R, self.du = self._marked
+        self._K = None

@@ -1,6 +1,7 @@
-"""A mechanics solve that fails says what to try, naming the scene keys and their values: more
-ramp steps or a lower pressure for the pressure ramp; more halvings, a smaller time.dt or a
-lower pressure for a growth increment."""
+"""A mechanics solve that fails says what was tried (converged steps, halvings, the last step)
+and what to try, naming the scene keys and their values: more halvings, a smaller first load
+step or a lower pressure for the pressure ramp; more halvings, a smaller time.dt or a lower
+pressure for a growth increment."""
 
 import sys
 from pathlib import Path
@@ -33,14 +34,18 @@ def _equilibrium(pressure, ramp_steps=10, max_cuts=6):
     return Equilibrium(Diverging(), plan, Timer())
 
 
-def test_a_failed_ramp_step_suggests_more_steps_or_a_lower_pressure():
+def test_a_failed_ramp_step_suggests_more_cuts_a_smaller_first_step_or_a_lower_pressure():
+    eq = _equilibrium(0.5)
     with pytest.raises(SolverError) as info:
-        _equilibrium(0.5).ramp(np.ones(4))
+        eq.ramp(np.ones(4))
+    assert eq.solver.solves == 7                # the first step and its six halvings
     assert str(info.value) == (
-        "pressure ramp step 1/10 did not converge: Newton did not converge in 25 iterations; "
-        "try more load steps (boundary.pressure.ramp_steps = 10, e.g. --set "
-        "boundary.pressure.ramp_steps=20) or a lower pressure (boundary.pressure.value = 0.5 "
-        "MPa)")
+        "pressure ramp stopped at 0 MPa of 0.5 MPa after 0 converged load steps, with the step "
+        "halved 6 times (last tried 0.000781 MPa): Newton did not converge in 25 "
+        "iterations; try more halvings of the load step (solver.max_cuts = 6, e.g. --set "
+        "solver.max_cuts=10), a smaller first load step (boundary.pressure.ramp_steps = 10, "
+        "e.g. --set boundary.pressure.ramp_steps=100) or a lower pressure "
+        "(boundary.pressure.value = 0.5 MPa)")
 
 
 @pytest.mark.parametrize("pressure, max_cuts, tail", [
@@ -56,9 +61,10 @@ def test_a_failed_growth_increment_suggests_more_cuts_a_smaller_step_or_a_lower_
     with pytest.raises(SolverError) as info:
         eq.solve(state, 0.5)
     assert eq.solver.solves == max_cuts + 1
-    assert str(info.value) == (f"mechanics did not converge at t = 0.5 year after {max_cuts} "
-                               "cuts of the growth increment: Newton did not converge in 25 "
-                               f"iterations; {tail}")
+    assert str(info.value) == (f"mechanics did not converge at t = 0.5 year after 0 converged "
+                               f"parts (0 of the growth increment), with the increment halved "
+                               f"{max_cuts} times (last tried {0.5**max_cuts:.3g} of it): Newton did not "
+                               f"converge in 25 iterations; {tail}")
 
 
 def test_a_diverging_pressure_says_what_to_try_on_the_command_line(tmp_path):
@@ -69,7 +75,8 @@ def test_a_diverging_pressure_says_what_to_try_on_the_command_line(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     last = proc.stderr.strip().splitlines()[-1]
-    assert last.startswith("pressure ramp step 1/10 did not converge: ") and last.endswith(
-        "; try more load steps (boundary.pressure.ramp_steps = 10, e.g. --set "
-        "boundary.pressure.ramp_steps=20) or a lower pressure (boundary.pressure.value = 50 "
-        "MPa)"), last
+    assert last.startswith("pressure ramp stopped at ") and last.endswith(
+        "; try more halvings of the load step (solver.max_cuts = 6, e.g. --set "
+        "solver.max_cuts=10), a smaller first load step (boundary.pressure.ramp_steps = 10, "
+        "e.g. --set boundary.pressure.ramp_steps=100) or a lower pressure "
+        "(boundary.pressure.value = 50 MPa)"), last

@@ -56,6 +56,13 @@ class Cubic:
         self.u = self.trial
         return float(np.linalg.norm(self.u))
 
+    def mark(self):
+        self.marked = (self.u.copy(), self.du.copy())
+        return float(np.linalg.norm(self.u))
+
+    def revert(self):
+        self.u, self.du = (a.copy() for a in self.marked)
+
 
 TIGHT = NewtonOptions(rtol=1e-14, itol=1e-15, atol=1e-13)
 
