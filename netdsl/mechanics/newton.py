@@ -27,8 +27,10 @@ the factor as going stale: the next direction is a fresh factorization, in this 
 one has converged, at the start of the next (every later Newton step would otherwise pay about as
 many back-substitutions again). `reuse=False` factors at every iteration.
 Globalisation: a step passes when ‖R(u + α Δu)‖ < (1 − 1e-4 α)‖R(u)‖ (Armijo, α = 1, 1/2, …).
-A full Newton step (fresh factorization) that fails it but is admissible is taken anyway under
-the watchdog rule (Chamberlain, Powell, Lemaréchal & Pedersen 1982): u is marked, and up to
+A full Newton step (fresh factorization) that fails it, and whose half fails it too, is made exact (``EXACT``: Krylov
+iterations on the tangent preconditioned by its factorization, which may be of the symmetric part
+in single precision); if that still fails but is admissible it is taken anyway under the
+watchdog rule (Chamberlain, Powell, Lemaréchal & Pedersen 1982): u is marked, and up to
 `watchdog` full Newton steps follow; as soon as ‖R‖ falls below (1 − 1e-4) of the marked ‖R‖ the
 iteration goes on from there, otherwise it returns to the marked u and takes the line search
 along the marked direction. (Hyperelastic Newton often raises ‖R‖ on its first step under a
@@ -50,7 +52,7 @@ import numpy as np
 from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
 
-KEPT, KRYLOV, FRESH = "kept", "krylov", "fresh"
+KEPT, KRYLOV, FRESH, EXACT = "kept", "krylov", "fresh", "exact"
 
 
 class NewtonSystem(Protocol):
@@ -72,8 +74,11 @@ class NewtonSystem(Protocol):
     def direction(self, kind: str) -> float | None:
         """Δu for K(u) Δu = −R(u) by `kind`: ``FRESH`` assembles and factors K at u (then sets
         ``factored``); ``KEPT`` applies the kept factorization; ``KRYLOV`` solves with the
-        assembled K at u, preconditioned by the kept factorization. Returns ‖Δu‖, or None
-        when a Krylov solve needs more than its iteration budget."""
+        assembled K at u, preconditioned by the kept factorization; ``EXACT`` (right after a
+        FRESH one, u unchanged) is that Krylov solve on the FRESH tangent with `refine`
+        iterations, so that a factorization that is not exact (single precision, the
+        symmetric part) still gives the Newton step. Returns ‖Δu‖, or None when a Krylov solve
+        needs more than its iteration budget (Δu is then unchanged)."""
 
     def accept(self, alpha: float) -> float:
         """Move to the last trial u ← u + α Δu (the last `residual_norm(alpha)`); return ‖u‖."""
@@ -100,6 +105,7 @@ class NewtonOptions:
     max_kept_ratio: float = 0.5     # kept steps reducing ‖R‖ by less never continue
     factor_cost: float = 30.0       # a fresh factorization's cost in kept steps (0: not used)
     watchdog: int = 5               # full Newton steps tried after one that raises ‖R‖ (0: none)
+    refine: int = 20                # Krylov iterations that make such a step exact (0: none)
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
@@ -165,10 +171,11 @@ class _Newton:
 
     def _searched_step(self, step: float) -> None:
         """The full step if it passes the Armijo test; else, after a fresh factorization, a
-        round-off stop (‖Δu‖ ≤ itol·‖u‖) or the watchdog's tentative full step (admissible);
-        else the line search from α = 1/2 (a kept factor that fails it is refreshed)."""
+        round-off stop (‖Δu‖ ≤ itol·‖u‖), the half step if it passes, the EXACT full step if
+        it passes, or the watchdog's tentative full step (admissible); else the line search
+        (a kept factor that fails it is refreshed)."""
         system, opts = self.system, self.opts
-        res_t = system.residual_norm(1.0)
+        res_t, tried = system.residual_norm(1.0), 1.0
         if _armijo(res_t, self.res, 1.0):
             self._accept(1.0, res_t, step)
             return
@@ -176,12 +183,24 @@ class _Newton:
             if step <= opts.itol * system.mark():
                 self.stop = "round-off"
                 return
+            if opts.max_line_search:
+                res_h, tried = system.residual_norm(0.5), 0.5
+                if _armijo(res_h, self.res, 0.5):
+                    self._accept(0.5, res_h, step)
+                    return
+            exact = self._exact()
+            if exact is not None:
+                step, res_t, tried = exact, system.residual_norm(1.0), 1.0
+                system.mark()
+                if _armijo(res_t, self.res, 1.0):
+                    self._accept(1.0, res_t, step)
+                    return
             if opts.watchdog and np.isfinite(res_t):
                 self.watch, self.watched = [self.res, opts.watchdog, step], self.watched + 1
                 self._accept(1.0, res_t, step)
                 self.kind = FRESH
                 return
-        alpha, res_t = _line_search(system, self.res, opts.max_line_search)
+        alpha, res_t = _line_search(system, self.res, opts.max_line_search, tried)
         if alpha is not None:
             self._accept(alpha, res_t, step)
             return
@@ -196,6 +215,8 @@ class _Newton:
         """A full Newton step of the watchdog: it ends when ‖R‖ falls below (1 − 1e-4) of the
         marked ‖R‖; after `watchdog` steps without that (or an inadmissible one) the iterate
         returns to the marked point and takes the line search along its direction."""
+        exact = self._exact()
+        step = step if exact is None else exact
         res_t = self.system.residual_norm(1.0)
         if np.isfinite(res_t):
             self._accept(1.0, res_t, step)
@@ -218,6 +239,10 @@ class _Newton:
                                            "with det F > 0)"))
         self._accept(alpha, res_t, step)
         self.kind = FRESH               # the kept factorization belongs to the undone steps
+
+    def _exact(self) -> float | None:
+        """‖Δu‖ of the EXACT direction after a FRESH one, or None (not refined)."""
+        return self.system.direction(EXACT) if self.opts.refine else None
 
     def _accept(self, alpha: float, res_t: float, step: float) -> None:
         """Move to the trial at α; test convergence; choose the next direction's kind."""
@@ -257,12 +282,13 @@ def _armijo(res_t: float, res: float, alpha: float) -> bool:
     return bool(np.isfinite(res_t)) and res_t < (1 - 1e-4 * alpha) * res
 
 
-def _line_search(system: NewtonSystem, res: float, max_halvings: int
+def _line_search(system: NewtonSystem, res: float, max_halvings: int, tried: float = 1.0
                  ) -> tuple[float | None, float]:
-    """The first step α = 1/2, 1/4, … (at most `max_halvings` of them) that passes the Armijo
-    test from `res` (α = 1 was tried already): (α, its ‖R‖), or (None, the last trial's ‖R‖)."""
-    alpha, res_t = 1.0, math.inf
-    for _ in range(max_halvings):
+    """The first step α = tried/2, tried/4, … ≥ 2^-max_halvings (α = `tried` and longer steps
+    failed already) that passes the Armijo test from `res`: (α, its ‖R‖), or (None, the last
+    trial's ‖R‖)."""
+    alpha, res_t = tried, math.inf
+    while alpha > 0.5 ** max_halvings:
         alpha *= 0.5
         res_t = system.residual_norm(alpha)
         if _armijo(res_t, res, alpha):

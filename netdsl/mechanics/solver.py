@@ -18,7 +18,7 @@ import numpy as np
 from netdsl.backend import SolveInfo
 from netdsl.errors import SolverError
 from netdsl.mechanics.kinematics import Kinematics, make_kinematics
-from netdsl.mechanics.newton import FRESH, NewtonOptions, newton
+from netdsl.mechanics.newton import EXACT, FRESH, KRYLOV, NewtonOptions, newton
 from netdsl.mechanics.predictor import advance_history, path_weights
 
 # The quadrature columns a discretization projects to the vertices, in this order ("sigma":
@@ -252,6 +252,7 @@ class NewtonIterate:
         self.factor_stats = mech.factor_stats
         self._start = start
         self._K = None              # the tangent at u of a Krylov solve that ran out of budget
+        self._fresh = None          # the tangent at u of the last FRESH direction (for EXACT)
         self._marked = None         # (u, R, Δu) of `mark`
 
     @property
@@ -278,14 +279,20 @@ class NewtonIterate:
         return res if admissible and np.isfinite(res) else np.inf
 
     def direction(self, kind: str) -> float | None:
+        """As `NewtonSystem.direction`; EXACT is the backend's KRYLOV direction on the tangent
+        of the FRESH one just made, with options.refine iterations."""
         K, self._K = self._K, None      # u has not moved since that solve: the same tangent
+        options = self.options
+        if kind == EXACT:
+            K, kind, options = self._fresh, KRYLOV, replace(options, krylov=options.refine)
         if K is None:
             t0 = time.perf_counter()
             K = self.disc.tangent(self.mech.u, kind)
             self.time_assembly += time.perf_counter() - t0
+        self._fresh = K if kind == FRESH else self._fresh
         t0 = time.perf_counter()
         try:
-            du, self.krylov_iterations = self.disc.direction(kind, K, self.R, self.options)
+            du, self.krylov_iterations = self.disc.direction(kind, K, self.R, options)
         except SolverError:
             self.mech.factored = False
             raise
@@ -301,7 +308,7 @@ class NewtonIterate:
 
     def accept(self, alpha: float) -> float:
         self.mech.u = self.u_trial         # the array the last residual was assembled at
-        self.R = self.R_trial
+        self.R, self._fresh, self._K = self.R_trial, None, None
         return self.disc.norm(self.mech.u)
 
     def mark(self) -> float:
@@ -310,4 +317,4 @@ class NewtonIterate:
 
     def revert(self) -> None:
         self.mech.u, self.R, self.du = self._marked
-        self._K = None
+        self._K = self._fresh = None
