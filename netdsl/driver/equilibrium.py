@@ -18,7 +18,7 @@ STOPS = ("residual", "absolute", "increment", "round-off")      # SolveInfo.stop
 class Stuck(SolverError):
     """A load path that `advance` could not finish: the last error, the fraction of the path
     reached, the increment last tried (fractions of the path), the increments that converged
-    and the halvings of the nominal increment that the last one was."""
+    and the halvings of the first increment that the last one was."""
 
     def __init__(self, error: SolverError, reached: float, tried: float, steps: int,
                  cuts: int):
@@ -29,35 +29,33 @@ class Stuck(SolverError):
 
 def advance(solve, divisions: int, max_cuts: int) -> list:
     """Carry a load path from 0 to 1 in increments: `solve(k, n)` solves at the fraction k/n
-    (integers: the loads are computed from them as before any cut) and returns its SolveInfo.
-    The nominal increment is 1/`divisions`, the first one; a solve that fails (SolverError) is
-    retried with the increment halved, down to 1/2^`max_cuts` of the nominal one (a failure
-    there stops); a success in at most EASY_ITERATIONS Newton iterations doubles the next
-    increment, up to the nominal one. Returns the SolveInfo of each success; raises `Stuck`."""
-    k, n, step, nominal = 0, divisions, 1, 1         # position k/n, increment step/n
-    infos, cuts = [], 0                              # cuts: halvings of the nominal increment
+    (integers, n = divisions·2^max_cuts, so that without cuts the loads are those of equal
+    steps to the last bit) and returns its SolveInfo. The first increment is 1/`divisions`; a
+    solve that fails (SolverError) is retried with the increment halved, down to 1/2^max_cuts of
+    the first (a failure there stops); a success in at most EASY_ITERATIONS Newton iterations
+    doubles the next increment, never past the end. Returns the SolveInfo of each success;
+    raises `Stuck`."""
+    k, n, step = 0, divisions << max_cuts, 1 << max_cuts     # position k/n, increment step/n
+    infos = []
     while k < n:
         step = min(step, n - k)
         try:
             info = solve(k + step, n)
         except SolverError as err:
-            if cuts == max_cuts:
+            if step == 1:
                 raise Stuck(err, k / n, step / n, len(infos), max_cuts) from None
-            cuts += 1
-            if step % 2:
-                k, n, step, nominal = 2 * k, 2 * n, 2 * step, 2 * nominal
             step //= 2
             continue
         infos.append(info)
         k += step
-        if info.iterations <= EASY_ITERATIONS and step < nominal:
-            step, cuts = 2 * step, cuts - 1
+        if info.iterations <= EASY_ITERATIONS:
+            step *= 2
     return infos
 
 
 class Equilibrium:
     """The pressure ramp, the equilibrium at each new theta (both by `advance`: increments cut
-    on failure, down to 1/2^`plan.max_cuts` of the nominal one, grown back after easy solves), the
+    on failure, down to 1/2^`plan.max_cuts` of the first one, doubled after easy solves), the
     Newton count and its stops, and what outputs and checkpoints read of the mechanics.
     Collective under MPI."""
 

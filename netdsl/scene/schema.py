@@ -118,8 +118,9 @@ SCHEMA: dict[str, Any] = {
             "surface": Key(str, REQUIRED, "", "surface loaded by a follower pressure"),
             "value": Key(NUMBER, REQUIRED, "MPa", "the pressure (positive pushes into the "
                          "body)"),
-            "ramp_steps": Key(int, 10, "", "load steps of the initial ramp",
-                              range=Range(1, 10000)),
+            "ramp_steps": Key(int, 10, "", "the pressure ramp's first step is 1/ramp_steps of "
+                              "the load; steps that fail are halved, easy ones doubled "
+                              "(solver.max_cuts)", range=Range(1, 10000)),
         },
     },
     "time": {
@@ -156,8 +157,12 @@ SCHEMA: dict[str, Any] = {
                                     "step, not only at output times"),
     },
     "solver": {
-        "max_cuts": Key(int, 6, "", "halvings of a failed mechanics increment",
-                        range=Range(0, 30)),
+        "max_cuts": Key(int, 6, "", "a mechanics increment that fails (a pressure ramp step "
+                        "or a growth increment) is retried with the increment halved, down to "
+                        "1/2^max_cuts of the first one (1/ramp_steps of the load; the whole "
+                        "growth increment); a failure there stops the run; an increment that "
+                        "converges in at most 5 Newton iterations doubles the next one, never "
+                        "past the end", range=Range(0, 30)),
         "newton_rtol": Key(NUMBER, 1e-10, "", "Newton: relative residual tolerance",
                            range=Range(0, 1, open_low=True, open_high=True)),
         "newton_max_iterations": Key(int, 25, "", "Newton: iterations per solve",

@@ -1,7 +1,7 @@
 """Load stepping of the pressure ramp and the growth increments (`netdsl.driver.equilibrium`):
-the nominal increments when every solve converges (the loads of a fixed ramp, bit for bit),
-halved increments after failures, doubled ones after easy solves (never past the nominal one),
-and what a stuck ramp reports."""
+the first increment throughout when every solve converges but none is easy (the loads of equal
+steps, bit for bit), halved increments after failures, doubled ones after easy solves (never past
+the end), and what a stuck ramp reports."""
 
 from types import SimpleNamespace
 
@@ -37,14 +37,20 @@ def _equilibrium(solver, pressure=1.0, ramp_steps=10, max_cuts=6):
     return Equilibrium(solver, plan, Timer())
 
 
-def test_a_ramp_that_converges_takes_the_nominal_steps_with_the_loads_of_a_fixed_ramp():
+def test_a_ramp_of_hard_solves_takes_the_first_step_throughout_with_the_loads_of_equal_steps():
     p = 0.016
-    solver = Reach(1.0)
+    solver = Reach(1.0, iterations=8)                   # more than EASY_ITERATIONS (5)
     eq = _equilibrium(solver, pressure=p)
     eq.ramp(np.ones(3))
     assert solver.tried == [p * i / 10 for i in range(1, 11)]          # bit for bit
-    assert eq.newton_total == 30 and eq.stops == {"residual": 10, "absolute": 0,
+    assert eq.newton_total == 80 and eq.stops == {"residual": 10, "absolute": 0,
                                                   "increment": 0, "round-off": 0}
+
+
+def test_easy_solves_double_the_step_up_to_the_end():
+    solver = Reach(1.0)
+    _equilibrium(solver).ramp(np.ones(3))
+    assert np.round(solver.tried, 12).tolist() == [0.1, 0.3, 0.7, 1.0]
 
 
 def test_a_failed_step_is_halved_and_easy_steps_grow_back():
@@ -56,16 +62,6 @@ def test_a_failed_step_is_halved_and_easy_steps_grow_back():
     assert len(solver.tried) == 2 + 1 + 2 * 38 + 1      # the last doubled step ends at 1
 
 
-def test_easy_steps_never_grow_past_the_nominal_step():
-    solver = Reach(0.06)
-    _equilibrium(solver).ramp(np.ones(3))
-    # 0.1 fails, 0.05 converges; doubled to 0.1 (fails) and halved back, until the end
-    assert np.round(solver.converged, 12).tolist() == np.round([0.05 * i for i in range(1, 21)], 12).tolist()
-    solver = Reach(0.2)                                 # a nominal step that always converges
-    _equilibrium(solver).ramp(np.ones(3))
-    assert solver.tried == [i / 10 for i in range(1, 11)]
-
-
 def test_hard_steps_do_not_grow():
     solver = Reach(0.03, iterations=8)                  # more than EASY_ITERATIONS (5)
     _equilibrium(solver).ramp(np.ones(3))
@@ -74,7 +70,7 @@ def test_hard_steps_do_not_grow():
 
 
 def test_a_ramp_between_two_fractions_of_the_load():
-    solver = Reach(1.0)
+    solver = Reach(1.0, iterations=8)
     solver.at = 1.0                                     # converged at half the load
     _equilibrium(solver, pressure=2.0, ramp_steps=4).ramp(np.ones(3), start=0.5, end=1.0)
     assert solver.tried == [2.0 * (0.5 * 4 + 0.5 * k) / 4 for k in range(1, 5)]
