@@ -27,14 +27,14 @@ the factor as going stale: the next direction is a fresh factorization, in this 
 one has converged, at the start of the next (every later Newton step would otherwise pay about as
 many back-substitutions again). `reuse=False` factors at every iteration.
 Globalisation: a step passes when ‖R(u + α Δu)‖ < (1 − 1e-4 α)‖R(u)‖ (Armijo, α = 1, 1/2, …).
-A full Newton step (fresh factorization) that fails it, and whose half fails it too, is made exact (``EXACT``: Krylov
-iterations on the tangent preconditioned by its factorization, which may be of the symmetric part
-in single precision); if that still fails but is admissible it is taken anyway under the
-watchdog rule (Chamberlain, Powell, Lemaréchal & Pedersen 1982): u is marked, and up to
-`watchdog` full Newton steps follow; as soon as ‖R‖ falls below (1 − 1e-4) of the marked ‖R‖ the
-iteration goes on from there, otherwise it returns to the marked u and takes the line search
-along the marked direction. (Hyperelastic Newton often raises ‖R‖ on its first step under a
-follower load and still converges quadratically a step later.)
+A full Newton step (fresh factorization) that fails it, and whose half fails it too, is made
+exact (``EXACT``: Krylov iterations on the tangent preconditioned by its factorization, which may
+be of the symmetric part in single precision); if that still fails but is admissible it is taken
+anyway under the watchdog rule (Chamberlain, Powell, Lemaréchal & Pedersen 1982, Math. Program.
+Study 16): u is marked, and up to `watchdog` full Newton steps follow; as soon as ‖R‖ falls below
+(1 − 1e-4) of the marked ‖R‖ the iteration goes on from there, otherwise it returns to the marked
+u and takes the line search along the marked direction. (Hyperelastic Newton under a follower
+load can raise ‖R‖ by orders of magnitude on a step and still converge quadratically after it.)
 Convergence (`SolveInfo.stop`): ``residual`` ‖R‖ ≤ rtol·‖R₀‖ (or ``absolute``: ≤ atol, when
 that is larger); ``increment``: the error estimate ‖α Δu‖ (times ρ/(1−ρ) after a kept or
 Krylov step, ρ its residual ratio) ≤ itol·‖u‖; ``round-off``: a fresh full Newton step fails the

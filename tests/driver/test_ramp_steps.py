@@ -58,7 +58,8 @@ def test_a_failed_step_is_halved_and_easy_steps_grow_back():
     _equilibrium(solver).ramp(np.ones(3))
     # 0.1 and 0.05 fail, 0.025 converges; each doubled step (0.05) then fails and is halved
     assert np.round(solver.tried[:6], 12).tolist() == [0.1, 0.05, 0.025, 0.075, 0.05, 0.1]
-    assert np.round(solver.converged, 12).tolist() == np.round([0.025 * i for i in range(1, 41)], 12).tolist()
+    assert np.round(solver.converged, 12).tolist() == np.round(
+        [0.025 * i for i in range(1, 41)], 12).tolist()
     assert len(solver.tried) == 2 + 1 + 2 * 38 + 1      # the last doubled step ends at 1
 
 

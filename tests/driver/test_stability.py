@@ -421,7 +421,7 @@ def test_step_cutting_recovers_a_failed_large_increment(tmp_path, monkeypatch):
 
 
 def test_step_cutting_gives_up_with_the_time(tmp_path, monkeypatch):
-    with pytest.raises(SolverError, match=r"t = 2 year after 3 cuts"):
+    with pytest.raises(SolverError, match=r"t = 2 year after 0 converged parts .* halved 3 times"):
         _run_flaky(tmp_path, monkeypatch, 0.1, "time.output_every=2.0", "solver.max_cuts=3")
 
 

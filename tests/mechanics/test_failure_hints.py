@@ -63,8 +63,8 @@ def test_a_failed_growth_increment_suggests_more_cuts_a_smaller_step_or_a_lower_
     assert eq.solver.solves == max_cuts + 1
     assert str(info.value) == (f"mechanics did not converge at t = 0.5 year after 0 converged "
                                f"parts (0 of the growth increment), with the increment halved "
-                               f"{max_cuts} times (last tried {0.5**max_cuts:.3g} of it): Newton did not "
-                               f"converge in 25 iterations; {tail}")
+                               f"{max_cuts} times (last tried {0.5**max_cuts:.3g} of it): "
+                               f"Newton did not converge in 25 iterations; {tail}")
 
 
 def test_a_diverging_pressure_says_what_to_try_on_the_command_line(tmp_path):
