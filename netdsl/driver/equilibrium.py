@@ -33,9 +33,11 @@ def advance(solve, divisions: int, max_cuts: int) -> list:
     steps to the last bit) and returns its SolveInfo. The first increment is 1/`divisions`; a
     solve that fails (SolverError) is retried with the increment halved, down to 1/2^max_cuts of
     the first (a failure there stops); a success in at most EASY_ITERATIONS Newton iterations
-    doubles the next increment, never past the end. Returns the SolveInfo of each success;
-    raises `Stuck`."""
-    k, n, step = 0, divisions << max_cuts, 1 << max_cuts     # position k/n, increment step/n
+    doubles the next increment, up to the first one (larger ones moved the paper's aneurysm
+    summaries by 1e-7: docs/theory.md §7.3). Returns the SolveInfo of each success; raises
+    `Stuck`."""
+    nominal = 1 << max_cuts
+    k, n, step = 0, divisions * nominal, nominal             # position k/n, increment step/n
     infos = []
     while k < n:
         step = min(step, n - k)
@@ -49,13 +51,13 @@ def advance(solve, divisions: int, max_cuts: int) -> list:
         infos.append(info)
         k += step
         if info.iterations <= EASY_ITERATIONS:
-            step *= 2
+            step = min(2 * step, nominal)
     return infos
 
 
 class Equilibrium:
     """The pressure ramp, the equilibrium at each new theta (both by `advance`: increments cut
-    on failure, down to 1/2^`plan.max_cuts` of the first one, doubled after easy solves), the
+    on failure, down to 1/2^`plan.max_cuts` of the first one, grown back after easy solves), the
     Newton count and its stops, and what outputs and checkpoints read of the mechanics.
     Collective under MPI."""
 

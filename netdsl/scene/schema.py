@@ -118,8 +118,8 @@ SCHEMA: dict[str, Any] = {
             "surface": Key(str, REQUIRED, "", "surface loaded by a follower pressure"),
             "value": Key(NUMBER, REQUIRED, "MPa", "the pressure (positive pushes into the "
                          "body)"),
-            "ramp_steps": Key(int, 10, "", "the pressure ramp's first step is 1/ramp_steps of "
-                              "the load; steps that fail are halved, easy ones doubled "
+            "ramp_steps": Key(int, 10, "", "the pressure ramp's steps are 1/ramp_steps of the "
+                              "load; a step that fails is halved, and easy steps grow back "
                               "(solver.max_cuts)", range=Range(1, 10000)),
         },
     },
@@ -161,8 +161,8 @@ SCHEMA: dict[str, Any] = {
                         "or a growth increment) is retried with the increment halved, down to "
                         "1/2^max_cuts of the first one (1/ramp_steps of the load; the whole "
                         "growth increment); a failure there stops the run; an increment that "
-                        "converges in at most 5 Newton iterations doubles the next one, never "
-                        "past the end", range=Range(0, 30)),
+                        "converges in at most 5 Newton iterations doubles the next one, up to "
+                        "the first one", range=Range(0, 30)),
         "newton_rtol": Key(NUMBER, 1e-10, "", "Newton: relative residual tolerance",
                            range=Range(0, 1, open_low=True, open_high=True)),
         "newton_max_iterations": Key(int, 25, "", "Newton: iterations per solve",

@@ -1,7 +1,7 @@
 """Load stepping of the pressure ramp and the growth increments (`netdsl.driver.equilibrium`):
-the first increment throughout when every solve converges but none is easy (the loads of equal
-steps, bit for bit), halved increments after failures, doubled ones after easy solves (never past
-the end), and what a stuck ramp reports."""
+the first increment throughout when every solve converges (the loads of equal steps, bit for
+bit), halved increments after failures, doubled ones after easy solves (never past the first
+one), and what a stuck ramp reports."""
 
 from types import SimpleNamespace
 
@@ -37,7 +37,7 @@ def _equilibrium(solver, pressure=1.0, ramp_steps=10, max_cuts=6):
     return Equilibrium(solver, plan, Timer())
 
 
-def test_a_ramp_of_hard_solves_takes_the_first_step_throughout_with_the_loads_of_equal_steps():
+def test_a_ramp_that_converges_takes_equal_steps_with_the_loads_of_a_fixed_ramp():
     p = 0.016
     solver = Reach(1.0, iterations=8)                   # more than EASY_ITERATIONS (5)
     eq = _equilibrium(solver, pressure=p)
@@ -47,10 +47,11 @@ def test_a_ramp_of_hard_solves_takes_the_first_step_throughout_with_the_loads_of
                                                   "increment": 0, "round-off": 0}
 
 
-def test_easy_solves_double_the_step_up_to_the_end():
+def test_easy_solves_do_not_grow_the_step_past_the_first_one():
+    p = 0.016
     solver = Reach(1.0)
-    _equilibrium(solver).ramp(np.ones(3))
-    assert np.round(solver.tried, 12).tolist() == [0.1, 0.3, 0.7, 1.0]
+    _equilibrium(solver, pressure=p).ramp(np.ones(3))
+    assert solver.tried == [p * i / 10 for i in range(1, 11)]
 
 
 def test_a_failed_step_is_halved_and_easy_steps_grow_back():
