@@ -127,7 +127,7 @@ class Equilibrium:
                          f"(solver.max_cuts = {self.max_cuts}, e.g. --set solver.max_cuts="
                          f"{min(30, self.max_cuts + 4)})")
         if ramp and self.ramp_steps < 10000:
-            tries.append(f"a smaller first load step (boundary.pressure.ramp_steps = "
+            tries.append(f"smaller load steps (boundary.pressure.ramp_steps = "
                          f"{self.ramp_steps}, e.g. --set boundary.pressure.ramp_steps="
                          f"{min(10000, 10 * self.ramp_steps)})")
         if not ramp:

@@ -85,8 +85,8 @@ def test_a_stuck_ramp_names_the_steps_the_halvings_and_the_last_step():
     assert str(err.value).startswith(
         "pressure ramp stopped at 0 MPa of 1 MPa after 0 converged load steps, with the step "
         "halved 3 times (last tried 0.0125 MPa): Newton did not converge in 25 iterations; try "
-        "more halvings of the load step (solver.max_cuts = 3, e.g. --set solver.max_cuts=7), a "
-        "smaller first load step (boundary.pressure.ramp_steps = 10")
+        "more halvings of the load step (solver.max_cuts = 3, e.g. --set solver.max_cuts=7), "
+        "smaller load steps (boundary.pressure.ramp_steps = 10")
 
 
 def test_a_growth_increment_is_cut_and_grown_back_and_ends_at_the_new_theta():

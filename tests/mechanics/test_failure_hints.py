@@ -1,6 +1,6 @@
 """A mechanics solve that fails says what was tried (converged steps, halvings, the last step)
-and what to try, naming the scene keys and their values: more halvings, a smaller first load
-step or a lower pressure for the pressure ramp; more halvings, a smaller time.dt or a lower
+and what to try, naming the scene keys and their values: more halvings, smaller load steps or a
+lower pressure for the pressure ramp; more halvings, a smaller time.dt or a lower
 pressure for a growth increment."""
 
 import sys
@@ -34,7 +34,7 @@ def _equilibrium(pressure, ramp_steps=10, max_cuts=6):
     return Equilibrium(Diverging(), plan, Timer())
 
 
-def test_a_failed_ramp_step_suggests_more_cuts_a_smaller_first_step_or_a_lower_pressure():
+def test_a_failed_ramp_step_suggests_more_cuts_smaller_steps_or_a_lower_pressure():
     eq = _equilibrium(0.5)
     with pytest.raises(SolverError) as info:
         eq.ramp(np.ones(4))
@@ -43,7 +43,7 @@ def test_a_failed_ramp_step_suggests_more_cuts_a_smaller_first_step_or_a_lower_p
         "pressure ramp stopped at 0 MPa of 0.5 MPa after 0 converged load steps, with the step "
         "halved 6 times (last tried 0.000781 MPa): Newton did not converge in 25 "
         "iterations; try more halvings of the load step (solver.max_cuts = 6, e.g. --set "
-        "solver.max_cuts=10), a smaller first load step (boundary.pressure.ramp_steps = 10, "
+        "solver.max_cuts=10), smaller load steps (boundary.pressure.ramp_steps = 10, "
         "e.g. --set boundary.pressure.ramp_steps=100) or a lower pressure "
         "(boundary.pressure.value = 0.5 MPa)")
 
@@ -77,6 +77,6 @@ def test_a_diverging_pressure_says_what_to_try_on_the_command_line(tmp_path):
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith("pressure ramp stopped at ") and last.endswith(
         "; try more halvings of the load step (solver.max_cuts = 6, e.g. --set "
-        "solver.max_cuts=10), a smaller first load step (boundary.pressure.ramp_steps = 10, "
+        "solver.max_cuts=10), smaller load steps (boundary.pressure.ramp_steps = 10, "
         "e.g. --set boundary.pressure.ramp_steps=100) or a lower pressure "
         "(boundary.pressure.value = 50 MPa)"), last
