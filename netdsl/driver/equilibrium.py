@@ -79,7 +79,7 @@ class Equilibrium:
 
         def at(k: int, n: int):
             info = self.solver.solve(theta, p * (start * n + span * k) / n)
-            self._account(info)
+            self.account(info)
             return info
 
         with self.timer("mechanics"):
@@ -106,7 +106,7 @@ class Equilibrium:
             trial = start + (k / n) * (theta - start)
             info = self.solver.solve(trial, self.pressure,      # revision: the first part only
                                      revision=revision and state.theta_mech is start)
-            self._account(info)
+            self.account(info)
             state.theta_mech = trial
             return info
 
@@ -140,7 +140,8 @@ class Equilibrium:
             tries.append(f"a lower pressure (boundary.pressure.value = {self.pressure:g} MPa)")
         return "try " + ", ".join(tries[:-1]) + (" or " if len(tries) > 1 else "") + tries[-1]
 
-    def _account(self, info: SolveInfo) -> None:
+    def account(self, info: SolveInfo) -> None:
+        """Count a solve's Newton iterations, its stop and its times."""
         self.newton_total += info.iterations
         if info.stop:
             self.stops[info.stop] += 1

@@ -37,6 +37,11 @@ class LoadStepper:
         return self.equilibrium.newton_total
 
     @property
+    def newton_stops(self) -> dict[str, int]:
+        """Mechanics solves so far ended by each Newton test (`Equilibrium.stops`)."""
+        return dict(self.equilibrium.stops)
+
+    @property
     def mechanics(self):
         """The backend's MechanicsSolver."""
         return self.equilibrium.solver
@@ -44,8 +49,7 @@ class LoadStepper:
     def start(self) -> None:
         """The equilibrium without load (a prestretch alone may deform the body)."""
         with self.timer("mechanics"):
-            info = self.mechanics.solve(self.theta, 0.0)
-        self.equilibrium.newton_total += info.iterations
+            self.equilibrium.account(self.mechanics.solve(self.theta, 0.0))
         self.fields = None
 
     def step(self, n: int) -> None:

@@ -75,8 +75,9 @@ def test_a_ramp_between_two_fractions_of_the_load():
     solver = Reach(1.0, iterations=8)
     solver.at = 1.0                                     # converged at half the load
     _equilibrium(solver, pressure=2.0, ramp_steps=4).ramp(np.ones(3), start=0.5, end=1.0)
-    assert solver.tried == [2.0 * (0.5 * 4 + 0.5 * k) / 4 for k in range(1, 5)]
-    assert solver.tried == [1.25, 1.5, 1.75, 2.0]
+    # ramp_steps counts steps of the whole load: half of it takes two
+    assert solver.tried == [2.0 * (0.5 * 2 + 0.5 * k) / 2 for k in range(1, 3)]
+    assert solver.tried == [1.5, 2.0]
 
 
 def test_a_stuck_ramp_names_the_steps_the_halvings_and_the_last_step():
