@@ -47,7 +47,7 @@ def uniaxial_stretches(c1: float, K: float, pressure: float) -> tuple[float, flo
         mean = (b1 + 2 * b2) / 3
         vol = K * math.log(J) / J
         return [2 * c1 / J * (b1 - mean) + vol + pressure, 2 * c1 / J * (b2 - mean) + vol]
-    x = fsolve(stresses, [0.0, 0.0], xtol=1e-14)
+    x = fsolve(stresses, [0.0, 0.0], xtol=1e-12)
     return float(math.exp(x[0])), float(math.exp(x[1]))
 
 

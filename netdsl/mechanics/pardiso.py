@@ -85,7 +85,8 @@ class PardisoSolver:
         values; b[n] the right-hand side, returns x[n] (float64)."""
         s = self._solver
         _, _, ia, ja = self._maps
-        b = np.ascontiguousarray(b, self.dtype)
+        scale = _power_of_two_scale(b) if self.dtype == np.float32 else 1.0
+        b = np.ascontiguousarray(b / scale if scale != 1.0 else b, self.dtype)
         x = np.zeros_like(b)
         error = ctypes.c_int32(0)
         i32 = ctypes.POINTER(ctypes.c_int32)
@@ -101,7 +102,8 @@ class PardisoSolver:
                        x.ctypes.data_as(f64), ctypes.byref(error))
         if error.value != 0:
             raise SolverError(f"PARDISO phase {phase} failed with error {error.value}")
-        return x.astype(np.float64, copy=False)
+        x = x.astype(np.float64, copy=False)
+        return x * scale if scale != 1.0 else x
 
     def update(self, A) -> None:
         """Keep the old factorization (modified Newton)."""
@@ -117,6 +119,16 @@ class PardisoSolver:
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         return self._call(33, b)
+
+
+def _power_of_two_scale(b: np.ndarray) -> float:
+    """A power of two that brings max |b| into [1, 2) when it lies outside [2^-100, 2^100]
+    (a single-precision right-hand side would overflow or underflow), else 1; dividing by a
+    power of two is exact, so a right-hand side in range is solved bit for bit as before."""
+    m = float(np.max(np.abs(b))) if b.size else 0.0
+    if not np.isfinite(m) or (2.0**-100 <= m <= 2.0**100) or m == 0.0:
+        return 1.0
+    return float(2.0 ** np.floor(np.log2(m)))
 
 
 @functools.cache

@@ -280,7 +280,8 @@ class NewtonIterate:
         self.R_trial = R
         if self.R is None:
             self.R = R
-        res = self.disc.norm(R)
+        with np.errstate(over="ignore", invalid="ignore"):   # a trial far out: R huge or NaN
+            res = self.disc.norm(R)
         return res if admissible and np.isfinite(res) else np.inf
 
     def direction(self, kind: str) -> float | None:

@@ -135,3 +135,15 @@ def test_an_unloadable_mkl_runtime_is_one_located_line(tmp_path):
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith(f"PYPARDISO_MKL_RT={tmp_path / 'libmkl_rt.so'}: cannot load MKL")
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("size", [1e60, 1e-60])
+def test_a_single_precision_solve_scales_a_right_hand_side_out_of_its_range(size):
+    """float32 holds 1e±38: a right-hand side of 1e±60 is solved scaled by a power of two."""
+    A = sps.csr_matrix(np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]]))
+    solver = PardisoSolver(symmetric=True, single=True)
+    solver.factor(A)
+    b = np.array([1.0, -2.0, 0.5])
+    x = solver.solve(size * b)
+    assert np.all(np.isfinite(x)) and np.abs(x).max() > 0
+    np.testing.assert_allclose(x / size, np.linalg.solve(A.toarray(), b), rtol=1e-6)
