@@ -4,9 +4,9 @@
 
 Each row is one `netdsl simulate` of a mechanics-only scene in a child process, at the default
 ramp and Newton settings: the probe's displacement at full load (probes.csv), its error
-against the closed form where one exists, the Newton iterations and load steps (run.json) and
-the child's wall time. Beam: the Land et al. (2015) cantilever, P2, 10x1x1 to 40x4x4 hexes (to
-60x6x6 with --full), K/C = 30, 100, 1000, mixed and displacement formulations. Cylinder: the
+against the closed form where one exists, the Newton iterations and mechanics seconds (run.json)
+and the child's wall time (the first row of a law also compiles its kernels). Beam: the Land et al. (2015) cantilever, P2, 10x1x1 to 40x4x4 hexes (to
+60x6x6 with --full), K/C = 30, 100, 1000, 10000, mixed and displacement formulations. Cylinder: the
 built-in tube octant in plane strain at three levels, K/mu = 1e2 ... 1e4, against the
 incompressible closed form. Uniaxial: one block, against its compressible closed form (a
 homogeneous deformation: exact on any mesh). With --report the tables go to
@@ -52,16 +52,17 @@ def run(scene_text: str, backend: str) -> dict:
 
 def _counts(result: dict) -> str:
     report = result["run"]
-    return f"{report.get('newton_iterations', '?')} | {report.get('load_steps', '?')}"
+    mechanics = report.get("timings_s", {}).get("mechanics", float("nan"))
+    return f"{report.get('newton_iterations', '?')} | {mechanics:.2f}"
 
 
 def beam_table(backend: str, full: bool) -> str:
     meshes = [[10, 1, 1], [20, 2, 2], [40, 4, 4]] + ([[60, 6, 6]] if full else [])
-    lines = ["| hexes | formulation | K/C | tip uz (mm) | Newton | load steps | wall (s) |",
+    lines = ["| hexes | formulation | K/C | tip uz (mm) | Newton | mechanics (s) | wall (s) |",
              "|---|---|---|---|---|---|---|"]
     for divisions in meshes:
         for formulation in ("mixed", "displacement"):
-            for ratio in (30, 100, 1000):
+            for ratio in (30, 100, 1000, 10000):
                 r = run(cases.beam_scene(divisions, ratio, formulation), backend)
                 value = (f"{float(r['probes']['tip']['uz']):.4f} | {_counts(r)}"
                          if "probes" in r else f"failed: {r['error']} | | ")
@@ -76,7 +77,7 @@ def cylinder_table(backend: str, full: bool) -> str:
     exact = cases.cylinder_inner_radius(2 * c1, pressure, 0.5, 0.65)
     lines = [f"Incompressible closed form: inner radius {exact:.6f} mm (mu = {2 * c1} MPa, "
              f"p = {pressure} MPa).", "",
-             "| level | formulation | K/mu | inner radius (mm) | error | Newton | load steps "
+             "| level | formulation | K/mu | inner radius (mm) | error | Newton | mechanics (s) "
              "| wall (s) |", "|---|---|---|---|---|---|---|---|"]
     for level in ("coarse", "reference") + (("fine",) if full else ()):
         for formulation in ("mixed", "displacement"):
