@@ -1,6 +1,6 @@
 """Convergence of the mechanics verification problems (benchmarks/mechanics_cases.py).
 
-    .venv/bin/python benchmarks/mechanics.py [--backend skfem] [--full] [--report]
+    .venv/bin/python benchmarks/mechanics.py [--backends skfem,dolfinx] [--full] [--report]
 
 Each row is one `netdsl simulate` of a mechanics-only scene in a child process, at the default
 ramp and Newton settings: the probe's displacement at full load (probes.csv), its error
@@ -77,7 +77,7 @@ def cylinder_table(backend: str, full: bool) -> str:
     exact = cases.cylinder_inner_radius(2 * c1, pressure, 0.5, 0.65)
     lines = [f"Incompressible closed form: inner radius {exact:.6f} mm (mu = {2 * c1} MPa, "
              f"p = {pressure} MPa).", "",
-             "| level | formulation | K/mu | inner radius (mm) | error | Newton | mechanics (s) "
+             "| level | formulation | K/mu | inner radius (mm) | error (mm) | Newton | mechanics (s) "
              "| wall (s) |", "|---|---|---|---|---|---|---|---|"]
     for level in ("coarse", "reference") + (("fine",) if full else ()):
         for formulation in ("mixed", "displacement"):
@@ -109,19 +109,20 @@ def uniaxial_table(backend: str) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--backend", default="skfem")
+    parser.add_argument("--backends", default="skfem", help="comma-separated backends")
     parser.add_argument("--full", action="store_true", help="add the finest meshes")
     parser.add_argument("--report", action="store_true", help="write docs/reports/mechanics.md")
     args = parser.parse_args(argv)
-    body = ["## Land et al. (2015) cantilever, Guccione law, P2", "",
-            beam_table(args.backend, args.full), "",
-            "## Thick-walled cylinder in plane strain, isochoric neo-Hookean, P2", "",
-            cylinder_table(args.backend, args.full), "",
-            "## Uniaxial block (homogeneous; c1 = 0.5, K = 500 MPa, p = 0.3 MPa), 2x2x2, P2", "",
-            uniaxial_table(args.backend)]
+    body = []
+    for backend in args.backends.split(","):
+        body += [f"## Land et al. (2015) cantilever, Guccione law, P2 ({backend})", "",
+                 beam_table(backend, args.full), "",
+                 f"## Thick-walled cylinder in plane strain, isochoric neo-Hookean, P2 "
+                 f"({backend})", "", cylinder_table(backend, args.full), "",
+                 f"## Uniaxial block (homogeneous; c1 = 0.5, K = 500 MPa, p = 0.3 MPa), 2x2x2, "
+                 f"P2 ({backend})", "", uniaxial_table(backend), ""]
     if args.report:
-        print(write_report("mechanics", f"Mechanics verification ({args.backend})",
-                           "\n".join(body)))
+        print(write_report("mechanics", "Mechanics verification", "\n".join(body)))
 
 
 if __name__ == "__main__":

@@ -262,7 +262,8 @@ class _Outputs:
                  timer: Timer, root: bool, progress: bool):
         self.plan, self.out, self.stepper, self.checkpoint = plan, out, stepper, checkpoint
         self.timer, self.root = timer, root
-        self.show = Progress(plan.times[-1], progress and root)
+        self.show = Progress(plan.times[-1], progress and root,
+                             "year" if plan.system is not None else "load")
         self.hooks = measures_for(plan.mesh) if plan.mechanics is not None else []
         self.species = stepper.names + plan.prescribed
         self.weights = plan.mesh.lumped_vertex_volumes()

@@ -28,8 +28,9 @@ class Progress:
     """One status line on stderr: time, time steps taken (rejected ones and the smallest step
     when the error control rejected any), Newton iterations, wall time."""
 
-    def __init__(self, end: float, enabled: bool = True):
+    def __init__(self, end: float, enabled: bool = True, unit: str = "year"):
         self.end, self.enabled, self.start = end, enabled, time.perf_counter()
+        self.unit = unit            # of t: "year", or "load" for a run of mechanics alone
         self.tty = sys.stderr.isatty()
 
     def show(self, t: float, newton: int, steps: dict, final: bool = False) -> None:
@@ -38,7 +39,7 @@ class Progress:
             return
         width = 30
         done = int(width * t / self.end)
-        line = (f"[{'#' * done}{'.' * (width - done)}] t = {t:7.3f} / {self.end:g} year  "
+        line = (f"[{'#' * done}{'.' * (width - done)}] t = {t:7.3f} / {self.end:g} {self.unit}  "
                 f"steps {steps['accepted']:4d}{_rejected(steps)}  Newton its {newton:4d}  "
                 f"{time.perf_counter() - self.start:7.1f} s")
         if self.tty:

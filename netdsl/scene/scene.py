@@ -146,13 +146,14 @@ class Facts(Scene):
         a0, b0 = self["material.a0"], self["material.b0"]
         if a0 is None:
             raise self.fail("material.a0", f"the {self.law.model} energy reads a fibre "
-                            "invariant (I4, I6, I8): give the fibre direction a0 (and b0)")
+                            "invariant (I4 ... I8, I4bar ... I8bar): give the fibre direction a0 (and b0)")
         fa = self.direction("material.a0")
         if b0 is None and isinstance(a0, str) and a0.strip().startswith("helical:"):
             angle = a0.strip().split(":", 1)[1].strip()
             b0 = "helical:" + (angle[1:] if angle.startswith("-") else "-" + angle)
         if b0 is None and uses_b:
-            raise self.fail("material.b0", f"the {self.law.model} energy reads I6 or I8: give "
+            raise self.fail("material.b0", f"the {self.law.model} energy reads I6, I7 or I8 (or their isochoric "
+                            "forms): give "
                             "the second fibre direction b0")
         return fa, (self.direction("material.b0", b0) if b0 is not None else None)
 
