@@ -10,7 +10,7 @@ import ufl
 from petsc4py import PETSc
 
 from netdsl.codegen.ufl_law import energy_function, ufl_expression
-from netdsl.mechanics import material
+from netdsl.mechanics import laws, material
 
 
 def growth_law(growth: str, theta, n):
@@ -32,11 +32,27 @@ def _unit(v):
     return v / ufl.sqrt(ufl.dot(v, v))
 
 
-def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None) -> dict:
+def invariants(Fe, a, b) -> dict:
+    """The invariants of `laws.INVARIANTS` of Ce = FeᵀFe and the unit fibres a, b as UFL
+    expressions (the UFL form of `material.invariants`)."""
+    C = Fe.T * Fe
+    C2 = C * C
+    I1, J = ufl.tr(C), ufl.det(Fe)
+    inv = {"I1": I1, "I2": (I1**2 - ufl.tr(C2)) / 2, "J": J, "I4": ufl.dot(a, C * a),
+           "I5": ufl.dot(a, C2 * a), "I6": ufl.dot(b, C * b), "I7": ufl.dot(b, C2 * b),
+           "I8": ufl.dot(a, C * b)}
+    for name, (power, of) in laws.ISOCHORIC_OF.items():
+        inv[name] = J**power * inv[of]
+    return inv
+
+
+def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None, *,
+               volumetric: bool = True) -> dict:
     """UFL F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and
     the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
-    it). The strain energy `law` is printed from its sympy expression into UFL in the
-    invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
+    it). The strain energy `law` (with its volumetric part U(J) unless `volumetric` is False:
+    the mixed formulation adds that per element) is printed from its sympy expression into UFL
+    in the invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
     P = ∂(Jg W)/∂F by `ufl.diff`. `prestretch` (λ, d), d a unit UFL vector, or None."""
     F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
     Fg, G, Jg = growth_law(growth, theta, n)
@@ -49,15 +65,13 @@ def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None)
     zero = ufl.as_vector([0.0, 0.0, 0.0])
     a, b = (zero if v is None else _unit(Fg * v) for v in (a0, b0))
     Fe = F * G
-    Je = ufl.det(Fe)
-    C = Fe.T * Fe
-    I1 = ufl.tr(C)
-    W = energy_function(law.expression, law.params)(
-        I1, (I1**2 - ufl.tr(C * C)) / 2, Je, ufl.dot(a, C * a), ufl.dot(b, C * b),
-        ufl.dot(a, C * b), list(law.values))
+    inv = invariants(Fe, a, b)
+    energy = energy_function(law.total_expression if volumetric else law.expression,
+                             laws.INVARIANTS, law.params)
+    W = energy(*(inv[name] for name in laws.INVARIANTS), list(law.values))
     P = ufl.diff(Jg * W, F)
     J = ufl.det(F)
-    return dict(F=F, J=J, Je=Je, Jg=Jg, P=P, sigma=P * F.T / J, G=G, a=a, b=b)
+    return dict(F=F, J=J, Je=inv["J"], Jg=Jg, P=P, sigma=P * F.T / J, G=G, a=a, b=b)
 
 
 def ufl_arguments(kin, mesh) -> tuple:

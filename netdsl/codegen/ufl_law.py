@@ -1,17 +1,18 @@
 """Print a strain energy (or any scalar sympy expression of named operands) as UFL.
 
-``energy_module(W, invariants, params)`` is a small Python module, loaded through the code cache
-(`netdsl.codegen.cache`), with one function
+``energy_source(W, invariants, params)`` is the text of a small Python module, loaded through
+the code cache (`netdsl.codegen.cache`) by ``energy_function``, with one function
 
-    energy(I1, I2, J, I4, I6, I8, p) -> UFL expression of W
+    energy(<invariants...>, p) -> UFL expression of W
 
-where the invariants are UFL expressions (built by the backend from its Fe and fibre vectors)
-and p the parameter values in `params` order. The DOLFINx backend differentiates the result
-with ``ufl.diff`` (stress) and ``ufl.derivative`` (tangent): the law is written once, in the
-scene or in `netdsl.mechanics.laws`, never again by hand. ``ufl_expression(expr, operands)``
-evaluates a printed expression directly for small fields (direction vectors of X, Y, Z).
-The printer is the chemistry's (`netdsl.codegen.ufl_printer.UFLPrinter`: ufl math,
-conditionals for Step/Pos).
+whose arguments are the invariants named by `invariants` in that order (the backend passes
+`netdsl.mechanics.laws.INVARIANTS`: I1, I2, J, I4, I5, I6, I7, I8 and the isochoric I1bar, ...,
+as UFL expressions of its Fe and fibre vectors) and p, the parameter values in `params` order.
+The DOLFINx backend differentiates the result with ``ufl.diff`` (stress) and ``ufl.derivative``
+(tangent): the law is written once, in the scene or in `netdsl.mechanics.laws`, never again by
+hand. ``ufl_expression(expr, operands)`` evaluates a printed expression directly for small
+fields (direction vectors of X, Y, Z). The printer is the chemistry's
+(`netdsl.codegen.ufl_printer.UFLPrinter`: ufl math, conditionals for Step/Pos).
 """
 
 from __future__ import annotations
@@ -22,25 +23,24 @@ from netdsl.codegen import cache
 from netdsl.codegen.printing import print_or_fail
 from netdsl.codegen.ufl_printer import PREAMBLE, UFLPrinter
 
-INVARIANT_ARGS = ("I1", "I2", "J", "I4", "I6", "I8")
 
-
-def energy_source(W: sp.Expr, params: tuple[str, ...]) -> str:
-    """Text of the module defining ``energy(I1, I2, J, I4, I6, I8, p)`` (see module doc)."""
-    names = {s: s.name for s in W.free_symbols if s.name in INVARIANT_ARGS}
+def energy_source(W: sp.Expr, invariants: tuple[str, ...], params: tuple[str, ...]) -> str:
+    """Text of the module defining ``energy(*invariants, p)`` (see module doc)."""
+    names = {s: s.name for s in W.free_symbols if s.name in invariants}
     names.update({s: f"p_{s.name}" for s in W.free_symbols if s.name in params})
     printer = UFLPrinter(names)
     body = [f"p_{n} = p[{k}]" for k, n in enumerate(params)]
     body.append(f"return {print_or_fail(printer, W, 'UFL')}")
-    lines = [f"def energy({', '.join(INVARIANT_ARGS)}, p):",
+    lines = [f"def energy({', '.join(invariants)}, p):",
              f'    """W = {W} (printed by netdsl)."""'] + [f"    {b}" for b in body]
     return '"""UFL strain energy (printed by netdsl)."""\n' + PREAMBLE + "\n\n" + \
         "\n".join(lines) + "\n"
 
 
-def energy_function(W: sp.Expr, params: tuple[str, ...]):
+def energy_function(W: sp.Expr, invariants: tuple[str, ...], params: tuple[str, ...]):
     """The ``energy`` function of ``energy_source`` imported through the code cache."""
-    return cache.load_module(energy_source(W, tuple(params)), "netdsl_ufl_law").energy
+    source = energy_source(W, tuple(invariants), tuple(params))
+    return cache.load_module(source, "netdsl_ufl_law").energy
 
 
 def ufl_expression(expr: sp.Expr, operands: dict):
