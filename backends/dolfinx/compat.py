@@ -33,13 +33,14 @@ def create_tet_mesh(comm, points: np.ndarray, tets: np.ndarray):
                                     x=np.asarray(points, np.float64), **{key: ufl.Mesh(element)})
 
 
-def function_space(mesh, degree: int, shape: tuple[int, ...] = ()):
-    """Lagrange space of `degree` with value shape () or (n,)."""
+def function_space(mesh, degree: int, shape: tuple[int, ...] = (), discontinuous=False):
+    """Lagrange space of `degree` with value shape () or (n,); `discontinuous`: the DG one."""
+    family = "DG" if discontinuous else "Lagrange"
     if VERSION < (0, 7):
         if shape:
-            return dolfinx.fem.VectorFunctionSpace(mesh, ("Lagrange", degree), dim=shape[0])
-        return dolfinx.fem.FunctionSpace(mesh, ("Lagrange", degree))
-    return dolfinx.fem.functionspace(mesh, ("Lagrange", degree, shape))
+            return dolfinx.fem.VectorFunctionSpace(mesh, (family, degree), dim=shape[0])
+        return dolfinx.fem.FunctionSpace(mesh, (family, degree))
+    return dolfinx.fem.functionspace(mesh, (family, degree, shape))
 
 
 def cell_table(adjacency, width: int) -> np.ndarray:

@@ -48,8 +48,8 @@ def invariants(Fe, a, b) -> dict:
 
 def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None, *,
                volumetric: bool = True) -> dict:
-    """UFL F, J, Je, Jg, P (first Piola-Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and
-    the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
+    """UFL F, J, Je, Jg, W (= Jg W, the energy per reference volume, MPa), P (first Piola-
+    Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
     it). The strain energy `law` (with its volumetric part U(J) unless `volumetric` is False:
     the mixed formulation adds that per element) is printed from its sympy expression into UFL
     in the invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
@@ -71,7 +71,7 @@ def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None,
     W = energy(*(inv[name] for name in laws.INVARIANTS), list(law.values))
     P = ufl.diff(Jg * W, F)
     J = ufl.det(F)
-    return dict(F=F, J=J, Je=inv["J"], Jg=Jg, P=P, sigma=P * F.T / J, G=G, a=a, b=b)
+    return dict(F=F, J=J, Je=inv["J"], Jg=Jg, W=Jg * W, P=P, sigma=P * F.T / J, G=G, a=a, b=b)
 
 
 def ufl_arguments(kin, mesh) -> tuple:

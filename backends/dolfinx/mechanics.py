@@ -4,7 +4,8 @@ the scikit-fem backend). P2 (or P1) vector displacement, θ as a P1 field, resid
 (`kinematics.py`), tangent by `ufl.derivative`. The tangent is factored by MKL PARDISO in one process (single precision, the
 symmetric part, as in the scikit-fem backend) and by MUMPS under MPI or with
 ``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure).
-Units: mm, MPa, N. Under MPI every method is collective.
+`Setup.formulation` "mixed" evaluates the law's volumetric part at each element's mean
+dilatation, condensed onto the displacement (`mixed.py`). Units: mm, MPa, N. Under MPI every method is collective.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from netdsl.mechanics.pardiso import PardisoSolver
 
 from . import compat
 from .kinematics import kinematics, ufl_arguments
+from .mixed import MeanDilatation
 from .vertices import VertexMap
 
 _instances = itertools.count()
@@ -74,9 +76,18 @@ class DolfinxDiscretization:
         self._quadrature_degree = setup.quadrature_degree
         dx = ufl.Measure("dx", domain=mesh,
                          metadata={"quadrature_degree": setup.quadrature_degree})
-        k = kinematics(self.u, self.theta, *ufl_arguments(setup.kinematics, mesh))
+        mixed = setup.formulation == "mixed"
+        k = kinematics(self.u, self.theta, *ufl_arguments(setup.kinematics, mesh),
+                       volumetric=not mixed)
         v = ufl.TestFunction(self.V)
-        R = ufl.inner(k["P"], ufl.grad(v)) * dx
+        self.bcs = self._dirichlet(boundary_facets, rollers, fixed)
+        integrand = ufl.inner(k["P"], ufl.grad(v))
+        self.mixed = (MeanDilatation(mesh, k, setup.kinematics.law, dx, self.V, self.bcs)
+                      if mixed else None)
+        if self.mixed is not None:
+            integrand += self.mixed.residual_term(v)
+            k["sigma"] += self.mixed.p * ufl.Identity(3)
+        R = integrand * dx
         self.has_pressure = pressure_surface is not None
         if self.has_pressure:
             facets = self.vmap.facets(boundary_facets[pressure_surface], owned_only=True)
@@ -86,7 +97,6 @@ class DolfinxDiscretization:
             N = ufl.FacetNormal(mesh)
             R += self.p * k["J"] * ufl.inner(ufl.inv(k["F"]).T * N, v) * ds(1)
         dR = ufl.derivative(R, self.u, ufl.TrialFunction(self.V))
-        self.bcs = self._dirichlet(boundary_facets, rollers, fixed)
         self._residual_form, self._tangent_form = dolfinx.fem.form(R), dolfinx.fem.form(dR)
         self._A = dolfinx.fem.petsc.create_matrix(self._tangent_form)
         self._b = dolfinx.fem.petsc.create_vector(self._residual_form)
@@ -146,9 +156,12 @@ class DolfinxDiscretization:
         b.destroy()
         return values
 
-    def _load(self, u: np.ndarray) -> None:
+    def _load(self, u: np.ndarray) -> bool:
+        """Load u (and the element pressures of the mixed formulation); False when an
+        element's mean dilatation is not positive."""
         self.u.x.array[:self._owned] = u
         self.u.x.scatter_forward()
+        return self.mixed is None or self.mixed.update()
 
     def zero(self) -> np.ndarray:
         return np.zeros(self._owned)
@@ -163,14 +176,14 @@ class DolfinxDiscretization:
 
     # -- Newton -----------------------------------------------------------------------------
     def residual(self, u: np.ndarray):
-        self._load(u)
+        admissible = self._load(u)
         b = self._b
         with b.localForm() as local:
             local.set(0.0)
         dolfinx.fem.petsc.assemble_vector(b, self._residual_form)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         dolfinx.fem.petsc.set_bc(b, self.bcs)
-        return b.array.copy(), True
+        return b.array.copy(), admissible
 
     def tangent(self, u: np.ndarray, kind: str):
         if kind == KEPT:
@@ -179,6 +192,8 @@ class DolfinxDiscretization:
         self._A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(self._A, self._tangent_form, bcs=self.bcs)
         self._A.assemble()
+        if self.mixed is not None:
+            self.mixed.add_tangent(self._A)
         return self._A
 
     def direction(self, kind, K, R, options):
