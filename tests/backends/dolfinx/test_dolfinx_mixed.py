@@ -1,0 +1,151 @@
+"""DOLFINx, the mixed (mean-dilatation) formulation condensed onto the P2 displacement: its
+residual is the gradient of Π = Σ_e [∫_e Jg W_energy + V_e U(Θ_e)] and its tangent the
+residual's derivative (finite differences, with growth θ ≠ 1 and Dirichlet rows), it equals
+the displacement formulation where J is uniform, and scikit-fem and DOLFINx solve the same
+nearly incompressible problem in the displacement formulation to round-off."""
+
+from __future__ import annotations
+
+import h5py  # noqa: F401  (before dolfinx)
+import numpy as np
+import pytest
+
+pytest.importorskip("dolfinx")
+
+import dolfinx  # noqa: E402
+import dolfinx.fem.petsc  # noqa: E402
+import ufl  # noqa: E402
+from mpi4py import MPI  # noqa: E402
+
+from netdsl.backends.dolfinx import GrowthMechanics as DolfinxMechanics  # noqa: E402
+from netdsl.backends.dolfinx.kinematics import kinematics, ufl_arguments  # noqa: E402
+from netdsl.backends.skfem import GrowthMechanics as SkfemMechanics  # noqa: E402
+from netdsl.mechanics import laws, material, solver  # noqa: E402
+from netdsl.meshes import graft_mesh  # noqa: E402
+
+RNG = np.random.default_rng(303)
+LAW = laws.make_law({"energy": "c1*(I1bar - 3) + c2*(I2bar - 3) + k1*(I4bar - 1)^2",
+                     "volumetric": "K/2*log(J)^2", "c1": 0.5, "c2": 0.2, "k1": 0.4,
+                     "K": 20.0})
+FIBRES = (np.array([0.6, 0.0, 0.8]), None)
+KW = dict(law=LAW, growth="area", direction=(0.0, 0.6, 0.8))
+
+
+def _mixed(mesh, rollers=None, **kw):
+    return DolfinxMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=rollers,
+                            comm=MPI.COMM_SELF, formulation="mixed", **KW, **kw)
+
+
+def _dofs(disc, values) -> np.ndarray:
+    """Owned dof values of a function of x (or random values) with the Dirichlet ones zero."""
+    if callable(values):
+        disc.u.interpolate(values)
+    else:
+        disc.u.x.array[:] = values
+    dolfinx.fem.petsc.set_bc(disc.u.vector, disc.bcs)
+    return disc.u.x.array[:len(disc.zero())].copy()
+
+
+def _energy(mesh, disc):
+    """Π(u) = ∫ Jg W_energy dX + Σ_e V_e U(Θ_e) (N mm) of the mixed formulation."""
+    setup = solver.setup(mesh.points, **KW)
+    k = kinematics(disc.u, disc.theta, *ufl_arguments(setup.kinematics, disc.mesh),
+                   volumetric=False)
+    dx = ufl.Measure("dx", domain=disc.mesh, metadata={"quadrature_degree": 2})
+    form = dolfinx.fem.form(k["W"] * dx)
+
+    def energy(u):
+        disc.residual(u)                                   # loads u, updates Θ_e, V_e
+        U = material.volumetric_derivatives(LAW, disc.mixed.theta)[0]
+        return dolfinx.fem.assemble_scalar(form) + float(np.sum(disc.mixed.volume * U))
+    return energy
+
+
+def _state(rollers):
+    mesh = graft_mesh(1, 1, 2)
+    mech = _mixed(mesh, rollers)
+    disc = mech.discretization
+    disc.set_loads(1.0 + 0.3 * RNG.random(len(mesh.points)), 0.0)
+    u = _dofs(disc, 0.03 * RNG.standard_normal(disc.u.x.array.shape))
+    delta = _dofs(disc, RNG.standard_normal(disc.u.x.array.shape))
+    return mesh, disc, u, delta
+
+
+def test_mixed_residual_is_the_gradient_of_the_mean_dilatation_energy():
+    mesh, disc, u, delta = _state({"z0": 2, "x0": 0})
+    R, admissible = disc.residual(u)
+    theta = disc.mixed.theta
+    assert admissible and np.ptp(theta) > 0.1 and abs(theta.mean() - 1) > 0.05   # Θ_e ≠ 1
+    energy = _energy(mesh, disc)
+    errors = []
+    for h in (1e-3, 1e-5):
+        fd = (energy(u + h * delta) - energy(u - h * delta)) / (2 * h)
+        errors.append(abs(fd - R @ delta) / abs(R @ delta))
+    assert errors[1] < 1e-6 and errors[1] < 1e-3 * errors[0]       # O(h²)
+
+
+def test_mixed_tangent_is_the_residuals_derivative_symmetric_with_unit_dirichlet_rows():
+    _, disc, u, delta = _state({"z0": 2, "x0": 0})
+    K = disc.tangent(u, "fresh")
+    x, y = K.createVecRight(), K.createVecLeft()
+    x.array[:] = delta
+    K.mult(x, y)
+    errors = []
+    for h in (1e-4, 1e-6):
+        fd = (disc.residual(u + h * delta)[0] - disc.residual(u - h * delta)[0]) / (2 * h)
+        errors.append(np.linalg.norm(fd - y.array) / np.linalg.norm(y.array))
+    assert errors[1] < 1e-8 and errors[1] < 1e-3 * errors[0]       # O(h²)
+    transpose = K.copy()
+    transpose.transpose()
+    transpose.axpy(-1.0, K)
+    assert transpose.norm() < 1e-12 * K.norm()
+    dirichlet = np.concatenate([bc.dof_indices()[0] for bc in disc.bcs])
+    assert len(dirichlet) > 0
+    for i in dirichlet[:10]:
+        columns, values = K.getRow(int(i))
+        np.testing.assert_allclose(values[columns != i], 0.0, atol=0.0)
+        assert values[columns == i] == [1.0]
+
+
+def test_mixed_equals_the_displacement_formulation_where_J_is_uniform():
+    """u = H·X with uniform growth: Θ_e = Je everywhere, so the residuals and the stress
+    output agree; a non-uniform u makes them differ."""
+    mesh = graft_mesh(1, 1, 2)
+    H = 0.1 * RNG.standard_normal((3, 3))
+    theta = np.full(len(mesh.points), 1.2)
+    out = {}
+    for form in ("displacement", "mixed"):
+        mech = DolfinxMechanics(mesh.points, mesh.tets, mesh.boundaries, comm=MPI.COMM_SELF,
+                                formulation=form, **KW)
+        disc = mech.discretization
+        disc.set_loads(theta, 0.0)
+        u = _dofs(disc, lambda x: H @ x)
+        bent = _dofs(disc, lambda x: np.stack([0.1 * x[2] ** 2, 0 * x[0], 0.05 * x[0] ** 2]))
+        out[form] = (disc.residual(u)[0], disc.vertex_fields(u, ("tr_sigma",)), disc.residual(bent)[0])
+    (R_d, f_d, B_d), (R_m, f_m, B_m) = out["displacement"], out["mixed"]
+    Je = np.linalg.det(np.eye(3) + H) / 1.2 ** 1.0                  # area growth: Jg = θ
+    p = material.volumetric_derivatives(LAW, np.array([Je]))[1, 0]
+    assert abs(p) > 0.5
+    np.testing.assert_allclose(R_m, R_d, atol=1e-12 * np.abs(R_d).max())
+    np.testing.assert_allclose(f_m["tr_sigma"], f_d["tr_sigma"], rtol=1e-10)
+    assert np.abs(B_m - B_d).max() > 1e-3 * np.abs(B_d).max()
+
+
+def test_skfem_and_dolfinx_solve_a_nearly_incompressible_block_alike():
+    """Displacement formulation, isochoric invariants and a volumetric part (K = 50 c1), P2:
+    a block fixed at its base, bent by a growth gradient; the same 4-point rule on both."""
+    mesh = graft_mesh(1, 1, 4)
+    law = laws.make_law({"energy": "c1*(I1bar - 3)", "volumetric": "K/2*log(J)^2",
+                         "c1": 0.5, "K": 25.0})
+    common = dict(fixed=("z0",), law=law, growth="line", direction=(0, 0, 1))
+    sk = SkfemMechanics(mesh.points, mesh.tets, mesh.boundaries, **common)
+    dx = DolfinxMechanics(mesh.points, mesh.tets, mesh.boundaries, comm=MPI.COMM_SELF,
+                          **common)
+    for s in (0.02, 0.04):
+        theta = 1 + s * mesh.points[:, 0] / 0.5
+        assert sk.solve(theta).iterations == dx.solve(theta).iterations
+    us, ud = sk.vertex_fields()["u"], dx.vertex_fields()["u"]
+    tip = us[mesh.points[:, 2] > 0.999].mean(axis=0)
+    assert tip[0] < -0.04 and tip[2] > 0.018                   # bent towards x0, lengthened
+    assert np.abs(us - ud).max() < 1e-10 * np.abs(us).max()
+    assert abs(sk.volume() - dx.volume()) < 1e-10 * sk.volume()
