@@ -2,9 +2,16 @@
 residual is the gradient of Π = Σ_e [∫_e Jg W_energy + V_e U(Θ_e)] and its tangent the
 residual's derivative (finite differences, with growth θ ≠ 1 and Dirichlet rows), it equals
 the displacement formulation where J is uniform, and scikit-fem and DOLFINx solve the same
-nearly incompressible problem in the displacement formulation to round-off."""
+nearly incompressible problem in the displacement formulation to round-off; two MPI ranks
+give the serial mixed solution."""
 
 from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py  # noqa: F401  (before dolfinx)
 import numpy as np
@@ -20,15 +27,16 @@ from mpi4py import MPI  # noqa: E402
 from netdsl.backends.dolfinx import GrowthMechanics as DolfinxMechanics  # noqa: E402
 from netdsl.backends.dolfinx.kinematics import kinematics, ufl_arguments  # noqa: E402
 from netdsl.backends.skfem import GrowthMechanics as SkfemMechanics  # noqa: E402
-from netdsl.mechanics import laws, material, solver  # noqa: E402
+from netdsl.mechanics import directions, laws, material, solver  # noqa: E402
 from netdsl.meshes import graft_mesh  # noqa: E402
 
 RNG = np.random.default_rng(303)
 LAW = laws.make_law({"energy": "c1*(I1bar - 3) + c2*(I2bar - 3) + k1*(I4bar - 1)^2",
                      "volumetric": "K/2*log(J)^2", "c1": 0.5, "c2": 0.2, "k1": 0.4,
                      "K": 20.0})
-FIBRES = (np.array([0.6, 0.0, 0.8]), None)
-KW = dict(law=LAW, growth="area", direction=(0.0, 0.6, 0.8))
+HERE = Path(__file__).parent
+KW = dict(law=LAW, growth="area", direction=(0.0, 0.6, 0.8),
+          fibres=(directions.parse_direction([0.6, 0.0, 0.8], key="a0"), None))
 
 
 def _mixed(mesh, rollers=None, **kw):
@@ -149,3 +157,26 @@ def test_skfem_and_dolfinx_solve_a_nearly_incompressible_block_alike():
     assert tip[0] < -0.04 and tip[2] > 0.018                   # bent towards x0, lengthened
     assert np.abs(us - ud).max() < 1e-10 * np.abs(us).max()
     assert abs(sk.volume() - dx.volume()) < 1e-10 * sk.volume()
+
+
+@pytest.mark.skipif(shutil.which("mpirun") is None and not os.environ.get("CI"),
+                    reason="mpirun not found (in CI this fails instead)")
+def test_two_ranks_give_the_serial_mixed_solution(tmp_path):
+    """The DG0 pressures, the rank-one product BᵀDB across the rank boundary and the MUMPS
+    factorization of two ranks give one process's (PARDISO) equilibrium to Newton's
+    tolerance."""
+    from tests.backends.dolfinx.mpi_mixed import run_case
+
+    out = tmp_path / "mixed.npz"
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", OPENBLAS_NUM_THREADS="1")
+    subprocess.run(["mpirun", "-n", "2", sys.executable, str(HERE / "mpi_mixed.py"),
+                    str(out)], check=True, env=env, timeout=600, capture_output=True)
+    parallel = np.load(out)
+    serial = run_case(MPI.COMM_SELF)
+    assert set(parallel.files) == set(serial)
+    assert np.abs(serial["mixed_u"]).max() > 0.04                   # it did deform
+    for key, value in serial.items():
+        if key != "mixed_iterations":
+            scale = np.abs(value).max()
+            assert np.abs(parallel[key] - value).max() <= 1e-7 * scale, key
