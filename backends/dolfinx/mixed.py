@@ -53,12 +53,14 @@ class MeanDilatation:
 
     def update(self) -> bool:
         """V_e, Θ_e and p_e = U'(Θ_e) of this rank's cells at the loaded u and θ; whether
-        every Θ_e of every rank is positive (else p is not finite)."""
+        every Θ_e of every rank is positive (a state with Θ_e ≤ 0 is inadmissible; its p_e
+        is that of Θ_e = 1)."""
         J, Vg = (_assemble_owned(form) for form in (self._cell_J, self._cell_Jg))
         self.volume, self.theta = Vg, J / Vg
-        admissible = self.comm.allreduce(bool(np.all(self.theta > 0)), op=MPI.LAND)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            _, dU, d2U = material.volumetric_derivatives(self.law, self.theta)
+        positive = self.theta > 0
+        admissible = self.comm.allreduce(bool(positive.all()), op=MPI.LAND)
+        _, dU, d2U = material.volumetric_derivatives(self.law,
+                                                     np.where(positive, self.theta, 1.0))
         self.p.x.array[:self._n] = dU
         self.p.x.scatter_forward()
         self._d.array[:] = d2U / Vg

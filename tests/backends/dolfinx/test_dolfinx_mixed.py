@@ -180,3 +180,12 @@ def test_two_ranks_give_the_serial_mixed_solution(tmp_path):
         if key != "mixed_iterations":
             scale = np.abs(value).max()
             assert np.abs(parallel[key] - value).max() <= 1e-7 * scale, key
+
+
+def test_a_state_with_an_inverted_element_mean_is_inadmissible_with_finite_pressures():
+    mesh = graft_mesh(1, 1, 1)
+    disc = _mixed(mesh).discretization
+    u = _dofs(disc, lambda x: np.stack([-2 * x[0], 0 * x[1], 0 * x[2]]))   # F = diag(-1, 1, 1)
+    R, admissible = disc.residual(u)
+    assert not admissible and np.all(disc.mixed.theta < 0) and np.isfinite(R).all()
+    assert disc.residual(disc.zero())[1]
