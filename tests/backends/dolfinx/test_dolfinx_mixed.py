@@ -186,6 +186,7 @@ def test_a_state_with_an_inverted_element_mean_is_inadmissible_with_finite_press
     mesh = graft_mesh(1, 1, 1)
     disc = _mixed(mesh).discretization
     u = _dofs(disc, lambda x: np.stack([-2 * x[0], 0 * x[1], 0 * x[2]]))   # F = diag(-1, 1, 1)
-    R, admissible = disc.residual(u)
-    assert not admissible and np.all(disc.mixed.theta < 0) and np.isfinite(R).all()
+    _, admissible = disc.residual(u)
+    assert not admissible and np.all(disc.mixed.theta < 0)
+    assert np.all(disc.mixed.p.x.array == 0.0)                     # U'(1) = 0, not NaN
     assert disc.residual(disc.zero())[1]
