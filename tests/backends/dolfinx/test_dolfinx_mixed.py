@@ -28,6 +28,7 @@ from netdsl.backends.dolfinx import GrowthMechanics as DolfinxMechanics  # noqa:
 from netdsl.backends.dolfinx.kinematics import kinematics, ufl_arguments  # noqa: E402
 from netdsl.backends.skfem import GrowthMechanics as SkfemMechanics  # noqa: E402
 from netdsl.mechanics import directions, laws, material, solver  # noqa: E402
+from netdsl.mechanics.newton import FRESH  # noqa: E402
 from netdsl.meshes import graft_mesh  # noqa: E402
 
 RNG = np.random.default_rng(303)
@@ -94,7 +95,7 @@ def test_mixed_residual_is_the_gradient_of_the_mean_dilatation_energy():
 
 def test_mixed_tangent_is_the_residuals_derivative_symmetric_with_unit_dirichlet_rows():
     _, disc, u, delta = _state({"z0": 2, "x0": 0})
-    K = disc.tangent(u, "fresh")
+    K = disc.tangent(u, FRESH)
     x, y = K.createVecRight(), K.createVecLeft()
     x.array[:] = delta
     K.mult(x, y)
@@ -190,3 +191,48 @@ def test_a_state_with_an_inverted_element_mean_is_inadmissible_with_finite_press
     assert not admissible and np.all(disc.mixed.theta < 0)
     assert np.all(disc.mixed.p.x.array == 0.0)                     # U'(1) = 0, not NaN
     assert disc.residual(disc.zero())[1]
+
+
+def _box(n, size):
+    """A tensor-product tet mesh of [0, size] (scikit-fem's MeshTet.init_tensor, the mesh both
+    backends read) with facet sets x0, x1, ..., z1: (points, tets, sets)."""
+    from skfem import MeshTet
+
+    m = MeshTet.init_tensor(*[np.linspace(0, s, k + 1) for s, k in zip(size, n)])
+    f = m.facets[:, m.boundary_facets()].T
+    c = m.p.T[f].mean(axis=1)
+    sets = {}
+    for i, ax in enumerate("xyz"):
+        sets[ax + "0"] = f[np.isclose(c[:, i], 0)]
+        sets[ax + "1"] = f[np.isclose(c[:, i], size[i])]
+    return m.p.T.copy(), m.t.T.copy(), sets
+
+
+def _linear_tip_deflection(ratio, formulation):
+    """Tip deflection of the 10 × 1 × 1 mm P2 cantilever (20 × 2 × 2 hexahedra, 6 tets each;
+    fixed at x = 0, a follower pressure of 1e-6 MPa on z = 0, μ = 1 MPa, K = ratio·μ) from the
+    tangent at u = 0, over p L⁴ / (8 E I) of beam theory (E = 9Kμ / (3K + μ))."""
+    points, tets, sets = _box((20, 2, 2), (10.0, 1.0, 1.0))
+    law = laws.make_law({"energy": "c1*(I1bar - 3)", "volumetric": "K/2*log(J)^2",
+                         "c1": 0.5, "K": ratio})
+    mech = DolfinxMechanics(points, tets, sets, growth="volume", law=law, fixed=("x0",),
+                            pressure_surface="z0", formulation=formulation,
+                            comm=MPI.COMM_SELF, linear_solver="mumps")
+    disc = mech.discretization
+    disc.set_loads(np.ones(len(points)), 1e-6)
+    R, _ = disc.residual(disc.zero())
+    du, _ = disc.direction(FRESH, disc.tangent(disc.zero(), FRESH), R, mech.newton_options)
+    u = disc.vertex_fields(du, ("u",))["u"]
+    E = 9 * ratio / (3 * ratio + 1)
+    return u[np.isclose(points[:, 0], 10.0), 2].mean() / (1e-6 * 10.0**4 / (8 * E / 12))
+
+
+def test_the_mixed_cantilever_does_not_lock_on_dolfinx():
+    """From K/μ = 10 to 1e4 the mixed tip deflection changes by 0.9 % and the displacement
+    P2 one drops by 3.4 % (measured: mixed 1.03628, 1.02661; P2 0.97105, 0.93817 of beam
+    theory, the values of the scikit-fem backend's locking study)."""
+    mixed = [_linear_tip_deflection(r, "mixed") for r in (10, 1e4)]
+    p2 = [_linear_tip_deflection(r, "displacement") for r in (10, 1e4)]
+    np.testing.assert_allclose(mixed, [1.03628, 1.02661], rtol=2e-5)
+    np.testing.assert_allclose(p2, [0.97105, 0.93817], rtol=2e-5)
+    assert mixed[0] / mixed[1] < 1.01 and p2[0] / p2[1] > 1.03
