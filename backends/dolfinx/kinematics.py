@@ -46,12 +46,11 @@ def invariants(Fe, a, b) -> dict:
     return inv
 
 
-def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None, *,
-               volumetric: bool = True) -> dict:
+def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None) -> dict:
     """UFL F, J, Je, Jg, W (= Jg W, the energy per reference volume, MPa), P (first Piola-
     Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
-    it). The strain energy `law` (with its volumetric part U(J) unless `volumetric` is False:
-    the mixed formulation adds that per element) is printed from its sympy expression into UFL
+    it). The strain energy `law` (its `total_expression`: the mixed formulation passes the
+    law's `energy_part` and adds U per element) is printed from its sympy expression into UFL
     in the invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
     P = ∂(Jg W)/∂F by `ufl.diff`. `prestretch` (λ, d), d a unit UFL vector, or None."""
     F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
@@ -66,8 +65,7 @@ def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None,
     a, b = (zero if v is None else _unit(Fg * v) for v in (a0, b0))
     Fe = F * G
     inv = invariants(Fe, a, b)
-    energy = energy_function(law.total_expression if volumetric else law.expression,
-                             laws.INVARIANTS, law.params)
+    energy = energy_function(law.total_expression, laws.INVARIANTS, law.params)
     W = energy(*(inv[name] for name in laws.INVARIANTS), list(law.values))
     P = ufl.diff(Jg * W, F)
     J = ufl.det(F)

@@ -77,13 +77,13 @@ class DolfinxDiscretization:
         dx = ufl.Measure("dx", domain=mesh,
                          metadata={"quadrature_degree": setup.quadrature_degree})
         mixed = setup.formulation == "mixed"
-        k = kinematics(self.u, self.theta, *ufl_arguments(setup.kinematics, mesh),
-                       volumetric=not mixed)
+        n, growth, law, *fibres = ufl_arguments(setup.kinematics, mesh)
+        k = kinematics(self.u, self.theta, n, growth, law.energy_part if mixed else law,
+                       *fibres)
         v = ufl.TestFunction(self.V)
         self.bcs = self._dirichlet(boundary_facets, rollers, fixed)
         integrand = ufl.inner(k["P"], ufl.grad(v))
-        self.mixed = (MeanDilatation(mesh, k, setup.kinematics.law, dx, self.V, self.bcs)
-                      if mixed else None)
+        self.mixed = MeanDilatation(mesh, k, law, dx, self.V, self.bcs) if mixed else None
         if self.mixed is not None:
             integrand += self.mixed.residual_term(v)
             k["sigma"] += self.mixed.p * ufl.Identity(3)

@@ -1,11 +1,9 @@
 """DOLFINx: laws reading I5, I7 and the isochoric invariants, with a separate volumetric part
 U(J), printed from sympy into UFL give the numba kernels' stress (`material.law_stress`) at
-random deformations, fibre directions and growth; without U (the mixed formulation's pointwise
-part) they give the kernels' stress of the energy part alone."""
+random deformations, fibre directions and growth, and so do their energy parts alone (the mixed
+formulation's pointwise part)."""
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import h5py  # noqa: F401  (before dolfinx)
 import numpy as np
@@ -42,7 +40,7 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
-def _ufl_stress(law, growth, volumetric):
+def _ufl_stress(law, growth):
     """stress(H, θ, n, a, b) -> the UFL P (3x3) at u = H·X with uniform θ, on one tet: one
     compiled expression, the state in Constants."""
     mesh_ = graft_mesh(1, 1, 1)
@@ -51,7 +49,7 @@ def _ufl_stress(law, growth, volumetric):
                   for shape in ((3, 3), 3, 3, 3))
     theta = dolfinx.fem.Constant(mesh, 1.0)
     u = H * ufl.SpatialCoordinate(mesh)
-    k = kinematics(u, theta, n, growth, law, a, b, volumetric=volumetric)
+    k = kinematics(u, theta, n, growth, law, a, b)
     expr = dolfinx.fem.Expression(k["P"], np.array([[0.25, 0.25, 0.25]]))
 
     def stress(*values):
@@ -65,15 +63,14 @@ def _ufl_stress(law, growth, volumetric):
 @pytest.mark.parametrize("growth", ["line", "area", "transverse"])
 @pytest.mark.parametrize("name", list(LAWS))
 def test_ufl_stress_of_new_invariants_equals_the_numba_kernel(name, growth, volumetric):
-    law = LAWS[name]
-    reference_law = law if volumetric else replace(law, volumetric="")
-    stress = _ufl_stress(law, growth, volumetric)
+    law = LAWS[name] if volumetric else LAWS[name].energy_part
+    stress = _ufl_stress(law, growth)
     for _ in range(4):
         H = 0.25 * RNG.standard_normal((3, 3))
         theta = float(RNG.uniform(0.8, 1.4))
         n, a, b = (_unit(RNG.standard_normal(3)) for _ in range(3))
         P_ufl = stress(H, theta, n, a, b)
-        P_numba, _ = material.law_stress(reference_law, np.eye(3) + H, a, b, theta=theta,
+        P_numba, _ = material.law_stress(law, np.eye(3) + H, a, b, theta=theta,
                                          n=n, growth=growth)
         assert np.abs(P_numba).max() > 0.05                # a real, non-trivial stress
         np.testing.assert_allclose(P_ufl, P_numba, rtol=1e-10, atol=1e-11 * law.values[-1])
@@ -84,8 +81,8 @@ def test_the_volumetric_part_changes_the_ufl_stress_by_U_prime_J_F_inverse_trans
     law = LAWS["isochoric"]
     H = 0.2 * RNG.standard_normal((3, 3))
     n, a, b = (_unit(RNG.standard_normal(3)) for _ in range(3))
-    with_u = _ufl_stress(law, "line", True)(H, 1.0, n, a, b)
-    without = _ufl_stress(law, "line", False)(H, 1.0, n, a, b)
+    with_u = _ufl_stress(law, "line")(H, 1.0, n, a, b)
+    without = _ufl_stress(law.energy_part, "line")(H, 1.0, n, a, b)
     F = np.eye(3) + H
     J = np.linalg.det(F)
     dU = material.volumetric_derivatives(law, np.array([J]))[1, 0]

@@ -58,8 +58,8 @@ def _dofs(disc, values) -> np.ndarray:
 def _energy(mesh, disc):
     """Π(u) = ∫ Jg W_energy dX + Σ_e V_e U(Θ_e) (N mm) of the mixed formulation."""
     setup = solver.setup(mesh.points, **KW)
-    k = kinematics(disc.u, disc.theta, *ufl_arguments(setup.kinematics, disc.mesh),
-                   volumetric=False)
+    n, growth, law, *fibres = ufl_arguments(setup.kinematics, disc.mesh)
+    k = kinematics(disc.u, disc.theta, n, growth, law.energy_part, *fibres)
     dx = ufl.Measure("dx", domain=disc.mesh, metadata={"quadrature_degree": 2})
     form = dolfinx.fem.form(k["W"] * dx)
 
@@ -140,13 +140,16 @@ def test_mixed_equals_the_displacement_formulation_where_J_is_uniform():
     assert np.abs(B_m - B_d).max() > 1e-3 * np.abs(B_d).max()
 
 
-def test_skfem_and_dolfinx_solve_a_nearly_incompressible_block_alike():
-    """Displacement formulation, isochoric invariants and a volumetric part (K = 50 c1), P2:
-    a block fixed at its base, bent by a growth gradient; the same 4-point rule on both."""
+@pytest.mark.parametrize("formulation", ["displacement", "mixed"])
+def test_skfem_and_dolfinx_solve_a_nearly_incompressible_block_alike(formulation):
+    """Isochoric invariants and a volumetric part (K = 50 c1), P2: a block fixed at its base,
+    bent by a growth gradient; the same 4-point rule on both, the same Newton path and the
+    same equilibrium to round-off (measured: 7.7e-13 and 3.8e-12 of max |u|)."""
     mesh = graft_mesh(1, 1, 4)
     law = laws.make_law({"energy": "c1*(I1bar - 3)", "volumetric": "K/2*log(J)^2",
                          "c1": 0.5, "K": 25.0})
-    common = dict(fixed=("z0",), law=law, growth="line", direction=(0, 0, 1))
+    common = dict(fixed=("z0",), law=law, growth="line", direction=(0, 0, 1),
+                  formulation=formulation)
     sk = SkfemMechanics(mesh.points, mesh.tets, mesh.boundaries, **common)
     dx = DolfinxMechanics(mesh.points, mesh.tets, mesh.boundaries, comm=MPI.COMM_SELF,
                           **common)
@@ -156,6 +159,8 @@ def test_skfem_and_dolfinx_solve_a_nearly_incompressible_block_alike():
     us, ud = sk.vertex_fields()["u"], dx.vertex_fields()["u"]
     tip = us[mesh.points[:, 2] > 0.999].mean(axis=0)
     assert tip[0] < -0.04 and tip[2] > 0.018                   # bent towards x0, lengthened
+    assert abs(tip[2] - 0.018916) < 2e-6 if formulation == "displacement" else \
+        abs(tip[2] - 0.018909) < 2e-6
     assert np.abs(us - ud).max() < 1e-10 * np.abs(us).max()
     assert abs(sk.volume() - dx.volume()) < 1e-10 * sk.volume()
 
@@ -208,31 +213,53 @@ def _box(n, size):
     return m.p.T.copy(), m.t.T.copy(), sets
 
 
-def _linear_tip_deflection(ratio, formulation):
+def _linear_tip_deflection(ratio, formulation, backend=DolfinxMechanics):
     """Tip deflection of the 10 × 1 × 1 mm P2 cantilever (20 × 2 × 2 hexahedra, 6 tets each;
     fixed at x = 0, a follower pressure of 1e-6 MPa on z = 0, μ = 1 MPa, K = ratio·μ) from the
-    tangent at u = 0, over p L⁴ / (8 E I) of beam theory (E = 9Kμ / (3K + μ))."""
+    tangent at u = 0, over p L⁴ / (8 E I) of beam theory (E = 9Kμ / (3K + μ)), and the
+    vertex displacements of that step."""
     points, tets, sets = _box((20, 2, 2), (10.0, 1.0, 1.0))
     law = laws.make_law({"energy": "c1*(I1bar - 3)", "volumetric": "K/2*log(J)^2",
                          "c1": 0.5, "K": ratio})
-    mech = DolfinxMechanics(points, tets, sets, growth="volume", law=law, fixed=("x0",),
-                            pressure_surface="z0", formulation=formulation,
-                            comm=MPI.COMM_SELF, linear_solver="mumps")
+    extra = ({"comm": MPI.COMM_SELF, "linear_solver": "mumps"}
+             if backend is DolfinxMechanics else {"linear_solver": "superlu"})
+    mech = backend(points, tets, sets, growth="volume", law=law, fixed=("x0",),
+                   pressure_surface="z0", formulation=formulation, **extra)
+    mech.set_loads(np.ones(len(points)), 1e-6)
     disc = mech.discretization
-    disc.set_loads(np.ones(len(points)), 1e-6)
     R, _ = disc.residual(disc.zero())
     du, _ = disc.direction(FRESH, disc.tangent(disc.zero(), FRESH), R, mech.newton_options)
-    u = disc.vertex_fields(du, ("u",))["u"]
+    mech.u = du
+    u = mech.vertex_fields()["u"]
     E = 9 * ratio / (3 * ratio + 1)
-    return u[np.isclose(points[:, 0], 10.0), 2].mean() / (1e-6 * 10.0**4 / (8 * E / 12))
+    return u[np.isclose(points[:, 0], 10.0), 2].mean() / (1e-6 * 10.0**4 / (8 * E / 12)), u
 
 
 def test_the_mixed_cantilever_does_not_lock_on_dolfinx():
     """From K/μ = 10 to 1e4 the mixed tip deflection changes by 0.9 % and the displacement
     P2 one drops by 3.4 % (measured: mixed 1.03628, 1.02661; P2 0.97105, 0.93817 of beam
-    theory, the values of the scikit-fem backend's locking study)."""
-    mixed = [_linear_tip_deflection(r, "mixed") for r in (10, 1e4)]
-    p2 = [_linear_tip_deflection(r, "displacement") for r in (10, 1e4)]
+    theory, the values of the scikit-fem backend's locking study). scikit-fem's mixed step
+    equals DOLFINx's to the direct solvers' round-off, which grows with K/μ (measured: 7.7e-12,
+    1.4e-9, 1.9e-9, 5.3e-8 of max |u| at K/μ = 10, 1e2, 1e3, 1e4)."""
+    mixed = [_linear_tip_deflection(r, "mixed")[0] for r in (10, 1e4)]
+    p2 = [_linear_tip_deflection(r, "displacement")[0] for r in (10, 1e4)]
     np.testing.assert_allclose(mixed, [1.03628, 1.02661], rtol=2e-5)
     np.testing.assert_allclose(p2, [0.97105, 0.93817], rtol=2e-5)
     assert mixed[0] / mixed[1] < 1.01 and p2[0] / p2[1] > 1.03
+    _, ud = _linear_tip_deflection(1e3, "mixed")
+    _, us = _linear_tip_deflection(1e3, "mixed", SkfemMechanics)
+    assert np.abs(us - ud).max() < 1e-8 * np.abs(us).max()
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"element_order": 1}, "needs element_order = 2"),
+    ({"law": laws.neo_hookean()}, "needs a volumetric part U\\(J\\)"),
+    ({"law": laws.make_law({"energy": "c1*(I1 - 3) - 2*c1*log(J)", "volumetric": "K/2*log(J)^2",
+                            "c1": 1.0, "K": 5.0})}, "must not read J"),
+])
+def test_the_mixed_formulation_needs_p2_and_a_volumetric_part_as_on_skfem(options, message):
+    mesh = graft_mesh(1, 1, 1)
+    for backend, extra in ((DolfinxMechanics, {"comm": MPI.COMM_SELF}), (SkfemMechanics, {})):
+        with pytest.raises(ValueError, match=message):
+            backend(mesh.points, mesh.tets, mesh.boundaries, formulation="mixed",
+                    **{**KW, **options}, **extra)
