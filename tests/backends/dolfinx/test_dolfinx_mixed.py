@@ -263,3 +263,62 @@ def test_the_mixed_formulation_needs_p2_and_a_volumetric_part_as_on_skfem(option
         with pytest.raises(ValueError, match=message):
             backend(mesh.points, mesh.tets, mesh.boundaries, formulation="mixed",
                     **{**KW, **options}, **extra)
+
+
+SOFT_CUBE = """model = "cube.net"
+output = "runs/soft"
+
+[mesh]
+builtin = "graft"
+resolution = "coarse"
+
+[material]
+formulation = "mixed"
+energy = "c1*(I1bar - 3)"
+volumetric = "K/2*log(J)^2"
+c1 = 0.01
+K = 10.0
+
+[growth]
+tensor = "line"
+direction = [0, 0, 1]
+species = "G"
+gain = 0.2
+
+[boundary.rollers]
+x0 = "x"
+y0 = "y"
+z0 = "z"
+z1 = "z"
+
+[time]
+end = 1.0
+dt = 0.25
+"""
+
+
+def test_a_mixed_scene_runs_on_dolfinx_as_on_skfem(tmp_path):
+    """The guide's soft cube (K = 500 μ, grown along z between rollers): the elastic volume
+    change stays within 3e-4 of 1 and both backends give the same summary. Measured relative
+    differences at one year: J_mean and volume 4e-12, J_min 7e-6, tr σ min 2.7e-4 (the
+    displacement formulation's: 1e-10, 3e-10, 1e-7, 4.3e-4); the same equilibrium solved
+    directly agrees to 2e-9, so the rest comes from the two runs' different Newton paths."""
+    from netdsl.cli import main
+    from netdsl.output.reader import read_run
+
+    (tmp_path / "cube.net").write_text("species G\nparam kq = 1\nparam kd = 1\n-> G @ kq\n"
+                                       "G -> @ kd\n")
+    (tmp_path / "soft.toml").write_text(SOFT_CUBE)
+    runs = {}
+    for backend in ("dolfinx", "skfem"):
+        out = tmp_path / backend
+        assert main(["simulate", str(tmp_path / "soft.toml"), "--backend", backend,
+                     "--out", str(out)]) == 0
+        runs[backend] = read_run(out)
+    last = {b: {k: v[-1] for k, v in run.summary.items()} for b, run in runs.items()}
+    d, s = last["dolfinx"], last["skfem"]
+    Je = runs["dolfinx"].field("Je", len(runs["dolfinx"].times) - 1)
+    assert np.abs(Je - 1).max() < 3e-4 and abs(d["J_mean"] - 1.126063) < 1e-6
+    assert abs(d["trsig_min"] + 0.00676) < 3e-6
+    for key, rtol in (("J_mean", 1e-9), ("volume", 1e-10), ("trsig_min", 1e-3)):
+        assert abs(d[key] - s[key]) <= rtol * abs(s[key]), key
