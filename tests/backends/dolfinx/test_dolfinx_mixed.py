@@ -301,7 +301,7 @@ def test_a_mixed_scene_runs_on_dolfinx_as_on_skfem(tmp_path):
     """The guide's soft cube (K = 500 μ, grown along z between rollers): the elastic volume
     change stays within 3e-4 of 1 and both backends give the same summary. Measured relative
     differences at one year: J_mean and volume 4e-12, J_min 7e-6, tr σ min 2.7e-4 (the
-    displacement formulation's: 1e-10, 3e-10, 1e-7, 4.3e-4); the same equilibrium solved
+    displacement formulation's: 3e-10, 3e-10, 1e-7, 4.3e-4); the same equilibrium solved
     directly agrees to 2e-9, so the rest comes from the two runs' different Newton paths."""
     from netdsl.cli import main
     from netdsl.output.reader import read_run
