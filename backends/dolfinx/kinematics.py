@@ -48,11 +48,12 @@ def invariants(Fe, a, b) -> dict:
 
 def kinematics(u, theta, n, growth: str, law, a0=None, b0=None, prestretch=None) -> dict:
     """UFL F, J, Je, Jg, W (= Jg W, the energy per reference volume, MPa), P (first Piola-
-    Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and the grown unit fibres a, b: the UFL form of `netdsl.mechanics.kinematics` (tested against
-    it). The strain energy `law` (its `total_expression`: the mixed formulation passes the
-    law's `energy_part` and adds U per element) is printed from its sympy expression into UFL
-    in the invariants of Ce = FeᵀFe and of a, b (a0, b0 unit UFL vectors, None: no family);
-    P = ∂(Jg W)/∂F by `ufl.diff`. `prestretch` (λ, d), d a unit UFL vector, or None."""
+    Kirchhoff, MPa), sigma (Cauchy, MPa), G = Gp Fg⁻¹ and the grown unit fibres a, b: the UFL
+    form of `netdsl.mechanics.kinematics` (tested against it). The strain energy `law` (its
+    `total_expression`: the mixed formulation passes the law's `energy_part` and adds U per
+    element) is printed from its sympy expression into UFL in the invariants of Ce = FeᵀFe and
+    of a, b (a0, b0 unit UFL vectors, None: no family); P = ∂(Jg W)/∂F by `ufl.diff`.
+    `prestretch` (λ, d), d a unit UFL vector, or None."""
     F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
     Fg, G, Jg = growth_law(growth, theta, n)
     if prestretch is not None:

@@ -5,7 +5,8 @@ the scikit-fem backend). P2 (or P1) vector displacement, θ as a P1 field, resid
 symmetric part, as in the scikit-fem backend) and by MUMPS under MPI or with
 ``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure).
 `Setup.formulation` "mixed" evaluates the law's volumetric part at each element's mean
-dilatation, condensed onto the displacement (`mixed.py`). Units: mm, MPa, N. Under MPI every method is collective.
+dilatation, condensed onto the displacement (`mixed.py`). Units: mm, MPa, N. Under MPI every
+method is collective.
 """
 
 from __future__ import annotations

@@ -130,7 +130,8 @@ def test_mixed_equals_the_displacement_formulation_where_J_is_uniform():
         disc.set_loads(theta, 0.0)
         u = _dofs(disc, lambda x: H @ x)
         bent = _dofs(disc, lambda x: np.stack([0.1 * x[2] ** 2, 0 * x[0], 0.05 * x[0] ** 2]))
-        out[form] = (disc.residual(u)[0], disc.vertex_fields(u, ("tr_sigma",)), disc.residual(bent)[0])
+        out[form] = (disc.residual(u)[0], disc.vertex_fields(u, ("tr_sigma",)),
+                     disc.residual(bent)[0])
     (R_d, f_d, B_d), (R_m, f_m, B_m) = out["displacement"], out["mixed"]
     Je = np.linalg.det(np.eye(3) + H) / 1.2 ** 1.0                  # area growth: Jg = θ
     p = material.volumetric_derivatives(LAW, np.array([Je]))[1, 0]
