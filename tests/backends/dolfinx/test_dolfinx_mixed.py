@@ -323,3 +323,22 @@ def test_a_mixed_scene_runs_on_dolfinx_as_on_skfem(tmp_path):
     assert abs(d["trsig_min"] + 0.00676) < 3e-6
     for key, rtol in (("J_mean", 1e-9), ("volume", 1e-10), ("trsig_min", 1e-3)):
         assert abs(d[key] - s[key]) <= rtol * abs(s[key]), key
+
+
+def test_a_mixed_checkpoint_restores_the_element_pressures():
+    """The state is the displacement alone: a new solver restored from it has the same
+    stress (p_e included) and reaches the same next equilibrium (without the kept
+    factorization, by another Newton path)."""
+    mesh = graft_mesh(1, 1, 2)
+    theta = 1 + 0.04 * mesh.points[:, 0] / 0.5
+    mech, fresh = (_mixed(mesh, fixed=("z0",)) for _ in range(2))
+    mech.solve(theta)
+    fresh.restore(mech.state())
+    a, b = mech.vertex_fields(), fresh.vertex_fields()
+    assert np.abs(a["tr_sigma"]).max() > 1e-3
+    np.testing.assert_array_equal(a["tr_sigma"], b["tr_sigma"])
+    theta = 1 + 0.08 * mesh.points[:, 0] / 0.5
+    mech.solve(theta)
+    fresh.solve(theta)
+    u, v = mech.vertex_fields()["u"], fresh.vertex_fields()["u"]
+    assert np.abs(u - v).max() < 1e-9 * np.abs(u).max()
