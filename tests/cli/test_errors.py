@@ -339,13 +339,15 @@ def test_a_run_that_fails_before_its_first_output_never_blocks_its_rerun(scratch
     way), and --resume points at a plain rerun, which is not refused."""
     argv = ["simulate", "models/aneurysm_case1.toml", "--resolution", "coarse", "--set",
             "boundary.pressure.value=50", "--out", "x"]
-    first = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
+    first = expect_2(argv, capsys, "pressure ramp stopped at 0.859375 MPa of 50 MPa")
     out = scratch / "x"
     assert sorted(p.name for p in out.iterdir()) == ["FAILED", "run.json"]
-    assert (out / "FAILED").read_text().startswith("pressure ramp step 1/10 did not converge")
+    assert (out / "FAILED").read_text().startswith("pressure ramp stopped at 0.859375 MPa of 50 MPa")
     assert _report(out)["status"] == "failed" and _report(out)["last_output_time"] is None
-    again = expect_2(argv, capsys, "pressure ramp step 1/10 did not converge")
-    assert "earlier simulate" not in again and first.splitlines()[-1] == again.splitlines()[-1]
+    again = expect_2(argv, capsys, "pressure ramp stopped at 0.859375 MPa of 50 MPa")
+    assert "earlier simulate" not in again
+    # the same failure (the last Newton iteration of its message may differ between runs)
+    assert first.splitlines()[-1].split("):")[0] == again.splitlines()[-1].split("):")[0]
     resume = expect_2(argv + ["--resume"], capsys, "no checkpoint",
                       "hint: run without --resume to start the run")
     assert "--overwrite" not in resume

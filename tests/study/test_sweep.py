@@ -188,10 +188,10 @@ def test_a_failed_variant_is_a_row_and_a_killed_worker_is_rerun(executor, tmp_pa
     status = {r[key]: r for r in rows}
     assert status["0.016"]["status"] == "ok" and status["0.01"]["status"] == "ok"
     assert status["50"]["status"] == "failed"
-    assert "pressure ramp step 1/10 did not converge" in status["50"]["error"]
+    assert "pressure ramp stopped at 0.859375 MPa of 50 MPa" in status["50"]["error"]
     table = _rows(out / "sweep.csv")
     assert [r[key] for r in table] == ["0.016", "50", "0.01"]
-    assert table[1]["status"] == "failed" and "did not converge" in table[1]["error"]
+    assert table[1]["status"] == "failed" and "pressure ramp stopped at" in table[1]["error"]
     assert float(table[0]["thickness_z0"]) > 0 and float(table[0]["inner_radius_z0"]) > 0.5
     assert (out / f"{key}=50" / variants.FAILED_FILE).read_text().strip() == table[1]["error"]
     for folder in (f"{key}=0.016", f"{key}=0.01"):
