@@ -104,12 +104,14 @@ def grid(levels, biases, time_steps, backends, orders=(2,)) -> list[Variant]:
 
 def variant_settings(variant: Variant, scene) -> dict[str, str]:
     """--set-style overrides turning the base scene into this variant."""
-    s = {"backend": f'"{variant.backend}"', "time.dt": repr(variant.dt),
-         "mesh.element_order": str(variant.order)}
+    s = {"backend": f'"{variant.backend}"', "mesh.element_order": str(variant.order)}
     if variant.level is not None:
         s["mesh.resolution"] = str(variant.level)
     if variant.bias is not None:
         s["mesh.bias"] = f'"{variant.bias}"'
+    if not scene.has_model:                    # mechanics alone: a load path, no time step
+        return s
+    s["time.dt"] = repr(variant.dt)
     every, end = scene["time.output_every"], scene["time.end"]
     ratio = every / variant.dt
     s["time.output_every"] = repr(every if abs(ratio - round(ratio)) < 1e-9 else end)
@@ -119,11 +121,13 @@ def variant_settings(variant: Variant, scene) -> dict[str, str]:
 # ----------------------------------------------------------------------------- worker
 
 def _qois(out: Path, mesh_kind: str, species: str | None) -> dict[str, float]:
-    """QoIs of one finished run from its series (last step) and summary (last row)."""
+    """QoIs of one finished run from its series (last step), summary (last row) and the
+    displacements of its `[output] probes` (last output: "ux@NAME", ...)."""
     from netdsl.output.reader import read_run, read_summary
 
     summary = read_summary(out)
-    values: dict[str, float] = {q: float(summary[q][-1]) for q in GLOBAL_QOIS}
+    values: dict[str, float] = {q: float(summary[q][-1]) for q in GLOBAL_QOIS if q in summary}
+    values.update(_probe_qois(out / "probes.csv"))
     if mesh_kind in PROBES:
         probe, x = PROBES[mesh_kind]
         series = read_run(out)
@@ -163,6 +167,20 @@ class StudyFigures:
         result["qoi"] = _qois(Path(folder), plan.mesh.kind, growth)
 
 
+def _probe_qois(path: Path) -> dict[str, float]:
+    """{"ux@NAME", "uy@NAME", "uz@NAME": displacement (mm)} of each probe at the last output
+    time of a probes.csv (none without the file)."""
+    import csv
+
+    if not path.is_file():
+        return {}
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    last = max((float(r["t"]) for r in rows), default=None)
+    return {f"{c}@{r['probe']}": float(r[c]) for r in rows if float(r["t"]) == last
+            for c in ("ux", "uy", "uz")}
+
+
 def _warm_up(scene_path: str, scene, settings: dict[str, str]) -> float:
     """Run the scene for one time step (on the coarsest built-in mesh when it is built-in) in
     a temporary folder, compiling its kernels; the seconds it took."""
@@ -170,8 +188,9 @@ def _warm_up(scene_path: str, scene, settings: dict[str, str]) -> float:
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
 
-    warm = dict(settings, **{"time.end": settings["time.dt"],
-                             "time.output_every": settings["time.dt"]})
+    warm = dict(settings)
+    if scene.has_model:                        # else the load path has no time step to cut
+        warm.update({"time.end": settings["time.dt"], "time.output_every": settings["time.dt"]})
     if scene["mesh.builtin"] and scene["mesh.divisions"] is None:
         warm["mesh.resolution"] = "1"
     start = time.perf_counter()
@@ -451,6 +470,9 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, time_steps=No
     base = load_scene(scene_path, settings)
     if levels and (not base["mesh.builtin"] or base["mesh.divisions"] is not None):
         raise NetdslError("--mesh-levels needs a scene with mesh.builtin and no mesh.divisions")
+    if time_steps and not base.has_model:
+        raise NetdslError("--time-steps: a scene of mechanics alone has no time step (its load "
+                          "is ramped from 0 to 1); vary --mesh-levels, --orders or --backends")
     variants = grid(levels or [None], biases or [None], time_steps or [base["time.dt"]],
                     backends or [base["backend"]], orders or [base["mesh.element_order"]])
     out = Path(out) if out is not None else default_out(scene_path, settings, "study")
