@@ -137,8 +137,10 @@ class MechanicsSolver(Protocol):
 
     def at_points(self, X: np.ndarray) -> dict[str, np.ndarray]:
         """The current state at reference points X [np, 3] (mm) inside the mesh, interpolated
-        by the element's own basis functions: "u" [np, 3] (mm), "F" [np, 3, 3] = I + ∇u and
-        "theta" [np]; the same on every MPI rank. Read only for `[output] probes`
+        by the element's own basis functions: "u" [np, 3] (mm), "F" [np, 3, 3] = I + ∇u,
+        "theta" [np] and "pressure" [np] (the mixed formulation's element pressure p_e of the
+        containing element, MPa; 0 in the displacement formulation); the same on every MPI
+        rank. Read only for `[output] probes`
         (`netdsl.output.probes`, which computes the stress from F)."""
 
 

@@ -65,13 +65,17 @@ def _prepare(disc, X: np.ndarray) -> tuple:
     reference = np.empty_like(local)
     comm.Allreduce(local, reference, op=MPI.SUM)     # every rank compiles the same expression
     F = ufl.Identity(3) + ufl.grad(disc.u)
+    pressure = disc.mixed.p if disc.mixed is not None else 0.0 * disc.theta
     expr = ufl.as_vector([*(disc.u[i] for i in range(3)),
-                          *(F[i, j] for i in range(3) for j in range(3)), disc.theta])
+                          *(F[i, j] for i in range(3) for j in range(3)), disc.theta,
+                          pressure])
     return cells, owner, dolfinx.fem.Expression(expr, reference)
 
 
 def at_points(disc, u: np.ndarray, X: np.ndarray) -> dict:
-    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np]} at reference points
+    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np], "pressure": [np] (the
+    mixed formulation's element pressure p_e of the containing cell, MPa; 0 in the
+    displacement one)} at reference points
     X [np, 3] (mm) inside the mesh of the DolfinxDiscretization `disc` for its owned dofs u;
     the same on every rank (collective). The cells and the expression are kept per `disc`."""
     X = np.ascontiguousarray(np.asarray(X, float).reshape(-1, 3))
@@ -82,10 +86,11 @@ def at_points(disc, u: np.ndarray, X: np.ndarray) -> dict:
     disc._load(u)
     comm = disc.comm
     mine = np.flatnonzero(owner == comm.rank)
-    values = np.zeros((len(X), 13))
+    values = np.zeros((len(X), 14))
     if len(mine):
-        table = np.asarray(compiled.eval(cells[mine])).reshape(len(mine), len(X), 13)
+        table = np.asarray(compiled.eval(cells[mine])).reshape(len(mine), len(X), 14)
         values[mine] = table[np.arange(len(mine)), mine]
     total = np.empty_like(values)
     comm.Allreduce(values, total, op=MPI.SUM)
-    return {"u": total[:, :3], "F": total[:, 3:12].reshape(-1, 3, 3), "theta": total[:, 12]}
+    return {"u": total[:, :3], "F": total[:, 3:12].reshape(-1, 3, 3), "theta": total[:, 12],
+            "pressure": total[:, 13]}

@@ -45,7 +45,9 @@ class GrowthMechanics(solver.GrowthMechanics):
         """{"u": [np, 3] (mm), "F": [np, 3, 3], "theta": [np]} of the current state at
         reference points X [np, 3] (mm) inside the mesh (`netdsl.backend.MechanicsSolver`)."""
         from .probes import at_points
-        return at_points(self.discretization.space, self.u, self.theta, X)
+        disc = self.discretization
+        return at_points(disc.space, self.u, self.theta, X,
+                         disc.element_pressure_at if disc.mixed else None)
 
 
 def _check_mixed(setup: solver.Setup) -> None:
@@ -146,6 +148,15 @@ class SkfemDiscretization:
         R[self.constrained] = 0.0
         Kmat = self._pattern.matrix(blocks) if tangent else None
         return R, Kmat, float(self._jmin.min())
+
+    @property
+    def mixed(self) -> bool:
+        """Whether this is the mixed formulation."""
+        return self._mixed
+
+    def element_pressure_at(self, u: np.ndarray) -> np.ndarray:
+        """p_e [ne] (MPa) of the mixed formulation at the displacement u."""
+        return self.element_pressure(det3(self.space.gradient_at(self.space.basis, u)))[0]
 
     def element_pressure(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The mixed formulation's p_e = U'(Θ_e) (MPa) and U''(Θ_e) / V_e (MPa/mm³) [ne] from

@@ -19,10 +19,12 @@ def _values(basis: Basis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.array([f.grad[:, 0, 0] for f in functions]))
 
 
-def at_points(space, u: np.ndarray, theta: np.ndarray, X: np.ndarray) -> dict:
-    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np]} at reference points
-    X [np, 3] (mm) inside the mesh of `space` (a LagrangeSpace) for vector dofs u [3N] and
-    vertex θ [nv]."""
+def at_points(space, u: np.ndarray, theta: np.ndarray, X: np.ndarray,
+              element_pressure=None) -> dict:
+    """{"u": [np, 3] (mm), "F": [np, 3, 3] = I + ∇u, "theta": [np], "pressure": [np]} at
+    reference points X [np, 3] (mm) inside the mesh of `space` (a LagrangeSpace) for vector
+    dofs u [3N] and vertex θ [nv]; "pressure" is element_pressure(u)[cell] of the containing
+    cell (the mixed formulation's p_e, MPa), 0 without it."""
     mesh = space.mesh
     X = np.asarray(X, float).reshape(-1, 3)
     cells = TetMesh(mesh.p.T, mesh.t.T).locate(X)
@@ -40,4 +42,6 @@ def at_points(space, u: np.ndarray, theta: np.ndarray, X: np.ndarray) -> dict:
         vertices, N1, _ = _values(Basis(mesh, ElementTetP1(), quadrature=rule,
                                         elements=np.array([cell])))
         th[k] = N1 @ theta[vertices]
-    return {"u": U, "F": F, "theta": th}
+    pressure = (np.zeros(len(X)) if element_pressure is None
+                else element_pressure(u)[cells])
+    return {"u": U, "F": F, "theta": th, "pressure": pressure}

@@ -38,7 +38,9 @@ load can raise ‖R‖ by orders of magnitude on a step and still converge quadr
 Convergence (`SolveInfo.stop`): ``residual`` ‖R‖ ≤ rtol·‖R₀‖ (or ``absolute``: ≤ atol, when
 that is larger); ``increment``: the error estimate ‖α Δu‖ (times ρ/(1−ρ) after a kept or
 Krylov step, ρ its residual ratio) ≤ itol·‖u‖; ``round-off``: a fresh full Newton step fails the
-Armijo test but is itself ≤ itol·‖u‖, so ‖R‖ is at the level of rounding and u is converged.
+Armijo test but is itself ≤ itol·‖u‖, so ‖R‖ is at the level of rounding and u is converged;
+or ‖R‖, below 1e-5·‖R₀‖, has not halved over five accepted steps (stagnation at the floor that
+the solve's conditioning leaves in double precision, above a tiny atol).
 """
 
 from __future__ import annotations
@@ -106,6 +108,9 @@ class NewtonOptions:
     factor_cost: float = 30.0       # a fresh factorization's cost in kept steps (0: not used)
     watchdog: int = 5               # full Newton steps tried after one that raises ‖R‖ (0: none)
     refine: int = 20                # Krylov iterations that make such a step exact (0: none)
+
+
+STALL, STALL_DROP = 5, 1e-5     # the round-off stop of a stagnating residual (`_stalled`)
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
@@ -240,6 +245,14 @@ class _Newton:
         self._accept(alpha, res_t, step)
         self.kind = FRESH               # the kept factorization belongs to the undone steps
 
+    def _stalled(self) -> bool:
+        """Whether ‖R‖, already below STALL_DROP·‖R₀‖, has not halved its best value over the
+        last STALL accepted steps: it is at the floor that rounding leaves (the solve's
+        conditioning times the double-precision unit), which no further step can lower."""
+        h = self.history
+        return (len(h) > STALL and h[-1] <= STALL_DROP * self.res0
+                and min(h[-STALL:]) > 0.5 * min(h[:-STALL]))
+
     def _exact(self) -> float | None:
         """‖Δu‖ of the EXACT direction after a FRESH one, or None (not refined)."""
         return self.system.direction(EXACT) if self.opts.refine else None
@@ -256,6 +269,8 @@ class _Newton:
             self.stop = self._residual_stop()
         elif err <= opts.itol * norm_u:
             self.stop = "increment"
+        elif self._stalled():
+            self.stop = "round-off"
         converged = self.stop is not None
         slow = kind == KRYLOV and 2 * getattr(self.system, "krylov_iterations", 0) > opts.krylov
         if (kind == KEPT and opts.refactor_ratio < rho < opts.max_kept_ratio and not converged

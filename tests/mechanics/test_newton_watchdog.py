@@ -134,9 +134,16 @@ def test_a_residual_at_round_off_stops_when_the_newton_correction_is_below_itol(
     assert info.residuals[-1] == pytest.approx(3e-9, rel=1e-6)
     # within the residual's resolution: 1.5e-8 / R'(u)
     assert abs(s.u[0] - (2 - 3e-9) ** (1 / 3)) < 1.5e-8 / (3 * s.u[0] ** 2)
-    # the same floor with a correction above itol·|u| is not converged: the failure says so
-    with pytest.raises(SolverError, match="line search failed .* the watchdog tried"):
-        newton(_floored(6e-9), NewtonOptions(rtol=1e-14, itol=1e-9, reuse=False))
+    # a floor with a correction above itol·|u|: the residual, 6e-9 of the first, does not
+    # halve over five more steps, which is the other round-off stop
+    info = newton(_floored(6e-9), NewtonOptions(rtol=1e-14, itol=1e-9, reuse=False))
+    assert info.stop == "round-off" and info.iterations == 9
+    assert min(info.residuals[-5:]) == pytest.approx(6e-9, rel=1e-6)
+    # a residual that cannot fall below 1e-3 of the first (R = u² + 1e-3 has no root) is a
+    # failure, not a round-off stop
+    no_root = Dense(lambda u: u**2 + 1e-3, lambda u: np.diag(2 * u), [1.0])
+    with pytest.raises(SolverError, match="did not converge|line search failed"):
+        newton(no_root, NewtonOptions(rtol=1e-14, itol=1e-9, reuse=False))
 
 
 def test_each_solve_reports_the_test_that_stopped_it():
