@@ -28,16 +28,10 @@ from . import compat
 class MeanDilatation:
     """The element pressures p_e (a DG0 Function, MPa) of a displacement u and the condensed
     volumetric tangent. `k` is the UFL kinematics of u of the law's `energy_part`, `dx` the
-    mechanics measure, `bcs` the displacement's Dirichlet conditions. ValueError unless V is
-    P2 and the law takes the mixed formulation (`Law.mixed_problem`)."""
+    mechanics measure, `bcs` the displacement's Dirichlet conditions (P2 and a law that takes
+    the mixed formulation: checked by `netdsl.mechanics.solver.setup`)."""
 
     def __init__(self, mesh, k: dict, law, dx, V, bcs):
-        problem = law.mixed_problem()
-        if V.ufl_element().degree() != 2:
-            problem = ("the mixed formulation needs element_order = 2 (J is constant in a "
-                       "linear tetrahedron, so its mean is no relief and P1 still locks)")
-        if problem:
-            raise ValueError(problem)
         self.law, self.bcs, self.comm = law, bcs, mesh.comm
         Q = compat.function_space(mesh, 0, discontinuous=True)
         self.p = dolfinx.fem.Function(Q)

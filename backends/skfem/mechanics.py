@@ -50,16 +50,6 @@ class GrowthMechanics(solver.GrowthMechanics):
                          disc.element_pressure_at if disc.mixed else None)
 
 
-def _check_mixed(setup: solver.Setup) -> None:
-    """ValueError unless the mixed formulation applies: P2 and a law that takes it."""
-    if setup.element_order != 2:
-        raise ValueError("the mixed formulation needs element_order = 2 (J is constant in a "
-                         "linear tetrahedron, so its mean is no relief and P1 still locks)")
-    problem = setup.kinematics.law.mixed_problem()
-    if problem:
-        raise ValueError(problem)
-
-
 class SkfemDiscretization:
     """`netdsl.mechanics.solver.Discretization` on numpy arrays: u [3N] are the vector dofs
     3·s + i of the scalar P1/P2 dofs s of `space`."""
@@ -69,8 +59,6 @@ class SkfemDiscretization:
         self.kinematics = kin = setup.kinematics
         self._p = np.array(kin.law.values, float)
         self._mixed = setup.formulation == "mixed"
-        if self._mixed:
-            _check_mixed(setup)
         self._kernels = kernels(kin.law.energy_part if self._mixed else kin.law)
         self._points = np.asarray(points, float)
         self.space = sp_ = LagrangeSpace(points, tets, setup.quadrature_degree,

@@ -69,10 +69,22 @@ def setup(points, growth: str = "line", direction=(0, 0, 1), c1: float = 1.6667,
     if formulation not in ("displacement", "mixed"):
         raise ValueError(f"formulation must be 'displacement' or 'mixed', got {formulation!r}")
     kinematics = make_kinematics(growth, direction, c1, K, law, fibres, prestretch)
+    if formulation == "mixed":
+        _check_mixed(element_order, kinematics.law)
     if atol is None:
         atol = 1e-12 * kinematics.modulus() * np.ptp(np.asarray(points, float), axis=0).max()**2
     options = NewtonOptions(atol=atol, reuse=reuse_factorization, **newton)
     return Setup(kinematics, options, predictor, element_order, quadrature_degree, formulation)
+
+
+def _check_mixed(element_order: int, law) -> None:
+    """ValueError unless the mixed formulation applies: P2 and a law that takes it."""
+    if element_order != 2:
+        raise ValueError("the mixed formulation needs element_order = 2 (J is constant in a "
+                         "linear tetrahedron, so its mean is no relief and P1 still locks)")
+    problem = law.mixed_problem()
+    if problem:
+        raise ValueError(problem)
 
 
 class Discretization(Protocol):
