@@ -28,7 +28,7 @@ from netdsl.mechanics.pardiso import PardisoSolver
 
 from . import compat
 from .kinematics import kinematics, ufl_arguments
-from .mixed import MeanDilatation
+from .mixed import MeanDilatation, assemble_owned
 from .vertices import VertexMap
 
 _instances = itertools.count()
@@ -147,21 +147,13 @@ class DolfinxDiscretization:
         self.Q = compat.function_space(self.mesh, 1, (10,))
         w = ufl.TestFunction(self.Q)
         self._project = dolfinx.fem.form(ufl.inner(q, w) * dx)
-        self._lumped = self._assemble_owned(
+        self._lumped = assemble_owned(
             dolfinx.fem.form(ufl.inner(ufl.as_vector([1.0] * 10), w) * dx))
         self._volume = dolfinx.fem.form(k["J"] * dx)
         self.U1 = compat.function_space(self.mesh, 1, (3,))
         self._u1 = dolfinx.fem.Function(self.U1)
         self._extremes_expr = None
         self._extremes_ufl = ufl.as_vector([k["J"], k["Jg"], self.theta, ufl.tr(s)])
-
-    @staticmethod
-    def _assemble_owned(form) -> np.ndarray:
-        b = dolfinx.fem.petsc.assemble_vector(form)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        values = b.array.copy()
-        b.destroy()
-        return values
 
     def _load(self, u: np.ndarray) -> bool:
         """Load u (and the element pressures of the mixed formulation); False when an
@@ -246,7 +238,7 @@ class DolfinxDiscretization:
         """All fields in input order on every rank whatever `names` asks for (one projection
         form): lumped-mass L2 projection onto P1 (∫fφᵢ / ∫φᵢ), "u" interpolated."""
         self._load(u)
-        q = self.vmap.to_input(self.Q, self._assemble_owned(self._project) / self._lumped)
+        q = self.vmap.to_input(self.Q, assemble_owned(self._project) / self._lumped)
         self._u1.interpolate(self.u)
         n_owned = self.U1.dofmap.index_map.size_local
         return {"u": self.vmap.to_input(self.U1, self._u1.x.array[:3 * n_owned]),

@@ -55,7 +55,7 @@ class MeanDilatation:
         """V_e, Θ_e and p_e = U'(Θ_e) of this rank's cells at the loaded u and θ; whether
         every Θ_e of every rank is positive (a state with Θ_e ≤ 0 is inadmissible; its p_e
         is that of Θ_e = 1)."""
-        J, Vg = (_assemble_owned(form) for form in (self._cell_J, self._cell_Jg))
+        J, Vg = (assemble_owned(form) for form in (self._cell_J, self._cell_Jg))
         self.volume, self.theta = Vg, J / Vg
         positive = self.theta > 0
         admissible = self.comm.allreduce(bool(positive.all()), op=MPI.LAND)
@@ -78,7 +78,7 @@ class MeanDilatation:
         A.axpy(1.0, self._product, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
 
 
-def _assemble_owned(form) -> np.ndarray:
+def assemble_owned(form) -> np.ndarray:
     """This rank's owned entries of an assembled DG0 vector."""
     b = dolfinx.fem.petsc.assemble_vector(form)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)

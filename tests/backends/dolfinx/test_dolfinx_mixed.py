@@ -30,6 +30,7 @@ from netdsl.backends.skfem import GrowthMechanics as SkfemMechanics  # noqa: E40
 from netdsl.mechanics import directions, laws, material, solver  # noqa: E402
 from netdsl.mechanics.newton import FRESH  # noqa: E402
 from netdsl.meshes import graft_mesh  # noqa: E402
+from tests.backends.skfem.test_mechanics import box as _box  # noqa: E402
 
 RNG = np.random.default_rng(303)
 LAW = laws.make_law({"energy": "c1*(I1bar - 3) + c2*(I2bar - 3) + k1*(I4bar - 1)^2",
@@ -200,19 +201,6 @@ def test_a_state_with_an_inverted_element_mean_is_inadmissible_with_finite_press
     assert disc.residual(disc.zero())[1]
 
 
-def _box(n, size):
-    """A tensor-product tet mesh of [0, size] (scikit-fem's MeshTet.init_tensor, the mesh both
-    backends read) with facet sets x0, x1, ..., z1: (points, tets, sets)."""
-    from skfem import MeshTet
-
-    m = MeshTet.init_tensor(*[np.linspace(0, s, k + 1) for s, k in zip(size, n)])
-    f = m.facets[:, m.boundary_facets()].T
-    c = m.p.T[f].mean(axis=1)
-    sets = {}
-    for i, ax in enumerate("xyz"):
-        sets[ax + "0"] = f[np.isclose(c[:, i], 0)]
-        sets[ax + "1"] = f[np.isclose(c[:, i], size[i])]
-    return m.p.T.copy(), m.t.T.copy(), sets
 
 
 def _linear_tip_deflection(ratio, formulation, backend=DolfinxMechanics):

@@ -5,25 +5,15 @@ formulation on homogeneous states, and it does not lock."""
 import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
-from skfem import MeshTet
 
 from netdsl.backends.skfem import GrowthMechanics
 from netdsl.mechanics import laws
+from tests.backends.skfem.test_mechanics import box
 
 ENERGY = "c1*(I1bar - 3) + c2*(I2bar - 3)"
 VOLUMETRIC = "K/2*log(J)^2"
 
 
-def box(n, size):
-    """A tensor-product tet mesh of [0, size] with facet sets x0, x1, ..., z1."""
-    m = MeshTet.init_tensor(*[np.linspace(0, s, k + 1) for s, k in zip(size, n)])
-    f = m.facets[:, m.boundary_facets()].T
-    c = m.p.T[f].mean(axis=1)
-    sets = {}
-    for i, ax in enumerate("xyz"):
-        sets[ax + "0"] = f[np.isclose(c[:, i], 0)]
-        sets[ax + "1"] = f[np.isclose(c[:, i], size[i])]
-    return m.p.T.copy(), m.t.T.copy(), sets
 
 
 def isochoric_law(K=50.0):
