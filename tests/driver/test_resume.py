@@ -13,9 +13,11 @@ import pytest
 
 from netdsl.cli import main
 
-# long enough (25 outputs) that the signals below land while the run is still stepping
+# long enough (25 outputs of 50 steps each, some 3 s) that the signals below land while the
+# run is still stepping (with the paper's dt = 0.05 the coarse run took 0.3 s, and a busy
+# machine could let it finish before the signal)
 ARGS = ["models/graft_case2.toml", "--resolution", "coarse", "--set", "time.end=6.0",
-        "--set", "time.output_every=0.25"]
+        "--set", "time.output_every=0.25", "--set", "time.dt=0.005"]
 OUTPUTS = 25
 
 
@@ -36,7 +38,7 @@ def wait_for_rows(folder, count, proc, timeout=300):
         if (folder / "summary.csv").exists() and len(rows(folder)) >= count:
             return
         assert proc.poll() is None, proc.stderr.read()
-        time.sleep(0.2)
+        time.sleep(0.05)
     raise AssertionError("run made no progress")
 
 
