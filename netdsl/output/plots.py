@@ -46,12 +46,18 @@ def plot_lines(target: str | Path, x: np.ndarray, curves: dict[str, np.ndarray],
 
 
 def plot_run(folder: str | Path, history: dict[str, np.ndarray], species: list[str]) -> None:
-    """Species extremes vs time (paper Fig. 7) and growth extremes vs time.
+    """Species extremes vs time (paper Fig. 7) and growth extremes vs time; for a run of
+    mechanics alone (no theta columns) the largest displacement and J against the load.
 
     ``history`` is the summary as {column: values [nt]} (`netdsl.output.reader.read_summary`).
     """
     folder = Path(folder)
     t = history["t"]
+    if "theta_max" not in history:
+        plot_lines(folder / "load_path.png", t,
+                   {"u_max (mm)": history["u_max"], "J_max": history["J_max"],
+                    "J_min": history["J_min"]}, "load fraction", "", "mechanics over the load")
+        return
     curves = {s: history[f"{s}_mean"] for s in species}
     bands = {s: (history[f"{s}_min"], history[f"{s}_max"]) for s in species}
     plot_lines(folder / "species_vs_time.png", t, curves, "t (year)",

@@ -125,3 +125,14 @@ def test_small_load_is_linear_elastic():
 
 def test_p1_elements_give_the_same_homogeneous_answer(tmp_path):
     check_uniaxial(run(tmp_path, order=1))
+
+
+def test_plot_of_a_run_of_mechanics_alone_shows_the_load_path(tmp_path):
+    """--plot on a scene without a model: load_path.png (no species or growth plots)."""
+    scene = tmp_path / "box.toml"
+    scene.write_text(SCENE.format(order=2))
+    out = tmp_path / "plotted"
+    assert main(["simulate", str(scene), "--out", str(out), "--plot"]) == 0
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs == ["load_path.png"]
+    assert (out / "load_path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
