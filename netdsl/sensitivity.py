@@ -457,13 +457,15 @@ def _summary_columns(scene) -> list[str] | None:
     from netdsl.formats import load_model
     from netdsl.output.writers import summary_columns
 
+    extra = ["inner_radius_z0"] if scene["mesh.builtin"] == "tube" else []
+    if not scene.has_model:                                # mechanics alone: no species
+        return ["t", *summary_columns([], extra, mechanics_only=True)]
     try:
         network = load_model(scene.model_path)
         system = network.to_ode_system(scene["parameters"])
     except NetdslError:
         return None                # reported by the runs themselves
     species = [s.name for s in system.states] + [s.name for s in system.prescribed]
-    extra = ["inner_radius_z0"] if scene["mesh.builtin"] == "tube" else []
     return ["t", *summary_columns(species, extra)]
 
 

@@ -37,3 +37,20 @@ def test_a_study_of_mechanics_alone_varies_meshes_and_reads_the_probes(tmp_path)
     assert "theta_max" not in rows[1]["qoi"] and "J_max" in rows[1]["qoi"]
     with pytest.raises(NetdslError, match="a scene of mechanics alone has no time step"):
         run_study(scene, time_steps=[0.5], out=tmp_path / "other")
+
+
+@pytest.mark.slow
+def test_a_sensitivity_of_mechanics_alone_reads_its_summary_columns(tmp_path):
+    """Sobol indices of the largest displacement over the pressure, for a scene without a
+    model (it raised on the missing model before): the run completes and names the varied key
+    (2 samples: the indices themselves mean little)."""
+    from netdsl.cli.main import main
+
+    scene = tmp_path / "beam.toml"
+    scene.write_text(BEAM)
+    out = tmp_path / "sens"
+    assert main(["sensitivity", str(scene), "--observe", "u_max@1", "--vary",
+                 "boundary.pressure.value=2e-5:4e-5", "--samples", "2", "--workers", "1",
+                 "--out", str(out)]) == 0
+    rows = (out / "indices.csv").read_text().splitlines()
+    assert rows[0].startswith("parameter") and rows[1].startswith("boundary.pressure.value")
