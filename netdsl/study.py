@@ -472,7 +472,7 @@ def run_study(scene_path: str | Path, *, levels=None, biases=None, time_steps=No
         raise NetdslError("--mesh-levels needs a scene with mesh.builtin and no mesh.divisions")
     if time_steps and not base.has_model:
         raise NetdslError("--time-steps: a scene of mechanics alone has no time step (its load "
-                          "is ramped from 0 to 1); vary --mesh-levels, --orders or --backends")
+                          "is ramped from 0 to 1); vary --mesh-levels, --order or --backend")
     variants = grid(levels or [None], biases or [None], time_steps or [base["time.dt"]],
                     backends or [base["backend"]], orders or [base["mesh.element_order"]])
     out = Path(out) if out is not None else default_out(scene_path, settings, "study")
