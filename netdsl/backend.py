@@ -48,7 +48,8 @@ class SolveInfo:
     """What one mechanics solve reports: Newton iterations, fresh factorizations of the
     tangent, the residual norm history (N), wall time (s) in assembly and linear solves, and
     the test that ended it (`stop`: "residual", "absolute", "increment" or "round-off", as in
-    `netdsl.mechanics.newton`; empty when not reported)."""
+    `netdsl.mechanics.newton`; empty when not reported), the iterations of an iterative linear
+    solver and the wall time (s) of its preconditioner set-ups (part of time_solve)."""
 
     iterations: int
     factorizations: int = 0
@@ -56,6 +57,8 @@ class SolveInfo:
     time_assembly: float = 0.0
     time_solve: float = 0.0
     stop: str = ""
+    krylov_iterations: int = 0
+    time_setup: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,7 @@ class MechanicsSettings:
     krylov: int | None = None                     # GMRES iterations on a kept factor (0: none)
     element_order: int = 2                        # displacement: 1 (P1) or 2 (P2)
     formulation: str = "displacement"             # or "mixed" (mean dilatation, P2 only)
+    linear: str = "auto"                          # netdsl.mechanics.linear.CHOICES
     # strain energy (netdsl.mechanics.laws.Law); None: neo-Hookean with c1, K
     law: Any = None
     # fibre directions (a0, b0) as netdsl.mechanics.directions.DirectionField (or None)
@@ -97,7 +101,7 @@ class MechanicsSettings:
                     else self.direction_field, c1=self.c1, K=self.K,
                     rollers=self.rollers, fixed=self.fixed,
                     pressure_surface=self.pressure_surface, element_order=self.element_order,
-                    formulation=self.formulation,
+                    formulation=self.formulation, linear_solver=self.linear,
                     **{k: v for k, v in optional.items() if v is not None})
 
 
@@ -174,8 +178,9 @@ class Backend(Protocol):
     def mechanics(self, mesh, settings: MechanicsSettings) -> MechanicsSolver:
         """mesh: a `netdsl.meshes.TetMesh` (points [nv, 3] mm, tets [ne, 4], named boundaries)."""
 
-    def diffusion(self, mesh, D: np.ndarray) -> DiffusionSolver:
-        """D [nd]: diffusivity of each diffusing species (mm^2/year)."""
+    def diffusion(self, mesh, D: np.ndarray, linear: str = "auto") -> DiffusionSolver:
+        """D [nd]: diffusivity of each diffusing species (mm^2/year); `linear`: the solver of
+        its systems, one of netdsl.mechanics.linear.CHOICES."""
 
     def reactions(self, mesh, system) -> ReactionSolver | None:
         """A backend-specific reaction operator for the `OdeSystem`, or None for netdsl's point

@@ -34,7 +34,7 @@ class Diffusion:
     MPI `step` is collective.
     """
 
-    def __init__(self, points, tets, D, *, comm=MPI.COMM_WORLD):
+    def __init__(self, points, tets, D, *, comm=MPI.COMM_WORLD, linear="auto"):
         self.D = np.atleast_1d(np.asarray(D, np.float64))
         self.comm, self.nv = comm, len(points)
         mesh = compat.create_tet_mesh(comm, np.asarray(points, np.float64), tets)

@@ -21,7 +21,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from netdsl.errors import SolverError
-from netdsl.mechanics import pardiso, solver
+from netdsl.mechanics import linear, pardiso, solver
 from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV
 from netdsl.mechanics.pardiso import PardisoSolver
@@ -115,11 +115,16 @@ class DolfinxDiscretization:
         """PARDISO in one process (MUMPS refactors the graft reference tangent in 1.2 s against
         0.41 s, back-substitutes in 0.042 s against 0.0098 s); under MPI, MUMPS."""
         comm = self.comm
-        if name is None:
-            name = "pardiso" if comm.size == 1 and pardiso.available() else "mumps"
+        name = name or "auto"
+        if name in linear.CHOICES:
+            unknowns = comm.allreduce(self._owned, op=MPI.SUM)
+            name = linear.resolve(name, unknowns, True)
+            if name == "direct":
+                name = "pardiso" if comm.size == 1 and pardiso.available() else "mumps"
         if name not in ("pardiso", "mumps") or (name == "pardiso" and comm.size > 1):
-            raise ValueError(f"linear_solver {name!r}: 'mumps', or 'pardiso' in one process")
-        self.solver_name = name
+            raise ValueError(f"linear_solver {name!r}: 'auto', 'direct', 'mumps', or 'pardiso' "
+                             "in one process")
+        self.linear = linear.LinearRecord(name)
         self._pardiso = PardisoSolver(symmetric=True) if name == "pardiso" else None
         self._ksp = PETSc.KSP().create(comm)
         self._ksp.setOperators(self._A)
@@ -195,7 +200,7 @@ class DolfinxDiscretization:
             self.mixed.add_tangent(self._A)
         return self._A
 
-    def direction(self, kind, K, R, options):
+    def direction(self, kind, K, R, options, forcing=None):
         """PARDISO (`factor_direction`: FRESH factors the tangent, KRYLOV runs FGMRES on it
         preconditioned by the kept factor, KEPT applies the factor), or the KSP: GMRES right-
         preconditioned by the MUMPS factorization, which PETSc keeps

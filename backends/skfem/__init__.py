@@ -21,5 +21,5 @@ class SkfemBackend(FiniteElementBackend):
         return GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries,
                                **settings.solver_arguments())
 
-    def diffusion(self, mesh, D) -> Diffusion:
-        return Diffusion(mesh.points, mesh.tets, D)
+    def diffusion(self, mesh, D, linear="auto") -> Diffusion:
+        return Diffusion(mesh.points, mesh.tets, D, linear=linear)

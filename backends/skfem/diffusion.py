@@ -35,7 +35,8 @@ def _mass(u, v, _):
 class Diffusion:
     """Diffusion operator for nd species at the mesh vertices; c arrays are [nv, nd]."""
 
-    def __init__(self, points: np.ndarray, tets: np.ndarray, D: np.ndarray):
+    def __init__(self, points: np.ndarray, tets: np.ndarray, D: np.ndarray, *,
+                 linear: str = "auto"):
         mesh = MeshTet(np.ascontiguousarray(np.asarray(points, float).T),
                         np.ascontiguousarray(np.asarray(tets).T))
         basis = Basis(mesh, ElementTetP1())

@@ -1,11 +1,12 @@
-"""Linear solvers for the Newton tangent: factor(A) once, solve(b) possibly many times.
+"""Linear solvers for the Newton tangent: factor(A) once, solve(b) possibly many times, or an
+iterative solve.
 
-"pardiso"  MKL PARDISO through pypardiso (direct: LDLᵀ of the symmetric part, mtype −2, or
-           nonsymmetric LU, mtype 11), factored in single precision. Default.
-"superlu"  scipy SuperLU (direct; fallback without MKL, slow beyond ~30k dofs).
-"amg-cg" / "amg-gmres"  pyamg smoothed aggregation (3x3 nodal blocks, rigid-body near-null
-           space from the P2 node coordinates) preconditioning CG (symmetric tangent) or GMRES
-           (follower pressure makes the tangent nonsymmetric).
+"pardiso"  MKL PARDISO through pypardiso (direct: LDLᵀ of the symmetric part, mtype −2),
+           factored in single precision. "direct" where MKL loads.
+"superlu"  scipy SuperLU (direct; "direct" without MKL, slow beyond ~30k dofs).
+"amg"      pyamg smoothed aggregation (3x3 nodal blocks, rigid-body near-null space from the
+           P2 node coordinates) preconditioning CG (symmetric tangent) or GMRES (a follower
+           pressure makes the tangent nonsymmetric), under netdsl.mechanics.linear's policy.
 """
 
 from __future__ import annotations
@@ -15,25 +16,19 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 from netdsl.errors import SolverError
-from netdsl.mechanics import pardiso
+from netdsl.mechanics import linear, pardiso
 from netdsl.mechanics.pardiso import PardisoSolver
 
 
 def available_solvers() -> list[str]:
-    """Names accepted by `make_linear_solver` that can run in this environment."""
-    names = ["pardiso", "superlu"] if pardiso.available() else ["superlu"]
-    try:
-        import pyamg  # noqa: F401
-        names += ["amg-cg", "amg-gmres"]
-    except ImportError:
-        pass
-    return names
+    """Names of solvers `make_linear_solver` takes besides netdsl.mechanics.linear.CHOICES."""
+    return ["pardiso", "superlu", "amg"] if pardiso.available() else ["superlu", "amg"]
 
 
-def default_solver_name() -> str:
+def direct_name() -> str:
     """"pardiso" when MKL PARDISO loads (`netdsl.mechanics.pardiso.available`), else
     "superlu"."""
-    return available_solvers()[0]
+    return "pardiso" if pardiso.available() else "superlu"
 
 
 def rigid_body_modes(coords: np.ndarray, free: np.ndarray) -> np.ndarray:
@@ -55,8 +50,6 @@ def rigid_body_modes(coords: np.ndarray, free: np.ndarray) -> np.ndarray:
 class SuperLUSolver:
     """scipy SuperLU with a chosen column ordering (permc_spec)."""
 
-    needs_current_matrix = False
-
     def __init__(self, permc_spec: str = "MMD_AT_PLUS_A"):
         self.permc_spec = permc_spec
         self._lu = None
@@ -71,55 +64,57 @@ class SuperLUSolver:
         return self._lu.solve(b)
 
 
-class AmgKrylovSolver:
-    """Smoothed-aggregation AMG preconditioned CG or GMRES; `rtol` is relative to ‖b‖."""
+class PyamgKrylov:
+    """Smoothed-aggregation AMG (pyamg; 3x3 nodal blocks, near-null space B [3N,6]) as the
+    preconditioner of CG (`symmetric`) or GMRES: `build` and `krylov` of
+    `netdsl.mechanics.linear.IterativeSolver`."""
 
-    needs_current_matrix = True
+    def __init__(self, near_null_space: np.ndarray, symmetric: bool):
+        self.B, self.symmetric = near_null_space, symmetric
+        self._M = None
 
-    def __init__(self, near_null_space: np.ndarray, method: str = "cg", rtol: float = 1e-10,
-                 maxiter: int = 500):
-        self.B, self.method, self.rtol, self.maxiter = near_null_space, method, rtol, maxiter
-        self._A = self._M = None
-        self.iterations = 0
-
-    def factor(self, A: sps.csr_matrix) -> None:
+    def build(self, A: sps.csr_matrix) -> None:
         import pyamg
         Ab = A.tobsr(blocksize=(3, 3))
-        sym = "symmetric" if self.method == "cg" else "nonsymmetric"
-        ml = pyamg.smoothed_aggregation_solver(Ab, B=self.B, symmetry=sym,
-                                               strength=("symmetric", {"theta": 0.0}),
-                                               max_coarse=1000)
-        self._A, self._M = A, ml.aspreconditioner(cycle="V")
+        ml = pyamg.smoothed_aggregation_solver(
+            Ab, B=self.B, symmetry="symmetric" if self.symmetric else "nonsymmetric",
+            strength=("symmetric", {"theta": 0.0}), max_coarse=1000)
+        self._M = ml.aspreconditioner(cycle="V")
 
-    def update(self, A: sps.csr_matrix) -> None:
-        """Iterate on the new matrix, keep the old hierarchy as preconditioner."""
-        self._A = A
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
+    def krylov(self, A: sps.csr_matrix, b: np.ndarray, rtol: float, maxiter: int):
         count = [0]
 
         def cb(_):
             count[0] += 1
 
-        krylov = spla.cg if self.method == "cg" else spla.gmres
-        kw = dict(restart=100) if self.method == "gmres" else {}
-        x, info = krylov(self._A, b, rtol=self.rtol, atol=0.0, M=self._M, maxiter=self.maxiter,
-                         callback=cb, **kw)
-        self.iterations = count[0]
-        if info != 0:
-            raise SolverError(f"AMG-{self.method} did not reach rtol={self.rtol:g} in "
-                              f"{self.maxiter} iterations")
-        return x
+        if self.symmetric:
+            x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=self._M, maxiter=maxiter,
+                              callback=cb)
+        else:
+            x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=self._M, maxiter=maxiter,
+                                 restart=100, callback=cb, callback_type="pr_norm")
+        return x, count[0], info == 0
 
 
-def make_linear_solver(name: str, near_null_space: np.ndarray | None = None,
-                       symmetric: bool = False, **options):
-    """A solver object with factor(A)/solve(b) for `name` in `available_solvers()`; `symmetric`
-    says the matrices to factor are symmetric (PARDISO then uses LDLᵀ)."""
+def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: bool):
+    """(solver, record) for `name`: a choice of netdsl.mechanics.linear.CHOICES (resolved for
+    `unknowns`) or one of `available_solvers()`. A direct solver has factor/update/solve and
+    record = its LinearRecord; "amg" gives a netdsl.mechanics.linear.IterativeSolver (record =
+    its .record) on `near_null_space()` (a callable giving B [3N,6]); `symmetric`: CG, else
+    GMRES (a direct solver factors the symmetric part for LDLᵀ either way)."""
+    if name in linear.CHOICES:
+        name = linear.resolve(name, unknowns, pardiso.available())
+        name = direct_name() if name == "direct" else name
     if name == "pardiso":
-        return PardisoSolver(symmetric)
-    if name == "superlu":
-        return SuperLUSolver(**options)
-    if name in ("amg-cg", "amg-gmres"):
-        return AmgKrylovSolver(near_null_space, method=name[4:], **options)
-    raise ValueError(f"unknown linear solver {name!r}; available: {available_solvers()}")
+        solver = PardisoSolver(True)
+    elif name == "superlu":
+        solver = SuperLUSolver()
+    elif name == "amg":
+        amg = PyamgKrylov(near_null_space(), symmetric)
+        solver = linear.IterativeSolver("amg-cg" if symmetric else "amg-gmres", amg.build,
+                                        amg.krylov)
+        return solver, solver.record
+    else:
+        raise ValueError(f"unknown linear solver {name!r}; choose one of "
+                         f"{list(linear.CHOICES) + available_solvers()}")
+    return solver, linear.LinearRecord(name)

@@ -15,7 +15,7 @@ from netdsl.mechanics.krylov import factor_direction
 from netdsl.mechanics.newton import KEPT
 
 from .assembly import CsrPattern, kernels
-from .linsolve import default_solver_name, make_linear_solver, rigid_body_modes
+from .linsolve import make_linear_solver, rigid_body_modes
 from .pressure import pressure_kernel, triangle_rule
 from .space import ELEMENTS, LagrangeSpace, det3
 
@@ -26,9 +26,9 @@ class GrowthMechanics(solver.GrowthMechanics):
     points[nv,3] (mm), tets[ne,4] vertex ids, boundary_facets {name: int[nf,3] vertex ids};
     rollers {facet set: component} sets that displacement component to 0; `fixed` facet sets
     have u = 0; `pressure_surface` names the facet set carrying a follower pressure (pushing
-    against the outward normal, e.g. a tube's inner wall outward). linear_solver: "pardiso"
-    (default if installed; LDLᵀ of the tangent's symmetric part, FGMRES corrects for the rest),
-    "superlu", "amg-cg", "amg-gmres". Every other keyword (growth, direction, law, fibres,
+    against the outward normal, e.g. a tube's inner wall outward). linear_solver: "auto"
+    (default), "direct", "amg" (`netdsl.mechanics.linear`), or "pardiso" (LDLᵀ of the
+    tangent's symmetric part, FGMRES corrects for the rest), "superlu". Every other keyword (growth, direction, law, fibres,
     prestretch, Newton tolerances, element_order, formulation, ...) is
     `netdsl.mechanics.solver.setup`'s; the mixed formulation needs P2 and a law with a
     volumetric part whose energy does not read J (ValueError otherwise).
@@ -38,7 +38,7 @@ class GrowthMechanics(solver.GrowthMechanics):
                  pressure_surface=None, *, linear_solver=None, **options):
         setup = solver.setup(points, **options)
         disc = SkfemDiscretization(points, tets, boundary_facets, setup, rollers or {}, fixed,
-                                   pressure_surface, linear_solver or default_solver_name())
+                                   pressure_surface, linear_solver or "auto")
         super().__init__(disc, setup, len(points))
 
     def at_points(self, X: np.ndarray) -> dict:
@@ -77,9 +77,9 @@ class SkfemDiscretization:
             self._prule = triangle_rule(4, setup.element_order)
             blocks.append(sd)
         self._pattern = CsrPattern(sp_.nscalar, blocks, self.constrained)
-        B = rigid_body_modes(sp_.coords, free) if "amg" in linear_solver else None
-        self.linear_solver = make_linear_solver(linear_solver, near_null_space=B,
-                                                symmetric=True)
+        self.linear_solver, self.linear = make_linear_solver(
+            linear_solver, sp_.ndof, lambda: rigid_body_modes(sp_.coords, free),
+            symmetric=not self.has_pressure)
         ne, nq = sp_.wdx.shape
         nd = sp_.edofs.shape[1]
         self._re, self._ke = np.empty((ne, nd)), np.empty((ne, nd, nd))
@@ -162,11 +162,15 @@ class SkfemDiscretization:
         return R, jmin > 0
 
     def tangent(self, u: np.ndarray, kind: str):
-        if kind == KEPT and not self.linear_solver.needs_current_matrix:
+        if kind == KEPT and not self.linear.iterative:
             return None
         return self.assemble(u)[1]
 
-    def direction(self, kind, K, R, options):
+    def direction(self, kind, K, R, options, forcing=None):
+        if self.linear.iterative:
+            before = self.linear.krylov
+            du = -self.linear_solver.solve(K, R, forcing or options.krylov_rtol)
+            return du, self.linear.krylov - before
         du, iterations, ok = factor_direction(kind, K, R, self.linear_solver,
                                               options.krylov_rtol, options.krylov)
         return (du if ok else None), iterations

@@ -30,7 +30,7 @@ class SplitDiffusion:
         system = plan.system
         D = np.array([system.diffusivity[names.index(n)] for n in plan.diffusing])
         with timer("setup"):
-            operator = backend.diffusion(plan.mesh, D)
+            operator = backend.diffusion(plan.mesh, D, plan.linear)
         return cls(operator, [names.index(n) for n in plan.diffusing], timer)
 
     def lie(self, c: np.ndarray, dt: float) -> np.ndarray:

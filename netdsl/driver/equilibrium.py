@@ -146,7 +146,9 @@ class Equilibrium:
         if info.stop:
             self.stops[info.stop] += 1
         self.timer.seconds["mechanics: assembly"] += info.time_assembly
-        self.timer.seconds["mechanics: solve"] += info.time_solve
+        self.timer.seconds["mechanics: solve"] += info.time_solve - info.time_setup
+        if info.time_setup:
+            self.timer.seconds["mechanics: preconditioner"] += info.time_setup
 
     def complete(self, state: StepState) -> dict[str, np.ndarray]:
         """Every vertex field of the last solve (computed now, into state.mech_fields, if it

@@ -226,7 +226,7 @@ class _Reports:
         report = {"status": status, "message": message,
                   "last_output_time": written[-1] if written else None,
                   "timings_s": self._timings(), "newton_iterations": stepper.newton_total,
-                  "newton_stops": stepper.newton_stops,
+                  "newton_stops": stepper.newton_stops, "linear_solver": linear_report(stepper),
                   "backend": plan.backend, "settings": self.settings}
         if status == "interrupted" and resume:
             report["resume"] = resume
@@ -247,10 +247,21 @@ class _Reports:
         plan = self.plan
         return {"status": "completed", "timings_s": self._timings(),
                 "newton_iterations": stepper.newton_total, "newton_stops": stepper.newton_stops,
-                "time_steps": stepper.time_steps(),
+                "linear_solver": linear_report(stepper), "time_steps": stepper.time_steps(),
                 "vertices": plan.mesh.num_vertices, "tets": plan.mesh.num_tets,
                 "coupling": plan.coupling, "backend": plan.backend,
                 "settings": self.settings, "root": self.root}
+
+
+def linear_report(stepper) -> dict:
+    """run.json's "linear_solver": the mechanics' linear solver (`LinearRecord`: name,
+    iterative, Krylov iterations, preconditioner set-ups and their seconds) in this process;
+    {} without mechanics."""
+    r = getattr(stepper.mechanics, "linear", None)
+    if r is None:
+        return {}
+    return {"name": r.name, "iterative": r.iterative, "krylov_iterations": r.krylov,
+            "preconditioner_setups": r.setups, "preconditioner_s": round(r.setup_time, 3)}
 
 
 class _Outputs:
@@ -338,8 +349,10 @@ class _Outputs:
             for probe in probed:
                 self.probe_rows.write(probe)
             self.checkpoint.save(stepper, n, write=self.root)
+        linear = linear_report(stepper)
         self.show.show(t, stepper.newton_total, stepper.time_steps(),
-                       final=n == len(plan.times) - 1)
+                       final=n == len(plan.times) - 1,
+                       krylov=linear["krylov_iterations"] if linear.get("iterative") else None)
 
     def finish(self, report: dict, plot: bool) -> None:
         """The last files of a completed run: the measures' tables, ``run.json``, the plots."""

@@ -26,22 +26,26 @@ class Timer:
 
 class Progress:
     """One status line on stderr: time, time steps taken (rejected ones and the smallest step
-    when the error control rejected any), Newton iterations, wall time."""
+    when the error control rejected any), Newton iterations, Krylov iterations (an iterative
+    linear solver), wall time."""
 
     def __init__(self, end: float, enabled: bool = True, unit: str = "year"):
         self.end, self.enabled, self.start = end, enabled, time.perf_counter()
         self.unit = unit            # of t: "year", or "load" for a run of mechanics alone
         self.tty = sys.stderr.isatty()
 
-    def show(self, t: float, newton: int, steps: dict, final: bool = False) -> None:
-        """`steps`: the stepper's `time_steps()` (accepted, rejected, smallest_step)."""
+    def show(self, t: float, newton: int, steps: dict, final: bool = False,
+             krylov: int | None = None) -> None:
+        """`steps`: the stepper's `time_steps()` (accepted, rejected, smallest_step); `krylov`:
+        the iterative linear solver's iterations so far (None: a direct solver)."""
         if not self.enabled:
             return
         width = 30
         done = int(width * t / self.end)
         line = (f"[{'#' * done}{'.' * (width - done)}] t = {t:7.3f} / {self.end:g} {self.unit}  "
                 f"steps {steps['accepted']:4d}{_rejected(steps)}  Newton its {newton:4d}  "
-                f"{time.perf_counter() - self.start:7.1f} s")
+                + ("" if krylov is None else f"Krylov its {krylov:6d}  ")
+                + f"{time.perf_counter() - self.start:7.1f} s")
         if self.tty:
             sys.stderr.write("\r" + line + ("\n" if final else ""))
         else:

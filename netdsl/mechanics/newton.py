@@ -73,8 +73,9 @@ class NewtonSystem(Protocol):
         """‖R(u + α Δu)‖ for the last direction Δu (α = 0: at u itself; Δu = 0 before the first
         direction); ∞ if that state is inadmissible (det F ≤ 0, not finite). Keeps the trial."""
 
-    def direction(self, kind: str) -> float | None:
-        """Δu for K(u) Δu = −R(u) by `kind`: ``FRESH`` assembles and factors K at u (then sets
+    def direction(self, kind: str, forcing: float | None = None) -> float | None:
+        """Δu for K(u) Δu = −R(u) by `kind` (`forcing`: with an iterative linear solver, the
+        relative residual ‖K Δu + R‖/‖R‖ it must reach, `NewtonOptions.inexact`): ``FRESH`` assembles and factors K at u (then sets
         ``factored``); ``KEPT`` applies the kept factorization; ``KRYLOV`` solves with the
         assembled K at u, preconditioned by the kept factorization; ``EXACT`` (right after a
         FRESH one, u unchanged) is that Krylov solve on the FRESH tangent with `refine`
@@ -108,9 +109,26 @@ class NewtonOptions:
     factor_cost: float = 30.0       # a fresh factorization's cost in kept steps (0: not used)
     watchdog: int = 5               # full Newton steps tried after one that raises ‖R‖ (0: none)
     refine: int = 20                # Krylov iterations that make such a step exact (0: none)
+    inexact: bool = False           # iterative linear solves to the forcing term `forcing`
+    forcing_max: float = 0.1        # the loosest relative residual of an inexact solve
 
 
 STALL, STALL_DROP = 5, 1e-5     # the round-off stop of a stagnating residual (`_stalled`)
+EXACT_FORCING = 1e-8            # the relative residual of an inexact solve's EXACT direction
+
+
+def forcing(res: float, previous: float | None, eta: float | None, tol: float,
+            eta_max: float) -> float:
+    """The Eisenstat–Walker forcing term (1996, SIAM J. Sci. Comput. 17, choice 2, γ = 0.9,
+    α = 2) of an inexact Newton direction at ‖R‖ = `res`: η = γ (res/previous)², kept
+    ≥ γ η_prev² while that exceeds 0.1 (no sudden tightening), ≤ `eta_max`, and ≥ ½ tol/res
+    (no solve below the Newton tolerance `tol`); `eta_max` for the first direction."""
+    if previous is None or eta is None:
+        return eta_max
+    value = 0.9 * (res / previous) ** 2
+    if 0.9 * eta ** 2 > 0.1:
+        value = max(value, 0.9 * eta ** 2)
+    return min(eta_max, max(value, 0.5 * tol / res))
 
 
 def newton(system: NewtonSystem, opts: NewtonOptions) -> SolveInfo:
@@ -141,6 +159,7 @@ class _Newton:
                                                   self.stats.get("age", 1))
         self.watch = None           # [marked ‖R‖, full steps left, marked ‖Δu‖] (watchdog)
         self.watched = self.reverted = 0
+        self.eta = None             # the last forcing term (inexact solves)
 
     def run(self) -> SolveInfo:
         while self.stop is None:
@@ -162,10 +181,11 @@ class _Newton:
 
     def _direction(self) -> float:
         """‖Δu‖ of the next direction (a fresh factorization when a Krylov one runs out)."""
-        step = self.system.direction(self.kind)
+        eta = self._forcing()
+        step = self.system.direction(self.kind, eta)
         if step is None:                                         # kept factor too stale
             self.kind = FRESH
-            step = self.system.direction(self.kind)
+            step = self.system.direction(self.kind, eta)
         self.nfact += self.kind == FRESH
         if self.kind == FRESH:
             if self.stats.get("age"):
@@ -255,7 +275,17 @@ class _Newton:
 
     def _exact(self) -> float | None:
         """‖Δu‖ of the EXACT direction after a FRESH one, or None (not refined)."""
-        return self.system.direction(EXACT) if self.opts.refine else None
+        if not self.opts.refine:
+            return None
+        return self.system.direction(EXACT, EXACT_FORCING if self.opts.inexact else None)
+
+    def _forcing(self) -> float | None:
+        """The forcing term of the next direction (`forcing`), None for exact solves."""
+        if not self.opts.inexact:
+            return None
+        previous = self.history[-2] if len(self.history) > 1 else None
+        self.eta = forcing(self.res, previous, self.eta, self.tol, self.opts.forcing_max)
+        return self.eta
 
     def _accept(self, alpha: float, res_t: float, step: float) -> None:
         """Move to the trial at α; test convergence; choose the next direction's kind."""

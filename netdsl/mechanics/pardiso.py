@@ -32,8 +32,6 @@ class PardisoSolver:
     the factor only for its directions; the residuals, and so the converged answer, stay in
     double precision (a kept factor is a far larger approximation than its rounding)."""
 
-    needs_current_matrix = False
-
     def __init__(self, symmetric: bool = False, single: bool = True):
         _name_mkl_runtime()
         try:                            # (importing pypardiso already loads the library)

@@ -107,10 +107,14 @@ class Discretization(Protocol):
         """The tangent at u for a direction of `kind` (`netdsl.mechanics.newton`), or None when
         that direction does not need it."""
 
-    def direction(self, kind: str, K, R: np.ndarray, options: NewtonOptions
-                  ) -> tuple[np.ndarray | None, int]:
+    linear: Any              # its `netdsl.mechanics.linear.LinearSolver` (name, counts)
+
+    def direction(self, kind: str, K, R: np.ndarray, options: NewtonOptions,
+                  forcing: float | None = None) -> tuple[np.ndarray | None, int]:
         """(Δu = −K⁻¹R, Krylov iterations) by `kind`; Δu None when a KRYLOV direction needs
-        more than options.krylov iterations. Raises SolverError when the solve fails."""
+        more than options.krylov iterations; an iterative solver solves to the relative
+        residual `forcing` (`netdsl.mechanics.linear`). Raises SolverError when the solve
+        fails."""
 
     def norm(self, v: np.ndarray) -> float:
         """The global 2-norm of a dof array."""
@@ -145,6 +149,8 @@ class GrowthMechanics:
     def __init__(self, discretization: Discretization, setup: Setup, nv: int):
         self.discretization = discretization
         self.newton_options, self.predictor = setup.newton, setup.predictor
+        if discretization.linear.iterative:      # every direction an inexact Newton step
+            self.newton_options = replace(setup.newton, reuse=False, inexact=True)
         self.u = discretization.zero()
         self.theta, self.pressure = np.ones(nv), 0.0
         self.factored = False           # a factorization of the tangent is kept for reuse
@@ -172,6 +178,7 @@ class GrowthMechanics:
         converged state restored, on θ ≤ 0, non-convergence, NaN or det F ≤ 0 in every
         line-search trial."""
         old = (self.theta.copy(), self.pressure)
+        counts = self.discretization.linear.counts()
         try:
             self.set_loads(theta, pressure)
             options, start = (self.predict(old) if self.predictor
@@ -185,7 +192,9 @@ class GrowthMechanics:
         self._history = advance_history(self._history, (*old, self._u_converged),
                                         (self.theta, self.pressure), revision)
         self._u_converged = self.u.copy()
-        return replace(info, time_assembly=system.time_assembly, time_solve=system.time_solve)
+        krylov, setup = self.discretization.linear.since(counts)
+        return replace(info, time_assembly=system.time_assembly, time_solve=system.time_solve,
+                       krylov_iterations=krylov, time_setup=setup)
 
     def predict(self, current: tuple) -> tuple[NewtonOptions, tuple | None]:
         """Start Newton from u extrapolated from the last converged states and `current` (θ,
@@ -254,6 +263,11 @@ class GrowthMechanics:
         """Deformed volume ∫ det F dX (mm³)."""
         return self.discretization.volume(self.u)
 
+    @property
+    def linear(self):
+        """The linear solver's `netdsl.mechanics.linear.LinearRecord` (name and counts)."""
+        return self.discretization.linear
+
 
 class NewtonIterate:
     """`netdsl.mechanics.newton.NewtonSystem` of one solve of a GrowthMechanics: it moves the
@@ -296,7 +310,7 @@ class NewtonIterate:
             res = self.disc.norm(R)
         return res if admissible and np.isfinite(res) else np.inf
 
-    def direction(self, kind: str) -> float | None:
+    def direction(self, kind: str, forcing: float | None = None) -> float | None:
         """As `NewtonSystem.direction`; EXACT is the backend's KRYLOV direction on the tangent
         of the FRESH one just made, with options.refine iterations."""
         K, self._K = self._K, None      # u has not moved since that solve: the same tangent
@@ -310,7 +324,7 @@ class NewtonIterate:
         self._fresh = K if kind == FRESH else self._fresh
         t0 = time.perf_counter()
         try:
-            du, self.krylov_iterations = self.disc.direction(kind, K, self.R, options)
+            du, self.krylov_iterations = self.disc.direction(kind, K, self.R, options, forcing)
         except SolverError:
             self.mech.factored = False
             raise

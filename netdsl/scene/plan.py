@@ -66,6 +66,7 @@ class Plan:
     rtol: float = 0.0                # time.rtol: TR-BDF2 error target (0: fixed steps of dt)
     first_step: float = 0.0          # error control: the first step (year), time.dt
     probes: dict = field(default_factory=dict)   # [output] probes: name -> (X, Y, Z) mm
+    linear: str = "auto"             # solver.linear (netdsl.mechanics.linear.CHOICES)
 
     @property
     def mechanics_every_step(self) -> bool:
@@ -299,7 +300,7 @@ def _mechanics(scene: Scene, facts: Facts, grows: bool, rtol: float
         newton_rtol=solver["newton_rtol"], newton_itol=_newton_itol(rtol),
         newton_max_iterations=solver["newton_max_iterations"], krylov=solver["krylov"],
         element_order=scene["mesh.element_order"], formulation=scene["material.formulation"],
-        law=law, fibres=facts.fibres, direction_field=field, prestretch=facts.prestretch)
+        linear=solver["linear"], law=law, fibres=facts.fibres, direction_field=field, prestretch=facts.prestretch)
 
 
 def make_plan(scene: Scene) -> Plan:
@@ -337,7 +338,7 @@ def make_plan(scene: Scene) -> Plan:
                 max_cuts=scene["solver.max_cuts"],
                 force_mechanics=scene["coupling.mechanics_every_step"]
                 or bool(getattr(growth, "reads_mechanics", False)),
-                probes=_probes(scene, mesh), **scheme)
+                probes=_probes(scene, mesh), linear=scene["solver.linear"], **scheme)
 
 
 def _load_plan(scene: Scene, facts: Facts) -> Plan:
@@ -352,7 +353,8 @@ def _load_plan(scene: Scene, facts: Facts) -> Plan:
                 mechanics=mechanics, growth=None, pressure=float(pressure["value"]),
                 ramp_steps=int(pressure["ramp_steps"]), coupling="none", times=times,
                 output_steps=outputs, backend=scene["backend"], fixed_point=FixedPoint(),
-                max_cuts=scene["solver.max_cuts"], scheme="load", probes=_probes(scene, mesh))
+                max_cuts=scene["solver.max_cuts"], scheme="load", probes=_probes(scene, mesh),
+                linear=scene["solver.linear"])
 
 
 def _newton_itol(rtol: float) -> float:

@@ -24,6 +24,7 @@ else:  # pragma: no cover
 
 from netdsl.backend import BackendUnavailable, available_backends, backend_class
 from netdsl.errors import NetdslError, SceneError
+from netdsl.mechanics import linear
 from netdsl.mechanics.laws import BUILTIN
 from netdsl.meshes import graft_levels
 from netdsl.scene import names
@@ -191,6 +192,13 @@ SCHEMA: dict[str, Any] = {
                            range=Range(0, 1, open_low=True, open_high=True)),
         "newton_max_iterations": Key(int, 25, "", "Newton: iterations per solve",
                                      range=Range(1, 1000)),
+        "linear": Key(str, "auto", "", "linear solver of the mechanics tangent and the "
+                      "diffusion systems: `direct` (a sparse factorization: MKL PARDISO, else "
+                      "SuperLU or MUMPS), `amg` (CG, or GMRES under a follower pressure, "
+                      "preconditioned by smoothed-aggregation multigrid; memory linear in the "
+                      f"mesh), `auto` (direct up to {linear.AUTO_UNKNOWNS:,} unknowns, "
+                      f"{linear.AUTO_UNKNOWNS_SLOW:,} without PARDISO, amg above)",
+                      linear.CHOICES),
         "krylov": Key(int, 0, "", "Newton: GMRES iterations allowed on the kept factorization "
                       "of the tangent before a new one is made (0: none, modified Newton; pays "
                       "when a factorization costs more than ~30 back-substitutions)",

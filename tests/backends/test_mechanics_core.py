@@ -10,6 +10,7 @@ import scipy.linalg as sla
 
 from netdsl.errors import SolverError
 from netdsl.mechanics import solver
+from netdsl.mechanics.linear import LinearRecord
 from netdsl.mechanics.newton import FRESH
 
 N = 12
@@ -21,6 +22,7 @@ class Springs:
     has_pressure = False
 
     def __init__(self):
+        self.linear = LinearRecord("lu")
         self.A = 2 * np.eye(N) - np.eye(N, k=1) - np.eye(N, k=-1) + 0.1 * np.eye(N)
         self.f = np.linspace(0.5, 1.5, N)
         self.theta = np.ones(N)
@@ -38,7 +40,7 @@ class Springs:
     def tangent(self, u, kind):
         return self.A + np.diag(3 * u**2)
 
-    def direction(self, kind, K, R, options):
+    def direction(self, kind, K, R, options, forcing=None):
         if kind == FRESH or self._lu is None:
             self._lu = sla.lu_factor(K)
         return -sla.lu_solve(self._lu, R), 0

@@ -36,7 +36,7 @@ class Cubic:
     def tangent(self, u):
         return self.A + np.diag(3 * u**2)
 
-    def direction(self, kind):
+    def direction(self, kind, forcing=None):
         self.kinds.append(kind)
         if kind == FRESH:
             self.K = self.tangent(self.u)
@@ -118,7 +118,7 @@ def test_a_stale_factorization_is_refreshed_when_its_line_search_fails():
     s.b = s.b * 1.01
     s.K = -s.K                      # a kept factorization whose step climbs
     calls, direction = [], s.direction
-    s.direction = lambda kind: (calls.append((kind, s.u.copy())), direction(kind))[1]
+    s.direction = lambda kind, forcing=None: (calls.append((kind, s.u.copy())), direction(kind))[1]
     newton(s, replace(TIGHT, max_line_search=0))
     (first, u_first), (second, u_second) = calls[:2]
     assert (first, second) == (KEPT, FRESH)     # stale step rejected, then a fresh tangent
@@ -155,7 +155,7 @@ class ReportingCubic(Cubic):
 
     krylov_iterations = 0
 
-    def direction(self, kind):
+    def direction(self, kind, forcing=None):
         if kind != KRYLOV:
             return super().direction(kind)
         self.kinds.append(kind)
@@ -194,7 +194,7 @@ def test_a_krylov_solve_over_half_its_budget_refreshes_the_factor_next():
 class ClosingCubic(ReportingCubic):
     """Reports a slow Krylov solve (budget − 1 iterations) for every Krylov direction."""
 
-    def direction(self, kind):
+    def direction(self, kind, forcing=None):
         step = super().direction(kind)
         if kind == KRYLOV:
             self.krylov_iterations = self.budget - 1

@@ -29,7 +29,7 @@ class Dense:
         r = float(np.linalg.norm(self.R(self.trial)))
         return r if math.isfinite(r) else math.inf
 
-    def direction(self, kind):
+    def direction(self, kind, forcing=None):
         self.kinds.append(kind)
         J = self.J(self.u)
         if kind == FRESH:

@@ -286,7 +286,7 @@ def test_one_process_factors_by_pardiso_unless_mumps_is_asked_for():
         mech = GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries, rollers=ROLLERS,
                                linear_solver=solver)
         mech.solve(np.full(mesh.num_vertices, 1.2))
-        kinds[solver] = (mech.discretization.solver_name == "pardiso",
+        kinds[solver] = (mech.linear.name == "pardiso",
                          mech.vertex_fields()["u"])
     assert kinds[None][0] and not kinds["mumps"][0]
     np.testing.assert_allclose(kinds[None][1], kinds["mumps"][1], rtol=0, atol=1e-10)
