@@ -41,8 +41,8 @@ class ToyBackend(FiniteElementBackend):
         return _Proxy("mechanics", GrowthMechanics(mesh.points, mesh.tets, mesh.boundaries,
                                                    **settings.solver_arguments()))
 
-    def diffusion(self, mesh, D):
-        return _Proxy("diffusion", Diffusion(mesh.points, mesh.tets, D))
+    def diffusion(self, mesh, D, linear):
+        return _Proxy("diffusion", Diffusion(mesh.points, mesh.tets, D, linear=linear))
 
 
 class BrokenBackend(FiniteElementBackend):
