@@ -3,7 +3,7 @@ dofs, with the direct and the iterative (amg) linear solver; writes docs/reports
 
     .venv/bin/python benchmarks/scaling.py [--scenes graft tube] [--sizes 6x6x10 ... | MAXDOFS]
         [--linear direct,amg] [--end 0.5] [--skip-direct-above 700000] [--fit-from 1.4e5]
-        [--mpi 1 2] [--out runs/scaling] [--force] [--report [FILE.md]]
+        [--mpi 1 2 [--mpi-sizes ...]] [--out runs/scaling] [--force] [--report [FILE.md]]
 
 Each case is one `netdsl simulate SCENE --out DIR --overwrite --set time.end=END --set
 mesh.divisions=[a,b,c] --set solver.linear=LINEAR` (and time.output_every=END when END is
@@ -109,7 +109,8 @@ def mpi_env() -> dict[str, str]:
 
 def execute(cmd: list[str], env: dict[str, str] | None = None) -> dict:
     """Run cmd from the repository root: wall s, CPU s, peak RSS (MB, exact, os.wait4), the
-    load average at the end, and on failure the last line of stderr as "error"."""
+    load average at the end, and on failure the first line of stderr that names an error (else
+    the last one) as "error"."""
     start = time.perf_counter()
     with tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, text=True,
@@ -117,11 +118,12 @@ def execute(cmd: list[str], env: dict[str, str] | None = None) -> dict:
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - start
         err.seek(0)
-        lines = [line for line in err.read().splitlines() if line.strip()]
+        lines = [line.strip() for line in err.read().splitlines() if line.strip("- \n")]
     got = {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime,
            "peak_rss_MB": usage.ru_maxrss / 1024, "load": os.getloadavg()[0]}
     if os.waitstatus_to_exitcode(status) != 0:
-        got["error"] = lines[-1] if lines else f"exit {os.waitstatus_to_exitcode(status)}"
+        said = [line for line in lines if "error" in line.lower()] or lines  # mpirun's last
+        got["error"] = said[0] if said else f"exit {os.waitstatus_to_exitcode(status)}"
     return got
 
 
@@ -242,7 +244,9 @@ def mpi_section(rows: list[dict]) -> str:
         out.append({**r, "speedup": speedup, "efficiency": speedup * base["ranks"] / r["ranks"]})
     keys = ["scene", "linear", "solver", "dofs", "ranks", "assembly_s", "solve_s", "total_s",
             "wall_s", "newton", "krylov", "peak_rss_MB", "speedup", "efficiency"]
-    return ("## Strong scaling (DOLFINx under MPI)\n\nThe same cases on the DOLFINx backend; "
+    return ("## Strong scaling (DOLFINx under MPI)\n\nThe same cases on the DOLFINx backend, "
+            "`mpirun -n RANKS .venv-dolfinx/bin/netdsl simulate ... --backend dolfinx` "
+            "($NETDSL_MPIEXEC) with OPENBLAS_NUM_THREADS=1; "
             "speedup = total on the fewest ranks run / total, efficiency = speedup x (fewest "
             "ranks) / ranks; peak_rss_MB is the largest rank's.\n\n" + table(out, keys))
 
@@ -269,10 +273,11 @@ def parse_sizes(items: list[str] | None) -> tuple[list[tuple[int, int, int]] | N
 
 def cases(args) -> list[Case]:
     """Every case to run: each scene's sizes with each linear solver (direct only up to
-    --skip-direct-above), serial on scikit-fem, then on DOLFINx for each --mpi rank count."""
-    divisions, limit = parse_sizes(args.sizes)
+    --skip-direct-above), serial on scikit-fem, then on DOLFINx for each --mpi rank count (at
+    the --mpi-sizes)."""
     found = []
     for ranks in [0, *args.mpi]:
+        divisions, limit = parse_sizes(args.mpi_sizes if ranks and args.mpi_sizes else args.sizes)
         for scene in args.scenes:
             for div in divisions or [d for d in SCENES[scene][1] if p2_dofs(d) <= limit]:
                 found += [Case(scene, div, linear, ranks) for linear in args.linear
@@ -284,7 +289,7 @@ def warm_up(todo: list[Case], args) -> None:
     """One coarse run of each scene and backend before the timed ones (loads the libraries
     and the compiled kernels from disk; not reported)."""
     for scene, ranks in dict.fromkeys((c.scene, min(c.ranks, 1)) for c in todo):
-        case = Case(scene, SCENES[scene][1][0], "amg", ranks)
+        case = Case(scene, SCENES[scene][1][0], args.linear[0], ranks)
         got = execute(case.command(args.out / "warm-up", args.end, args.mpi_netdsl),
                       mpi_env() if ranks else None)
         if "error" in got:
@@ -331,6 +336,8 @@ def main() -> None:
                     help="fit the growth exponents over sizes from this many dofs")
     ap.add_argument("--mpi", nargs="+", type=int, default=[], metavar="RANKS",
                     help="also run DOLFINx on these rank counts, e.g. 1 2")
+    ap.add_argument("--mpi-sizes", nargs="+", metavar="AxBxC|MAXDOFS",
+                    help="the sizes of the --mpi runs, as --sizes (default: those of --sizes)")
     ap.add_argument("--mpi-netdsl", default=str(ROOT / ".venv-dolfinx" / "bin" / "netdsl"),
                     help="the netdsl of the DOLFINx environment")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "scaling")
@@ -353,16 +360,17 @@ def main() -> None:
         print(f"wrote {path}", file=sys.stderr)
     failed = [r for r in rows if "error" in r]
     if failed:
-        _fail(f"{len(failed)} case(s) failed: see the report's 'Failed' lines")
+        _fail(f"{len(failed)} case(s) failed: see the 'Failed' lines and 'failed:' cells above")
 
 
 def _check(ap, args) -> None:
     """Bad options: argparse's one line and exit 2."""
     from netdsl.mechanics.linear import CHOICES
-    try:
-        parse_sizes(args.sizes)
-    except ValueError as err:
-        ap.error(f"argument --sizes: {err}")
+    for option in ("sizes", "mpi_sizes"):
+        try:
+            parse_sizes(getattr(args, option))
+        except ValueError as err:
+            ap.error(f"argument --{option.replace('_', '-')}: {err}")
     wrong = [s for s in args.linear if s not in CHOICES]
     if wrong or not args.linear:
         ap.error(f"argument --linear: {','.join(wrong) or 'nothing'} is not one of "
