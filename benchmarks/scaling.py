@@ -246,8 +246,8 @@ def mpi_section(rows: list[dict]) -> str:
             "wall_s", "newton", "krylov", "peak_rss_MB", "speedup", "efficiency"]
     return ("## Strong scaling (DOLFINx under MPI)\n\nThe same cases on the DOLFINx backend, "
             "`mpirun -n RANKS .venv-dolfinx/bin/netdsl simulate ... --backend dolfinx` "
-            "($NETDSL_MPIEXEC) with OPENBLAS_NUM_THREADS=1; "
-            "speedup = total on the fewest ranks run / total, efficiency = speedup x (fewest "
+            "($NETDSL_MPIEXEC) with OPENBLAS_NUM_THREADS=1; `solver` names the linear solver "
+            "of each (`direct` is PARDISO on one rank, MUMPS on several); speedup = total on the fewest ranks run / total, efficiency = speedup x (fewest "
             "ranks) / ranks; peak_rss_MB is the largest rank's.\n\n" + table(out, keys))
 
 
@@ -311,8 +311,8 @@ def preamble(rows: list[dict], todo: list[Case], args) -> str:
             f"`peak_rss_MB` the process's exact peak resident memory (`os.wait4`), `kB_per_dof` "
             f"that per dof. `cpu_s` and the load average tell how far the machine was shared. "
             f"`direct` is not run above {args.skip_direct_above:,.0f} dofs "
-            f"(`--skip-direct-above`): its factorization needs about 17 kB per dof, 20 GB at "
-            f"10^6 dofs.\n\n")
+            f"(`--skip-direct-above`): PARDISO's factorization took 10.9 GB at 632,043 dofs on "
+            f"this machine (issue 31), about 20 GB at 10^6.\n\n")
     largest = max((c.dofs for c in todo), default=0)
     if largest < 1e6:
         text += (f"**A partial run: the largest size here is {largest:,} dofs, below the "
