@@ -247,8 +247,9 @@ def mpi_section(rows: list[dict]) -> str:
     return ("## Strong scaling (DOLFINx under MPI)\n\nThe same cases on the DOLFINx backend, "
             "`mpirun -n RANKS .venv-dolfinx/bin/netdsl simulate ... --backend dolfinx` "
             "($NETDSL_MPIEXEC) with OPENBLAS_NUM_THREADS=1; `solver` names the linear solver "
-            "of each (`direct` is PARDISO on one rank, MUMPS on several); speedup = total on the fewest ranks run / total, efficiency = speedup x (fewest "
-            "ranks) / ranks; peak_rss_MB is the largest rank's.\n\n" + table(out, keys))
+            "of each (`direct` is PARDISO on one rank, MUMPS on several); speedup = total on "
+            "the fewest ranks run / total, efficiency = speedup x (fewest ranks) / ranks; "
+            "peak_rss_MB is the largest rank's.\n\n" + table(out, keys))
 
 
 def parse_sizes(items: list[str] | None) -> tuple[list[tuple[int, int, int]] | None, float]:

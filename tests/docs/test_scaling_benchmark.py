@@ -16,7 +16,8 @@ from netdsl.meshes import graft_mesh, tube_mesh
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from scaling import SCENES, crossover, exponent, p2_dofs, parse_sizes  # noqa: E402
+from scaling import (SCENES, Case, crossover, exponent, mpi_section, p2_dofs,  # noqa: E402
+                     parse_sizes)
 
 SCRIPT = ROOT / "benchmarks" / "scaling.py"
 
@@ -48,8 +49,9 @@ def test_exponent_fits_log_log_over_the_large_sizes_only():
 
 def test_crossover_is_the_smallest_size_where_amg_is_faster():
     rows = [{"linear": lin, "dofs": n, "total_s": t} for lin, n, t in
-            [("direct", 10**4, 1.0), ("amg", 10**4, 3.0), ("direct", 10**5, 9.0), ("amg", 10**5, 8.0),
-             ("direct", 3 * 10**5, 50.0), ("amg", 3 * 10**5, 20.0), ("amg", 10**6, 80.0)]]
+            [("direct", 10**4, 1.0), ("amg", 10**4, 3.0), ("direct", 10**5, 9.0),
+             ("amg", 10**5, 8.0), ("direct", 3 * 10**5, 50.0), ("amg", 3 * 10**5, 20.0),
+             ("amg", 10**6, 80.0)]]
     assert crossover(rows) == "`amg` is faster from 100,000 dofs on (8 s against 9 s)"
     assert "not faster" in crossover(rows[:2])
 
@@ -59,6 +61,23 @@ def test_sizes_are_divisions_or_a_largest_dof_count():
     assert parse_sizes(["1.4e5"]) == (None, 1.4e5)
     with pytest.raises(ValueError, match="got '6x6'"):
         parse_sizes(["6x6"])
+
+
+def test_an_mpi_case_runs_dolfinx_under_the_launcher(tmp_path, monkeypatch):
+    monkeypatch.setenv("NETDSL_MPIEXEC", "srun -n {n} --exact")
+    cmd = Case("tube", (2, 10, 16), "amg", ranks=2).command(tmp_path, 0.5, "/x/netdsl")
+    assert cmd[:5] == ["srun", "-n", "2", "--exact", "/x/netdsl"]
+    assert cmd[-2:] == ["--backend", "dolfinx"] and "mesh.divisions=[2,10,16]" in cmd
+    assert str(tmp_path / "tube" / "2x10x16" / "amg-dolfinx-2") in cmd
+    serial = Case("graft", (2, 2, 3), "direct").command(tmp_path, 0.1, "/x/netdsl")
+    assert serial[1:4] == ["-m", "netdsl", "simulate"] and "time.output_every=0.1" in serial
+
+
+def test_strong_scaling_is_against_the_fewest_ranks():
+    rows = [{"scene": "graft", "linear": "direct", "solver": s, "dofs": 43_659, "ranks": n,
+             "total_s": t} for s, n, t in [("pardiso", 1, 8.0), ("mumps", 2, 5.0)]]
+    last = mpi_section(rows).splitlines()[-1]
+    assert last == "| graft | direct | mumps | 43,659 | 2 |  |  | 5 |  |  |  |  | 1.6 | 0.8 |"
 
 
 def test_a_bad_option_is_one_line_and_exit_2():
