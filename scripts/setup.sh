@@ -27,4 +27,15 @@ if [ ! -x .venv/bin/python ]; then
     fi
   fi
 fi
+# MKL (pypardiso) has wheels for x86-64 only and pyamg none for Linux on other machines: there
+# pip builds pyamg, which needs a C++ compiler and the Python headers.
+if [ "$(uname -s)" = Linux ] && [ "$(uname -m)" != x86_64 ] && ! command -v c++ >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq && apt-get install -y -qq --no-install-recommends g++ python3-dev >/dev/null
+  else
+    echo "setup.sh: pyamg is built from source on $(uname -m); install a C++ compiler and the" \
+         "Python headers first (apt-get install g++ python3-dev)" >&2
+    exit 1
+  fi
+fi
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".$extras"

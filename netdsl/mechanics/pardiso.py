@@ -7,6 +7,8 @@ from __future__ import annotations
 import ctypes
 import functools
 import os
+import platform
+import warnings
 
 import numba
 import numpy as np
@@ -14,6 +16,7 @@ import scipy.sparse as sps
 
 from netdsl.backend import BackendUnavailable
 from netdsl.errors import SolverError
+from netdsl.mechanics import linear
 
 
 class PardisoSolver:
@@ -200,16 +203,32 @@ def _symmetric_upper(indptr, indices):
 
 def available() -> bool:
     """Whether MKL PARDISO (pypardiso) can be loaded here (MKL's runtime named first: importing
-    pypardiso makes a solver, which loads it). BackendUnavailable when PYPARDISO_MKL_RT names
-    no loadable library (a setting of the user's, not to be passed over silently)."""
+    pypardiso makes a solver, which loads it); when it cannot, the first call of the process
+    says so and what is used instead (`_say_missing`). BackendUnavailable when
+    PYPARDISO_MKL_RT names no loadable library (a setting of the user's, not to be passed over
+    silently)."""
     _name_mkl_runtime()
     try:
         import pypardiso  # noqa: F401
     except ImportError:
+        _say_missing()
         return False
     except OSError as err:
         raise _unloadable(err) from None
     return True
+
+
+@functools.cache
+def _say_missing() -> None:
+    """One warning per process (the CLI shows it as one line on stderr): PARDISO is missing,
+    and what the direct and the automatic choice of `solver.linear` use instead."""
+    machine = platform.machine() or "this platform"
+    get = ("MKL has no wheels for it" if machine.lower() not in ("x86_64", "amd64")
+           else "pip install pypardiso for the faster direct solver")
+    warnings.warn(f"MKL PARDISO is not available on this machine ({machine}: {get}); direct "
+                  f"solves use SuperLU on scikit-fem (above {linear.AUTO_UNKNOWNS_SLOW:,} "
+                  "unknowns solver.linear = \"auto\" picks amg) and MUMPS on DOLFINx",
+                  stacklevel=3)
 
 
 def _unloadable(err: OSError) -> BackendUnavailable:
