@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
-import h5py
 import numpy as np
 
 from netdsl.errors import PathError
@@ -226,22 +227,59 @@ def _data_item(h5name: str, dataset: str, shape, number_type: str) -> str:
 
 _KIND_BY_WIDTH = {1: "Scalar", 3: "Vector", 9: "Tensor"}
 
+COMPRESSIONS = ("none", "gzip")
+"""HDF5 compressions that ParaView's and VTK's XDMF readers read (not lzf: h5py's own)."""
+CHUNK_BYTES = 2**20
+"""The largest HDF5 chunk (bytes): a dataset is cut along its first axis into equal chunks."""
+
+
+@dataclass(frozen=True)
+class SeriesOptions:
+    """What a TimeSeriesWriter writes: ``fields``, the names of the fields written of those
+    given (None: all), and the HDF5 ``compression`` (COMPRESSIONS; "gzip" is deflate at
+    ``level`` 1-9 after a byte shuffle)."""
+
+    fields: tuple[str, ...] | None = None
+    compression: str = "none"
+    level: int = 4
+
+    def filters(self) -> dict:
+        """The h5py create_dataset keywords of the compression."""
+        if self.compression not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {COMPRESSIONS}, got "
+                             f"{self.compression!r}")
+        if self.compression == "none":
+            return {}
+        return {"compression": "gzip", "compression_opts": int(self.level), "shuffle": True}
+
+
+def _chunks(shape: tuple[int, ...], itemsize: int = 8) -> tuple[int, ...]:
+    """Chunks of at most CHUNK_BYTES, equal along the first axis, whole along the others."""
+    row = itemsize * math.prod(shape[1:])
+    count = max(1, math.ceil(shape[0] * row / CHUNK_BYTES))
+    return (max(1, math.ceil(shape[0] / count)), *shape[1:])
+
 
 class TimeSeriesWriter:
     """XDMF 3 + HDF5 time series of vertex fields on a fixed (reference) mesh.
 
     Files: ``folder/name.xdmf`` and ``folder/name.h5``. The HDF5 file holds ``/mesh/geometry``
-    [nv,3] (mm), ``/mesh/topology`` [ne,4] and ``/step_00000/<field>`` per output time.
+    [nv,3] (mm), ``/mesh/topology`` [ne,4] and ``/step_00000/<field>`` per output time, every
+    dataset chunked (`_chunks`) and compressed as ``options`` say (`SeriesOptions`).
     After each :meth:`write` the HDF5 file is flushed and the XDMF text rewritten atomically
     listing the complete steps only. HDF5 file locking is off so ParaView can open a running
     series. Use as a context manager or call :meth:`close`.
     """
 
     def __init__(self, folder: str | Path, mesh: TetMesh, name: str = "fields",
-                 resume_until: float | None = None):
+                 resume_until: float | None = None, options: SeriesOptions = SeriesOptions()):
         """With ``resume_until``, reopen an existing series and keep its steps with t <= it."""
+        import h5py      # here: the scene schema reads this module's COMPRESSIONS
+
         if any(c in name for c in "/:\\"):
             raise ValueError(f"invalid series name {name!r}")
+        self._filters = options.filters()
+        self.options = options
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.name = name
@@ -254,10 +292,15 @@ class TimeSeriesWriter:
             self._reopen(resume_until)
         else:
             self._h5 = h5py.File(self.h5_path, "w", locking=False)
-            self._h5["mesh/geometry"] = mesh.points
-            self._h5["mesh/topology"] = mesh.tets
+            self._dataset("mesh/geometry", np.asarray(mesh.points))
+            self._dataset("mesh/topology", np.asarray(mesh.tets))
         self._h5.flush()
         self._write_xdmf()
+
+    def _dataset(self, path: str, data: np.ndarray) -> None:
+        """Write ``data`` at ``path`` of the HDF5 file, chunked and compressed."""
+        self._h5.create_dataset(path, data=data, chunks=_chunks(data.shape, data.itemsize),
+                                **self._filters)
 
     def _reopen(self, until: float) -> None:
         """Rebuild the step list from the HDF5 file; drop steps after ``until``."""
@@ -285,7 +328,7 @@ class TimeSeriesWriter:
             raise ValueError(f"time {t} not after previous output time {self._steps[-1][0]}")
         nv = self.mesh.num_vertices
         converted = []
-        for fname, value in fields.items():
+        for fname, value in self._selected(fields).items():
             if not fname or any(c in fname for c in "/:"):
                 raise ValueError(f"invalid field name {fname!r}")
             converted.append((fname, *_as_attribute(fname, value, nv)))
@@ -294,12 +337,23 @@ class TimeSeriesWriter:
             del self._h5[group]
         entries = []
         for fname, kind, data in converted:
-            self._h5[f"{group}/{fname}"] = data
+            self._dataset(f"{group}/{fname}", data)
             entries.append((fname, kind, data.shape))
         self._h5[group].attrs["time"] = t
         self._h5.flush()
         self._steps.append((t, entries))
         self._write_xdmf()
+
+    def _selected(self, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The fields of ``options.fields`` (all without), in the order given; a name
+        missing from ``fields`` is a ValueError."""
+        names = self.options.fields
+        if names is None:
+            return fields
+        missing = [n for n in names if n not in fields]
+        if missing:
+            raise ValueError(f"fields {missing} are not among those given: {list(fields)}")
+        return {n: v for n, v in fields.items() if n in names}
 
     def close(self) -> None:
         """Flush and close the HDF5 file; the XDMF file is already complete."""

@@ -22,6 +22,7 @@ from netdsl.errors import SceneError
 from netdsl.mechanics.growth import GrowthLaw
 from netdsl.meshes import TetMesh, box_mesh, builtin_mesh, graft_mesh, tube_mesh
 from netdsl.network.odesystem import OdeSystem
+from netdsl.output.writers import SeriesOptions
 from netdsl.scene.names import surfaces_exist
 from netdsl.scene.scene import Facts, Scene
 
@@ -67,6 +68,7 @@ class Plan:
     first_step: float = 0.0          # error control: the first step (year), time.dt
     probes: dict = field(default_factory=dict)   # [output] probes: name -> (X, Y, Z) mm
     linear: str = "auto"             # solver.linear (netdsl.mechanics.linear.CHOICES)
+    series: SeriesOptions = SeriesOptions()   # [output] fields and compression of fields.h5
 
     @property
     def mechanics_every_step(self) -> bool:
@@ -256,6 +258,13 @@ def _probes(scene: Scene, mesh: TetMesh) -> dict[str, tuple]:
     return probes
 
 
+def _series(scene: Scene) -> SeriesOptions:
+    """What fields.xdmf + fields.h5 hold: [output] fields, compression, compression_level."""
+    names = scene["output.fields"]
+    return SeriesOptions(None if names is None else tuple(names), scene["output.compression"],
+                         scene["output.compression_level"])
+
+
 def _times(scene: Scene, rtol: float) -> tuple[np.ndarray, list[int]]:
     """Every step time (with error control: the output times, each covered by controlled
     steps) and the indices of the output times among them."""
@@ -338,7 +347,8 @@ def make_plan(scene: Scene) -> Plan:
                 max_cuts=scene["solver.max_cuts"],
                 force_mechanics=scene["coupling.mechanics_every_step"]
                 or bool(getattr(growth, "reads_mechanics", False)),
-                probes=_probes(scene, mesh), linear=scene["solver.linear"], **scheme)
+                probes=_probes(scene, mesh), linear=scene["solver.linear"],
+                series=_series(scene), **scheme)
 
 
 def _load_plan(scene: Scene, facts: Facts) -> Plan:
@@ -354,7 +364,7 @@ def _load_plan(scene: Scene, facts: Facts) -> Plan:
                 ramp_steps=int(pressure["ramp_steps"]), coupling="none", times=times,
                 output_steps=outputs, backend=scene["backend"], fixed_point=FixedPoint(),
                 max_cuts=scene["solver.max_cuts"], scheme="load", probes=_probes(scene, mesh),
-                linear=scene["solver.linear"])
+                linear=scene["solver.linear"], series=_series(scene))
 
 
 def _newton_itol(rtol: float) -> float:

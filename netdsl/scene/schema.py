@@ -27,6 +27,7 @@ from netdsl.errors import NetdslError, SceneError
 from netdsl.mechanics import linear
 from netdsl.mechanics.laws import BUILTIN
 from netdsl.meshes import graft_levels
+from netdsl.output.writers import COMPRESSIONS
 from netdsl.scene import names
 from netdsl.scene.check import (NUMBER, REQUIRED, Key, Range, Rule, check_rules, fill,
                                 given_keys, suggestion, walk)
@@ -45,6 +46,16 @@ SCHEMA: dict[str, Any] = {
     "output": {
         "folder": Key(str, "runs/out", "", "output folder, relative to the scene file (`--out` "
                       "overrides it, relative to the working folder)"),
+        "fields": Key(list, None, "", "the vertex fields written to `fields.xdmf` + "
+                      "`fields.h5` at every output time, a list of names of `u`, `J`, `Je`, "
+                      "`Jg`, `sigma`, `trsig` and, with a model, `theta`, `k_theta`, `phi` and "
+                      "every species (default: all of them); `summary.csv`, `probes.csv` and "
+                      "the checkpoint are not affected"),
+        "compression": Key(str, "none", "", "compression of `fields.h5`: `none` or `gzip` "
+                           "(deflate after a byte shuffle, read by ParaView, VTK, h5py and "
+                           "meshio; a smaller file for a longer write)", COMPRESSIONS),
+        "compression_level": Key(int, 4, "", "gzip's level, 1 (fastest) to 9 (smallest); "
+                                 "with compression = `gzip` only", range=Range(1, 9)),
         "probes": {"*": Key(list, None, "mm", "a named point `[X, Y, Z]` of the reference "
                             "(mesh) configuration whose displacement, Cauchy stress and "
                             "Green-Lagrange strain are written to `probes.csv` at every output "
@@ -236,6 +247,10 @@ BUILTIN_SURFACES = {"graft": ("x0", "x1", "y0", "y1", "z0", "z1"),
                     "box": ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")}
 """The named surfaces of each built-in mesh (netdsl.meshes; a test compares them)."""
 BAND_PASS = ("gain", "k_min", "k_max", "theta_a", "gamma")
+SERIES_FIELDS = ("u", "J", "Je", "Jg", "sigma", "trsig")
+"""The vertex fields of every run's time series; with a model also MODEL_FIELDS and every
+solved and prescribed species (the drivers' output_fields; a test compares them)."""
+MODEL_FIELDS = ("theta", "k_theta", "phi")
 MAX_STEPS = 1e6
 MAX_TETS = 2e7
 SCENE_KEYS = {dotted.rsplit(".", 1)[-1]: dotted for dotted, spec in walk(SCHEMA)
@@ -394,6 +409,28 @@ def _probe_hint(f: Facts) -> str:
     return f": {bad} = {f['output.probes'][bad]!r}, e.g. {bad} = [0.5, 0.5, 1]"
 
 
+def _series_fields(f: Facts) -> list[str]:
+    """The names of the vertex fields a run of the scene writes (SERIES_FIELDS, ...)."""
+    if not f.has_model:
+        return list(SERIES_FIELDS)
+    species = [x.name for x in (*f.system.states, *f.system.prescribed)]
+    return [*SERIES_FIELDS, *MODEL_FIELDS, *species]
+
+
+def _names(value) -> bool:
+    """None, or a list of one or more distinct strings."""
+    return value is None or (bool(value) and all(isinstance(v, str) for v in value)
+                             and len(set(value)) == len(value))
+
+
+def _unknown_field(f: Facts) -> str:
+    written = _series_fields(f)
+    bad = next(n for n in f["output.fields"] if n not in written)
+    same = [n for n in written if n.lower() == bad.lower()]       # names are case-sensitive
+    hint = f"; did you mean {same[0]}?" if same else suggestion(bad, written)
+    return f": {bad!r}{hint} (fields: {', '.join(written)})"
+
+
 def _growth(check):
     """A rule that applies when the scene has growth."""
     return lambda f: not f.has_growth or check(f)
@@ -539,6 +576,16 @@ RULES: list[Rule] = [
          "[boundary.pressure] load",
          lambda f: f.has_mechanics or not f["output.probes"],
          lambda f: f": {_drop(f, 'output.probes')}, or add a [growth] table or a pressure"),
+    Rule("output.fields", "a list of one or more field names, each once (without the key "
+         "every field is written)", lambda f: _names(f["output.fields"]),
+         lambda f: f", got {f['output.fields']!r}"),
+    Rule("output.fields", "each name is a vertex field of the run",
+         lambda f: f["output.fields"] is None
+         or set(f["output.fields"]) <= set(_series_fields(f)), _unknown_field),
+    Rule("output.compression_level", "is the level of compression = \"gzip\" only",
+         lambda f: f["output.compression"] == "gzip" or "output.compression_level" not in f.given,
+         lambda f: ": " + _change(f, "output.compression", "gzip", "output.compression_level",
+                                  example=False) + f", or {_drop(f, 'output.compression_level')}"),
     Rule("growth", "the network reads a mechanical input (tr_sigma, J, theta) but the scene "
          "has no mechanics (no [growth], no pressure)",
          lambda f: not f.has_model or f.has_mechanics or not f.system.two_way,
