@@ -304,7 +304,8 @@ class _Outputs:
         columns = summary_columns(self.species, [c for h in self.hooks for c in h.columns],
                                   mechanics_only=self.plan.system is None)
         self.series = TimeSeriesWriter(self.out, self.plan.mesh,
-                                       resume_until=self.resume_until)
+                                       resume_until=self.resume_until,
+                                       options=self.plan.series)
         self.summary = SummaryWriter(self.out / "summary.csv", columns,
                                      resume_until=self.resume_until)
         if self.probes is not None:

@@ -8,7 +8,7 @@ import meshio
 import numpy as np
 import pytest
 
-from netdsl import run_scene
+from netdsl import read_run, run_scene
 from netdsl.cli import main
 from netdsl.meshes import box_mesh, builtin_mesh
 from netdsl.output.writers import CHUNK_BYTES, SeriesOptions, TimeSeriesWriter
@@ -176,3 +176,19 @@ def test_a_bad_field_of_a_scene_of_mechanics_alone_lists_its_fields(tmp_path, ca
     assert status == 2
     assert err == (f"{scene}: [output.fields]: error: each name is a vertex field of the run: "
                    "'theta' (fields: u, J, Je, Jg, sigma, trsig)\n")
+
+
+def test_a_run_writes_the_chosen_fields_compressed_and_the_same_summary(tmp_path):
+    base = ["simulate", str(MODELS / "graft_case1.toml"), "--resolution", "coarse",
+            "--set", "time.end=1.0"]
+    assert main([*base, "--out", str(tmp_path / "all")]) == 0
+    assert main([*base, "--out", str(tmp_path / "some"), "--set", 'output.fields=["theta", "u"]',
+                 "--set", 'output.compression="gzip"', "--set",
+                 "output.compression_level=1"]) == 0
+    some, every = read_run(tmp_path / "some"), read_run(tmp_path / "all")
+    assert some.fields == ("u", "theta") and len(every.fields) == 12
+    assert (some.field("theta", time=1.0) == every.field("theta", time=1.0)).all()
+    assert (tmp_path / "some" / "summary.csv").read_text() == \
+        (tmp_path / "all" / "summary.csv").read_text()
+    with h5py.File(tmp_path / "some" / "fields.h5", "r") as f:
+        assert (f["step_00002/u"].compression, f["step_00002/u"].compression_opts) == ("gzip", 1)
