@@ -68,12 +68,18 @@ def configure_direct(ksp, prefix: str, symmetric: bool, krylov: int = 0,
     The options are removed from PETSc's database once the KSP has read them: the database holds
     512 entries, and a run with variable steps makes a diffusion solver per step size (it
     overflowed after about 60 of them)."""
-    ksp.setOptionsPrefix(prefix)
     values = ({"ksp_type": "gmres", "ksp_pc_side": "right", "ksp_gmres_restart": krylov,
                "ksp_max_it": krylov, "ksp_rtol": rtol, "ksp_atol": 0.0} if krylov
               else {"ksp_type": "preonly"})
     values.update(pc_type="cholesky" if symmetric else "lu",
                   pc_factor_mat_solver_type="mumps")
+    set_options(ksp, prefix, values)
+
+
+def set_options(ksp, prefix: str, values: dict) -> None:
+    """Configure a KSP from PETSc options {name: value} under its own `prefix`, then remove
+    them from PETSc's database (`configure_direct`)."""
+    ksp.setOptionsPrefix(prefix)
     opts = PETSc.Options()
     for name, value in values.items():
         opts[prefix + name] = value

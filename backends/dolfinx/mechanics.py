@@ -28,6 +28,7 @@ from netdsl.mechanics.pardiso import PardisoSolver
 
 from . import compat
 from .kinematics import kinematics, ufl_arguments
+from .krylov import GamgKrylov, rigid_body_modes
 from .mixed import MeanDilatation, assemble_owned
 from .vertices import VertexMap
 
@@ -121,16 +122,29 @@ class DolfinxDiscretization:
             name = linear.resolve(name, unknowns, True)
             if name == "direct":
                 name = "pardiso" if comm.size == 1 and pardiso.available() else "mumps"
-        if name not in ("pardiso", "mumps") or (name == "pardiso" and comm.size > 1):
-            raise ValueError(f"linear_solver {name!r}: 'auto', 'direct', 'mumps', or 'pardiso' "
-                             "in one process")
-        self.linear = linear.LinearRecord(name)
+        if name not in ("pardiso", "mumps", "amg") or (name == "pardiso" and comm.size > 1):
+            raise ValueError(f"linear_solver {name!r}: 'auto', 'direct', 'amg', 'mumps', or "
+                             "'pardiso' in one process")
         self._pardiso = PardisoSolver(symmetric=True) if name == "pardiso" else None
+        if name == "amg":
+            self._iterative = self._gamg()
+            self.linear = self._iterative.record
+            return
+        self.linear, self._iterative = linear.LinearRecord(name), None
         self._ksp = PETSc.KSP().create(comm)
         self._ksp.setOperators(self._A)
         compat.configure_direct(self._ksp, f"netdsl_mechanics_{next(_instances)}_",
                                 symmetric=not self.has_pressure, krylov=options.krylov,
                                 rtol=options.krylov_rtol)
+
+    def _gamg(self) -> linear.IterativeSolver:
+        """CG (GMRES under a follower pressure) with GAMG on the tangent, the rigid-body modes
+        of V as its near-null space, under `netdsl.mechanics.linear`'s reuse policy."""
+        symmetric = not self.has_pressure
+        gamg = GamgKrylov(self._A, rigid_body_modes(self.V, self._A, self.bcs), symmetric,
+                          self.bcs)
+        return linear.IterativeSolver("gamg-cg" if symmetric else "gamg-gmres", gamg.build,
+                                      gamg.krylov)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):
         bcs = []
@@ -201,10 +215,15 @@ class DolfinxDiscretization:
         return self._A
 
     def direction(self, kind, K, R, options, forcing=None):
-        """PARDISO (`factor_direction`: FRESH factors the tangent, KRYLOV runs FGMRES on it
+        """The iterative solver to the relative residual `forcing` (options.krylov_rtol when
+        None), PARDISO (`factor_direction`: FRESH factors the tangent, KRYLOV runs FGMRES on it
         preconditioned by the kept factor, KEPT applies the factor), or the KSP: GMRES right-
         preconditioned by the MUMPS factorization, which PETSc keeps
         (``setReusePreconditioner``) unless `kind` is FRESH; KEPT applies that factor."""
+        if self._iterative is not None:
+            before = self.linear.krylov
+            du = -self._iterative.solve(K, R, forcing or options.krylov_rtol)
+            return du, self.linear.krylov - before
         if self._pardiso is not None:
             if K is not None:
                 indptr, indices, data = K.getValuesCSR()
