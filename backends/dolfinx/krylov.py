@@ -52,34 +52,53 @@ def _orthonormalize(vectors) -> None:
 
 
 def gamg_ksp(A: PETSc.Mat, symmetric: bool, options: dict | None = None) -> PETSc.KSP:
-    """A KSP on A: CG (`symmetric`) or right-preconditioned GMRES, GAMG preconditioner (its
-    default Chebyshev–Jacobi smoothing), unpreconditioned residual norm; `options` overrides
-    PETSc options (names without prefix), removed from PETSc's database once read."""
+    """A KSP on A: CG with the unpreconditioned residual norm (`symmetric`) or GMRES
+    (`gmres`), GAMG preconditioner (its default Chebyshev–Jacobi smoothing); `options`
+    overrides PETSc options (names without prefix), removed from PETSc's database once read."""
     ksp = PETSc.KSP().create(A.getComm())
     ksp.setOperators(A)
-    values = {"ksp_type": "cg" if symmetric else "gmres", "ksp_norm_type": "unpreconditioned",
+    values = {"ksp_type": "cg", "ksp_norm_type": "unpreconditioned",
               "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 1,
               "pc_gamg_threshold": 0.01, "pc_gamg_coarse_eq_limit": 1000}
-    if not symmetric:
-        values.update(ksp_pc_side="right", ksp_gmres_restart=100)
-        values.pop("ksp_norm_type")
     values.update(options or {})
     compat.set_options(ksp, f"netdsl_gamg_{next(_instances)}_", values)
+    if not symmetric:
+        gmres(ksp)
     return ksp
+
+
+def gmres(ksp: PETSc.KSP) -> PETSc.KSP:
+    """Make `ksp` right-preconditioned GMRES(100) (the residual norm a true one)."""
+    ksp.setType(PETSc.KSP.Type.GMRES)
+    ksp.setGMRESRestart(100)
+    ksp.setPCSide(PETSc.PC.Side.RIGHT)
+    ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+    return ksp
+
+
+_INDEFINITE = (PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT,
+               PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_PC)
 
 
 class GamgKrylov:
     """CG (`symmetric`) or GMRES with GAMG on the operator A (a PETSc Mat assembled in place
     between solves) and the near-null space `nullspace`: `build` and `krylov` of
-    `netdsl.mechanics.linear.IterativeSolver`, b and x numpy arrays of this rank's rows. x is
-    zero at the dofs of the homogeneous Dirichlet conditions `bcs` (A has unit rows and b zeros
-    there; an inexact solve would leave round-off that no residual row corrects)."""
+    `netdsl.mechanics.linear.IterativeSolver`, b and x numpy arrays of this rank's rows. A CG
+    solve that meets an indefinite tangent (growth at an unrelaxed state: compressive
+    prestress) is repeated by GMRES on the same preconditioner. x is zero at the dofs of the
+    homogeneous Dirichlet conditions `bcs` (A has unit rows and b zeros there; an inexact
+    solve would leave round-off that no residual row corrects)."""
 
     def __init__(self, A: PETSc.Mat, nullspace: PETSc.NullSpace, symmetric: bool, bcs=(),
                  options: dict | None = None):
         A.setNearNullSpace(nullspace)
         self.bcs = list(bcs)
         self.ksp = gamg_ksp(A, symmetric, options)
+        self._fallback = None
+        if symmetric:
+            self._fallback = gmres(PETSc.KSP().create(A.getComm()))
+            self._fallback.setOperators(A)
+            self._fallback.setPC(self.ksp.getPC())
         self._b, self._x = A.createVecRight(), A.createVecLeft()
 
     def build(self, A: PETSc.Mat) -> None:
@@ -92,10 +111,16 @@ class GamgKrylov:
 
     def krylov(self, A: PETSc.Mat, b: np.ndarray, rtol: float, maxiter: int):
         """(x, iterations, converged) of A x = b from x = 0 to ‖b − A x‖ ≤ rtol ‖b‖."""
-        self.ksp.setTolerances(rtol=rtol, atol=0.0, max_it=maxiter)
         self._b.array[:] = b
-        self._x.set(0.0)
-        self.ksp.solve(self._b, self._x)
+        its, reason = self._solve(self.ksp, rtol, maxiter)
+        if reason in _INDEFINITE and self._fallback is not None:
+            more, reason = self._solve(self._fallback, rtol, maxiter)
+            its += more
         dolfinx.fem.petsc.set_bc(self._x, self.bcs)
-        return (self._x.array.copy(), self.ksp.getIterationNumber(),
-                self.ksp.getConvergedReason() > 0)
+        return self._x.array.copy(), its, reason > 0
+
+    def _solve(self, ksp: PETSc.KSP, rtol: float, maxiter: int) -> tuple[int, int]:
+        ksp.setTolerances(rtol=rtol, atol=0.0, max_it=maxiter)
+        self._x.set(0.0)
+        ksp.solve(self._b, self._x)
+        return ksp.getIterationNumber(), ksp.getConvergedReason()
