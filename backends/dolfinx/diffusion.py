@@ -4,7 +4,10 @@ Backward Euler with zero-flux boundaries and a lumped P1 mass M_L:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^n      for each species i with D_i > 0,
 species with D_i = 0 are left unchanged. K is upwinded (`netdsl.chemistry.positivity`), so c stays >= 0
 on every mesh; 1ᵀ M_L c is conserved (K has zero row sums).
-One MUMPS Cholesky factorization per (D_i, dt), the latest reused. Units: mm, year, mm²/year.
+One solver per (D_i, dt), the latest reused: a MUMPS Cholesky factorization (`linear`
+"direct"), or CG preconditioned by PETSc GAMG ("amg") to a relative residual of `RTOL` from
+the old concentrations; "auto" chooses by the vertex count (`netdsl.mechanics.linear.resolve`).
+Units: mm, year, mm²/year.
 """
 
 from __future__ import annotations
@@ -19,24 +22,29 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from netdsl.chemistry.positivity import upwinded_stiffness
+from netdsl.errors import SolverError
+from netdsl.mechanics import linear as linear_solvers
 
 from . import compat
+from .krylov import gamg_ksp
 from .vertices import VertexMap
 
 _instances = itertools.count()
 KEEP = 6        # factorizations kept per diffusivity (TR-BDF2 with error control: 3 per step size)
+RTOL = 1e-12    # relative residual of an "amg" solve
 
 
 class Diffusion:
     """Diffusion operator on points[nv,3] (mm), tets[ne,4] for D[nd] (mm²/year).
 
     Concentrations are [nv, nd] arrays in input vertex order, complete on every rank; under
-    MPI `step` is collective.
+    MPI `step` is collective. `linear`: one of netdsl.mechanics.linear.CHOICES.
     """
 
     def __init__(self, points, tets, D, *, comm=MPI.COMM_WORLD, linear="auto"):
         self.D = np.atleast_1d(np.asarray(D, np.float64))
         self.comm, self.nv = comm, len(points)
+        self.linear = linear_solvers.resolve(linear, self.nv, True)
         mesh = compat.create_tet_mesh(comm, np.asarray(points, np.float64), tets)
         self.vmap = VertexMap(mesh, self.nv)
         self.V = V = compat.function_space(mesh, 1)
@@ -56,7 +64,8 @@ class Diffusion:
         self._ksp: OrderedDict[tuple[float, float], PETSc.KSP] = OrderedDict()
 
     def _solver(self, D: float, dt: float) -> PETSc.KSP:
-        """The factored M_L + dt D K; the last `KEEP` per diffusivity are kept (collective)."""
+        """The solver of M_L + dt D K (factored, or CG + GAMG set up); the last `KEEP` per
+        diffusivity are kept (collective)."""
         key = (D, dt)
         if key in self._ksp:
             self._ksp.move_to_end(key)
@@ -66,9 +75,15 @@ class Diffusion:
             diag = A.createVecLeft()
             diag.array[:] = self.mass_owned
             A.setDiagonal(diag, addv=PETSc.InsertMode.ADD_VALUES)
-            ksp = PETSc.KSP().create(self.comm)
-            ksp.setOperators(A)
-            compat.configure_direct(ksp, f"netdsl_diffusion_{next(_instances)}_", symmetric=True)
+            if self.linear == "amg":
+                ksp = gamg_ksp(A, symmetric=True)
+                ksp.setTolerances(rtol=RTOL, atol=0.0, max_it=linear_solvers.MAX_ITERATIONS)
+                ksp.setInitialGuessNonzero(True)
+            else:
+                ksp = PETSc.KSP().create(self.comm)
+                ksp.setOperators(A)
+                compat.configure_direct(ksp, f"netdsl_diffusion_{next(_instances)}_",
+                                        symmetric=True)
             self._ksp[key] = ksp
             while len(self._ksp) > KEEP * len(set(self.D.tolist())):
                 self._ksp.popitem(last=False)[1].destroy()
@@ -82,7 +97,12 @@ class Diffusion:
             if D == 0.0:
                 continue
             self._rhs.array[:] = self.mass_owned * c[self._ids, i]
-            self._solver(float(D), float(dt)).solve(self._rhs, self._sol)
+            self._sol.array[:] = c[self._ids, i]
+            ksp = self._solver(float(D), float(dt))
+            ksp.solve(self._rhs, self._sol)
+            if ksp.getConvergedReason() < 0:
+                raise SolverError(f"diffusion: the {self.linear} solve failed (KSP reason "
+                                  f"{ksp.getConvergedReason()})")
             out[:, i] = self.vmap.to_input(self.V, self._sol.array)
         return out
 
