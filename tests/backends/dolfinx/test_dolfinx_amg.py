@@ -20,7 +20,8 @@ from netdsl.meshes import graft_mesh, tube_mesh  # noqa: E402
 
 ROLLERS = {"x0": 0, "y0": 1, "z0": 2}
 SCENE = ["models/graft_case1.toml", "--resolution", "coarse", "--set", "time.end=1.0",
-         "--set", "time.output_every=0.5", "--backend", "dolfinx"]
+         "--set", "time.output_every=0.5", "--set", "parameters.Dc=0.05",   # with diffusion
+         "--backend", "dolfinx"]
 
 
 def u_of(linear_solver, make, loads):
