@@ -58,7 +58,7 @@ def gamg_ksp(A: PETSc.Mat, symmetric: bool, options: dict | None = None) -> PETS
     ksp = PETSc.KSP().create(A.getComm())
     ksp.setOperators(A)
     values = {"ksp_type": "cg", "ksp_norm_type": "unpreconditioned",
-              "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 1,
+              "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 0,
               "pc_gamg_threshold": 0.01, "pc_gamg_coarse_eq_limit": 1000}
     values.update(options or {})
     compat.set_options(ksp, f"netdsl_gamg_{next(_instances)}_", values)
