@@ -1,5 +1,5 @@
-"""PETSc's Krylov methods preconditioned by smoothed-aggregation algebraic multigrid (GAMG) for
-the DOLFINx backend: the `build`/`krylov` pair of `netdsl.mechanics.linear.IterativeSolver`
+"""PETSc's Krylov methods preconditioned by aggregation algebraic multigrid (GAMG) for the
+DOLFINx backend: the `build`/`krylov` pair of `netdsl.mechanics.linear.IterativeSolver`
 for the mechanics tangent (the six rigid-body modes as GAMG's near-null space) and a plain
 CG + GAMG solve for the diffusion systems. Residuals are true (unpreconditioned) ones:
 ‖b − A x‖ ≤ rtol ‖b‖. Collective under MPI.
@@ -51,16 +51,16 @@ def _orthonormalize(vectors) -> None:
         v.scale(1.0 / v.norm())
 
 
-def gamg_ksp(A: PETSc.Mat, symmetric: bool, options: dict | None = None) -> PETSc.KSP:
+def gamg_ksp(A: PETSc.Mat, symmetric: bool) -> PETSc.KSP:
     """A KSP on A: CG with the unpreconditioned residual norm (`symmetric`) or GMRES
-    (`gmres`), GAMG preconditioner (its default Chebyshev–Jacobi smoothing); `options`
-    overrides PETSc options (names without prefix), removed from PETSc's database once read."""
+    (`gmres`), preconditioned by GAMG: unsmoothed aggregation (its set-up on the P2 graft
+    tangent at 328k dofs: 1.7 s against 20 s smoothed, for 1.8x the CG iterations), the default
+    Chebyshev–Jacobi smoothing."""
     ksp = PETSc.KSP().create(A.getComm())
     ksp.setOperators(A)
     values = {"ksp_type": "cg", "ksp_norm_type": "unpreconditioned",
               "pc_type": "gamg", "pc_gamg_type": "agg", "pc_gamg_agg_nsmooths": 0,
               "pc_gamg_threshold": 0.01, "pc_gamg_coarse_eq_limit": 1000}
-    values.update(options or {})
     compat.set_options(ksp, f"netdsl_gamg_{next(_instances)}_", values)
     if not symmetric:
         gmres(ksp)
@@ -89,11 +89,10 @@ class GamgKrylov:
     homogeneous Dirichlet conditions `bcs` (A has unit rows and b zeros there; an inexact
     solve would leave round-off that no residual row corrects)."""
 
-    def __init__(self, A: PETSc.Mat, nullspace: PETSc.NullSpace, symmetric: bool, bcs=(),
-                 options: dict | None = None):
+    def __init__(self, A: PETSc.Mat, nullspace: PETSc.NullSpace, symmetric: bool, bcs=()):
         A.setNearNullSpace(nullspace)
         self.bcs = list(bcs)
-        self.ksp = gamg_ksp(A, symmetric, options)
+        self.ksp = gamg_ksp(A, symmetric)
         self._fallback = None
         if symmetric:
             self._fallback = gmres(PETSc.KSP().create(A.getComm()))

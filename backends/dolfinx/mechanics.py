@@ -3,7 +3,9 @@ discretization under `netdsl.mechanics.solver` (the same Newton, predictor and c
 the scikit-fem backend). P2 (or P1) vector displacement, θ as a P1 field, residual from ∂Ψ/∂F
 (`kinematics.py`), tangent by `ufl.derivative`. The tangent is factored by MKL PARDISO in one process (single precision, the
 symmetric part, as in the scikit-fem backend) and by MUMPS under MPI or with
-``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure).
+``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure),
+or solved by PETSc CG (GMRES with a follower pressure) preconditioned by GAMG with the
+rigid-body near-null space (``"amg"``, `krylov.py`).
 `Setup.formulation` "mixed" evaluates the law's volumetric part at each element's mean
 dilatation, condensed onto the displacement (`mixed.py`). Units: mm, MPa, N. Under MPI every
 method is collective.
@@ -43,9 +45,10 @@ class GrowthMechanics(solver.GrowthMechanics):
     rollers {facet set: component} sets that displacement component to 0; `fixed` facet sets
     have u = 0; `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against
     the outward normal). quadrature_degree 2 is the scikit-fem backend's 4-point rule; the
-    pressure uses a degree-4 triangle rule as there. linear_solver: "pardiso" (the default in
-    one process when MKL is installed) or "mumps" (the default, and the only choice, under
-    MPI). Every other keyword is `netdsl.mechanics.solver.setup`'s.
+    pressure uses a degree-4 triangle rule as there. linear_solver: "auto" (the default: direct
+    up to `netdsl.mechanics.linear.AUTO_UNKNOWNS` global unknowns, amg above), "direct"
+    ("pardiso" in one process when MKL is installed, else "mumps"), "amg", "pardiso" (one
+    process only) or "mumps". Every other keyword is `netdsl.mechanics.solver.setup`'s.
     """
 
     def __init__(self, points, tets, boundary_facets, rollers=None, fixed=(),
@@ -113,8 +116,9 @@ class DolfinxDiscretization:
         self._setup_output(k, dx)
 
     def _linear_solver(self, name, options) -> None:
-        """PARDISO in one process (MUMPS refactors the graft reference tangent in 1.2 s against
-        0.41 s, back-substitutes in 0.042 s against 0.0098 s); under MPI, MUMPS."""
+        """"direct": PARDISO in one process (MUMPS refactors the graft reference tangent in
+        1.2 s against 0.41 s, back-substitutes in 0.042 s against 0.0098 s), under MPI MUMPS;
+        "amg": `_gamg`. "auto" decides on the global unknowns, so every rank alike."""
         comm = self.comm
         name = name or "auto"
         if name in linear.CHOICES:
