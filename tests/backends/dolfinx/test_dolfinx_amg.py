@@ -105,21 +105,43 @@ def summary(folder):
         return np.array([[float(v) for v in row.values()] for row in csv.DictReader(f)])
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(shutil.which("mpirun") is None and not os.environ.get("CI"),
-                    reason="mpirun not found (in CI this fails instead)")
-def test_graft_scene_by_amg_on_two_ranks_gives_the_serial_and_the_direct_summary(tmp_path):
+def three_runs(scene, folder):
+    """Summaries [rows, columns] of `scene` by direct and amg in one process, amg on 2 ranks."""
     for linear in ("direct", "amg"):
-        assert main(["simulate", *SCENE, "--set", f"solver.linear={linear}",
-                     "--out", str(tmp_path / linear)]) == 0
+        assert main(["simulate", *scene, "--set", f"solver.linear={linear}",
+                     "--out", str(folder / linear)]) == 0
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", OPENBLAS_NUM_THREADS="1",
                OMP_NUM_THREADS="1")
-    cmd = ["mpirun", "-n", "2", sys.executable, "-m", "netdsl", "simulate", *SCENE,
-           "--set", "solver.linear=amg", "--out", str(tmp_path / "mpi")]
+    cmd = ["mpirun", "-n", "2", sys.executable, "-m", "netdsl", "simulate", *scene,
+           "--set", "solver.linear=amg", "--out", str(folder / "mpi")]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    direct, amg, mpi = (summary(tmp_path / name) for name in ("direct", "amg", "mpi"))
+    return [summary(folder / name) for name in ("direct", "amg", "mpi")]
+
+
+needs_mpirun = pytest.mark.skipif(shutil.which("mpirun") is None and not os.environ.get("CI"),
+                                  reason="mpirun not found (in CI this fails instead)")
+
+
+@pytest.mark.slow
+@needs_mpirun
+def test_graft_scene_by_amg_on_two_ranks_gives_the_serial_and_the_direct_summary(tmp_path):
+    direct, amg, mpi = three_runs(SCENE, tmp_path)
     assert direct.shape == amg.shape == mpi.shape == (3, 18)
     np.testing.assert_allclose(amg, direct, rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(mpi, amg, rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.slow
+@needs_mpirun
+def test_two_way_aneurysm_by_gamg_gmres_on_two_ranks_gives_the_serial_summary(tmp_path):
+    """Under a follower pressure (GMRES). Two partitions aggregate differently, so Newton
+    stops at other iterates: the columns agree to 1e-8 of each column's scale (trsig_min,
+    crossing zero, differs by 2e-8 of its own value)."""
+    scene = ["models/aneurysm_case2.toml", "--resolution", "coarse", "--set", "time.end=2.0",
+             "--set", "time.output_every=0.5", "--backend", "dolfinx"]
+    direct, amg, mpi = three_runs(scene, tmp_path)
+    assert direct.shape == amg.shape == mpi.shape == (5, 25)
+    np.testing.assert_allclose(amg, direct, rtol=1e-6, atol=1e-12)
+    assert np.all(np.abs(mpi - amg) <= 1e-8 * np.abs(amg).max(axis=0) + 1e-12)
