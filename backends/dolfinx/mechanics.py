@@ -3,7 +3,9 @@ discretization under `netdsl.mechanics.solver` (the same Newton, predictor and c
 the scikit-fem backend). P2 (or P1) vector displacement, θ as a P1 field, residual from ∂Ψ/∂F
 (`kinematics.py`), tangent by `ufl.derivative`. The tangent is factored by MKL PARDISO in one process (single precision, the
 symmetric part, as in the scikit-fem backend) and by MUMPS under MPI or with
-``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure).
+``linear_solver="mumps"`` (Cholesky for the symmetric tangent, LU with a follower pressure),
+or solved by PETSc CG (GMRES with a follower pressure) preconditioned by GAMG with the
+rigid-body near-null space (``"amg"``, `krylov.py`).
 `Setup.formulation` "mixed" evaluates the law's volumetric part at each element's mean
 dilatation, condensed onto the displacement (`mixed.py`). Units: mm, MPa, N. Under MPI every
 method is collective.
@@ -28,6 +30,7 @@ from netdsl.mechanics.pardiso import PardisoSolver
 
 from . import compat
 from .kinematics import kinematics, ufl_arguments
+from .krylov import GamgKrylov, rigid_body_modes
 from .mixed import MeanDilatation, assemble_owned
 from .vertices import VertexMap
 
@@ -42,9 +45,10 @@ class GrowthMechanics(solver.GrowthMechanics):
     rollers {facet set: component} sets that displacement component to 0; `fixed` facet sets
     have u = 0; `pressure_surface` carries a follower pressure p J F⁻ᵀN (p > 0 pushes against
     the outward normal). quadrature_degree 2 is the scikit-fem backend's 4-point rule; the
-    pressure uses a degree-4 triangle rule as there. linear_solver: "pardiso" (the default in
-    one process when MKL is installed) or "mumps" (the default, and the only choice, under
-    MPI). Every other keyword is `netdsl.mechanics.solver.setup`'s.
+    pressure uses a degree-4 triangle rule as there. linear_solver: "auto" (the default: direct
+    up to `netdsl.mechanics.linear.AUTO_UNKNOWNS` global unknowns, amg above), "direct"
+    ("pardiso" in one process when MKL is installed, else "mumps"), "amg", "pardiso" (one
+    process only) or "mumps". Every other keyword is `netdsl.mechanics.solver.setup`'s.
     """
 
     def __init__(self, points, tets, boundary_facets, rollers=None, fixed=(),
@@ -112,8 +116,9 @@ class DolfinxDiscretization:
         self._setup_output(k, dx)
 
     def _linear_solver(self, name, options) -> None:
-        """PARDISO in one process (MUMPS refactors the graft reference tangent in 1.2 s against
-        0.41 s, back-substitutes in 0.042 s against 0.0098 s); under MPI, MUMPS."""
+        """"direct": PARDISO in one process (MUMPS refactors the graft reference tangent in
+        1.2 s against 0.41 s, back-substitutes in 0.042 s against 0.0098 s), under MPI MUMPS;
+        "amg": `_gamg`. "auto" decides on the global unknowns, so every rank alike."""
         comm = self.comm
         name = name or "auto"
         if name in linear.CHOICES:
@@ -121,16 +126,29 @@ class DolfinxDiscretization:
             name = linear.resolve(name, unknowns, True)
             if name == "direct":
                 name = "pardiso" if comm.size == 1 and pardiso.available() else "mumps"
-        if name not in ("pardiso", "mumps") or (name == "pardiso" and comm.size > 1):
-            raise ValueError(f"linear_solver {name!r}: 'auto', 'direct', 'mumps', or 'pardiso' "
-                             "in one process")
-        self.linear = linear.LinearRecord(name)
+        if name not in ("pardiso", "mumps", "amg") or (name == "pardiso" and comm.size > 1):
+            raise ValueError(f"linear_solver {name!r}: 'auto', 'direct', 'amg', 'mumps', or "
+                             "'pardiso' in one process")
         self._pardiso = PardisoSolver(symmetric=True) if name == "pardiso" else None
+        if name == "amg":
+            self._iterative = self._gamg()
+            self.linear = self._iterative.record
+            return
+        self.linear, self._iterative = linear.LinearRecord(name), None
         self._ksp = PETSc.KSP().create(comm)
         self._ksp.setOperators(self._A)
         compat.configure_direct(self._ksp, f"netdsl_mechanics_{next(_instances)}_",
                                 symmetric=not self.has_pressure, krylov=options.krylov,
                                 rtol=options.krylov_rtol)
+
+    def _gamg(self) -> linear.IterativeSolver:
+        """CG (GMRES under a follower pressure) with GAMG on the tangent, the rigid-body modes
+        of V as its near-null space, under `netdsl.mechanics.linear`'s reuse policy."""
+        symmetric = not self.has_pressure
+        gamg = GamgKrylov(self._A, rigid_body_modes(self.V, self._A, self.bcs), symmetric,
+                          self.bcs)
+        return linear.IterativeSolver("gamg-cg" if symmetric else "gamg-gmres", gamg.build,
+                                      gamg.krylov)
 
     def _dirichlet(self, boundary_facets, rollers, fixed):
         bcs = []
@@ -201,10 +219,15 @@ class DolfinxDiscretization:
         return self._A
 
     def direction(self, kind, K, R, options, forcing=None):
-        """PARDISO (`factor_direction`: FRESH factors the tangent, KRYLOV runs FGMRES on it
+        """The iterative solver to the relative residual `forcing` (options.krylov_rtol when
+        None), PARDISO (`factor_direction`: FRESH factors the tangent, KRYLOV runs FGMRES on it
         preconditioned by the kept factor, KEPT applies the factor), or the KSP: GMRES right-
         preconditioned by the MUMPS factorization, which PETSc keeps
         (``setReusePreconditioner``) unless `kind` is FRESH; KEPT applies that factor."""
+        if self._iterative is not None:
+            before = self.linear.krylov
+            du = -self._iterative.solve(K, R, forcing or options.krylov_rtol)
+            return du, self.linear.krylov - before
         if self._pardiso is not None:
             if K is not None:
                 indptr, indices, data = K.getValuesCSR()
