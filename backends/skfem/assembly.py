@@ -40,9 +40,25 @@ def _kernels(law_module: ModuleType) -> ModuleType:
 
 
 @numba.njit(cache=True)
-def _scatter(pos, values, data):
-    for m in range(pos.size):
-        data[pos[m]] += values[m]
+def _scatter_blocks(b, off, e0, nptr, free, values, data):
+    """data += block values [nc, 3m, 3m] of blocks e0 .. e0 + nc of b [nb, m] (scalar nodes),
+    entry (3a+i, 3c+k) at 9·nptr[s] + 3·m_s·i + 3·off[e, a, c] + k (s = b[e, a], m_s its
+    row's neighbours; `CsrPattern.indices`); constrained rows and columns (free False) are
+    skipped. Blocks in order, entries in row-major order within a block."""
+    nc, m = values.shape[0], b.shape[1]
+    for e in range(nc):
+        for a in range(m):
+            s = b[e0 + e, a]
+            count = nptr[s + 1] - nptr[s]
+            for i in range(3):
+                if not free[3 * s + i]:
+                    continue
+                for c in range(m):
+                    t = b[e0 + e, c]
+                    base = 9 * nptr[s] + 3 * count * i + 3 * off[e0 + e, a, c]
+                    for k in range(3):
+                        if free[3 * t + k]:
+                            data[base + k] += values[e, 3 * a + i, 3 * c + k]
 
 
 @numba.njit(cache=True)
@@ -59,25 +75,6 @@ def _fill_indices(nptr, cols, out):
                     out[base + k] = 3 * t + k
 
 
-@numba.njit(cache=True)
-def _fill_block_positions(b, q, nptr, free, spare, out):
-    """`CsrPattern._block_positions` for blocks b [nb, m], given q [nb, m, m]: the index in the
-    pattern's sorted node pairs of each (b[e, a], b[e, c])."""
-    nb, m = b.shape
-    n = 0
-    for e in range(nb):
-        for a in range(m):
-            s = b[e, a]
-            count = nptr[s + 1] - nptr[s]
-            for i in range(3):
-                for c in range(m):
-                    t = b[e, c]
-                    base = 9 * nptr[s] + 3 * count * i + 3 * (q[e, a, c] - nptr[s])
-                    for k in range(3):
-                        out[n] = base + k if free[3 * s + i] and free[3 * t + k] else spare
-                        n += 1
-
-
 class CsrPattern:
     """Fixed CSR pattern of the 3N x 3N vector matrix, built from the scalar-node pattern.
 
@@ -86,6 +83,8 @@ class CsrPattern:
     others. Rows/columns of `constrained` dofs keep only a unit diagonal (homogeneous Dirichlet by
     row-and-column elimination; keeps the matrix symmetric and its 3x3 nodal block structure).
     Within a node row, dof row 3s+i lists the columns 3t+k of its neighbours t in order.
+    A matrix is summed block list by block list, in chunks of blocks: `zeros`, `add`, `matrix`;
+    per block the pattern keeps the place of each node pair in its row (int32, m² per block).
     """
 
     def __init__(self, nnodes: int, blocks: list[np.ndarray], constrained: np.ndarray):
@@ -104,30 +103,36 @@ class CsrPattern:
         _fill_indices(self._nptr, keys % nnodes, self.indices)
         self._free = np.ones(ndof, bool)
         self._free[constrained] = False
-        self.positions = [self._block_positions(b.astype(np.int64), nnodes) for b in blocks]
+        self._blocks = [(np.asarray(b), self._offsets(np.asarray(b, np.int64), nnodes))
+                        for b in blocks]
         cons = np.asarray(constrained, np.int64)
-        self.diag_constrained = self._positions(cons // 3, cons % 3, cons // 3, cons % 3, nnodes)
+        self._diag_constrained = self._positions(cons // 3, cons % 3, cons // 3, cons % 3,
+                                                 nnodes)
 
     def _positions(self, s, i, t, k, nnodes):
         q = np.searchsorted(self._keys, s * nnodes + t)
         return 9 * self._nptr[s] + 3 * self._m[s] * i + 3 * (q - self._nptr[s]) + k
 
-    def _block_positions(self, b, nnodes):
-        """Positions in `data` of every entry of blocks b [nb, m], flattened in the order
-        [nb, m, 3, m, 3] of the block values; constrained rows or columns point to the spare
-        slot `nnz`."""
-        b = np.ascontiguousarray(b, np.int64)
-        q = np.searchsorted(self._keys, b[:, :, None] * nnodes + b[:, None, :])
-        out = np.empty(b.shape[0] * (3 * b.shape[1]) ** 2,   # int32 halves the largest map
-                       np.int32 if self.nnz < np.iinfo(np.int32).max else np.int64)
-        _fill_block_positions(b, q, self._nptr, self._free, self.nnz, out)
-        return out
+    def _offsets(self, b, nnodes):
+        """off [nb, m, m] (int32): the place of node b[e, c] among node b[e, a]'s neighbours."""
+        off = np.empty(b.shape + (b.shape[1],), np.int32)
+        for start in range(0, b.shape[0], 1 << 16):
+            c = b[start:start + (1 << 16)]
+            q = np.searchsorted(self._keys, c[:, :, None] * nnodes + c[:, None, :])
+            off[start:start + len(c)] = q - self._nptr[c][:, :, None]
+        return off
 
-    def matrix(self, values: list[np.ndarray]) -> sps.csr_matrix:
-        """CSR matrix from block values (same order as `blocks`, each [nb, 3m, 3m])."""
-        data = np.zeros(self.nnz + 1)
-        for pos, val in zip(self.positions, values):
-            _scatter(pos, val.ravel(), data)
-        data = data[:self.nnz]
-        data[self.diag_constrained] = 1.0
+    def zeros(self) -> np.ndarray:
+        """A data array [nnz] to sum blocks into."""
+        return np.zeros(self.nnz)
+
+    def add(self, data: np.ndarray, which: int, values: np.ndarray, start: int = 0) -> None:
+        """data += block values [nc, 3m, 3m] of blocks start .. start + nc of block list
+        `which`."""
+        b, off = self._blocks[which]
+        _scatter_blocks(b, off, start, self._nptr, self._free, values, data)
+
+    def matrix(self, data: np.ndarray) -> sps.csr_matrix:
+        """The CSR matrix of summed `data` (taken over), with the constrained diagonal set."""
+        data[self._diag_constrained] = 1.0
         return sps.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))

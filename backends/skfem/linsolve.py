@@ -65,21 +65,49 @@ class SuperLUSolver:
 
 
 class PyamgKrylov:
-    """Smoothed-aggregation AMG (pyamg; 3x3 nodal blocks, near-null space B [3N,6]) as the
-    preconditioner of CG (`symmetric`) or GMRES: `build` and `krylov` of
-    `netdsl.mechanics.linear.IterativeSolver`."""
+    """Smoothed-aggregation AMG (pyamg) as the preconditioner of CG (`symmetric`) or GMRES:
+    `build` and `krylov` of `netdsl.mechanics.linear.IterativeSolver`.
+
+    The hierarchy is built from the symmetric part of the matrix in 3x3 nodal blocks with the
+    near-null space B [3N,6] (aggregation by `THETA`-strong couplings, Jacobi-smoothed
+    prolongation); one V-cycle smooths with a forward Gauss–Seidel sweep before the coarse
+    correction and a backward one after it (a symmetric preconditioner for CG), on the finest
+    level with the matrix of the solve itself (the hierarchy may be older), and solves the
+    coarsest level by LU. OpenBLAS runs single-threaded inside: its threads' hand-over costs
+    ~10 ms per vector dot on a busy 2-core machine (a thousand times the dot itself).
+    """
+
+    THETA = 0.0          # strength of connection for the aggregation
+    MAX_COARSE = 1000    # unknowns of the coarsest level at most
 
     def __init__(self, near_null_space: np.ndarray, symmetric: bool):
         self.B, self.symmetric = near_null_space, symmetric
-        self._M = None
+        self._levels, self._coarse = [], None
 
     def build(self, A: sps.csr_matrix) -> None:
         import pyamg
-        Ab = A.tobsr(blocksize=(3, 3))
-        ml = pyamg.smoothed_aggregation_solver(
-            Ab, B=self.B, symmetry="symmetric" if self.symmetric else "nonsymmetric",
-            strength=("symmetric", {"theta": 0.0}), max_coarse=1000)
-        self._M = ml.aspreconditioner(cycle="V")
+        H = A if self.symmetric else ((A + A.T) * 0.5).tocsr()
+        with _blas_single_threaded():
+            ml = pyamg.smoothed_aggregation_solver(
+                H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
+                strength=("symmetric", {"theta": self.THETA}), max_coarse=self.MAX_COARSE,
+                improve_candidates=None, presmoother=None, postsmoother=None)
+            self._levels = [(lv.A.tocsr() if k else None, lv.P.tocsr(), lv.R.tocsr())
+                            for k, lv in enumerate(ml.levels[:-1])]
+            self._coarse = spla.splu(ml.levels[-1].A.tocsc())
+
+    def _cycle(self, k: int, A, b: np.ndarray) -> np.ndarray:
+        """One V-cycle from level k (A its matrix) on b."""
+        from pyamg.relaxation.relaxation import gauss_seidel
+        if k == len(self._levels):
+            return self._coarse.solve(b)
+        _, P, R = self._levels[k]
+        x = np.zeros_like(b)
+        gauss_seidel(A, x, b, sweep="forward")
+        coarse = self._levels[k + 1][0] if k + 1 < len(self._levels) else None
+        x += P @ self._cycle(k + 1, coarse, R @ (b - A @ x))
+        gauss_seidel(A, x, b, sweep="backward")
+        return x
 
     def krylov(self, A: sps.csr_matrix, b: np.ndarray, rtol: float, maxiter: int):
         count = [0]
@@ -87,13 +115,21 @@ class PyamgKrylov:
         def cb(_):
             count[0] += 1
 
-        if self.symmetric:
-            x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=self._M, maxiter=maxiter,
-                              callback=cb)
-        else:
-            x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=self._M, maxiter=maxiter,
-                                 restart=100, callback=cb, callback_type="pr_norm")
+        M = spla.LinearOperator(A.shape, lambda r: self._cycle(0, A, np.ravel(r)), dtype=float)
+        with _blas_single_threaded():
+            if self.symmetric:
+                x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
+                                  callback=cb)
+            else:
+                x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
+                                     restart=100, callback=cb, callback_type="pr_norm")
         return x, count[0], info == 0
+
+
+def _blas_single_threaded():
+    """A context with numpy's BLAS on one thread."""
+    from threadpoolctl import threadpool_limits
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: bool):

@@ -19,6 +19,8 @@ from .linsolve import make_linear_solver, rigid_body_modes
 from .pressure import pressure_kernel, triangle_rule
 from .space import ELEMENTS, LagrangeSpace, det3
 
+CHUNK = 4096        # elements whose tangents are made before they are summed into the matrix
+
 
 class GrowthMechanics(solver.GrowthMechanics):
     """Growth-driven finite-strain equilibrium on a tetrahedral mesh (`netdsl.mechanics.solver`).
@@ -82,7 +84,7 @@ class SkfemDiscretization:
             symmetric=not self.has_pressure)
         ne, nq = sp_.wdx.shape
         nd = sp_.edofs.shape[1]
-        self._re, self._ke = np.empty((ne, nd)), np.empty((ne, nd, nd))
+        self._re, self._ke = np.empty((ne, nd)), np.empty((min(ne, CHUNK), nd, nd))
         self._jmin = np.empty(ne)
         self._qc = np.empty((ne, nq, 2))   # J, tr σ at the quadrature points of the last assembly
         self._qc_at = None                  # the displacement array they belong to
@@ -112,19 +114,14 @@ class SkfemDiscretization:
 
     # -- assembly ---------------------------------------------------------------------------
     def assemble(self, u: np.ndarray, tangent: bool = True):
-        """Residual R[3N] (N, zero on constrained dofs), tangent CSR (or None), min det F."""
+        """Residual R[3N] (N, zero on constrained dofs), tangent CSR (or None), min det F.
+        The element tangents are made and summed into the matrix CHUNK elements at a time."""
         sp_ = self.space
-        self._kernels.element_kernel(sp_.dN, sp_.wdx, u.reshape(-1, 3), sp_.sdofs, self._G,
-                                     self._Jg, self._p, self._fa, self._fb, tangent, self._re,
-                                     self._ke, self._jmin, self._qc)
-        if self._mixed:
-            pe, kv = self.element_pressure(self._qc[:, :, 0])
-            self._qc[:, :, 1] += 3 * pe[:, None]
-            self._kernels.volumetric_kernel(sp_.dN, sp_.wdx, u.reshape(-1, 3), sp_.sdofs, pe,
-                                            kv, tangent, self._re, self._ke)
+        data = self._pattern.zeros() if tangent else None
+        for start in range(0, len(sp_.sdofs), CHUNK):
+            self._assemble_chunk(u, slice(start, start + CHUNK), tangent, data)
         self._qc_at = u
         R = np.bincount(sp_.edofs.ravel(), self._re.ravel(), minlength=sp_.ndof)
-        blocks = [self._ke]
         if self.has_pressure and self.pressure != 0.0:
             x = self._pX + u[self._pdofs].reshape(self._pX.shape)
             nf, nd = self._pdofs.shape
@@ -132,10 +129,28 @@ class SkfemDiscretization:
             phi, dphi, w = self._prule
             pressure_kernel(x, self._psign, phi, dphi, w, self.pressure, tangent, rf, kf)
             R += np.bincount(self._pdofs.ravel(), rf.ravel(), minlength=sp_.ndof)
-            blocks.append(kf)
+            if tangent:
+                self._pattern.add(data, 1, kf)
         R[self.constrained] = 0.0
-        Kmat = self._pattern.matrix(blocks) if tangent else None
+        Kmat = self._pattern.matrix(data) if tangent else None
         return R, Kmat, float(self._jmin.min())
+
+    def _assemble_chunk(self, u: np.ndarray, e: slice, tangent: bool, data) -> None:
+        """Element residuals, J and tr σ of the elements e (a slice) into self._re, _jmin,
+        _qc; with `tangent` their tangents summed into data."""
+        sp_ = self.space
+        ke = self._ke[:len(sp_.sdofs[e])]
+        self._kernels.element_kernel(sp_.dN[e], sp_.wdx[e], u.reshape(-1, 3), sp_.sdofs[e],
+                                     self._G[e], self._Jg[e], self._p, self._fa[e],
+                                     self._fb[e], tangent, self._re[e], ke, self._jmin[e],
+                                     self._qc[e])
+        if self._mixed:
+            pe, kv = self.element_pressure(self._qc[e, :, 0], e)
+            self._qc[e, :, 1] += 3 * pe[:, None]
+            self._kernels.volumetric_kernel(sp_.dN[e], sp_.wdx[e], u.reshape(-1, 3),
+                                            sp_.sdofs[e], pe, kv, tangent, self._re[e], ke)
+        if tangent:
+            self._pattern.add(data, 0, ke, e.start)
 
     @property
     def mixed(self) -> bool:
@@ -146,12 +161,13 @@ class SkfemDiscretization:
         """p_e [ne] (MPa) of the mixed formulation at the displacement u."""
         return self.element_pressure(det3(self.space.gradient_at(self.space.basis, u)))[0]
 
-    def element_pressure(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The mixed formulation's p_e = U'(Θ_e) (MPa) and U''(Θ_e) / V_e (MPa/mm³) [ne] from
-        det F at the mechanics quadrature points J[ne,nq]: Θ_e = ∫ J dX / V_e, V_e = ∫ Jg dX
-        (zero pressure where Θ_e ≤ 0: such a state has det F ≤ 0 and is inadmissible)."""
-        w = self.space.wdx
-        V = (w * self._Jg).sum(axis=1)
+    def element_pressure(self, J: np.ndarray, e: slice = slice(None)):
+        """The mixed formulation's p_e = U'(Θ_e) (MPa) and U''(Θ_e) / V_e (MPa/mm³) of the
+        elements e (a slice; all by default) from det F at their mechanics quadrature points
+        J[ne,nq]: Θ_e = ∫ J dX / V_e, V_e = ∫ Jg dX (zero pressure where Θ_e ≤ 0: such a state
+        has det F ≤ 0 and is inadmissible)."""
+        w = self.space.wdx[e]
+        V = (w * self._Jg[e]).sum(axis=1)
         theta = (w * J).sum(axis=1) / V
         _, dU, d2U = material.volumetric_derivatives(self.kinematics.law,
                                                      np.where(theta > 0, theta, 1.0), self._p)
