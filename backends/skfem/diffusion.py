@@ -3,7 +3,11 @@
 Backward Euler with zero-flux boundaries and a lumped P1 mass:
     (M_L + dt D_i K) c_i^{n+1} = M_L c_i^*      for each diffusing species i.
 K is upwinded (`netdsl.chemistry.positivity`), so the update keeps c >= 0 on every mesh, and conserves
-1^T M_L c exactly (K has zero row sums). One sparse LU per (species, dt), the latest reused.
+1^T M_L c exactly (K has zero row sums). `linear` (`netdsl.mechanics.linear`): "direct" keeps one
+sparse LU per (species, dt), the latest reused; "amg" one smoothed-aggregation hierarchy (pyamg)
+per (species, dt) preconditioning CG from the previous c to a relative residual of `RTOL`, then
+a uniform shift restores 1^T M_L c to rounding (positivity holds to the tolerance); "auto" picks
+by the vertex count (`netdsl.mechanics.linear.resolve`, scalar P1 systems factor fast).
 """
 
 from __future__ import annotations
@@ -17,9 +21,13 @@ from skfem import Basis, BilinearForm, ElementTetP1, MeshTet, asm
 from skfem.helpers import dot, grad
 
 from netdsl.chemistry.positivity import upwinded_stiffness
+from netdsl.mechanics import linear as linear_choice
+
+from .linsolve import blas_single_threaded
 
 
-KEEP = 6        # factorizations kept per species (TR-BDF2 with error control: 3 per step size)
+KEEP = 6        # solvers kept per species (TR-BDF2 with error control: 3 per step size)
+RTOL = 1e-10    # relative residual of an "amg" solve
 
 
 @BilinearForm
@@ -45,26 +53,41 @@ class Diffusion:
                                 shape=K.shape)
         self.mass = np.asarray(asm(_mass, basis).sum(axis=1)).ravel()   # lumped, mm^3
         self.D = np.asarray(D, dtype=float)
-        self._lu: OrderedDict[tuple[int, float], object] = OrderedDict()
+        self.linear = linear_choice.resolve(linear, len(self.mass), True)
+        self._solvers: OrderedDict[tuple[int, float], object] = OrderedDict()
 
-    def _factor(self, i: int, dt: float):
-        """The LU of M_L + dt D_i K; the last `KEEP` are kept (variable steps make new ones)."""
+    def _solver(self, i: int, dt: float):
+        """The LU (or pyamg hierarchy) of M_L + dt D_i K; the last `KEEP` per species are kept
+        (variable steps make new ones)."""
         key = (i, dt)
-        if key in self._lu:
-            self._lu.move_to_end(key)
+        if key in self._solvers:
+            self._solvers.move_to_end(key)
         else:
             A = sps.diags(self.mass) + self.K * (dt * self.D[i])
-            self._lu[key] = spla.splu(A.tocsc())
-            while len(self._lu) > KEEP * len(self.D):
-                self._lu.popitem(last=False)
-        return self._lu[key]
+            self._solvers[key] = spla.splu(A.tocsc()) if self.linear == "direct" else _amg(A)
+            while len(self._solvers) > KEEP * len(self.D):
+                self._solvers.popitem(last=False)
+        return self._solvers[key]
 
     def step(self, c: np.ndarray, dt: float) -> np.ndarray:
         out = np.empty_like(c)
         for i in range(c.shape[1]):
-            out[:, i] = self._factor(i, dt).solve(self.mass * c[:, i])
+            solver, b = self._solver(i, dt), self.mass * c[:, i]
+            if self.linear == "direct":
+                out[:, i] = solver.solve(b)
+                continue
+            with blas_single_threaded():
+                x = solver.solve(b, x0=c[:, i], tol=RTOL, accel="cg", maxiter=500)
+            out[:, i] = x + (b.sum() - self.mass @ x) / self.mass.sum()
         return out
 
     def total(self, c: np.ndarray) -> np.ndarray:
         """Integral of each species over the reference domain, [nd]."""
         return self.mass @ c
+
+
+def _amg(A: sps.spmatrix):
+    """pyamg's smoothed-aggregation hierarchy of the SPD matrix A."""
+    import pyamg
+    with blas_single_threaded():
+        return pyamg.smoothed_aggregation_solver(A.tocsr(), symmetry="symmetric")

@@ -87,7 +87,7 @@ class PyamgKrylov:
     def build(self, A: sps.csr_matrix) -> None:
         import pyamg
         H = A if self.symmetric else ((A + A.T) * 0.5).tocsr()
-        with _blas_single_threaded():
+        with blas_single_threaded():
             ml = pyamg.smoothed_aggregation_solver(
                 H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
                 strength=("symmetric", {"theta": self.THETA}), max_coarse=self.MAX_COARSE,
@@ -116,7 +116,7 @@ class PyamgKrylov:
             count[0] += 1
 
         M = spla.LinearOperator(A.shape, lambda r: self._cycle(0, A, np.ravel(r)), dtype=float)
-        with _blas_single_threaded():
+        with blas_single_threaded():
             if self.symmetric:
                 x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
                                   callback=cb)
@@ -126,7 +126,7 @@ class PyamgKrylov:
         return x, count[0], info == 0
 
 
-def _blas_single_threaded():
+def blas_single_threaded():
     """A context with numpy's BLAS on one thread."""
     from threadpoolctl import threadpool_limits
     return threadpool_limits(limits=1, user_api="blas")
