@@ -94,7 +94,7 @@ class SkfemDiscretization:
         self._fa, self._fb = np.empty((ne, nq, 3)), np.empty((ne, nq, 3))   # grown: Fg a0, Fg b0
         self._fill_growth(np.ones(ne * nq))
         self.theta = np.ones(len(self._points))
-        self._volume_basis = self._extremes_bases = None
+        self._volume_rule = None
 
     def _dirichlet_dofs(self, facets, rollers, fixed):
         dofs = []
@@ -231,7 +231,7 @@ class SkfemDiscretization:
                     q[:, :, 1] += 3 * self.element_pressure(q[:, :, 0])[0][:, None]
             v = sp_.lumped_projection(q)
             return {"J": v[:, 0], "tr_sigma": v[:, 1]}
-        F = sp_.gradient_at(sp_.basis, u)                       # [ne,nq,3,3]
+        F = sp_.gradient_at(self.space.basis, u)                     # [ne,nq,3,3]
         P = np.empty_like(F)
         self._kernels.stress_fill(F.reshape(-1, 3, 3), self._G.reshape(-1, 3, 3),
                                   self._Jg.reshape(-1), self._p, self._fa.reshape(-1, 3),
@@ -248,15 +248,16 @@ class SkfemDiscretization:
 
     def point_values(self, u: np.ndarray) -> np.ndarray:
         """J, Jg, θ, tr σ in every element at its four vertices and quadrature points."""
-        if self._extremes_bases is None:
-            X, W = self.space.basis.X, self.space.basis.W
-            corners = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
-                                [0.0, 0.0, 0.0, 1.0]])
-            rule = (np.hstack([corners, X]), np.concatenate([np.zeros(4), W]))
-            mesh = self.space.mesh
-            self._extremes_bases = (Basis(mesh, ELEMENTS[self.space.order](), quadrature=rule),
-                                    Basis(mesh, ELEMENTS[1](), quadrature=rule))
-        b, b1 = self._extremes_bases
+        X, W = self.space.basis.X, self.space.basis.W
+        corners = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        rule = (np.hstack([corners, X]), np.concatenate([np.zeros(4), W]))
+        pe = self.element_pressure(det3(self.space.gradient_at(self.space.basis, u)))[0] if self._mixed else None
+        return np.concatenate([self._point_values(u, pe, *chunk)
+                               for chunk in self.space.chunks("extremes", rule)])
+
+    def _point_values(self, u, pe, e, b, b1, dN) -> np.ndarray:
+        """`point_values` of the elements e (a slice) from their bases b, b1 and gradients dN
+        at the points (`LagrangeSpace.chunks`); pe [ne] the mixed pressure (or None)."""
         phi = np.stack([np.asarray(b1.basis[k][0]) for k in range(4)], axis=-1)
         theta = np.einsum("eqk,ek->eq", phi, self.theta[b1.element_dofs.T])
         ne, nm = theta.shape
@@ -267,12 +268,10 @@ class SkfemDiscretization:
         self._grow(np.ascontiguousarray(theta.ravel()), n, a0, b0, Gp, G.reshape(-1, 3, 3),
                    Jg.reshape(-1), fa, fb)
         q = np.empty((ne, nm, 2))
-        self._kernels.coupling_fill(self.space.kept_gradients(b), u.reshape(-1, 3),
-                                    self.space.sdofs, G, Jg, self._p,
+        self._kernels.coupling_fill(dN, u.reshape(-1, 3), self.space.sdofs[e], G, Jg, self._p,
                                     fa.reshape(ne, nm, 3), fb.reshape(ne, nm, 3), q)
-        if self._mixed:
-            J = det3(self.space.gradient_at(self.space.basis, u))
-            q[:, :, 1] += 3 * self.element_pressure(J)[0][:, None]
+        if pe is not None:
+            q[:, :, 1] += 3 * pe[e][:, None]
         return np.stack([q[..., 0], Jg, theta, q[..., 1]], axis=-1).reshape(-1, 4)
 
     def reduce(self, lo, hi):
@@ -280,8 +279,11 @@ class SkfemDiscretization:
 
     def volume(self, u: np.ndarray) -> float:
         """Deformed volume ∫ det F dV (mm³), exact for P1/P2 displacements (degree-3 rule)."""
-        if self._volume_basis is None:
-            self._volume_basis = Basis(self.space.mesh, ELEMENTS[self.space.order](),
-                                       intorder=3)
-        b = self._volume_basis
-        return float((det3(self.space.gradient_at(b, u)) * b.dx).sum())
+        if self._volume_rule is None:
+            b = Basis(self.space.mesh, ELEMENTS[self.space.order](), intorder=3,
+                      elements=np.array([0]))
+            self._volume_rule = (b.X, b.W)
+        sp_ = self.space
+        parts = [det3(sp_.gradient_at(dN, u, e)) * b.dx
+                 for e, b, _, dN in sp_.chunks("volume", self._volume_rule)]
+        return float(np.concatenate(parts).sum())

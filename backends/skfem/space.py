@@ -11,6 +11,7 @@ import scipy.sparse as sps
 from skfem import Basis, ElementTetP1, ElementTetP2, MeshTet
 
 ELEMENTS = {1: ElementTetP1, 2: ElementTetP2}
+CHUNK = 32768       # elements per basis of `LagrangeSpace.chunks`
 
 
 def det3(F: np.ndarray) -> np.ndarray:
@@ -53,7 +54,7 @@ class LagrangeSpace:
         self.vertex_dofs = self.basis.nodal_dofs[0].copy()
         self._edge_keys = None
         self._projector = None
-        self._other_gradients: dict[int, tuple[Basis, np.ndarray]] = {}
+        self._kept: dict[str, list] = {}
 
     @staticmethod
     def _gradients(basis: Basis) -> np.ndarray:
@@ -65,21 +66,35 @@ class LagrangeSpace:
         node order (the same for every basis on this mesh and element)."""
         return np.ascontiguousarray(u.reshape(-1, 3)[self.sdofs])
 
-    def gradient_at(self, basis: Basis, u: np.ndarray) -> np.ndarray:
-        """F[ne,nq,3,3] = I + ∇u at `basis`'s quadrature points for vector dofs u[3N]
-        (`basis` this space's or one on the same mesh and element; its gradients are kept)."""
-        ue = self.element_displacements(u)                    # [ne,n,3]
-        dN = self.dN if basis is self.basis else self.kept_gradients(basis)
+    def gradient_at(self, at, u: np.ndarray, e: slice = slice(None)) -> np.ndarray:
+        """F[ne,nq,3,3] = I + ∇u of the elements e (a slice; all by default) for vector dofs
+        u[3N]: at this space's quadrature points (`at` is `basis`) or where `at` holds the
+        elements' gradients dN [ne,nq,n,3] (1/mm; `chunks`)."""
+        ue = np.ascontiguousarray(u.reshape(-1, 3)[self.sdofs[e]])        # [ne,n,3]
+        dN = self.dN[e] if at is self.basis else at
         grad = np.matmul(ue.transpose(0, 2, 1)[:, None], dN)  # [ne,1,3,n] @ [ne,nq,n,3]
         grad += np.eye(3)
         return grad
 
-    def kept_gradients(self, basis: Basis) -> np.ndarray:
-        """dN[ne,nq,n,3] (1/mm) of `basis` (one on this space's mesh and element), built once."""
-        kept = self._other_gradients
-        if id(basis) not in kept:
-            kept[id(basis)] = (basis, self._gradients(basis))   # holding the basis keeps its id
-        return kept[id(basis)][1]
+    def chunks(self, key: str, rule: tuple[np.ndarray, np.ndarray]):
+        """[(elements slice, P1/P2 basis, P1 basis, gradients dN [ne,nq,n,3])] at the
+        quadrature `rule` (points [3, nq], weights [nq]) over chunks of at most CHUNK elements;
+        kept under `key` when one chunk covers the mesh (the memory of a large mesh stays that
+        of one chunk, a small one builds them once)."""
+        if key in self._kept:
+            return self._kept[key]
+        ne = len(self.sdofs)
+        out = []
+        for start in range(0, ne, CHUNK):
+            idx = np.arange(start, min(ne, start + CHUNK))
+            b = Basis(self.mesh, ELEMENTS[self.order](), mapping=self.basis.mapping,
+                      quadrature=rule, elements=idx, dofs=self.basis.dofs)
+            b1 = Basis(self.mesh, ElementTetP1(), mapping=self.basis.mapping, quadrature=rule,
+                       elements=idx)
+            out.append((slice(start, start + CHUNK), b, b1, self._gradients(b)))
+        if len(out) == 1:
+            self._kept[key] = out
+        return out
 
     def facet_ids(self, tris: np.ndarray) -> np.ndarray:
         """scikit-fem facet index of each vertex triple tris[nf,3]; raises ValueError if absent."""

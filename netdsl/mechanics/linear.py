@@ -82,26 +82,25 @@ class IterativeSolver:
         self._build, self._krylov = build, krylov
         self._rate = None           # iterations per decade of the first solve after a build
         self._stale = True          # build before the next solve
+        self._first = False         # the next solve is the first after a build
 
     def solve(self, K, b: np.ndarray, rtol: float) -> np.ndarray:
         """x with ‖b − K x‖ ≤ rtol·‖b‖; raises SolverError when even a fresh preconditioner
         does not get there in MAX_ITERATIONS."""
-        fresh = self._stale
-        if fresh:
+        if self._stale:
             self.build(K)
         x, its, ok = self._krylov(K, b, rtol, MAX_ITERATIONS)
         self.record.krylov += its
-        if not ok and not fresh:
+        if not ok and not self._first:
             self.build(K)
-            fresh = True
             x, its, ok = self._krylov(K, b, rtol, MAX_ITERATIONS)
             self.record.krylov += its
         if not ok:
             raise SolverError(f"{self.record.name}: no convergence to a relative residual of "
                               f"{rtol:.1e} in {MAX_ITERATIONS} iterations")
         rate = its / max(1.0, -math.log10(rtol))
-        if fresh:
-            self._rate = rate
+        if self._first:
+            self._rate, self._first = rate, False
         elif rate > REBUILD_RATIO * max(self._rate, 1.0):
             self._stale = True
         return x
@@ -112,4 +111,4 @@ class IterativeSolver:
         self._build(K)
         self.record.setups += 1
         self.record.setup_time += time.perf_counter() - t0
-        self._stale = False
+        self._stale, self._first = False, True
