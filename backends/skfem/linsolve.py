@@ -92,7 +92,7 @@ class PyamgKrylov:
                 H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
                 strength=("symmetric", {"theta": self.THETA}), max_coarse=self.MAX_COARSE,
                 improve_candidates=None, presmoother=None, postsmoother=None)
-            self._levels = [(lv.A.tocsr() if k else None, lv.P.tocsr(), lv.R.tocsr())
+            self._levels = [(lv.A.tocsr() if k else None, lv.P, lv.R)
                             for k, lv in enumerate(ml.levels[:-1])]
             self._coarse = spla.splu(ml.levels[-1].A.tocsc())
 
