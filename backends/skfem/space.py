@@ -11,7 +11,7 @@ import scipy.sparse as sps
 from skfem import Basis, ElementTetP1, ElementTetP2, MeshTet
 
 ELEMENTS = {1: ElementTetP1, 2: ElementTetP2}
-CHUNK = 32768       # elements per basis of `LagrangeSpace.chunks`
+CHUNK = 65536       # elements per basis of `LagrangeSpace.chunks` (the built-in fine meshes: one)
 
 
 def det3(F: np.ndarray) -> np.ndarray:
