@@ -4,9 +4,10 @@ iterative solve.
 "pardiso"  MKL PARDISO through pypardiso (direct: LDLᵀ of the symmetric part, mtype −2),
            factored in single precision. "direct" where MKL loads.
 "superlu"  scipy SuperLU (direct; "direct" without MKL, slow beyond ~30k dofs).
-"amg"      pyamg smoothed aggregation (3x3 nodal blocks, rigid-body near-null space from the
-           P2 node coordinates) preconditioning CG (symmetric tangent) or GMRES (a follower
-           pressure makes the tangent nonsymmetric), under netdsl.mechanics.linear's policy.
+"amg"      one V-cycle of a pyamg smoothed-aggregation hierarchy (3x3 nodal blocks, rigid-body
+           near-null space from the P2 node coordinates; Gauss–Seidel smoothing) preconditioning
+           CG (symmetric tangent) or GMRES (a follower pressure makes the tangent
+           nonsymmetric), under netdsl.mechanics.linear's policy (docs/theory.md §7.4).
 """
 
 from __future__ import annotations
