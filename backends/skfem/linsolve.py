@@ -6,7 +6,7 @@ iterative solve.
 "superlu"  scipy SuperLU (direct; "direct" without MKL, slow beyond ~30k dofs).
 "amg"      one V-cycle of a pyamg smoothed-aggregation hierarchy (3x3 nodal blocks, rigid-body
            near-null space from the P2 node coordinates; Gauss–Seidel smoothing) preconditioning
-           CG (symmetric tangent) or GMRES (a follower pressure makes the tangent
+           CG (symmetric tangent) or GMRES (where a follower pressure makes the tangent
            nonsymmetric), under netdsl.mechanics.linear's policy (docs/theory.md §7.4).
 """
 
@@ -66,8 +66,11 @@ class SuperLUSolver:
 
 
 class PyamgKrylov:
-    """Smoothed-aggregation AMG (pyamg) as the preconditioner of CG (`symmetric`) or GMRES:
-    `build` and `krylov` of `netdsl.mechanics.linear.IterativeSolver`.
+    """Smoothed-aggregation AMG (pyamg) as the preconditioner of CG or GMRES: `build` and
+    `krylov` of `netdsl.mechanics.linear.IterativeSolver`. CG when the matrix is `symmetric`
+    by construction or, checked at each build, to `SYMMETRY` relative (a follower pressure on
+    a closed or supported surface), else GMRES; `record.name` (the solver's LinearRecord, when
+    set) says which ("amg-cg", "amg-gmres").
 
     The hierarchy is built from the symmetric part of the matrix in 3x3 nodal blocks with the
     near-null space B [3N,6] (aggregation by `THETA`-strong couplings, Jacobi-smoothed
@@ -80,14 +83,22 @@ class PyamgKrylov:
 
     THETA = 0.0          # strength of connection for the aggregation
     MAX_COARSE = 1000    # unknowns of the coarsest level at most
+    SYMMETRY = 1e-12     # max |A - Aᵀ| / max |A| below which CG is used
 
     def __init__(self, near_null_space: np.ndarray, symmetric: bool):
-        self.B, self.symmetric = near_null_space, symmetric
+        self.B, self.symmetric, self.record = near_null_space, symmetric, None
+        self._cg = symmetric
         self._levels, self._coarse = [], None
 
     def build(self, A: sps.csr_matrix) -> None:
         import pyamg
-        H = A if self.symmetric else ((A + A.T) * 0.5).tocsr()
+        H = A
+        if not self.symmetric:
+            skew = abs(A - A.T).max()
+            self._cg = skew <= self.SYMMETRY * abs(A).max()
+            H = A if self._cg else ((A + A.T) * 0.5).tocsr()
+        if self.record is not None:
+            self.record.name = "amg-cg" if self._cg else "amg-gmres"
         with blas_single_threaded():
             ml = pyamg.smoothed_aggregation_solver(
                 H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
@@ -118,7 +129,7 @@ class PyamgKrylov:
 
         M = spla.LinearOperator(A.shape, lambda r: self._cycle(0, A, np.ravel(r)), dtype=float)
         with blas_single_threaded():
-            if self.symmetric:
+            if self._cg:
                 x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
                                   callback=cb)
             else:
@@ -138,7 +149,8 @@ def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: boo
     `unknowns`) or one of `available_solvers()`. A direct solver has factor/update/solve and
     record = its LinearRecord; "amg" gives a netdsl.mechanics.linear.IterativeSolver (record =
     its .record) on `near_null_space()` (a callable giving B [3N,6]); `symmetric`: CG, else
-    GMRES (a direct solver factors the symmetric part for LDLᵀ either way)."""
+    CG or GMRES as each build finds the matrix (a direct solver factors the symmetric part for
+    LDLᵀ either way)."""
     if name in linear.CHOICES:
         name = linear.resolve(name, unknowns, pardiso.available())
         name = direct_name() if name == "direct" else name
@@ -150,6 +162,7 @@ def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: boo
         amg = PyamgKrylov(near_null_space(), symmetric)
         solver = linear.IterativeSolver("amg-cg" if symmetric else "amg-gmres", amg.build,
                                         amg.krylov)
+        amg.record = solver.record
         return solver, solver.record
     else:
         raise ValueError(f"unknown linear solver {name!r}; choose one of "

@@ -82,6 +82,19 @@ def test_amg_gmres_solves_a_tangent_with_a_follower_pressure():
     assert record.name == "amg-gmres" and record.krylov <= 60
 
 
+def test_amg_uses_cg_while_a_tangent_with_a_pressure_surface_is_symmetric():
+    disc, K, R = grown_tangent("x1", 0.0)          # the surface carries no pressure
+    free = np.ones(disc.space.ndof, bool)
+    free[disc.constrained] = False
+    solver, record = make_linear_solver("amg", disc.space.ndof,
+                                        lambda: rigid_body_modes(disc.space.coords, free),
+                                        symmetric=False)
+    assert record.name == "amg-gmres"
+    x = solver.solve(K, R, 1e-8)
+    assert np.linalg.norm(K @ x - R) <= 1e-8 * np.linalg.norm(R)
+    assert record.name == "amg-cg"
+
+
 def test_a_graft_scene_with_amg_agrees_with_the_direct_solver(tmp_path):
     scene = "models/graft_case1.toml"
     settings = {"mesh.divisions": [4, 4, 7], "time.end": 2.0}
