@@ -7,7 +7,8 @@ K is upwinded (`netdsl.chemistry.positivity`), so the update keeps c >= 0 on eve
 sparse LU per (species, dt), the latest reused; "amg" one smoothed-aggregation hierarchy (pyamg)
 per (species, dt) preconditioning CG from the previous c to a relative residual of `RTOL`, then
 a uniform shift restores 1^T M_L c to rounding (positivity holds to the tolerance); "auto" picks
-by the vertex count (`netdsl.mechanics.linear.resolve`, scalar P1 systems factor fast).
+by the vertex count (`netdsl.mechanics.linear.resolve` with SuperLU as the direct solver: one
+factorization took 2.0 s at 28k vertices and 42 s at 109k, a hierarchy 0.07 s and 0.2 s).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class Diffusion:
                                 shape=K.shape)
         self.mass = np.asarray(asm(_mass, basis).sum(axis=1)).ravel()   # lumped, mm^3
         self.D = np.asarray(D, dtype=float)
-        self.linear = linear_choice.resolve(linear, len(self.mass), True)
+        self.linear = linear_choice.resolve(linear, len(self.mass), False)
         self._solvers: OrderedDict[tuple[int, float], object] = OrderedDict()
 
     def _solver(self, i: int, dt: float):

@@ -128,3 +128,7 @@ def test_diffusion_with_amg_agrees_with_the_direct_solver_and_conserves_mass():
     assert np.abs(ca - cd).max() <= 100 * RTOL * np.abs(cd).max()
     np.testing.assert_allclose(amg.total(ca), total, rtol=1e-13, atol=0)
     assert Diffusion(mesh.points, mesh.tets, D).linear == "direct"      # auto at this size
+    big = graft_mesh(20, 20, 60)                                          # 26,901 vertices
+    assert Diffusion(big.points, big.tets, D[:1]).linear == "direct"
+    bigger = graft_mesh(20, 20, 70)                                       # 31,311 vertices
+    assert Diffusion(bigger.points, bigger.tets, D[:1]).linear == "amg"
