@@ -4,9 +4,10 @@ iterative solve.
 "pardiso"  MKL PARDISO through pypardiso (direct: LDLᵀ of the symmetric part, mtype −2),
            factored in single precision. "direct" where MKL loads.
 "superlu"  scipy SuperLU (direct; "direct" without MKL, slow beyond ~30k dofs).
-"amg"      pyamg smoothed aggregation (3x3 nodal blocks, rigid-body near-null space from the
-           P2 node coordinates) preconditioning CG (symmetric tangent) or GMRES (a follower
-           pressure makes the tangent nonsymmetric), under netdsl.mechanics.linear's policy.
+"amg"      one V-cycle of a pyamg smoothed-aggregation hierarchy (3x3 nodal blocks, rigid-body
+           near-null space from the P2 node coordinates; Gauss–Seidel smoothing) preconditioning
+           CG (symmetric tangent) or GMRES (where a follower pressure makes the tangent
+           nonsymmetric), under netdsl.mechanics.linear's policy (docs/theory.md §7.4).
 """
 
 from __future__ import annotations
@@ -65,21 +66,60 @@ class SuperLUSolver:
 
 
 class PyamgKrylov:
-    """Smoothed-aggregation AMG (pyamg; 3x3 nodal blocks, near-null space B [3N,6]) as the
-    preconditioner of CG (`symmetric`) or GMRES: `build` and `krylov` of
-    `netdsl.mechanics.linear.IterativeSolver`."""
+    """Smoothed-aggregation AMG (pyamg) as the preconditioner of CG or GMRES: `build` and
+    `krylov` of `netdsl.mechanics.linear.IterativeSolver`. CG when the matrix is `symmetric`
+    by construction or, checked at each build, to `SYMMETRY` relative (a follower pressure on
+    a closed or supported surface), else GMRES; `record.name` (the solver's LinearRecord, when
+    set) says which ("amg-cg", "amg-gmres").
+
+    The hierarchy is built from the symmetric part of the matrix in 3x3 nodal blocks with the
+    near-null space B [3N,6] (aggregation by `THETA`-strong couplings, Jacobi-smoothed
+    prolongation); one V-cycle smooths with a forward Gauss–Seidel sweep before the coarse
+    correction and a backward one after it (a symmetric preconditioner for CG), on the finest
+    level with the matrix of the solve itself (the hierarchy may be older), and solves the
+    coarsest level by LU. OpenBLAS runs single-threaded inside: its threads' hand-over costs
+    ~10 ms per vector dot on a busy 2-core machine (a thousand times the dot itself).
+    """
+
+    THETA = 0.0          # strength of connection for the aggregation
+    MAX_COARSE = 1000    # unknowns of the coarsest level at most
+    SYMMETRY = 1e-12     # max |A - Aᵀ| / max |A| below which CG is used
 
     def __init__(self, near_null_space: np.ndarray, symmetric: bool):
-        self.B, self.symmetric = near_null_space, symmetric
-        self._M = None
+        self.B, self.symmetric, self.record = near_null_space, symmetric, None
+        self._cg = symmetric
+        self._levels, self._coarse = [], None
 
     def build(self, A: sps.csr_matrix) -> None:
         import pyamg
-        Ab = A.tobsr(blocksize=(3, 3))
-        ml = pyamg.smoothed_aggregation_solver(
-            Ab, B=self.B, symmetry="symmetric" if self.symmetric else "nonsymmetric",
-            strength=("symmetric", {"theta": 0.0}), max_coarse=1000)
-        self._M = ml.aspreconditioner(cycle="V")
+        H = A
+        if not self.symmetric:
+            skew = abs(A - A.T).max()
+            self._cg = skew <= self.SYMMETRY * abs(A).max()
+            H = A if self._cg else ((A + A.T) * 0.5).tocsr()
+        if self.record is not None:
+            self.record.name = "amg-cg" if self._cg else "amg-gmres"
+        with blas_single_threaded():
+            ml = pyamg.smoothed_aggregation_solver(
+                H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
+                strength=("symmetric", {"theta": self.THETA}), max_coarse=self.MAX_COARSE,
+                improve_candidates=None, presmoother=None, postsmoother=None)
+            self._levels = [(lv.A.tocsr() if k else None, lv.P, lv.R)
+                            for k, lv in enumerate(ml.levels[:-1])]
+            self._coarse = spla.splu(ml.levels[-1].A.tocsc())
+
+    def _cycle(self, k: int, A, b: np.ndarray) -> np.ndarray:
+        """One V-cycle from level k (A its matrix) on b."""
+        from pyamg.relaxation.relaxation import gauss_seidel
+        if k == len(self._levels):
+            return self._coarse.solve(b)
+        _, P, R = self._levels[k]
+        x = np.zeros_like(b)
+        gauss_seidel(A, x, b, sweep="forward")
+        coarse = self._levels[k + 1][0] if k + 1 < len(self._levels) else None
+        x += P @ self._cycle(k + 1, coarse, R @ (b - A @ x))
+        gauss_seidel(A, x, b, sweep="backward")
+        return x
 
     def krylov(self, A: sps.csr_matrix, b: np.ndarray, rtol: float, maxiter: int):
         count = [0]
@@ -87,13 +127,21 @@ class PyamgKrylov:
         def cb(_):
             count[0] += 1
 
-        if self.symmetric:
-            x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=self._M, maxiter=maxiter,
-                              callback=cb)
-        else:
-            x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=self._M, maxiter=maxiter,
-                                 restart=100, callback=cb, callback_type="pr_norm")
+        M = spla.LinearOperator(A.shape, lambda r: self._cycle(0, A, np.ravel(r)), dtype=float)
+        with blas_single_threaded():
+            if self._cg:
+                x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
+                                  callback=cb)
+            else:
+                x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
+                                     restart=100, callback=cb, callback_type="pr_norm")
         return x, count[0], info == 0
+
+
+def blas_single_threaded():
+    """A context with numpy's BLAS on one thread."""
+    from threadpoolctl import threadpool_limits
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: bool):
@@ -101,7 +149,8 @@ def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: boo
     `unknowns`) or one of `available_solvers()`. A direct solver has factor/update/solve and
     record = its LinearRecord; "amg" gives a netdsl.mechanics.linear.IterativeSolver (record =
     its .record) on `near_null_space()` (a callable giving B [3N,6]); `symmetric`: CG, else
-    GMRES (a direct solver factors the symmetric part for LDLᵀ either way)."""
+    CG or GMRES as each build finds the matrix (a direct solver factors the symmetric part for
+    LDLᵀ either way)."""
     if name in linear.CHOICES:
         name = linear.resolve(name, unknowns, pardiso.available())
         name = direct_name() if name == "direct" else name
@@ -113,6 +162,7 @@ def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: boo
         amg = PyamgKrylov(near_null_space(), symmetric)
         solver = linear.IterativeSolver("amg-cg" if symmetric else "amg-gmres", amg.build,
                                         amg.krylov)
+        amg.record = solver.record
         return solver, solver.record
     else:
         raise ValueError(f"unknown linear solver {name!r}; choose one of "
