@@ -24,9 +24,6 @@ from skfem.helpers import dot, grad
 from netdsl.chemistry.positivity import upwinded_stiffness
 from netdsl.mechanics import linear as linear_choice
 
-from .linsolve import blas_single_threaded
-
-
 KEEP = 6        # solvers kept per species (TR-BDF2 with error control: 3 per step size)
 RTOL = 1e-10    # relative residual of an "amg" solve
 
@@ -77,8 +74,8 @@ class Diffusion:
             if self.linear == "direct":
                 out[:, i] = solver.solve(b)
                 continue
-            with blas_single_threaded():
-                x = solver.solve(b, x0=c[:, i], tol=RTOL, accel="cg", maxiter=500)
+            linear_choice.single_threaded_blas()
+            x = solver.solve(b, x0=c[:, i], tol=RTOL, accel="cg", maxiter=500)
             out[:, i] = x + (b.sum() - self.mass @ x) / self.mass.sum()
         return out
 
@@ -90,5 +87,5 @@ class Diffusion:
 def _amg(A: sps.spmatrix):
     """pyamg's smoothed-aggregation hierarchy of the SPD matrix A."""
     import pyamg
-    with blas_single_threaded():
-        return pyamg.smoothed_aggregation_solver(A.tocsr(), symmetry="symmetric")
+    linear_choice.single_threaded_blas()
+    return pyamg.smoothed_aggregation_solver(A.tocsr(), symmetry="symmetric")

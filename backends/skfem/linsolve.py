@@ -99,14 +99,14 @@ class PyamgKrylov:
             H = A if self._cg else ((A + A.T) * 0.5).tocsr()
         if self.record is not None:
             self.record.name = "amg-cg" if self._cg else "amg-gmres"
-        with blas_single_threaded():
-            ml = pyamg.smoothed_aggregation_solver(
-                H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
-                strength=("symmetric", {"theta": self.THETA}), max_coarse=self.MAX_COARSE,
-                improve_candidates=None, presmoother=None, postsmoother=None)
-            self._levels = [(lv.A.tocsr() if k else None, lv.P, lv.R)
-                            for k, lv in enumerate(ml.levels[:-1])]
-            self._coarse = spla.splu(ml.levels[-1].A.tocsc())
+        linear.single_threaded_blas()
+        ml = pyamg.smoothed_aggregation_solver(
+            H.tobsr(blocksize=(3, 3)), B=self.B, symmetry="symmetric",
+            strength=("symmetric", {"theta": self.THETA}), max_coarse=self.MAX_COARSE,
+            improve_candidates=None, presmoother=None, postsmoother=None)
+        self._levels = [(lv.A.tocsr() if k else None, lv.P, lv.R)
+                        for k, lv in enumerate(ml.levels[:-1])]
+        self._coarse = spla.splu(ml.levels[-1].A.tocsc())
 
     def _cycle(self, k: int, A, b: np.ndarray) -> np.ndarray:
         """One V-cycle from level k (A its matrix) on b."""
@@ -128,20 +128,14 @@ class PyamgKrylov:
             count[0] += 1
 
         M = spla.LinearOperator(A.shape, lambda r: self._cycle(0, A, np.ravel(r)), dtype=float)
-        with blas_single_threaded():
-            if self._cg:
-                x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
-                                  callback=cb)
-            else:
-                x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
-                                     restart=100, callback=cb, callback_type="pr_norm")
+        linear.single_threaded_blas()
+        if self._cg:
+            x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
+                              callback=cb)
+        else:
+            x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter,
+                                 restart=100, callback=cb, callback_type="pr_norm")
         return x, count[0], info == 0
-
-
-def blas_single_threaded():
-    """A context with numpy's BLAS on one thread."""
-    from threadpoolctl import threadpool_limits
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def make_linear_solver(name: str, unknowns: int, near_null_space, symmetric: bool):

@@ -65,7 +65,7 @@ class SkfemDiscretization:
         self._points = np.asarray(points, float)
         self.space = sp_ = LagrangeSpace(points, tets, setup.quadrature_degree,
                                          setup.element_order)
-        self.constrained = self._dirichlet_dofs(boundary_facets, rollers, fixed)
+        self.constrained = dirichlet_dofs(sp_, boundary_facets, rollers, fixed)
         free = np.ones(sp_.ndof, bool)
         free[self.constrained] = False
         blocks = [sp_.sdofs]
@@ -95,16 +95,6 @@ class SkfemDiscretization:
         self._fill_growth(np.ones(ne * nq))
         self.theta = np.ones(len(self._points))
         self._volume_rule = None
-
-    def _dirichlet_dofs(self, facets, rollers, fixed):
-        dofs = []
-        for name, comp in rollers.items():
-            s = np.unique(self.space.facet_scalar_dofs(facets[name]))
-            dofs.append(3 * s + int(comp))
-        for name in fixed:
-            s = np.unique(self.space.facet_scalar_dofs(facets[name]))
-            dofs.append((3 * s[:, None] + np.arange(3)).ravel())
-        return np.unique(np.concatenate(dofs)) if dofs else np.zeros(0, np.int64)
 
     def zero(self) -> np.ndarray:
         return np.zeros(self.space.ndof)
@@ -200,14 +190,9 @@ class SkfemDiscretization:
 
     def _fill_growth(self, theta_q: np.ndarray) -> None:
         """Fg⁻¹, Jg and the grown fibre directions at the quadrature points from θ there."""
-        self._grow(theta_q, self._n, self._a0, self._b0, self._Gp, self._G.reshape(-1, 3, 3),
-                   self._Jg.reshape(-1), self._fa.reshape(-1, 3), self._fb.reshape(-1, 3))
-
-    def _grow(self, theta, n, a0, b0, Gp, G, Jg, a, b) -> None:
-        """G = Gp Fg⁻¹ [M,3,3], Jg = det Fg / λ [M] and fibres a, b [M,3] (out) at M points
-        from θ, n, a0, b0 and Gp of `Kinematics.natural_directions`."""
-        self._kernels.growth_fill(self.kinematics.kind, theta, n, a0, b0, G, Jg, a, b)
-        self.kinematics.prestretched(Gp, G, Jg)
+        grow(self._kernels, self.kinematics, theta_q, self._n, self._a0, self._b0, self._Gp,
+             self._G.reshape(-1, 3, 3), self._Jg.reshape(-1), self._fa.reshape(-1, 3),
+             self._fb.reshape(-1, 3))
 
     # -- checkpoints and output -------------------------------------------------------------
     def save(self, u: np.ndarray) -> dict:
@@ -251,7 +236,7 @@ class SkfemDiscretization:
         X, W = self.space.basis.X, self.space.basis.W
         corners = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
         rule = (np.hstack([corners, X]), np.concatenate([np.zeros(4), W]))
-        pe = self.element_pressure(det3(self.space.gradient_at(self.space.basis, u)))[0] if self._mixed else None
+        pe = self.element_pressure_at(u) if self._mixed else None
         return np.concatenate([self._point_values(u, pe, *chunk)
                                for chunk in self.space.chunks("extremes", rule)])
 
@@ -265,8 +250,8 @@ class SkfemDiscretization:
         X = np.einsum("eqk,ekd->eqd", phi, self._points[b1.element_dofs.T]).reshape(-1, 3)
         n, a0, b0, Gp = self.kinematics.natural_directions(X)
         fa, fb = np.empty_like(a0), np.empty_like(b0)
-        self._grow(np.ascontiguousarray(theta.ravel()), n, a0, b0, Gp, G.reshape(-1, 3, 3),
-                   Jg.reshape(-1), fa, fb)
+        grow(self._kernels, self.kinematics, np.ascontiguousarray(theta.ravel()), n, a0, b0,
+             Gp, G.reshape(-1, 3, 3), Jg.reshape(-1), fa, fb)
         q = np.empty((ne, nm, 2))
         self._kernels.coupling_fill(dN, u.reshape(-1, 3), self.space.sdofs[e], G, Jg, self._p,
                                     fa.reshape(ne, nm, 3), fb.reshape(ne, nm, 3), q)
@@ -287,3 +272,23 @@ class SkfemDiscretization:
         parts = [det3(sp_.gradient_at(dN, u, e)) * b.dx
                  for e, b, _, dN in sp_.chunks("volume", self._volume_rule)]
         return float(np.concatenate(parts).sum())
+
+
+def dirichlet_dofs(space: LagrangeSpace, facets, rollers, fixed) -> np.ndarray:
+    """The constrained vector dofs (sorted): component `comp` on each roller facet set
+    {name: comp}, all three on each `fixed` facet set."""
+    dofs = []
+    for name, comp in rollers.items():
+        s = np.unique(space.facet_scalar_dofs(facets[name]))
+        dofs.append(3 * s + int(comp))
+    for name in fixed:
+        s = np.unique(space.facet_scalar_dofs(facets[name]))
+        dofs.append((3 * s[:, None] + np.arange(3)).ravel())
+    return np.unique(np.concatenate(dofs)) if dofs else np.zeros(0, np.int64)
+
+
+def grow(kernels, kinematics, theta, n, a0, b0, Gp, G, Jg, a, b) -> None:
+    """G = Gp Fg⁻¹ [M,3,3], Jg = det Fg / λ [M] and fibres a, b [M,3] (out) at M points
+    from θ, n, a0, b0 and Gp of `Kinematics.natural_directions`."""
+    kernels.growth_fill(kinematics.kind, theta, n, a0, b0, G, Jg, a, b)
+    kinematics.prestretched(Gp, G, Jg)

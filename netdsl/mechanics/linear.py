@@ -4,9 +4,9 @@ backends (`solver.linear` in a scene), and the policy of an iterative one.
 - ``direct``: a sparse factorization (MKL PARDISO where it loads, else SuperLU on scikit-fem
   or MUMPS on DOLFINx).
 - ``amg``: a Krylov method (CG for a symmetric matrix, GMRES under a follower pressure)
-  preconditioned by smoothed-aggregation algebraic multigrid with the rigid-body modes as
-  near-null space (pyamg on scikit-fem, PETSc GAMG on DOLFINx). Its memory grows linearly
-  with the mesh; a factorization's grows faster.
+  preconditioned by aggregation algebraic multigrid with the rigid-body modes as near-null
+  space (pyamg's smoothed aggregation on scikit-fem, PETSc GAMG's plain aggregation on
+  DOLFINx). Its memory grows linearly with the mesh; a factorization's grows faster.
 - ``auto``: direct up to `AUTO_UNKNOWNS` unknowns (`AUTO_UNKNOWNS_SLOW` when the direct solver
   is SuperLU), amg above.
 
@@ -19,6 +19,7 @@ the last build, and at once (and the solve repeated) when a solve does not conve
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -112,3 +113,19 @@ class IterativeSolver:
         self.record.setups += 1
         self.record.setup_time += time.perf_counter() - t0
         self._stale, self._first = False, True
+
+
+@functools.cache
+def single_threaded_blas() -> None:
+    """Limit numpy's and scipy's OpenBLAS to one thread for the rest of the process (called by
+    every linear solver): netdsl calls them only on small or vector operations, and their idle
+    threads spin for milliseconds after each call, which on two cores halved the speed of each
+    PARDISO back-substitution that followed (perf on graft case 2: 30 % of all samples in
+    OpenBLAS's thread server; back-substitutions in a run 0.052 → 0.030 s) and, on busy
+    cores, made a vector norm in a CG iteration take 10.7 ms instead of 0.009 ms. MKL's own
+    threads are left alone."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:                 # a declared dependency; without it only slower
+        return
+    ThreadpoolController().select(internal_api="openblas").limit(limits=1)

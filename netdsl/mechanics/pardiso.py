@@ -17,6 +17,7 @@ import scipy.sparse as sps
 from netdsl.backend import BackendUnavailable
 from netdsl.errors import SolverError
 from netdsl.mechanics import linear
+from netdsl.mechanics import linear
 
 
 class PardisoSolver:
@@ -42,7 +43,7 @@ class PardisoSolver:
             self._solver = s = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
         except OSError as err:          # a PYPARDISO_MKL_RT that names no loadable library
             raise _unloadable(err) from None
-        _single_threaded_openblas()
+        linear.single_threaded_blas()
         self.symmetric = symmetric
         s.iparm[:] = 0
         s.iparm[0] = 1                      # iparm given here, not PARDISO's defaults
@@ -149,20 +150,6 @@ def _name_mkl_runtime() -> None:
              if os.path.exists(p)]
     if paths:
         os.environ["PYPARDISO_MKL_RT"] = os.path.realpath(paths[0])
-
-
-@functools.cache
-def _single_threaded_openblas() -> None:
-    """Limit numpy's and scipy's OpenBLAS to one thread for the rest of the process: netdsl
-    calls them only on small or vector operations, and their idle threads spin for milliseconds
-    after each call, which on two cores halved the speed of each PARDISO back-substitution that
-    followed (perf on graft case 2: 30 % of all samples in OpenBLAS's thread server;
-    back-substitutions in a run 0.052 → 0.030 s). MKL's own threads are left alone."""
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:                 # a declared dependency; without it only slower
-        return
-    ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
 @numba.njit(cache=True)
