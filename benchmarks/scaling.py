@@ -3,7 +3,7 @@ dofs, with the direct and the iterative (amg) linear solver; writes docs/reports
 
     .venv/bin/python benchmarks/scaling.py [--scenes graft tube] [--sizes 6x6x10 ... | MAXDOFS]
         [--linear direct,amg] [--end 0.5] [--skip-direct-above 700000] [--fit-from 1.4e5]
-        [--mpi 1 2 [--mpi-sizes ...]] [--out runs/scaling] [--force] [--report [FILE.md]]
+        [--mpi 1 2 [--mpi-sizes ...] [--mpi-scenes ...]] [--out runs/scaling] [--force] [--report [FILE.md]]
 
 Each case is one `netdsl simulate SCENE --out DIR --overwrite --set time.end=END --set
 mesh.divisions=[a,b,c] --set solver.linear=LINEAR` (and time.output_every=END when END is
@@ -275,11 +275,11 @@ def parse_sizes(items: list[str] | None) -> tuple[list[tuple[int, int, int]] | N
 def cases(args) -> list[Case]:
     """Every case to run: each scene's sizes with each linear solver (direct only up to
     --skip-direct-above), serial on scikit-fem, then on DOLFINx for each --mpi rank count (at
-    the --mpi-sizes)."""
+    the --mpi-sizes, of the --mpi-scenes)."""
     found = []
     for ranks in [0, *args.mpi]:
         divisions, limit = parse_sizes(args.mpi_sizes if ranks and args.mpi_sizes else args.sizes)
-        for scene in args.scenes:
+        for scene in (args.mpi_scenes or args.scenes) if ranks else args.scenes:
             for div in divisions or [d for d in SCENES[scene][1] if p2_dofs(d) <= limit]:
                 found += [Case(scene, div, linear, ranks) for linear in args.linear
                           if linear != "direct" or p2_dofs(div) <= args.skip_direct_above]
@@ -339,6 +339,8 @@ def main() -> None:
                     help="also run DOLFINx on these rank counts, e.g. 1 2")
     ap.add_argument("--mpi-sizes", nargs="+", metavar="AxBxC|MAXDOFS",
                     help="the sizes of the --mpi runs, as --sizes (default: those of --sizes)")
+    ap.add_argument("--mpi-scenes", nargs="+", choices=sorted(SCENES),
+                    help="the scenes of the --mpi runs (default: those of --scenes)")
     ap.add_argument("--mpi-netdsl", default=str(ROOT / ".venv-dolfinx" / "bin" / "netdsl"),
                     help="the netdsl of the DOLFINx environment")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "scaling")
