@@ -15,6 +15,7 @@ from netdsl.output.tube import inner_radius_at_z0, thickness_vs_z, write_thickne
 from netdsl.output.writers import (
     SummaryWriter, TimeSeriesWriter, atomic_write_text, summary_columns, summary_row,
 )
+from tests.output.vtk_xdmf import read_xdmf
 
 
 @pytest.fixture(scope="module")
@@ -116,18 +117,12 @@ def test_time_series_survives_kill(tmp_path, graft):
 
 def test_time_series_vtk_xdmf_reader(tmp_path, graft):
     """VTK's XDMF reader (ParaView's "Xdmf Reader") sees times, tets, vectors and tensors."""
-    import vtkmodules.vtkIOXdmf2 as vtk_xdmf   # a test dependency: never skipped
-    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as sddp
 
     with TimeSeriesWriter(tmp_path, graft) as w:
         for k in range(3):
             w.write(0.5 * k, step_fields(graft, k))
-    reader = vtk_xdmf.vtkXdmfReader()
-    reader.SetFileName(str(tmp_path / "fields.xdmf"))
-    reader.UpdateInformation()
-    assert reader.GetOutputInformation(0).Get(sddp.TIME_STEPS()) == (0.0, 0.5, 1.0)
-    reader.UpdateTimeStep(1.0)
-    grid = reader.GetOutputDataObject(0)
+    times, grid = read_xdmf(tmp_path / "fields.xdmf", 1.0)
+    assert times == (0.0, 0.5, 1.0)
     assert (grid.GetNumberOfPoints(), grid.GetNumberOfCells()) == (graft.num_vertices,
                                                                     graft.num_tets)
     assert grid.GetCellType(0) == 10  # VTK_TETRA

@@ -15,6 +15,7 @@ from netdsl.output.writers import CHUNK_BYTES, SeriesOptions, TimeSeriesWriter
 from netdsl.scene.plan import make_plan
 from netdsl.scene.schema import MODEL_FIELDS, SERIES_FIELDS, load_scene
 from tests.scene.test_box_scenes import BOX
+from tests.output.vtk_xdmf import read_xdmf
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 
@@ -40,8 +41,6 @@ def write_series(folder, mesh, options, steps=3):
 
 
 def test_gzip_subset_reads_back_in_h5py_meshio_and_vtk(tmp_path):
-    import vtkmodules.vtkIOXdmf2 as vtk_xdmf   # a test dependency: never skipped
-    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as sddp
 
     mesh = builtin_mesh("graft", "coarse")
     h5 = write_series(tmp_path, mesh, SeriesOptions(("sigma", "J"), "gzip", 6))
@@ -61,12 +60,8 @@ def test_gzip_subset_reads_back_in_h5py_meshio_and_vtk(tmp_path):
     assert sorted(data) == ["J", "sigma"]
     assert np.array_equal(data["sigma"], full_tensor(fields_at(mesh, 1)["sigma"]))
 
-    reader = vtk_xdmf.vtkXdmfReader()
-    reader.SetFileName(str(tmp_path / "fields.xdmf"))
-    reader.UpdateInformation()
-    assert reader.GetOutputInformation(0).Get(sddp.TIME_STEPS()) == (0.0, 0.5, 1.0)
-    reader.UpdateTimeStep(1.0)
-    grid = reader.GetOutputDataObject(0)
+    times, grid = read_xdmf(tmp_path / "fields.xdmf", 1.0)
+    assert times == (0.0, 0.5, 1.0)
     assert (grid.GetNumberOfPoints(), grid.GetNumberOfCells()) == (mesh.num_vertices,
                                                                     mesh.num_tets)
     pd = grid.GetPointData()
