@@ -30,8 +30,12 @@ import numpy as np
 from netdsl.errors import SolverError
 
 CHOICES = ("auto", "direct", "amg")
-AUTO_UNKNOWNS = 200_000         # the crossover of direct and amg with PARDISO (to be measured)
-AUTO_UNKNOWNS_SLOW = 30_000     # ... with SuperLU
+# Where auto turns from direct to amg (docs/reports/scaling.md, runs to year 0.5): with PARDISO
+# amg was faster on the graft from 1.4e5 unknowns, slower on the thin tube up to 3.6e5 (1.45x,
+# at half the memory); 2e5 keeps the paper's sizes and every built-in mesh up to "fine" direct.
+# With SuperLU one factorization of the graft's took seconds from ~3e4 unknowns.
+AUTO_UNKNOWNS = 200_000
+AUTO_UNKNOWNS_SLOW = 30_000
 REBUILD_RATIO = 2.0
 MAX_ITERATIONS = 1000
 
