@@ -33,7 +33,8 @@ CHOICES = ("auto", "direct", "amg")
 # Where auto turns from direct to amg (docs/reports/scaling.md, runs to year 0.5): with PARDISO
 # amg was faster on the graft from 1.4e5 unknowns, slower on the thin tube up to 3.6e5 (1.45x,
 # at half the memory); 2e5 keeps the paper's sizes and every built-in mesh up to "fine" direct.
-# With SuperLU one factorization of the graft's took seconds from ~3e4 unknowns.
+# With SuperLU the factorization is the cost from ~3e4 unknowns (the P1 diffusion's: 2.0 s at
+# 28k vertices, 42 s at 109k).
 AUTO_UNKNOWNS = 200_000
 AUTO_UNKNOWNS_SLOW = 30_000
 REBUILD_RATIO = 2.0
