@@ -22,6 +22,7 @@ from skfem import Basis, BilinearForm, ElementTetP1, MeshTet, asm
 from skfem.helpers import dot, grad
 
 from netdsl.chemistry.positivity import upwinded_stiffness
+from netdsl.errors import SolverError
 from netdsl.mechanics import linear as linear_choice
 
 KEEP = 6        # solvers kept per species (TR-BDF2 with error control: 3 per step size)
@@ -75,7 +76,11 @@ class Diffusion:
                 out[:, i] = solver.solve(b)
                 continue
             linear_choice.single_threaded_blas()
-            x = solver.solve(b, x0=c[:, i], tol=RTOL, accel="cg", maxiter=500)
+            x, info = solver.solve(b, x0=c[:, i], tol=RTOL, accel="cg",
+                                   maxiter=linear_choice.MAX_ITERATIONS, return_info=True)
+            if info != 0:
+                raise SolverError(f"diffusion: the amg solve did not reach a relative residual "
+                                  f"of {RTOL:g} in {linear_choice.MAX_ITERATIONS} iterations")
             out[:, i] = x + (b.sum() - self.mass @ x) / self.mass.sum()
         return out
 
