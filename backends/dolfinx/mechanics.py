@@ -225,9 +225,7 @@ class DolfinxDiscretization:
         preconditioned by the MUMPS factorization, which PETSc keeps
         (``setReusePreconditioner``) unless `kind` is FRESH; KEPT applies that factor."""
         if self._iterative is not None:
-            before = self.linear.krylov
-            du = -self._iterative.solve(K, R, forcing or options.krylov_rtol)
-            return du, self.linear.krylov - before
+            return self._iterative.direction(K, R, forcing or options.krylov_rtol)
         if self._pardiso is not None:
             if K is not None:
                 indptr, indices, data = K.getValuesCSR()

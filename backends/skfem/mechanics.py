@@ -174,9 +174,7 @@ class SkfemDiscretization:
 
     def direction(self, kind, K, R, options, forcing=None):
         if self.linear.iterative:
-            before = self.linear.krylov
-            du = -self.linear_solver.solve(K, R, forcing or options.krylov_rtol)
-            return du, self.linear.krylov - before
+            return self.linear_solver.direction(K, R, forcing or options.krylov_rtol)
         du, iterations, ok = factor_direction(kind, K, R, self.linear_solver,
                                               options.krylov_rtol, options.krylov)
         return (du if ok else None), iterations

@@ -111,6 +111,13 @@ class IterativeSolver:
             self._stale = True
         return x
 
+    def direction(self, K, R: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
+        """(Δu = −K⁻¹R to the relative residual `rtol`, the Krylov iterations it took): a
+        Newton direction (`netdsl.mechanics.solver.Discretization.direction`)."""
+        before = self.record.krylov
+        du = -self.solve(K, R, rtol)
+        return du, self.record.krylov - before
+
     def build(self, K) -> None:
         """Make the preconditioner of K now (counted and timed)."""
         t0 = time.perf_counter()
