@@ -10,7 +10,23 @@ from netdsl.mechanics.krylov import fgmres
 from netdsl.mechanics.newton import FRESH, KEPT, KRYLOV, NewtonOptions, newton
 
 
-class Cubic:
+class Iterate:
+    """The moves of a dense test NewtonSystem on its u, du and last trial: accept, mark,
+    revert."""
+
+    def accept(self, alpha):
+        self.u = self.trial
+        return float(np.linalg.norm(self.u))
+
+    def mark(self):
+        self.marked = (self.u.copy(), self.du.copy())
+        return float(np.linalg.norm(self.u))
+
+    def revert(self):
+        self.u, self.du = (a.copy() for a in self.marked)
+
+
+class Cubic(Iterate):
     """R(u) = A u + u³ − b on a vector u (dense), admissible where `admissible(u)` holds."""
 
     def __init__(self, n=4, u0=None, admissible=lambda u: True):
@@ -52,16 +68,6 @@ class Cubic:
             self.du = -np.linalg.solve(self.K, self.R(self.u))
         return float(np.linalg.norm(self.du))
 
-    def accept(self, alpha):
-        self.u = self.trial
-        return float(np.linalg.norm(self.u))
-
-    def mark(self):
-        self.marked = (self.u.copy(), self.du.copy())
-        return float(np.linalg.norm(self.u))
-
-    def revert(self):
-        self.u, self.du = (a.copy() for a in self.marked)
 
 
 TIGHT = NewtonOptions(rtol=1e-14, itol=1e-15, atol=1e-13)

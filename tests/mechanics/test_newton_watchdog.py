@@ -11,10 +11,10 @@ import pytest
 
 from netdsl.errors import SolverError
 from netdsl.mechanics.newton import EXACT, FRESH, NewtonOptions, newton
-from tests.mechanics.test_newton import TIGHT, Cubic
+from tests.mechanics.test_newton import TIGHT, Cubic, Iterate
 
 
-class Dense:
+class Dense(Iterate):
     """R(u) on a vector u with its Jacobian; a FRESH direction solves with `factor(J)` (the
     Jacobian itself unless given), EXACT with the Jacobian. Records kinds and accepted u."""
 
@@ -38,16 +38,12 @@ class Dense:
         return float(np.linalg.norm(self.du))
 
     def accept(self, alpha):
-        self.u = self.trial
+        norm = super().accept(alpha)
         self.path.append(self.u.copy())
-        return float(np.linalg.norm(self.u))
-
-    def mark(self):
-        self.marked = (self.u.copy(), self.du.copy())
-        return float(np.linalg.norm(self.u))
+        return norm
 
     def revert(self):
-        self.u, self.du = (a.copy() for a in self.marked)
+        super().revert()
         self.path.append(self.u.copy())
 
 
