@@ -380,6 +380,9 @@ def _check(ap, args) -> None:
                  f"{', '.join(CHOICES)}")
     if args.end <= 0 or any(n < 1 for n in args.mpi):
         ap.error("--end must be positive and --mpi rank counts at least 1")
+    alone = [f"--{o.replace('_', '-')}" for o in ("mpi_sizes", "mpi_scenes") if getattr(args, o)]
+    if alone and not args.mpi:
+        ap.error(f"{' and '.join(alone)}: only for the --mpi runs; give --mpi RANKS too")
     if args.mpi and not Path(args.mpi_netdsl).exists():
         ap.error(f"argument --mpi-netdsl: {args.mpi_netdsl} does not exist "
                  "(scripts/setup_dolfinx.sh makes .venv-dolfinx)")
