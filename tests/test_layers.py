@@ -24,7 +24,7 @@ LAYERS = {
     "netdsl.scene": 9,
     "netdsl.output": 9,
     "netdsl.driver": 10,
-    "netdsl.study": 11, "netdsl.sweep": 11, "netdsl.sensitivity": 11, "netdsl.executor": 11,
+    "netdsl.study": 11, "netdsl.calibration": 11, "netdsl.sweep": 11, "netdsl.sensitivity": 11, "netdsl.executor": 11,
     "netdsl.api": 12,
     "netdsl.cli": 13, "netdsl.__main__": 13,
 }

@@ -1,0 +1,65 @@
+"""The interface between a calibration problem and the optimiser.
+
+An objective is the negative log-posterior (negative log-likelihood, plus the negative log of
+the priors where a problem gives them) of the estimated parameters x [n], each on its own
+scale (``netdsl.calibration.scales``). ``netdsl.calibration.optimize`` drives any objective
+through this interface only: PEtab problems (``petab``) and scene calibrations (``scene``)
+implement it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from netdsl.calibration.scales import to_linear
+
+
+@dataclass(frozen=True)
+class Estimated:
+    """The estimated parameters, in the order of x: ids, scales, bounds and nominal values on
+    their scales (each [n]), and the noise-model kind of the objective."""
+
+    names: tuple[str, ...]
+    scales: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    nominal: np.ndarray
+
+    def linear(self, x) -> np.ndarray:
+        """x [n] on the linear scale."""
+        return to_linear(x, self.scales)
+
+
+class Objective(ABC):
+    """Negative log-posterior of x [n] (on scale). Subclasses set ``estimated`` and implement
+    ``value_and_gradient``; pickling must rebuild the objective from its inputs (files and
+    options, see ``__reduce__``) so a Dask worker compiles its own kernels."""
+
+    estimated: Estimated
+    #: True when one evaluation already runs in parallel (finite-difference gradients of
+    #: finite-element runs): the optimiser then runs its starts one after another
+    parallel_inside: bool = False
+
+    def __call__(self, x) -> float:
+        """Value only (may be cheaper than with the gradient)."""
+        return self.value_and_gradient(x)[0]
+
+    @abstractmethod
+    def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
+        """(value, d value / d x [n]); value is +inf where the model cannot be simulated."""
+
+    def fisher(self, x) -> np.ndarray | None:
+        """Fisher information [n, n] at x (Gauss-Newton approximation of the Hessian, on
+        scale), or None where the objective cannot give one."""
+        return None
+
+    def llh_chi2(self, x) -> tuple[float, float]:
+        """(log-likelihood without priors, chi2 = sum of squared weighted residuals) at x."""
+        raise NotImplementedError(f"{type(self).__name__} does not report llh and chi2")
+
+    @abstractmethod
+    def __reduce__(self):
+        """(callable, args) that rebuild this objective in another process."""
