@@ -60,6 +60,12 @@ class Objective(ABC):
         """(log-likelihood without priors, chi2 = sum of squared weighted residuals) at x."""
         raise NotImplementedError(f"{type(self).__name__} does not report llh and chi2")
 
+    def simulation_table(self, x):
+        """The measurements with the simulated value of each at x: a pandas DataFrame in
+        PEtab's simulation-table form (the measurement table with ``measurement`` renamed
+        ``simulation``), for the tables and plots of a fit."""
+        raise NotImplementedError(f"{type(self).__name__} gives no simulation table")
+
     @abstractmethod
     def __reduce__(self):
         """(callable, args) that rebuild this objective in another process."""
