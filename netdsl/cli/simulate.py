@@ -11,14 +11,16 @@ import numpy as np
 from netdsl.errors import NetdslError
 from netdsl.scene.schema import parse_assignments
 
-HELP = "Simulate a well-mixed network (.net) or a scene (.toml)."
+HELP = "Simulate a well-mixed network (.net), a scene (.toml) or a PEtab problem (.yaml)."
 EXAMPLE = ("netdsl simulate models/graft.net --t-end 10 --dt 0.05 --set X=0 --set Y=0 "
            "--out run.csv --plot run.png\n  netdsl simulate models/graft_case1.toml "
-           "--resolution coarse --out runs/graft1")
+           "--resolution coarse --out runs/graft1\n  netdsl simulate problem.yaml --out runs/petab")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", help="a .net model (well-mixed) or a .toml scene")
+    parser.add_argument("model", help="a .net model (well-mixed), a .toml scene or a PEtab "
+                                      "problem (.yaml: writes simulations.tsv and result.yaml "
+                                      "into --out)")
     parser.add_argument("--t-end", type=float, help="end time (year); .net models")
     parser.add_argument("--dt", type=float, help="output interval (year); .net models")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -51,6 +53,8 @@ NET_ONLY = {"t_end": "--t-end", "dt": "--dt", "rtol": "--rtol"}
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.model.endswith((".yaml", ".yml")):
+        return _petab(args)
     scene = args.model.endswith(".toml")
     given = [flag for dest, flag in (NET_ONLY if scene else SCENE_ONLY).items()
              if getattr(args, dest) not in (None, False)]
@@ -72,6 +76,24 @@ def run(args: argparse.Namespace) -> int:
     if scene:
         return _scene(args)
     return _well_mixed(args)
+
+
+def _petab(args: argparse.Namespace) -> int:
+    from netdsl.calibration.petab import simulate_problem
+    given = [flag for dest, flag in dict(NET_ONLY, **SCENE_ONLY, set="--set", plot="--plot")
+             .items() if getattr(args, dest) not in (None, False, [])]
+    if given:
+        raise NetdslError(f"{', '.join(given)}: not options of simulate PROBLEM.yaml (a PEtab "
+                          "problem is simulated at its nominal parameters); it takes --out "
+                          "DIR only")
+    if not args.out:
+        raise NetdslError(f"simulate {args.model} needs --out DIR (the folder of "
+                          "simulations.tsv and result.yaml)")
+    result = simulate_problem(args.model, args.out)
+    print(f"chi2 {result['chi2']:.10g}, llh {result['llh']:.10g}; wrote "
+          f"{Path(args.out) / 'simulations.tsv'} and {Path(args.out) / 'result.yaml'}",
+          file=sys.stderr)
+    return 0
 
 
 def scene_settings(args: argparse.Namespace) -> dict[str, str]:

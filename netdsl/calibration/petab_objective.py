@@ -1,0 +1,167 @@
+"""The objective of a PEtab problem: the negative log-likelihood of its measurements (plus
+the negative log-priors) with the exact gradient.
+
+Per simulation, with x_lin the estimated parameters on the linear scale and p = p(x_lin)
+the model parameters of the condition (an entry of p is a constant or one x_lin[k], so
+R = dp/dx_lin is a 0/1 matrix):
+
+- the initial state c0 and its sensitivity dc0/dx come from the model's initial values
+  (sympy expressions of p) or the condition's overrides, or, after a pre-equilibration, from
+  the steady state and its sensitivities (``steady_state_sensitivities``), the species the
+  simulation condition sets being reinitialised;
+- the forward sensitivities S = dc/dθ along the directions θ ⊂ p are integrated with the
+  compiled system (``integrate_sensitivities``) and dc/dx = S C; C is R restricted to θ,
+  or, when a pre-equilibration maps an estimated parameter differently from its simulation
+  condition, θ also holds one ``petab_init_`` column per species (zero forcing, unit initial
+  sensitivity) and C their rows dc0/dx;
+- the observable h(c, p, t, q) and noise σ(c, p, t, q) are differentiated by the chain rule
+  (∂h/∂c S C + ∂h/∂p R + ∂h/∂q dq/dx), the noise model by ``likelihood.terms``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from netdsl.calibration import likelihood
+from netdsl.calibration.objective import Objective
+from netdsl.calibration.petab_build import build
+from netdsl.calibration.petab_mapping import Block, Sourced
+from netdsl.calibration.scales import linear_derivative, to_linear
+from netdsl.errors import SolverError
+
+
+@dataclass
+class Evaluation:
+    """nllh and chi2 (floats), simulations [n_measurements] (table order), and where asked
+    the gradient of the nllh [nx] and the Gauss-Newton FIM [nx, nx], both in x_lin."""
+
+    nllh: float
+    chi2: float
+    simulations: np.ndarray
+    gradient: np.ndarray | None = None
+    fim: np.ndarray | None = None
+
+
+def _q_derivative(partial: np.ndarray, q: Sourced, slot: int, nx: int) -> np.ndarray:
+    """d/dx_lin [n, nx] of a formula through q symbol ``slot`` (partial [n])."""
+    out = np.zeros((partial.size, nx))
+    rows = np.nonzero(q.index[:, slot] >= 0)[0]
+    np.add.at(out, (rows, q.index[rows, slot]), partial[rows])
+    return out
+
+
+def _total(values, partials, k: int, dc_dx, R, q: Sourced, nx: int) -> np.ndarray:
+    """d (formula k) / d x_lin [n, nx] by the chain rule."""
+    n = values.shape[1]
+    out = np.zeros((n, nx))
+    for (kind, i), d in partials.items():
+        if kind == "c":
+            out += d[k][:, None] * dc_dx[:, i, :]
+        elif kind == "p":
+            out += d[k][:, None] * R[i][None, :]
+        else:
+            out += _q_derivative(d[k], q, i, nx)
+    return out
+
+
+class PetabObjective(Objective):
+    """The negative log-posterior of a PEtab problem (``load_objective``)."""
+
+    def __init__(self, path, *, rtol: float = 1e-8, atol: float = 1e-10):
+        self.path, self.rtol, self.atol = str(path), rtol, atol
+        built = build(path, rtol=rtol, atol=atol)
+        self.problem, self.observables = built.problem, built.observables
+        self.conditions, self.priors = built.conditions, built.priors
+        self.simulator, self.estimated = built.simulator, built.estimated
+        self.nx = len(self.estimated.names)
+        self.laplace = any(o.distribution == "laplace" for o in self.observables)
+        self.n_measurements = len(self.problem.petab.measurement_df)
+
+    def __reduce__(self):
+        return rebuild, (self.path, self.rtol, self.atol)
+
+    def evaluate(self, x, *, grad: bool = False, fim: bool = False) -> Evaluation:
+        """The likelihood part at x [nx] (on scale); a SolverError where a simulation
+        fails."""
+        x_lin = to_linear(x, self.estimated.scales)
+        nx = self.nx
+        out = Evaluation(0.0, 0.0, np.full(self.n_measurements, np.nan),
+                         np.zeros(nx) if grad else None, np.zeros((nx, nx)) if fim else None)
+        for cond in self.conditions:
+            times, c, dc = self.simulator.run(cond, x_lin, grad or fim)
+            p = cond.p_sim.values(x_lin)
+            R = cond.p_sim.matrix(nx)
+            for block in cond.blocks:
+                at = np.searchsorted(times, block.times)
+                self._block(out, block, c[at], None if dc is None else dc[at], p, R, x_lin)
+        return out
+
+    def _block(self, out: Evaluation, block: Block, c, dc, p, R, x_lin) -> None:
+        obs = self.observables[block.observable]
+        n = len(block.rows)
+        q = block.q.values(x_lin) if block.q.const.size else np.zeros((n, 0))
+        t = np.where(np.isfinite(block.times), block.times, np.inf)
+        values, partials = obs.formula.evaluate(c, np.broadcast_to(p, (n, p.size)), t, q)
+        y, sigma = values
+        out.simulations[block.rows] = y
+        if np.any(sigma <= 0) or obs.transformation != "lin" and np.any(y <= 0):
+            raise SolverError(f"observable '{obs.id}': a non-positive "
+                              f"{'noise' if np.any(sigma <= 0) else 'simulation'} value")
+        terms = likelihood.terms(y, block.measurements, sigma, obs.transformation,
+                                 obs.distribution)
+        out.nllh += float(np.sum(terms.nllh))
+        out.chi2 += float(np.sum(terms.residual ** 2))
+        if out.gradient is None and out.fim is None:
+            return
+        dy = _total(values, partials, 0, dc, R, block.q, self.nx)
+        ds = _total(values, partials, 1, dc, R, block.q, self.nx)
+        if out.gradient is not None:
+            out.gradient += terms.d_simulation @ dy + terms.d_sigma @ ds
+        if out.fim is not None:
+            dz = {"lin": 1.0 / sigma, "log": 1.0 / (y * sigma),
+                  "log10": 1.0 / (y * np.log(10.0) * sigma)}[obs.transformation]
+            Jr, Js = dy * dz[:, None], ds * (np.sqrt(2.0) / sigma)[:, None]
+            out.fim += Jr.T @ Jr + Js.T @ Js
+
+    def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
+        x = np.asarray(x, dtype=np.float64)
+        try:
+            e = self.evaluate(x, grad=True)
+        except SolverError:
+            return np.inf, np.full(self.nx, np.nan)
+        prior, prior_grad, _ = self.priors(x)
+        return (e.nllh + prior,
+                e.gradient * linear_derivative(x, self.estimated.scales) + prior_grad)
+
+    def __call__(self, x) -> float:
+        try:
+            e = self.evaluate(np.asarray(x, dtype=np.float64))
+        except SolverError:
+            return np.inf
+        return e.nllh + self.priors(np.asarray(x, dtype=np.float64))[0]
+
+    def fisher(self, x) -> np.ndarray | None:
+        if self.laplace:
+            return None
+        x = np.asarray(x, dtype=np.float64)
+        e = self.evaluate(x, fim=True)
+        d = linear_derivative(x, self.estimated.scales)
+        return d[:, None] * e.fim * d[None, :] + self.priors(x)[2]
+
+    def llh_chi2(self, x) -> tuple[float, float]:
+        e = self.evaluate(np.asarray(x, dtype=np.float64))
+        return -e.nllh, e.chi2
+
+    def simulation_table(self, x):
+        e = self.evaluate(np.asarray(x, dtype=np.float64))
+        table = self.problem.petab.measurement_df.reset_index(drop=True).copy()
+        table = table.rename(columns={"measurement": "simulation"})
+        table["simulation"] = e.simulations
+        return table
+
+
+def rebuild(path: str, rtol: float, atol: float) -> PetabObjective:
+    """The objective again from its problem file and options (unpickling)."""
+    return PetabObjective(path, rtol=rtol, atol=atol)
