@@ -125,3 +125,39 @@ def test_rich_problem_priors_are_the_densities(rich):
                  + stats.laplace(0, 0.1).logpdf(s["offset_c1"])
                  + stats.lognorm(1, scale=np.exp(-2)).logpdf(v["sd_A"]))
     assert objective(x) + objective.llh_chi2(x)[0] == pytest.approx(expected, rel=1e-6)
+
+
+def test_rich_problem_simulations_match_libroadrunner(rich):
+    import roadrunner
+    path, objective = rich
+    table = objective.simulation_table(objective.estimated.nominal)
+    sbml = (path.parent / "model.xml").read_text()
+    # init(A) first: setting an initial value resets the parameters in libroadrunner
+    for cond, sets in (("c0", {"k2": 0.2}), ("c1", {"init(A)": 1.5, "k2": 0.25})):
+        rr = roadrunner.RoadRunner(sbml)
+        rr.integrator.relative_tolerance, rr.integrator.absolute_tolerance = 1e-10, 1e-12
+        for key, value in sets.items():
+            rr[key] = value
+        times = [0.0, 0.5, 1.0, 3.0]
+        out = rr.simulate(times=times, selections=["time", "A", "B", "total"])
+        rows = table[table["simulationConditionId"] == cond]
+        for _, row in rows.iterrows():
+            k = times.index(row["time"])
+            A, B, total = out[k, 1], out[k, 2], out[k, 3]
+            expected = {"obsA": 1.2 * A + (0.1 if row["time"] < 2 else 0.05),
+                        "obsB": B + 0.05, "obsC": A / (A + B), "obsT": 1.2 * total}
+            assert row["simulation"] == pytest.approx(expected[row["observableId"]],
+                                                      rel=1e-6)
+
+
+def test_fisher_is_the_gauss_newton_matrix_of_the_residuals(tmp_path):
+    """Normal noise with fixed sigma on the linear scale: FIM = J^T J of the weighted
+    residuals (central differences of the simulation table)."""
+    from tests.calibration.test_petab_problems import thin_problem
+    objective = load_objective(thin_problem(tmp_path))
+    x = objective.estimated.nominal
+    h = 1e-5
+    J = np.array([(objective.simulation_table(x + e)["simulation"].to_numpy()
+                   - objective.simulation_table(x - e)["simulation"].to_numpy()) / (2 * h)
+                  for e in np.eye(x.size) * h]).T / 0.1
+    np.testing.assert_allclose(objective.fisher(x), J.T @ J, rtol=1e-5)
