@@ -17,6 +17,7 @@ import scipy.integrate
 import scipy.sparse
 
 from netdsl.chemistry.adaptive import request
+from netdsl.chemistry.steady import newton
 from netdsl.codegen import CompiledSystem
 from netdsl.errors import NetdslError, SolverError
 from netdsl.network.odesystem import TIME
@@ -128,10 +129,73 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
     return c, S
 
 
+def _row_at(compiled: CompiledSystem, fields_row, p, t: float) -> np.ndarray:
+    """The input row [1, nf] at time t: the time column (if any) set, prescribed filled."""
+    row = np.array(fields_row, dtype=np.float64).reshape(1, compiled.nf)
+    if TIME in compiled.input_names:
+        row[0, compiled.input_names.index(TIME)] = t
+    return compiled.prescribe(row, p)
+
+
+def _derivatives(compiled: CompiledSystem, c, row, p, directions: Directions):
+    """(f [ns], J [ns, ns], ∂f/∂θ [ns, nd]) at c [ns] and row [1, nf]."""
+    c = np.asarray(c, dtype=np.float64)[None]
+    f_theta = np.concatenate([compiled.d_params(c, row, p)[0][:, directions.params],
+                              compiled.d_inputs(c, row, p)[0][:, directions.inputs]], axis=1)
+    return compiled.rates(c, row, p)[0], compiled.jacobian(c, row, p)[0], f_theta
+
+
+def _wrms(rate, value, rtol: float, atol: float) -> float:
+    """Root mean square of rate / (atol + rtol |value|) (1 year times the rate); 0 when
+    empty."""
+    if rate.size == 0:
+        return 0.0
+    return float(np.sqrt(np.mean((rate / (atol + rtol * np.abs(value))) ** 2)))
+
+
+SINGULAR_CONDITION = 1e12
+"""Above this condition number of J a steady state's sensitivities are the integrated ones
+(conserved moieties make J singular and the steady state depend on the initial values)."""
+
+
 def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
                                directions: Directions, *, rtol: float = 1e-8,
-                               atol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+                               atol: float = 1e-10, first_horizon: float = 1e-2,
+                               max_horizon: float = 1e8) -> tuple[np.ndarray, np.ndarray]:
     """(c [ns], S [ns, nd]) at the steady state reached from c0 [ns] (S0 [ns, nd] its
     sensitivities), as PEtab's pre-equilibration; a SolverError naming the largest rate when
-    no steady state is reached."""
-    raise NotImplementedError("netdsl.chemistry.forward is being written")
+    no steady state is reached.
+
+    Integrates c and S from t = 0 to horizons growing tenfold from first_horizon (year) until
+    the weighted rates of c and S (``_wrms``) are below 1. A regular J then gives c polished
+    by Newton and S = -J⁻¹ ∂f/∂θ (implicit function theorem); a singular J keeps the
+    integrated c and S. The time column, if any, follows the integration time.
+    """
+    p = compiled.params(p)
+    c = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
+    S = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
+    t, horizon = 0.0, first_horizon
+    while True:
+        c_t, S_t = integrate_sensitivities(compiled, c, S, fields_row, p, [t, horizon],
+                                           directions, rtol=rtol, atol=atol)
+        c, S, t = c_t[-1], S_t[-1], horizon
+        row = _row_at(compiled, fields_row, p, t)
+        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+        if max(_wrms(f, c, rtol, atol), _wrms(J @ S + f_theta, S, rtol, atol)) < 1.0:
+            break
+        if horizon >= max_horizon:
+            w = np.abs(f) / (atol + rtol * np.abs(c))
+            i = int(np.argmax(w))
+            raise SolverError(
+                f"no steady state reached by t = {t:g} year (pre-equilibration): the largest "
+                f"weighted rate is d{compiled.state_names[i]}/dt = {f[i]:.3g} at "
+                f"{compiled.state_names[i]} = {c[i]:.3g}")
+        horizon *= 10.0
+    if np.linalg.cond(J) > SINGULAR_CONDITION:
+        return c, S
+    polished, ok = newton(compiled, c[None], row, p, tol=1e-12, max_iter=50,
+                          least_squares=False)
+    if ok[0]:
+        c = polished[0]
+        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+    return c, -np.linalg.solve(J, f_theta)

@@ -7,9 +7,10 @@ import pytest
 import sympy as sp
 
 from netdsl.chemistry.adaptive import integrate
-from netdsl.chemistry.forward import Directions, integrate_sensitivities
+from netdsl.chemistry.forward import (Directions, integrate_sensitivities,
+                                     steady_state_sensitivities)
 from netdsl.codegen import compile_system
-from netdsl.errors import NetdslError
+from netdsl.errors import NetdslError, SolverError
 from netdsl.network.functions import Hill
 from netdsl.network.odesystem import OdeSystem
 
@@ -116,3 +117,74 @@ def test_prescribed_or_time_column_is_not_a_direction(hill):
         with pytest.raises(NetdslError, match=f"input '{name}' is not a constant input"):
             integrate_sensitivities(hill, [0, 0, 0], np.zeros((3, 1)), [0.6, 0, 0], None,
                                     [0.0, 1.0], directions((), [col]))
+
+
+@pytest.fixture(scope="module")
+def exchange(kernel_cache):
+    """A <-> B at kf, kr: A + B is conserved, J is singular."""
+    A, B, kf, kr = sp.symbols("A B kf kr")
+    return compile_system(OdeSystem(states=(A, B), inputs=(), params=(kf, kr),
+                                    param_values=(2.0, 0.5), rhs=(-kf * A + kr * B,
+                                                                  kf * A - kr * B),
+                                    name="exchange"), kernel_cache)
+
+
+def test_steady_state_with_a_conserved_moiety(exchange):
+    """A* = kr T/(kf + kr), T = A0 + B0; with A0 moving with kf (S0 = e_A) the initial
+    values enter: dA*/dkf = -kr T/(kf + kr)² + kr/(kf + kr) (the IFT alone is singular)."""
+    kf, kr, total = 2.0, 0.5, 1.5
+    c, S = steady_state_sensitivities(exchange, [1.0, 0.5], [[1.0, 0.0], [0.0, 0.0]], [],
+                                      None, directions([0, 1]), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(c, [kr * total / (kf + kr), kf * total / (kf + kr)],
+                               rtol=1e-9)
+    dA = [-kr * total / (kf + kr) ** 2 + kr / (kf + kr), kf * total / (kf + kr) ** 2]
+    np.testing.assert_allclose(S, [dA, [1.0 - dA[0], -dA[1]]], rtol=1e-8, atol=1e-10)
+
+
+def test_steady_state_by_the_implicit_function_theorem(kernel_cache):
+    """-> A @ q, A -> @ k: A* = q/k whatever the start, dA*/dq = 1/k, dA*/dk = -q/k²."""
+    A, q, k = sp.symbols("A q k")
+    cs = compile_system(OdeSystem(states=(A,), inputs=(), params=(q, k), param_values=(3.0, 4.0),
+                                  rhs=(q - k * A,), name="supply"), kernel_cache)
+    c, S = steady_state_sensitivities(cs, [10.0], [[5.0, 5.0]], [], None, directions([0, 1]))
+    assert c[0] == pytest.approx(0.75, rel=1e-13)
+    np.testing.assert_allclose(S[0], [0.25, -3.0 / 16.0], rtol=1e-12)
+
+
+def test_steady_state_of_the_hill_network_against_central_differences(hill):
+    dirs = directions(range(7), [0])
+    theta0 = np.append(hill.p_default, 0.6)
+    c0 = np.array([0.2, 0.1, 0.05])
+
+    def run(theta):
+        p = theta[:7].copy()
+        return steady_state_sensitivities(hill, c0, np.zeros((3, 8)), [theta[7], 0.0, 0.0],
+                                          p, dirs, rtol=1e-10, atol=1e-12)
+
+    _, S = run(theta0)
+    for j in range(8):
+        h = 1e-3 * theta0[j]
+        up, down = theta0.copy(), theta0.copy()
+        up[j] += h
+        down[j] -= h
+        fd = (run(up)[0] - run(down)[0]) / (2 * h)
+        np.testing.assert_allclose(S[:, j], fd, rtol=1e-5, atol=1e-9)
+
+
+def test_no_steady_state_names_the_largest_rate(kernel_cache):
+    A, B, k = sp.symbols("A B k")
+    cs = compile_system(OdeSystem(states=(A, B), inputs=(), params=(k,), param_values=(1.0,),
+                                  rhs=(-A, k), name="growing"), kernel_cache)
+    with pytest.raises(SolverError, match=r"no steady state reached by t = 10000 year "
+                                          r"\(pre-equilibration\): the largest weighted rate "
+                                          r"is dB/dt = 1 at B = 1e\+04"):
+        steady_state_sensitivities(cs, [1.0, 0.0], np.zeros((2, 1)), [], None, directions([0]),
+                                   max_horizon=1e4)
+
+
+def test_blow_up_is_a_solver_error(kernel_cache):
+    A = sp.Symbol("A")
+    cs = compile_system(OdeSystem(states=(A,), inputs=(), params=(), param_values=(),
+                                  rhs=(A**2,), name="blow_up"), kernel_cache)  # A = 1/(1 - t)
+    with pytest.raises(SolverError, match=r"between t = 0 and 2 year"):
+        integrate_sensitivities(cs, [1.0], np.zeros((1, 0)), [], None, [0.0, 2.0], directions())
