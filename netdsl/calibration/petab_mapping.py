@@ -224,7 +224,8 @@ def observables(problem: Problem, model: Model) -> list[Observable]:
     return out
 
 
-def _where(problem: Problem, position: int) -> tuple[str, int | None]:
+def where(problem: Problem, position: int) -> tuple[str, int | None]:
+    """(file, line) of measurement row ``position`` (line None with several files)."""
     if len(problem.measurement_files) == 1:
         return str(problem.measurement_files[0]), position + 2
     return str(problem.yaml), None
@@ -244,7 +245,7 @@ def _row_q(problem: Problem, values: Values, observable: Observable, row, positi
             given = lists[m.group(1)]
             n = int(m.group(2))
             if n > len(given):
-                file, line = _where(problem, position)
+                file, line = where(problem, position)
                 raise ModelError(f"{m.group(1)}Parameters gives {len(given)} value(s), but "
                                  f"observable '{observable.id}' reads {qid}", file=file,
                                  line=line)

@@ -106,9 +106,11 @@ class PetabObjective(Objective):
         values, partials = obs.formula.evaluate(c, np.broadcast_to(p, (n, p.size)), t, q)
         y, sigma = values
         out.simulations[block.rows] = y
-        if np.any(sigma <= 0) or obs.transformation != "lin" and np.any(y <= 0):
-            raise SolverError(f"observable '{obs.id}': a non-positive "
-                              f"{'noise' if np.any(sigma <= 0) else 'simulation'} value")
+        bad = (sigma <= 0) | ~np.isfinite(sigma) | ~np.isfinite(y)
+        if obs.transformation != "lin":
+            bad |= y <= 0
+        if np.any(bad):
+            raise self._bad_value(obs, block, y, sigma, int(np.argmax(bad)))
         terms = likelihood.terms(y, block.measurements, sigma, obs.transformation,
                                  obs.distribution)
         out.nllh += float(np.sum(terms.nllh))
@@ -124,6 +126,19 @@ class PetabObjective(Objective):
                   "log10": 1.0 / (y * np.log(10.0) * sigma)}[obs.transformation]
             Jr, Js = dy * dz[:, None], ds * (np.sqrt(2.0) / sigma)[:, None]
             out.fim += Jr.T @ Jr + Js.T @ Js
+
+    def _bad_value(self, obs, block: Block, y, sigma, i: int) -> SolverError:
+        """The error of a simulation or noise value the noise model cannot take (row i)."""
+        from netdsl.calibration.petab_mapping import where
+        file, line = where(self.problem, int(block.rows[i]))
+        what = (f"noise {sigma[i]:g}" if not (sigma[i] > 0 and np.isfinite(sigma[i])) else
+                f"simulation {y[i]:g}")
+        need = "positive" if obs.transformation != "lin" or "noise" in what else "finite"
+        at = f"{file}:{line}" if line else f"{file}: measurement row {block.rows[i] + 1}"
+        return SolverError(f"{at}: error: observable '{obs.id}' at time {block.times[i]:g}: "
+                           f"{what} is not {need}"
+                           + (f" (a {obs.transformation} transformation)"
+                              if obs.transformation != "lin" and "simulation" in what else ""))
 
     def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
         x = np.asarray(x, dtype=np.float64)

@@ -92,10 +92,15 @@ def _model_file(config: dict, path: Path) -> Path:
         raise _fail(f"problems: netdsl reads a problem with exactly one entry, found "
                     f"{len(problems) if isinstance(problems, list) else 0}", path)
     entry = problems[0]
+    for model in (entry.get("model_files") or {}).values():
+        language = model.get("language", "") if isinstance(model, dict) else ""
+        if language != "sbml":
+            raise _fail(f"problems[0].model_files: a model in language '{language}': netdsl "
+                        "simulates SBML models (or a netdsl .net file in sbml_files)", path)
     for key in ("mapping_files", "model_files"):
         if entry.get(key):
             raise _fail(f"problems[0].{key}: not supported (netdsl reads PEtab v1 with "
-                        "sbml_files)", path)
+                        "sbml_files)", path, hint="name the SBML model in sbml_files")
     models = _files(entry, "sbml_files", path)
     if len(models) != 1:
         raise _fail(f"problems[0].sbml_files: netdsl takes exactly one model, found "
@@ -217,11 +222,14 @@ def _lint(problem, path: Path) -> None:
     try:
         with quiet():
             failed = petab.lint_problem(problem)
+    except Exception as err:  # noqa: BLE001 - a check of petab's that raises instead of logging
+        failed = True
+        errors.insert(0, f"{type(err).__name__}: {err}")
     finally:
         logger.removeHandler(handler)
         logger.propagate = propagate
     if failed:
-        first = errors[0].strip().splitlines()[0] if errors else "the problem is not valid"
+        first = _one_line(errors[0]) if errors else "the problem is not valid"
         more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
         raise _fail(f"petab lint: {first}{more}", path)
 
@@ -239,13 +247,19 @@ def _petab_problem(config: dict, path: Path, model: Path, network: Network):
         return _from_yaml(petab, dict(config, problems=[entry]), path)
 
 
+def _one_line(text: str, limit: int = 300) -> str:
+    """petab's message (which may span lines) as one line of at most ``limit`` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _from_yaml(petab, config: dict, path: Path):
     try:
         with quiet():
             return petab.Problem.from_yaml(config, base_path=str(path.parent))
     except Exception as err:  # noqa: BLE001 - petab's reader errors reach the user as one line
         raise _fail(f"petab could not read the problem: {type(err).__name__}: "
-                    f"{str(err).strip().splitlines()[0] if str(err).strip() else err!r}",
+                    f"{_one_line(str(err))}",
                     path) from None
 
 
@@ -270,17 +284,14 @@ def read_problem(path) -> Problem:
         _check_parameters(file)
     problem = _petab_problem(config, path, model, network)
     _lint(problem, path)
-    _check_supported(problem, path, observables)
+    _check_supported(problem, path)
     return Problem(path, problem, network, names, model, tuple(measurement_files))
 
 
-def _check_supported(problem, path: Path, observables: pd.DataFrame) -> None:
+def _check_supported(problem, path: Path) -> None:
     """Noise distributions and transformations netdsl implements."""
     for obs, row in problem.observable_df.iterrows():
-        kind = row.get("observableTransformation", "lin")
-        kind = "lin" if not isinstance(kind, str) or not kind else kind
-        noise = row.get("noiseDistribution", "normal")
-        noise = "normal" if not isinstance(noise, str) or not noise else noise
+        kind, noise = observable_kind(row)
         if kind not in TRANSFORMATIONS or noise not in DISTRIBUTIONS:
             raise _fail(f"observable '{obs}': {kind} {noise} noise is not supported (netdsl "
                         f"has {', '.join(DISTRIBUTIONS)} on {', '.join(TRANSFORMATIONS)})",
