@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -239,28 +238,43 @@ def _petab_problem(config: dict, path: Path, model: Path, network: Network):
     import petab.v1 as petab
     if model.suffix != ".net":
         return _from_yaml(petab, config, path)
+    from petab.v1.models.sbml_model import SbmlModel
+
     from netdsl.formats.export import to_sbml
-    with tempfile.TemporaryDirectory() as tmp:
-        sbml = Path(tmp) / "model.xml"
-        sbml.write_text(to_sbml(network))
-        entry = dict(config["problems"][0], sbml_files=[str(sbml)])
-        return _from_yaml(petab, dict(config, problems=[entry]), path)
+    entry = config["problems"][0]
+
+    def tables(read, key, where=entry):
+        files = [str(f) for f in _files(where, key, path)]
+        return petab.core.concat_tables(files, read) if files else None
+    try:
+        with quiet():
+            return petab.Problem(
+                model=SbmlModel.from_string(to_sbml(network)),
+                condition_df=tables(petab.get_condition_df, "condition_files"),
+                measurement_df=tables(petab.get_measurement_df, "measurement_files"),
+                observable_df=tables(petab.get_observable_df, "observable_files"),
+                parameter_df=petab.get_parameter_df(
+                    [str(f) for f in _files(config, "parameter_file", path)]))
+    except Exception as err:  # noqa: BLE001 - petab's reader errors reach the user as one line
+        raise _fail(f"petab could not read the problem: {type(err).__name__}: "
+                    f"{_one_line(str(err))}", path) from None
+
+
+def _from_yaml(petab, config: dict, path: Path):
+    """petab.v1.Problem.from_yaml of config (files relative to path's folder); its errors
+    as one line naming path."""
+    try:
+        with quiet():
+            return petab.Problem.from_yaml(config, base_path=str(path.parent))
+    except Exception as err:  # noqa: BLE001 - petab's reader errors reach the user as one line
+        raise _fail(f"petab could not read the problem: {type(err).__name__}: "
+                    f"{_one_line(str(err))}", path) from None
 
 
 def _one_line(text: str, limit: int = 300) -> str:
     """petab's message (which may span lines) as one line of at most ``limit`` characters."""
     text = " ".join(text.split())
     return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
-def _from_yaml(petab, config: dict, path: Path):
-    try:
-        with quiet():
-            return petab.Problem.from_yaml(config, base_path=str(path.parent))
-    except Exception as err:  # noqa: BLE001 - petab's reader errors reach the user as one line
-        raise _fail(f"petab could not read the problem: {type(err).__name__}: "
-                    f"{_one_line(str(err))}",
-                    path) from None
 
 
 def read_problem(path) -> Problem:
