@@ -12,13 +12,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-import scipy.integrate
-import scipy.sparse
+from pathlib import Path
+from types import ModuleType
 
+import numpy as np
+
+from netdsl.chemistry import linalg
 from netdsl.chemistry.adaptive import request
 from netdsl.chemistry.steady import newton
-from netdsl.codegen import CompiledSystem
+from netdsl.codegen import CompiledSystem, cache, notice
 from netdsl.errors import NetdslError, SolverError
 from netdsl.network.odesystem import TIME
 
@@ -36,55 +38,21 @@ class Directions:
         return len(self.params) + len(self.inputs)
 
 
-class _Augmented:
-    """Right-hand side and block-diagonal Jacobian of y = [c, S[:, 0], ..., S[:, nd-1]]."""
+_TEMPLATE = Path(__file__).parent / "_forward_src.py"
+_KERNELS = ("rates", "jacobian", "prescribe", "d_params", "d_inputs")
+_LOADED: dict[Path, ModuleType] = {}             # kernel module path -> its driver module
 
-    def __init__(self, compiled: CompiledSystem, fields_row, p, directions: Directions):
-        self.k, self.p = compiled.kernels, p
-        self.ns, self.nd = compiled.ns, directions.size
-        self.params = np.asarray(directions.params, dtype=np.int64)
-        self.inputs = np.asarray(directions.inputs, dtype=np.int64)
-        self.row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64)
-                                      .reshape(1, compiled.nf), p)
-        self.t_col = compiled.input_names.index(TIME) if TIME in compiled.input_names else -1
-        self.r = np.empty((1, self.ns))
-        self.J = np.empty((1, self.ns, self.ns))
-        self.dp = np.empty((1, self.ns, compiled.np_))
-        self.dx = np.empty((1, self.ns, compiled.nf))
 
-    def _at(self, t, y):
-        if self.t_col >= 0:
-            self.row[0, self.t_col] = t
-            self.k.prescribe(self.row, self.p)
-        return np.ascontiguousarray(y[:self.ns]).reshape(1, self.ns)
-
-    def d_theta(self, c) -> np.ndarray:
-        """∂f/∂θ [ns, nd] at c [1, ns] (self.row current)."""
-        out = np.empty((self.ns, self.nd))
-        kp = len(self.params)
-        if kp:
-            self.k.d_params(c, self.row, self.p, self.dp)
-            out[:, :kp] = self.dp[0][:, self.params]
-        if len(self.inputs):
-            self.k.d_inputs(c, self.row, self.p, self.dx)
-            out[:, kp:] = self.dx[0][:, self.inputs]
-        return out
-
-    def rhs(self, t, y):
-        c = self._at(t, y)
-        self.k.rates(c, self.row, self.p, self.r)
-        if self.nd == 0:
-            return self.r[0].copy()
-        self.k.jacobian(c, self.row, self.p, self.J)
-        S = y[self.ns:].reshape(self.nd, self.ns).T
-        dS = self.J[0] @ S + self.d_theta(c)
-        return np.concatenate([self.r[0], dS.T.ravel()])
-
-    def jac(self, t, y):
-        c = self._at(t, y)
-        self.k.jacobian(c, self.row, self.p, self.J)
-        return scipy.sparse.kron(scipy.sparse.identity(self.nd + 1, format="csc"),
-                                 scipy.sparse.csc_array(self.J[0]), format="csc")
+def _driver(compiled: CompiledSystem) -> ModuleType:
+    """The forward-sensitivity driver (``_forward_src.py``) bound to ``compiled``'s kernels,
+    cached beside them (as ``netdsl.chemistry.drivers``)."""
+    if compiled.path not in _LOADED:
+        module = cache.load_module(
+            cache.bind(_TEMPLATE, compiled.kernels, _KERNELS), "netdsl_forward",
+            depends=(Path(linalg.__file__),), directory=compiled.path.parent)
+        notice.join(module.__name__, compiled.kernels.__name__)
+        _LOADED[compiled.path] = module
+    return _LOADED[compiled.path]
 
 
 def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
@@ -103,29 +71,32 @@ def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
 
 def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_out,
                             directions: Directions, *, rtol: float = 1e-8,
-                            atol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+                            atol: float = 1e-10, max_steps: int = 1_000_000
+                            ) -> tuple[np.ndarray, np.ndarray]:
     """(c [nt, ns], S [nt, ns, nd]) at the increasing times t_out [nt] (year), from c0 [ns]
     and S0 [ns, nd] at t_out[0]. fields_row [nf] and p [np] as ``simulate_well_mixed``
-    (prescribed columns are filled from p); a SolverError where the integration fails."""
-    t_out, p, _, _ = request(compiled, t_out, p, rtol, None)
+    (prescribed columns are filled from p; a time column follows the integration time); a
+    SolverError where the integration fails.
+
+    The integrator of ``adaptive.integrate`` (linearly implicit Euler extrapolation) on
+    [c, S], with the error of S controlled as that of c; nd = 0 is that integration itself.
+    """
+    t_out, p, order, t_col = request(compiled, t_out, p, rtol, None)
     _check_directions(compiled, directions)
     ns, nd = compiled.ns, directions.size
-    c0 = np.asarray(c0, dtype=np.float64).reshape(ns)
-    S0 = np.asarray(S0, dtype=np.float64).reshape(ns, nd)
-    system = _Augmented(compiled, fields_row, p, directions)
-    y0 = np.concatenate([c0, S0.T.ravel()])
-    c = np.empty((t_out.size, ns))
-    S = np.empty((t_out.size, ns, nd))
-    c[0], S[0] = c0, S0
-    if t_out.size > 1:
-        sol = scipy.integrate.solve_ivp(system.rhs, (t_out[0], t_out[-1]), y0, method="BDF",
-                                        t_eval=t_out, rtol=rtol, atol=atol, jac=system.jac)
-        if sol.status != 0:
-            raise SolverError(f"sensitivity integration failed between t = {t_out[0]:g} and "
-                              f"{t_out[-1]:g} year: {sol.message}")
-        y = sol.y.T
-        c[1:] = y[1:, :ns]
-        S[1:] = y[1:, ns:].reshape(t_out.size - 1, nd, ns).transpose(0, 2, 1)
+    c0 = np.ascontiguousarray(c0, dtype=np.float64).reshape(ns)
+    S0 = np.ascontiguousarray(S0, dtype=np.float64).reshape(ns, nd)
+    row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64).reshape(1, compiled.nf),
+                             p)[0]
+    c, S = np.empty((t_out.size, ns)), np.empty((t_out.size, ns, nd))
+    steps = _driver(compiled).extrapolate_sensitivities(
+        c0, S0, row, p, t_out, rtol, atol, order, t_col, max_steps,
+        np.ascontiguousarray(directions.params, dtype=np.int64),
+        np.ascontiguousarray(directions.inputs, dtype=np.int64),
+        (compiled.nf, compiled.np_), c, S)
+    if steps < 0:
+        raise SolverError(f"sensitivity integration failed (step size underflow or "
+                          f"{max_steps} steps) between t = {t_out[0]:g} and {t_out[-1]:g} year")
     return c, S
 
 
@@ -171,7 +142,7 @@ def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
     by Newton and S = -J⁻¹ ∂f/∂θ (implicit function theorem); a singular J keeps the
     integrated c and S. The time column, if any, follows the integration time.
     """
-    p = compiled.params(p)
+    p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
     c = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
     S = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
     t, horizon = 0.0, first_horizon

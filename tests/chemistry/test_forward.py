@@ -112,6 +112,15 @@ def test_trajectory_matches_the_adaptive_integrator(hill):
         np.testing.assert_allclose(c, ref, rtol=1e-8, atol=1e-11)
 
 
+def test_without_directions_it_is_the_adaptive_integrator(hill):
+    t = np.linspace(0.0, 3.0, 13)
+    c0 = np.array([0.2, 0.1, 0.05])
+    row = hill.prescribe(np.array([[0.6, 0.0, 0.0]]))[0]
+    c, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions(),
+                                   rtol=1e-6, atol=1e-9)
+    assert np.array_equal(c, integrate(hill, c0, row, None, t, rtol=1e-6, atol=1e-9))
+
+
 def test_prescribed_or_time_column_is_not_a_direction(hill):
     for col, name in ((1, "S"), (2, "t")):
         with pytest.raises(NetdslError, match=f"input '{name}' is not a constant input"):
