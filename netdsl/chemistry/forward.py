@@ -88,16 +88,16 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
     S0 = np.ascontiguousarray(S0, dtype=np.float64).reshape(ns, nd)
     row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64).reshape(1, compiled.nf),
                              p)[0]
-    c, S = np.empty((t_out.size, ns)), np.empty((t_out.size, ns, nd))
+    Y = np.ascontiguousarray(np.concatenate([c0[:, None], S0], axis=1))
+    Y_out = np.empty((t_out.size, ns, 1 + nd))
     steps = _driver(compiled).extrapolate_sensitivities(
-        c0, S0, row, p, t_out, rtol, atol, order, t_col, max_steps,
+        Y, row, p, t_out, rtol, atol, order, t_col, max_steps,
         np.ascontiguousarray(directions.params, dtype=np.int64),
-        np.ascontiguousarray(directions.inputs, dtype=np.int64),
-        (compiled.nf, compiled.np_), c, S)
+        np.ascontiguousarray(directions.inputs, dtype=np.int64), Y_out)
     if steps < 0:
         raise SolverError(f"sensitivity integration failed (step size underflow or "
                           f"{max_steps} steps) between t = {t_out[0]:g} and {t_out[-1]:g} year")
-    return c, S
+    return Y_out[:, :, 0].copy(), Y_out[:, :, 1:].copy()
 
 
 def _row_at(compiled: CompiledSystem, fields_row, p, t: float) -> np.ndarray:
