@@ -15,6 +15,7 @@ from netdsl.chemistry.linalg import lu_factor
 
 _JIT = dict(cache=True, error_model="numpy")
 _INLINE = dict(_JIT, inline="always")
+_NOGIL = dict(_JIT, nogil=True)      # conditions may be integrated by several threads at once
 
 
 @njit(**_JIT)
@@ -110,17 +111,17 @@ def _tableau(Y, fr, p, t, H, t_col, pcols, icols, J0, A, piv, work, T):
 
 
 @njit(**_INLINE)
-def _error(Y, T, nonneg, rtol, atol, acc):
+def _error(Y, T, nonneg, rtol, atol, scale, acc):
     """(the largest over the columns c, S[:, 0], ... of the RMS of the last two diagonal
-    tableau entries' difference weighted by atol + rtol |value|, whether every species that
-    started >= 0 stays >= -atol). acc [1 + nd] is work."""
+    tableau entries' difference weighted by atol / scale[col] + rtol |value|, whether every
+    species that started >= 0 stays >= -atol). acc [1 + nd] is work."""
     order, ns, m = T.shape[0], Y.shape[0], Y.shape[1]
     ok = True
     acc[:] = 0.0
     for k in range(ns):
         for col in range(m):
             new = T[order - 1, order - 1, k, col]
-            sc = atol + rtol * max(abs(Y[k, col]), abs(new))
+            sc = atol / scale[col] + rtol * max(abs(Y[k, col]), abs(new))
             acc[col] += ((new - T[order - 1, order - 2, k, col]) / sc) ** 2
         if nonneg[k] and T[order - 1, order - 1, k, 0] < -atol:
             ok = False
@@ -161,14 +162,15 @@ def _work(ns, m, nf, np_, order):
             np.empty(m), np.empty((order, order, ns, m)), work)
 
 
-@njit(**_JIT)
+@njit(**_NOGIL)
 def extrapolate_sensitivities(Y, fields_row, p, t_out, rtol, atol, order, t_col, max_steps,
-                              pcols, icols, Y_out):
+                              pcols, icols, scale, Y_out):
     """Adaptive linearly implicit Euler extrapolation of c and S = dc/dθ together.
 
     As ``extrapolate`` of ``_drivers_src.py`` (same steps, tableau and controller) on
     Y = [c | S] [ns, 1 + nd] (the start at t_out[0], advanced in place); the error is the
-    largest column norm. θ: the parameters pcols, then the input columns icols. Writes
+    largest column norm, column j's absolute tolerance atol / scale[j] (scale [1 + nd],
+    scale[0] = 1). θ: the parameters pcols, then the input columns icols. Writes
     Y_out [nt, ns, 1 + nd]. Returns the number of accepted steps, or -1 on failure.
     """
     ns, m = Y.shape
@@ -194,7 +196,7 @@ def extrapolate_sensitivities(Y, fields_row, p, t_out, rtol, atol, order, t_col,
         ok = _tableau(Y, fr, p, t, H, t_col, pcols, icols, J0, A, piv, work, T)
         err = 0.0
         if ok:
-            err, ok = _error(Y, T, nonneg, rtol, atol, acc)
+            err, ok = _error(Y, T, nonneg, rtol, atol, scale, acc)
             ok = ok and err == err and err <= 1.0
         fac = _step_factor(err, order)
         if not ok:

@@ -33,6 +33,11 @@ class Directions:
     params: np.ndarray
     inputs: np.ndarray
 
+    def __post_init__(self):
+        for name in ("params", "inputs"):
+            object.__setattr__(self, name, np.array(getattr(self, name), dtype=np.int64)
+                               .reshape(-1))
+
     @property
     def size(self) -> int:
         return len(self.params) + len(self.inputs)
@@ -69,6 +74,14 @@ def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
                               "direction must be an input that is neither prescribed nor t")
 
 
+def _column_scales(p, row, directions: Directions) -> np.ndarray:
+    """[1, |θ_1|, ..., |θ_nd|] (1 where θ_j = 0): S[:, j] is controlled with the absolute
+    tolerance atol / |θ_j|, so that θ_j S[:, j], which has the units of c, is as accurate as
+    c (the parameter scaling of CVODES)."""
+    theta = np.abs(np.concatenate([p[directions.params], row[directions.inputs]]))
+    return np.concatenate([[1.0], np.where(theta > 0.0, theta, 1.0)])
+
+
 def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_out,
                             directions: Directions, *, rtol: float = 1e-8,
                             atol: float = 1e-10, max_steps: int = 1_000_000
@@ -79,7 +92,8 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
     SolverError where the integration fails.
 
     The integrator of ``adaptive.integrate`` (linearly implicit Euler extrapolation) on
-    [c, S], with the error of S controlled as that of c; nd = 0 is that integration itself.
+    [c, S], with the error of θ_j S[:, j] controlled as that of c (``_column_scales``);
+    nd = 0 is that integration itself.
     """
     t_out, p, order, t_col = request(compiled, t_out, p, rtol, None)
     _check_directions(compiled, directions)
@@ -92,8 +106,7 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
     Y_out = np.empty((t_out.size, ns, 1 + nd))
     steps = _driver(compiled).extrapolate_sensitivities(
         Y, row, p, t_out, rtol, atol, order, t_col, max_steps,
-        np.ascontiguousarray(directions.params, dtype=np.int64),
-        np.ascontiguousarray(directions.inputs, dtype=np.int64), Y_out)
+        directions.params, directions.inputs, _column_scales(p, row, directions), Y_out)
     if steps < 0:
         raise SolverError(f"sensitivity integration failed (step size underflow or "
                           f"{max_steps} steps) between t = {t_out[0]:g} and {t_out[-1]:g} year")
@@ -116,17 +129,43 @@ def _derivatives(compiled: CompiledSystem, c, row, p, directions: Directions):
     return compiled.rates(c, row, p)[0], compiled.jacobian(c, row, p)[0], f_theta
 
 
-def _wrms(rate, value, rtol: float, atol: float) -> float:
-    """Root mean square of rate / (atol + rtol |value|) (1 year times the rate); 0 when
-    empty."""
-    if rate.size == 0:
-        return 0.0
-    return float(np.sqrt(np.mean((rate / (atol + rtol * np.abs(value))) ** 2)))
+def _wrms(G, Y, scale, rtol: float, atol: float) -> float:
+    """The largest over the columns of Y = [c | S] [ns, 1 + nd] of the root mean square of
+    G / (atol / scale + rtol |Y|), G = dY/dt (1 year times the rates, as the integrator
+    weighs its errors)."""
+    w = G / (atol / scale + rtol * np.abs(Y))
+    return float(np.max(np.sqrt(np.mean(w ** 2, axis=0))))
 
 
 SINGULAR_CONDITION = 1e12
 """Above this condition number of J a steady state's sensitivities are the integrated ones
 (conserved moieties make J singular and the steady state depend on the initial values)."""
+
+
+def _settle(compiled: CompiledSystem, c, S, fields_row, p, directions: Directions,
+            rtol: float, atol: float, first_horizon: float, max_horizon: float):
+    """c [ns], S [ns, nd] integrated from t = 0 to horizons growing tenfold from
+    first_horizon (year) until ``_wrms`` of their rates is below 1; returns (c, S, row at the
+    last horizon [1, nf], f, J, ∂f/∂θ there). A SolverError naming the largest weighted rate
+    after max_horizon."""
+    t, horizon = 0.0, first_horizon
+    while True:
+        c_t, S_t = integrate_sensitivities(compiled, c, S, fields_row, p, [t, horizon],
+                                           directions, rtol=rtol, atol=atol)
+        c, S, t = c_t[-1], S_t[-1], horizon
+        row = _row_at(compiled, fields_row, p, t)
+        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+        G = np.concatenate([f[:, None], J @ S + f_theta], axis=1)
+        Y = np.concatenate([c[:, None], S], axis=1)
+        if _wrms(G, Y, _column_scales(p, row[0], directions), rtol, atol) < 1.0:
+            return c, S, row, f, J, f_theta
+        if horizon >= max_horizon:
+            i = int(np.argmax(np.abs(f) / (atol + rtol * np.abs(c))))
+            raise SolverError(
+                f"no steady state reached by t = {t:g} year (pre-equilibration): the largest "
+                f"weighted rate is d{compiled.state_names[i]}/dt = {f[i]:.3g} at "
+                f"{compiled.state_names[i]} = {c[i]:.3g}")
+        horizon *= 10.0
 
 
 def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
@@ -137,31 +176,16 @@ def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
     sensitivities), as PEtab's pre-equilibration; a SolverError naming the largest rate when
     no steady state is reached.
 
-    Integrates c and S from t = 0 to horizons growing tenfold from first_horizon (year) until
-    the weighted rates of c and S (``_wrms``) are below 1. A regular J then gives c polished
-    by Newton and S = -J⁻¹ ∂f/∂θ (implicit function theorem); a singular J keeps the
-    integrated c and S. The time column, if any, follows the integration time.
+    c and S are integrated to growing horizons until their weighted rates are small
+    (``_settle``). A regular J then gives c polished by Newton and S = -J⁻¹ ∂f/∂θ (implicit
+    function theorem); a singular J (cond > SINGULAR_CONDITION) keeps the integrated c and S.
+    The time column, if any, follows the integration time.
     """
     p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
     c = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
     S = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
-    t, horizon = 0.0, first_horizon
-    while True:
-        c_t, S_t = integrate_sensitivities(compiled, c, S, fields_row, p, [t, horizon],
-                                           directions, rtol=rtol, atol=atol)
-        c, S, t = c_t[-1], S_t[-1], horizon
-        row = _row_at(compiled, fields_row, p, t)
-        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
-        if max(_wrms(f, c, rtol, atol), _wrms(J @ S + f_theta, S, rtol, atol)) < 1.0:
-            break
-        if horizon >= max_horizon:
-            w = np.abs(f) / (atol + rtol * np.abs(c))
-            i = int(np.argmax(w))
-            raise SolverError(
-                f"no steady state reached by t = {t:g} year (pre-equilibration): the largest "
-                f"weighted rate is d{compiled.state_names[i]}/dt = {f[i]:.3g} at "
-                f"{compiled.state_names[i]} = {c[i]:.3g}")
-        horizon *= 10.0
+    c, S, row, f, J, f_theta = _settle(compiled, c, S, fields_row, p, directions, rtol, atol,
+                                       first_horizon, max_horizon)
     if np.linalg.cond(J) > SINGULAR_CONDITION:
         return c, S
     polished, ok = newton(compiled, c[None], row, p, tol=1e-12, max_iter=50,

@@ -197,3 +197,32 @@ def test_blow_up_is_a_solver_error(kernel_cache):
                                   rhs=(A**2,), name="blow_up"), kernel_cache)  # A = 1/(1 - t)
     with pytest.raises(SolverError, match=r"between t = 0 and 2 year"):
         integrate_sensitivities(cs, [1.0], np.zeros((1, 0)), [], None, [0.0, 2.0], directions())
+
+
+def test_stiff_network_against_central_differences(kernel_cache):
+    """Rate constants from 1e-3 to 1e6 (the stiff system of tests/conftest.py, parametrized):
+    θ_j S[:, j] against a central difference in ln θ_j, within 1e-6 of each species' scale."""
+    A, B, C = sp.symbols("A B C")
+    q, k1, k2, k3 = sp.symbols("q k1 k2 k3")
+    cs = compile_system(OdeSystem(states=(A, B, C), inputs=(), params=(q, k1, k2, k3),
+                                  param_values=(1.0, 1e6, 1e2, 1e-3),
+                                  rhs=(q - k1 * A, k1 * A - 2 * k2 * B**2, k2 * B**2 - k3 * C),
+                                  name="stiff_forward"), kernel_cache)
+    t = np.array([0.0, 0.01, 0.1, 1.0, 10.0])
+    c0 = np.array([0.0, 0.05, 1.0])
+
+    def run(p, dirs):
+        return integrate_sensitivities(cs, c0, np.zeros((3, dirs.size)), [], p, t, dirs,
+                                       **TIGHT)
+
+    c, S = run(None, directions(range(4)))
+    scale = np.abs(c).max(axis=0)
+    for j in range(4):
+        def c_at(step):
+            p = cs.p_default.copy()
+            p[j] *= np.exp(step)
+            return run(p, directions())[0]
+
+        fd = (8 * (c_at(1e-2) - c_at(-1e-2)) - (c_at(2e-2) - c_at(-2e-2))) / 12e-2
+        err = np.abs(cs.p_default[j] * S[:, :, j] - fd).max(axis=0) / scale
+        assert err.max() < 1e-6, (j, err)
