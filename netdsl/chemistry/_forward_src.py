@@ -14,7 +14,6 @@ from numba import njit
 from netdsl.chemistry.linalg import lu_factor
 
 _JIT = dict(cache=True, error_model="numpy")
-_INLINE = dict(_JIT, inline="always")
 _NOGIL = dict(_JIT, nogil=True)      # conditions may be integrated by several threads at once
 
 
@@ -73,7 +72,7 @@ def _slopes(Y, fr, p, t, t_col, pcols, icols, x, r, J, dp, dx, G):
                     G[a, d] += jab * Y[b, d]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _tableau(Y, fr, p, t, H, t_col, pcols, icols, J0, A, piv, work, T):
     """Fill the extrapolation tableau T[order, order, ns, 1 + nd] of one macro step H from Y
     at t with the Jacobian J0 [1, ns, ns] at its start: T[j, 0] is linearly implicit Euler
@@ -110,7 +109,7 @@ def _tableau(Y, fr, p, t, H, t_col, pcols, icols, J0, A, piv, work, T):
     return True
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _error(Y, T, nonneg, rtol, atol, scale, acc):
     """(the largest over the columns c, S[:, 0], ... of the RMS of the last two diagonal
     tableau entries' difference weighted by atol / scale[col] + rtol |value|, whether every
@@ -133,7 +132,7 @@ def _error(Y, T, nonneg, rtol, atol, scale, acc):
     return worst, ok
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _step_factor(err, order):
     """Factor of the next step size: the standard controller limited to [0.2, 4]; 0.25 when
     the error is not a number."""
@@ -142,7 +141,7 @@ def _step_factor(err, order):
     return 0.25
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _accept(Y, T, nonneg):
     """Y = the last diagonal tableau entry, species that started >= 0 clipped at 0."""
     order, ns = T.shape[0], Y.shape[0]

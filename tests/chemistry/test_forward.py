@@ -22,10 +22,13 @@ def directions(params=(), inputs=()) -> Directions:
 
 
 @pytest.fixture(scope="module")
-def decay(kernel_cache):
-    A, k = sp.symbols("A k")
-    return compile_system(OdeSystem(states=(A,), inputs=(), params=(k,), param_values=(2.0,),
-                                    rhs=(-k * A,), name="decay"), kernel_cache)
+def supply(kernel_cache):
+    """-> A @ q, A -> @ k: a decay for q = 0, a steady state q/k, growth without bound for
+    k <= 0."""
+    A, q, k = sp.symbols("A q k")
+    return compile_system(OdeSystem(states=(A,), inputs=(), params=(q, k),
+                                    param_values=(3.0, 4.0), rhs=(q - k * A,), name="supply"),
+                          kernel_cache)
 
 
 def hill_network() -> OdeSystem:
@@ -46,23 +49,23 @@ def hill(kernel_cache):
     return compile_system(hill_network(), kernel_cache)
 
 
-def test_decay_closed_form(decay):
+def test_decay_closed_form(supply):
     t = np.linspace(0.0, 1.5, 7)
-    c, S = integrate_sensitivities(decay, [3.0], [[1.0]], [], [2.0], t, directions([0]),
+    c, S = integrate_sensitivities(supply, [3.0], [[1.0]], [], [0.0, 2.0], t, directions([1]),
                                    **TIGHT)
     # S0 = 1: the initial value moves with k, so S = e^{-kt} (dc/dc0) - t c0 e^{-kt} (dc/dk)
     e = np.exp(-2.0 * t)
     np.testing.assert_allclose(c[:, 0], 3.0 * e, rtol=1e-9)
     np.testing.assert_allclose(S[:, 0, 0], e - t * 3.0 * e, rtol=1e-8, atol=1e-12)
-    c0, S_none = integrate_sensitivities(decay, [3.0], np.zeros((1, 0)), [], [2.0], t,
+    c0, S_none = integrate_sensitivities(supply, [3.0], np.zeros((1, 0)), [], [0.0, 2.0], t,
                                          directions(), **TIGHT)
     assert S_none.shape == (7, 1, 0)
     np.testing.assert_allclose(c0[:, 0], 3.0 * e, rtol=1e-9)
 
 
-def test_start_time_is_t_out_0(decay):
-    c, S = integrate_sensitivities(decay, [1.0], [[0.0]], [], [2.0], [5.0, 6.0],
-                                   directions([0]), **TIGHT)
+def test_start_time_is_t_out_0(supply):
+    c, S = integrate_sensitivities(supply, [1.0], [[0.0]], [], [0.0, 2.0], [5.0, 6.0],
+                                   directions([1]), **TIGHT)
     assert c[0, 0] == 1.0 and S[0, 0, 0] == 0.0
     assert c[1, 0] == pytest.approx(np.exp(-2.0), rel=1e-9)
     assert S[1, 0, 0] == pytest.approx(-np.exp(-2.0), rel=1e-8)
@@ -150,12 +153,10 @@ def test_steady_state_with_a_conserved_moiety(exchange):
     np.testing.assert_allclose(S, [dA, [1.0 - dA[0], -dA[1]]], rtol=1e-8, atol=1e-10)
 
 
-def test_steady_state_by_the_implicit_function_theorem(kernel_cache):
-    """-> A @ q, A -> @ k: A* = q/k whatever the start, dA*/dq = 1/k, dA*/dk = -q/k²."""
-    A, q, k = sp.symbols("A q k")
-    cs = compile_system(OdeSystem(states=(A,), inputs=(), params=(q, k), param_values=(3.0, 4.0),
-                                  rhs=(q - k * A,), name="supply"), kernel_cache)
-    c, S = steady_state_sensitivities(cs, [10.0], [[5.0, 5.0]], [], None, directions([0, 1]))
+def test_steady_state_by_the_implicit_function_theorem(supply):
+    """A* = q/k whatever the start, dA*/dq = 1/k, dA*/dk = -q/k²."""
+    c, S = steady_state_sensitivities(supply, [10.0], [[5.0, 5.0]], [], None,
+                                      directions([0, 1]))
     assert c[0] == pytest.approx(0.75, rel=1e-13)
     np.testing.assert_allclose(S[0], [0.25, -3.0 / 16.0], rtol=1e-12)
 
@@ -180,23 +181,20 @@ def test_steady_state_of_the_hill_network_against_central_differences(hill):
         np.testing.assert_allclose(S[:, j], fd, rtol=1e-5, atol=1e-9)
 
 
-def test_no_steady_state_names_the_largest_rate(kernel_cache):
-    A, B, k = sp.symbols("A B k")
-    cs = compile_system(OdeSystem(states=(A, B), inputs=(), params=(k,), param_values=(1.0,),
-                                  rhs=(-A, k), name="growing"), kernel_cache)
+def test_no_steady_state_names_the_largest_rate(supply):
     with pytest.raises(SolverError, match=r"no steady state reached by t = 10000 year "
                                           r"\(pre-equilibration\): the largest weighted rate "
-                                          r"is dB/dt = 1 at B = 1e\+04"):
-        steady_state_sensitivities(cs, [1.0, 0.0], np.zeros((2, 1)), [], None, directions([0]),
-                                   max_horizon=1e4)
+                                          r"is dA/dt = 3 at A = 3e\+04"):
+        steady_state_sensitivities(supply, [1.0], np.zeros((1, 1)), [], [3.0, 0.0],
+                                   directions([0]), max_horizon=1e4)
 
 
-def test_blow_up_is_a_solver_error(kernel_cache):
-    A = sp.Symbol("A")
-    cs = compile_system(OdeSystem(states=(A,), inputs=(), params=(), param_values=(),
-                                  rhs=(A**2,), name="blow_up"), kernel_cache)  # A = 1/(1 - t)
-    with pytest.raises(SolverError, match=r"between t = 0 and 2 year"):
-        integrate_sensitivities(cs, [1.0], np.zeros((1, 0)), [], None, [0.0, 2.0], directions())
+def test_blow_up_is_a_solver_error(supply):
+    with pytest.raises(SolverError, match=r"sensitivity integration failed \(step size "
+                                          r"underflow or 1000000 steps\) between t = 0 and "
+                                          r"1000 year"):
+        integrate_sensitivities(supply, [1.0], np.zeros((1, 1)), [], [0.0, -1.0],
+                                [0.0, 1000.0], directions([1]))   # A = e^t overflows
 
 
 def test_stiff_network_against_central_differences(kernel_cache):
