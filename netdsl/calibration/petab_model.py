@@ -63,7 +63,7 @@ class Model:
             self.input_default[name] = self._input_parameter(network, name)
         for name in init_species:
             self.init_param[name] = _fresh(network, f"petab_init_{name}")
-            network.add_parameter(self.init_param[name], 0.0)
+            network.add_parameter(self.init_param[name], 1.0)   # read by no rate
         self.network = network
         self.system = network.to_ode_system()
         self.compiled = compile_system(self.system)
