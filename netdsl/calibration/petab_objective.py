@@ -29,7 +29,7 @@ from netdsl.calibration.objective import Objective
 from netdsl.calibration.petab_build import build
 from netdsl.calibration.petab_mapping import Block, Sourced
 from netdsl.calibration.scales import linear_derivative, to_linear
-from netdsl.errors import SolverError
+from netdsl.errors import NetdslError, SolverError
 
 
 @dataclass
@@ -144,7 +144,7 @@ class PetabObjective(Objective):
         x = np.asarray(x, dtype=np.float64)
         try:
             e = self.evaluate(x, grad=True)
-        except SolverError:
+        except NetdslError:             # no simulation at x (a failed solve, bad Hill values)
             return np.inf, np.full(self.nx, np.nan)
         prior, prior_grad, _ = self.priors(x)
         return (e.nllh + prior,
@@ -153,7 +153,7 @@ class PetabObjective(Objective):
     def __call__(self, x) -> float:
         try:
             e = self.evaluate(np.asarray(x, dtype=np.float64))
-        except SolverError:
+        except NetdslError:
             return np.inf
         return e.nllh + self.priors(np.asarray(x, dtype=np.float64))[0]
 

@@ -20,13 +20,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from netdsl.calibration.likelihood import DISTRIBUTIONS, TRANSFORMATIONS
 from netdsl.calibration.scales import SCALES
 from netdsl.errors import ModelError
 from netdsl.network.model import Network
 
 MEASUREMENT_COLUMNS = ("observableId", "simulationConditionId", "time", "measurement")
-TRANSFORMATIONS = ("lin", "log", "log10")
-DISTRIBUTIONS = ("normal", "laplace")
 
 
 @dataclass

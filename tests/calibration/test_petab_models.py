@@ -74,3 +74,35 @@ def test_a_boundary_species_set_by_conditions(tmp_path):
     x = objective.estimated.nominal - 0.1
     np.testing.assert_allclose(objective.value_and_gradient(x)[1],
                                central_differences(objective, x), rtol=1e-5)
+
+
+TIMED = """
+model timed
+  compartment cell = 1
+  species A in cell = 0
+  J0: -> A; k0*time
+  J1: A -> ; k1*A
+  k0 = 1; k1 = 0.5
+end"""
+
+
+def test_time_in_rates_and_observables_against_libroadrunner(tmp_path):
+    import roadrunner
+    path = write_problem(
+        tmp_path, TIMED, conditions=[dict(conditionId="c0")],
+        observables=[dict(observableId="obsA", observableFormula="A + 0.1 * time",
+                          noiseFormula="0.1", noiseDistribution="laplace")],
+        measurements=[dict(observableId="obsA", simulationConditionId="c0", time=t,
+                           measurement=m) for t, m in ((1.0, 0.5), (2.0, 1.5), (4.0, 3.0))],
+        parameters=[parameter("k0", 1.0), parameter("k1", 0.5)])
+    objective = load_objective(path)
+    table = objective.simulation_table(objective.estimated.nominal)
+    rr = roadrunner.RoadRunner(str(tmp_path / "model.xml"))
+    rr.integrator.relative_tolerance, rr.integrator.absolute_tolerance = 1e-10, 1e-12
+    a = rr.simulate(times=[0.0, 1.0, 2.0, 4.0], selections=["A"])[1:, 0]
+    np.testing.assert_allclose(table["simulation"], a + 0.1 * np.array([1.0, 2.0, 4.0]),
+                               rtol=1e-6)
+    x = objective.estimated.nominal + 0.05
+    np.testing.assert_allclose(objective.value_and_gradient(x)[1],
+                               central_differences(objective, x), rtol=1e-5)
+    assert objective.fisher(x) is None              # laplace noise has no Gauss-Newton FIM

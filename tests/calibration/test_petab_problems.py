@@ -3,9 +3,6 @@ and refusals of netdsl's PEtab support (``netdsl.calibration.petab``)."""
 
 from __future__ import annotations
 
-import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +11,6 @@ import pytest
 import yaml
 
 from netdsl.calibration.petab import load_objective
-from netdsl.errors import ModelError
 
 CONVERSION = """
 model conversion
