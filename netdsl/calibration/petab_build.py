@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from netdsl.calibration.objective import Estimated
-from netdsl.calibration.petab_mapping import (Values, conditions, general_start,
-                                              observables, overridden_species, simulations)
+from netdsl.calibration.petab_mapping import (Values, check_estimated_used, conditions,
+                                              general_start, observables,
+                                              overridden_species, simulations)
 from netdsl.calibration.petab_model import Model
 from netdsl.calibration.petab_priors import Priors
 from netdsl.calibration.petab_simulation import Simulator
@@ -34,6 +35,7 @@ def build(path, *, rtol: float, atol: float) -> Built:
     model = Model(problem.network, str(problem.model_file), init, sorted(prescribed))
     obs = observables(problem, model)
     conds = conditions(problem, model, values, obs, table, sims, mappings)
+    check_estimated_used(problem, values, conds)
     estimated = values.estimated(problem)
     priors = Priors(problem.petab.parameter_df, estimated.names, estimated.scales,
                     str(problem.yaml))

@@ -170,6 +170,10 @@ def _model_parameters(problem: Problem, model: Model, values: Values, mapping: d
         target = own.get(name, name if name in params and column not in sbml_params
                          else None)
         entry = df.loc[condition, column]
+        if name in model.network.params and name not in params and not is_missing(entry):
+            raise ModelError(f"column '{column}' of the condition table: '{column}' is defined "
+                             "by an expression in the model (an assignment), so a condition "
+                             "cannot set it", file=str(problem.yaml))
         if target is None or is_missing(entry) or name in model.network.species and \
                 name not in own:
             continue
@@ -328,3 +332,19 @@ def conditions(problem: Problem, model: Model, values: Values, obs: list[Observa
             _initial_overrides(problem, model, values, pre) if pre else {},
             _blocks(problem, values, obs, rows, map_sim)))
     return out
+
+
+def check_estimated_used(problem: Problem, values: Values, conds: list[Condition]) -> None:
+    """A ModelError for an estimated parameter that reaches neither a model parameter nor
+    an observable or noise formula (the model defines it by an expression)."""
+    used = set()
+    for cond in conds:
+        for sourced in [cond.p_sim, cond.p_pre] + [b.q for b in cond.blocks]:
+            if sourced is not None:
+                used |= set(sourced.index[sourced.index >= 0].ravel().tolist())
+    unused = [pid for k, pid in enumerate(values.ids) if k not in used]
+    if unused:
+        raise ModelError(f"estimated parameter(s) {', '.join(unused)} reach no rate, initial "
+                         "value or formula: the model defines them by an expression (an "
+                         "initial assignment or rule), so they cannot be estimated",
+                         file=str(problem.yaml))

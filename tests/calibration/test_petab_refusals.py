@@ -126,3 +126,23 @@ def test_non_positive_simulation_under_log_names_the_row(tmp_path, capsys):
     assert line.startswith(f"{path.parent / 'measurements.tsv'}:2: error: observable 'obsB' "
                            "at time 0.5: simulation ")
     assert line.endswith("is not positive (a log transformation)")
+
+
+DERIVED = CONVERSION.replace("k1 = 0.5; k2 = 0.2", "k1 = 0.5; k2 := 0.4*k1; k4 = 2*k1")
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda p: edit_table(p, "conditions", lambda df: df.insert(1, "k2", "0.3")),
+     "error: column 'k2' of the condition table: 'k2' is defined by an expression in the "
+     "model (an assignment), so a condition cannot set it"),
+    (lambda p: edit_table(p, "parameters", set_cell(1, "parameterId", "k4")),
+     "error: estimated parameter(s) k4 reach no rate, initial value or formula: the model "
+     "defines them by an expression"),
+])
+def test_parameters_the_model_defines_by_expressions(tmp_path, capsys, change, message):
+    path = thin_problem(tmp_path / "p")
+    (path.parent / "model.xml").write_text(sbml_of(DERIVED))
+    change(path)
+    if "k4" not in (path.parent / "parameters.tsv").read_text():
+        edit_table(path, "parameters", lambda df: df.drop(index=1, inplace=True))
+    assert message in refused(path, tmp_path, capsys)
