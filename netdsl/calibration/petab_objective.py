@@ -170,10 +170,12 @@ class PetabObjective(Objective):
         return -e.nllh, e.chi2
 
     def simulation_table(self, x):
+        """PEtab's simulation table at x, with the ``measurement`` column kept beside
+        ``simulation`` (for the plots of a fit; ``simulate_problem`` writes it without)."""
         e = self.evaluate(np.asarray(x, dtype=np.float64))
         table = self.problem.petab.measurement_df.reset_index(drop=True).copy()
-        table = table.rename(columns={"measurement": "simulation"})
-        table["simulation"] = e.simulations
+        table.insert(list(table.columns).index("measurement") + 1, "simulation",
+                     e.simulations)
         return table
 
 

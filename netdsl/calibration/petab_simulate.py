@@ -21,7 +21,8 @@ def simulate_problem(path, out) -> dict:
     from netdsl.output.writers import atomic_write_text, prepare_folder
 
     objective = PetabObjective(path)
-    table = objective.simulation_table(objective.estimated.nominal)
+    table = objective.simulation_table(objective.estimated.nominal).drop(
+        columns="measurement")
     pp = objective.problem.petab
     with quiet():
         result = {

@@ -81,6 +81,9 @@ def test_thin_problem_value_matches_the_closed_form(tmp_path):
     assert objective.estimated.names == ("k1", "k2")
     np.testing.assert_allclose(objective.estimated.nominal, np.log10([0.5, 0.2]))
     table = objective.simulation_table(objective.estimated.nominal)
+    assert list(table.columns) == ["observableId", "simulationConditionId", "time",
+                                   "measurement", "simulation"]
+    np.testing.assert_array_equal(table["measurement"], [0.35, 0.6, 1.3])
     expected = closed_form_b(np.array([0.5, 1.0, 4.0]), 0.5, 0.2)
     np.testing.assert_allclose(table["simulation"], expected, rtol=1e-7)
     r = (expected - [0.35, 0.6, 1.3]) / 0.1
