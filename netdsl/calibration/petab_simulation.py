@@ -35,6 +35,7 @@ class Simulator:
         self.row = model.system.input_row({})
         self.init_index = {model.state_index(s): model.param_index(p)
                            for s, p in model.init_param.items()}
+        self._x, self._steady = None, {}
 
     def initial(self, p: np.ndarray, overrides: dict) -> tuple[np.ndarray, np.ndarray]:
         """(c0 [ns], dc0/dp [ns, np]) with a condition's overrides applied."""
@@ -48,20 +49,33 @@ class Simulator:
                 c0[i] = const
         return c0, G
 
-    def start(self, cond: Condition, x_lin: np.ndarray, grad: bool) -> Start:
+    def preequilibrate(self, cond: Condition, x_lin: np.ndarray, grad: bool):
+        """(c_ss [ns], S_ss [ns, k], the directions D_pre [k], dp/dx_lin [np, nx]) of the
+        condition's pre-equilibration; computed once per pre-equilibration condition and x
+        (simulation conditions share it)."""
         from netdsl.chemistry.forward import Directions, steady_state_sensitivities
+        key = (cond.preeq, grad)
+        if self._x is None or not np.array_equal(self._x, x_lin):
+            self._x, self._steady = x_lin.copy(), {}
+        if key not in self._steady:
+            p_pre, R_pre = cond.p_pre.values(x_lin), cond.p_pre.matrix(self.nx)
+            c0_pre, G_pre = self.initial(p_pre, cond.init_pre)
+            D_pre = _rows(R_pre) if grad else np.zeros(0, dtype=np.int64)
+            c_ss, S_ss = steady_state_sensitivities(
+                self.model.compiled, c0_pre, G_pre[:, D_pre], self.row, p_pre,
+                Directions(D_pre, np.zeros(0, dtype=np.int64)), rtol=self.rtol,
+                atol=self.atol)
+            self._steady[key] = (c_ss, S_ss, D_pre, R_pre)
+        return self._steady[key]
+
+    def start(self, cond: Condition, x_lin: np.ndarray, grad: bool) -> Start:
         p = cond.p_sim.values(x_lin)
         R = cond.p_sim.matrix(self.nx)
         c0, G = self.initial(p, cond.init_sim)
         D = _rows(R) if grad else np.zeros(0, dtype=np.int64)
         if not cond.preeq:
             return Start(c0, G[:, D], D, R[D])
-        p_pre, R_pre = cond.p_pre.values(x_lin), cond.p_pre.matrix(self.nx)
-        c0_pre, G_pre = self.initial(p_pre, cond.init_pre)
-        D_pre = _rows(R_pre) if grad else np.zeros(0, dtype=np.int64)
-        c_ss, S_ss = steady_state_sensitivities(
-            self.model.compiled, c0_pre, G_pre[:, D_pre], self.row, p_pre,
-            Directions(D_pre, np.zeros(0, dtype=np.int64)), rtol=self.rtol, atol=self.atol)
+        c_ss, S_ss, D_pre, R_pre = self.preequilibrate(cond, x_lin, grad)
         reinit = np.array(sorted(cond.init_sim), dtype=np.int64)
         start = c_ss.copy()
         start[reinit] = c0[reinit]
