@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 from netdsl.calibration.objective import Estimated
-from netdsl.calibration.petab_mapping import (Values, check_estimated_used, conditions,
-                                              general_start, observables,
-                                              overridden_species, simulations)
+from netdsl.calibration.petab_mapping import (Values, carries_over, check_estimated_used,
+                                              conditions, observables, overridden_species,
+                                              simulations)
 from netdsl.calibration.petab_model import Model
 from netdsl.calibration.petab_priors import Priors
 from netdsl.calibration.petab_simulation import Simulator
@@ -29,12 +30,17 @@ def build(path, *, rtol: float, atol: float) -> Built:
     problem = read_problem(path)
     values = Values(problem)
     table, sims, mappings = simulations(problem)
-    general = general_start(problem, values, sims, mappings)
     solved, prescribed = overridden_species(problem)
-    init = problem.network.solved_species if general else sorted(solved)
-    model = Model(problem.network, str(problem.model_file), init, sorted(prescribed))
-    obs = observables(problem, model)
-    conds = conditions(problem, model, values, obs, table, sims, mappings)
+
+    def mapped(init):
+        model = Model(copy.deepcopy(problem.network), str(problem.model_file), init,
+                      sorted(prescribed))
+        obs = observables(problem, model)
+        return model, obs, conditions(problem, model, values, obs, table, sims, mappings)
+    model, obs, conds = mapped(sorted(solved))
+    general = not carries_over(conds)
+    if general:             # a petab_init_ parameter per species (see petab_objective)
+        model, obs, conds = mapped(problem.network.solved_species)
     check_estimated_used(problem, values, conds)
     estimated = values.estimated(problem)
     priors = Priors(problem.petab.parameter_df, estimated.names, estimated.scales,

@@ -149,7 +149,7 @@ def _model_parameters(problem: Problem, model: Model, values: Values, mapping: d
                       condition: str) -> Sourced:
     """The model parameters [np] of one condition: petab's mapping dict, then the condition
     table's compartment columns and the species that have a parameter of their own."""
-    const = model.compiled.p_default.copy()
+    const = np.array(model.system.param_values, dtype=np.float64)
     index = np.full(const.size, -1, dtype=np.int64)
     params = {n: j for j, n in enumerate(model.params)}
     for pid, value in mapping.items():
@@ -301,21 +301,16 @@ def simulations(problem: Problem):
     return table, sims, [(m[0], m[1]) for m in mappings]
 
 
-def general_start(problem: Problem, values: Values, sims, mappings) -> bool:
-    """True when some pre-equilibration maps a model entity to an estimated parameter that
-    its simulation condition maps differently (then dc0/dx does not factor through the
+def carries_over(conds: list[Condition]) -> bool:
+    """True when every pre-equilibration maps each model parameter it estimates to the same
+    estimated parameter as its simulation condition (then dc0/dx factors through the
     simulation's parameters, see petab_objective)."""
-    df = problem.petab.condition_df
-    for (sim, pre), (map_pre, map_sim) in zip(sims.itertuples(index=False), mappings):
-        if not pre:
-            continue
-        pairs = [(map_pre[k], map_sim.get(k)) for k in map_pre]
-        pairs += [(df.loc[pre, c], df.loc[sim, c]) for c in df.columns
-                  if c != "conditionName"]
-        for a, b in pairs:
-            if isinstance(a, str) and a in values.index and a != b:
-                return True
-    return False
+    for cond in conds:
+        if cond.p_pre is not None:
+            pre, sim = cond.p_pre.index, cond.p_sim.index
+            if np.any((pre >= 0) & (pre != sim)):
+                return False
+    return True
 
 
 def conditions(problem: Problem, model: Model, values: Values, obs: list[Observable],

@@ -11,6 +11,7 @@ of a prescribed (boundary or constant) species that a condition overrides.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +55,6 @@ class Model:
     or a parameter)."""
 
     def __init__(self, network: Network, file: str, init_species=(), input_species=()):
-        from netdsl.codegen import compile_system
         self.file = file
         self.input_default: dict[str, sp.Expr] = {}
         self.input_param: dict[str, str] = {}
@@ -66,11 +66,16 @@ class Model:
             network.add_parameter(self.init_param[name], 1.0)   # read by no rate
         self.network = network
         self.system = network.to_ode_system()
-        self.compiled = compile_system(self.system)
         self.states = [s.name for s in self.system.states]
         self.params = [s.name for s in self.system.params]
         self._initial = Formula(self._initial_values(), self.system.states,
                                 self.system.params)
+
+    @functools.cached_property
+    def compiled(self):
+        """The compiled system (compiled on first use, so a Model only mapped costs none)."""
+        from netdsl.codegen import compile_system
+        return compile_system(self.system)
 
     def _input_parameter(self, network: Network, name: str) -> sp.Expr:
         species = network.species[name]
