@@ -17,7 +17,8 @@ import sympy as sp
 
 from netdsl.calibration.objective import Estimated
 from netdsl.calibration.petab_model import TIME, Model
-from netdsl.calibration.petab_problem import Problem, is_missing, observable_kind, quiet
+from netdsl.calibration.petab_problem import (Problem, is_missing, number, observable_kind,
+                                             quiet)
 from netdsl.calibration.scales import to_scale
 from netdsl.errors import ModelError
 
@@ -55,11 +56,8 @@ class Values:
         self.file = str(problem.yaml)
 
     def source(self, value, where: str) -> tuple[float, int]:
-        if isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                pass
+        if isinstance(value, str) and number(value) is not None:
+            value = float(value)
         if not isinstance(value, str):
             return float(value), -1
         if value in self.index:
@@ -132,17 +130,10 @@ def overridden_species(problem: Problem) -> tuple[set[str], set[str]]:
         if species.prescribed is not None:
             if any(not is_missing(v) for v in values):
                 prescribed.add(name)
-        elif any(isinstance(v, str) and not is_missing(v) and _float(v) is None
+        elif any(isinstance(v, str) and not is_missing(v) and number(v) is None
                  for v in values):
             solved.add(name)
     return solved, prescribed
-
-
-def _float(value) -> float | None:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return None
 
 
 def _model_parameters(problem: Problem, model: Model, values: Values, mapping: dict,

@@ -130,10 +130,11 @@ def _read_table(file: Path) -> pd.DataFrame:
         raise _fail(f"cannot read the table: {err}", file) from None
 
 
-def _number(text: str) -> float | None:
+def number(text) -> float | None:
+    """``text`` as a float, or None where it is not a number."""
     try:
         return float(text)
-    except ValueError:
+    except (TypeError, ValueError):
         return None
 
 
@@ -158,7 +159,7 @@ def _check_measurements(file: Path, observables: pd.DataFrame,
                 raise _fail(f"{key} '{cid}' is not in the condition table", file, line,
                             hint=_close(cid, conditions))
         for key in ("time", "measurement"):
-            value = _number(row[key])
+            value = number(row[key])
             if value is None or math.isnan(value):
                 raise _fail(f"{key} '{row[key]}' is not a number", file, line)
         t = float(row["time"])
@@ -193,7 +194,7 @@ def _check_parameters(file: Path) -> None:
                         file, line)
         if row["estimate"] == "0":
             continue
-        lower, upper = _number(row["lowerBound"]), _number(row["upperBound"])
+        lower, upper = number(row["lowerBound"]), number(row["upperBound"])
         if lower is None or upper is None or not lower < upper:
             raise _fail(f"parameter '{pid}': bounds [{row['lowerBound']}, "
                         f"{row['upperBound']}] must be numbers with lowerBound < upperBound",
