@@ -59,6 +59,8 @@ def netflux_model(path):
 
 
 CASES = {
+    "v2": (lambda p: edit_yaml(p, lambda c: c.update(format_version="2.0.0")),
+           "problem.yaml: error: format_version 2.0.0: netdsl reads PEtab v1 problems"),
     "events": (with_events, "model.xml: error: unsupported SBML: event"),
     "two models": (two_models, "problem.yaml: error: problems[0].sbml_files: netdsl takes "
                                "exactly one model, found 2"),
@@ -146,3 +148,9 @@ def test_parameters_the_model_defines_by_expressions(tmp_path, capsys, change, m
     if "k4" not in (path.parent / "parameters.tsv").read_text():
         edit_table(path, "parameters", lambda df: df.drop(index=1, inplace=True))
     assert message in refused(path, tmp_path, capsys)
+
+
+def test_a_problem_file_that_does_not_exist(tmp_path, capsys):
+    line = refused(tmp_path / "nothing.yaml", tmp_path, capsys)
+    assert line == f"{tmp_path / 'nothing.yaml'}: error: cannot read the PEtab problem: No such " \
+                   "file or directory"
