@@ -161,7 +161,10 @@ class PetabObjective(Objective):
         if self.laplace:
             return None
         x = np.asarray(x, dtype=np.float64)
-        e = self.evaluate(x, fim=True)
+        try:
+            e = self.evaluate(x, fim=True)
+        except NetdslError:             # no simulation at x: as the gradient there, NaN
+            return np.full((self.nx, self.nx), np.nan)
         d = linear_derivative(x, self.estimated.scales)
         return d[:, None] * e.fim * d[None, :] + self.priors(x)[2]
 

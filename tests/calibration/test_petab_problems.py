@@ -108,3 +108,19 @@ def test_objective_pickles_by_rebuilding_from_its_file(tmp_path):
     assert (again.rtol, again.atol) == (1e-9, 1e-12)
     x = objective.estimated.nominal
     assert again(x) == objective(x)
+
+
+def test_no_simulation_at_x_is_infinite(tmp_path):
+    """A simulation the noise model cannot take (log of a negative value) makes the objective
+    +inf with a NaN gradient and FIM, so an optimiser steps back."""
+    path = thin_problem(tmp_path)
+    observables = path.parent / "observables.tsv"
+    df = pd.read_csv(observables, sep="\t")
+    df["observableFormula"], df["observableTransformation"] = "B - 0.5", "log"
+    df.to_csv(observables, sep="\t", index=False)
+    objective = load_objective(path)
+    x = objective.estimated.nominal
+    assert objective(x) == np.inf
+    f, g = objective.value_and_gradient(x)
+    assert f == np.inf and np.isnan(g).all()
+    assert np.isnan(objective.fisher(x)).all()
