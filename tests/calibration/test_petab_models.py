@@ -106,3 +106,26 @@ def test_time_in_rates_and_observables_against_libroadrunner(tmp_path):
     np.testing.assert_allclose(objective.value_and_gradient(x)[1],
                                central_differences(objective, x), rtol=1e-5)
     assert objective.fisher(x) is None              # laplace noise has no Gauss-Newton FIM
+
+
+def test_an_estimated_compartment_size(tmp_path):
+    """A kinetic law is an amount rate: with the compartment set from an estimated parameter
+    V, B follows the conversion at rates k1/V and k2/V."""
+    from tests.calibration.test_petab_problems import CONVERSION
+    path = write_problem(
+        tmp_path, CONVERSION,
+        conditions=[dict(conditionId="c0", cell="V"), dict(conditionId="c1", cell=1.0)],
+        observables=[dict(observableId="obsB", observableFormula="B", noiseFormula="0.1")],
+        measurements=[dict(observableId="obsB", simulationConditionId=c, time=t,
+                           measurement=m) for c in ("c0", "c1")
+                      for t, m in ((0.5, 0.35), (4.0, 1.3))],
+        parameters=[parameter("k1", 0.5), parameter("k2", 0.2), parameter("V", 2.0)])
+    objective = load_objective(path)
+    table = objective.simulation_table(objective.estimated.nominal)
+    t = np.array([0.5, 4.0])
+    np.testing.assert_allclose(table["simulation"],
+                               np.concatenate([closed_form_b(t, 0.25, 0.1),
+                                               closed_form_b(t, 0.5, 0.2)]), rtol=1e-7)
+    x = objective.estimated.nominal + 0.1
+    np.testing.assert_allclose(objective.value_and_gradient(x)[1],
+                               central_differences(objective, x), rtol=1e-5)
