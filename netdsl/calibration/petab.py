@@ -1,6 +1,15 @@
 """A PEtab v1 problem as an objective (``load_objective``) and evaluated at its nominal
 parameters (``simulate_problem``, ``netdsl simulate PROBLEM.yaml``).
 
+Supported: one SBML model (through netdsl's importer) or a netdsl ``.net`` file named in
+``sbml_files``; conditions setting parameters, compartments and species (numbers or
+parameter ids; NaN keeps the model's value), pre-equilibration, measurements at time inf
+(steady state), observable and noise formulae with per-row observable and noise
+parameters, normal and laplace noise on lin, log and log10, the parameter scales and every
+``objectivePriorType``. Refused (a ``ModelError`` naming the file, and the row of a table):
+what the SBML importer refuses (events, ...), other model languages, several models, mapping
+tables, extensions, and the table errors of ``petab_problem``.
+
 The pieces, in the order data flows: ``petab_problem`` (read and check the YAML, the model
 and the tables), ``petab_model`` (the compiled network, initial values, observable
 formulae), ``petab_mapping`` (tables to arrays per simulation condition), ``petab_priors``,

@@ -85,6 +85,9 @@ def _model_file(config: dict, path: Path) -> Path:
     if str(config.get("format_version", "")).split(".")[0] not in ("1", ""):
         raise _fail(f"format_version {config['format_version']}: netdsl reads PEtab v1 "
                     "problems", path, hint="convert the problem to PEtab v1")
+    if config.get("extensions"):
+        raise _fail(f"extensions: PEtab extensions ({', '.join(map(str, config['extensions']))}"
+                    ") are not supported", path)
     problems = config.get("problems")
     if not isinstance(problems, list) or len(problems) != 1:
         raise _fail(f"problems: netdsl reads a problem with exactly one entry, found "

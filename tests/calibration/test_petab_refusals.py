@@ -59,6 +59,9 @@ def netflux_model(path):
 
 
 CASES = {
+    "extension": (lambda p: edit_yaml(p, lambda c: c.update(extensions={"sciml": {}})),
+                  "problem.yaml: error: extensions: PEtab extensions (sciml) are not "
+                  "supported"),
     "v2": (lambda p: edit_yaml(p, lambda c: c.update(format_version="2.0.0")),
            "problem.yaml: error: format_version 2.0.0: netdsl reads PEtab v1 problems"),
     "events": (with_events, "model.xml: error: unsupported SBML: event"),
