@@ -99,7 +99,10 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
     _check_directions(compiled, directions)
     ns, nd = compiled.ns, directions.size
     c0 = np.ascontiguousarray(c0, dtype=np.float64).reshape(ns)
-    S0 = np.ascontiguousarray(S0, dtype=np.float64).reshape(ns, nd)
+    S0 = np.ascontiguousarray(S0, dtype=np.float64)
+    if S0.shape != (ns, nd):
+        raise NetdslError(f"S0 has shape {S0.shape}, expected ({ns}, {nd}): one row per "
+                          "species, one column per direction")
     row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64).reshape(1, compiled.nf),
                              p)[0]
     Y = np.ascontiguousarray(np.concatenate([c0[:, None], S0], axis=1))

@@ -124,6 +124,15 @@ def test_without_directions_it_is_the_adaptive_integrator(hill):
     assert np.array_equal(c, integrate(hill, c0, row, None, t, rtol=1e-6, atol=1e-9))
 
 
+def test_bad_directions_and_initial_sensitivities_are_refused(hill):
+    with pytest.raises(NetdslError, match=r"parameter index 7 out of range 0\.\.6"):
+        integrate_sensitivities(hill, [0, 0, 0], np.zeros((3, 1)), [0.6, 0, 0], None,
+                                [0.0, 1.0], directions([7]))
+    with pytest.raises(NetdslError, match=r"S0 has shape \(3, 2\), expected \(3, 1\)"):
+        integrate_sensitivities(hill, [0, 0, 0], np.zeros((3, 2)), [0.6, 0, 0], None,
+                                [0.0, 1.0], directions([0]))
+
+
 def test_prescribed_or_time_column_is_not_a_direction(hill):
     for col, name in ((1, "S"), (2, "t")):
         with pytest.raises(NetdslError, match=f"input '{name}' is not a constant input"):
@@ -171,7 +180,10 @@ def test_steady_state_of_the_hill_network_against_central_differences(hill):
         return steady_state_sensitivities(hill, c0, np.zeros((3, 8)), [theta[7], 0.0, 0.0],
                                           p, dirs, rtol=1e-10, atol=1e-12)
 
-    _, S = run(theta0)
+    c, S = run(theta0)
+    value_only = steady_state_sensitivities(hill, c0, np.zeros((3, 0)), [0.6, 0.0, 0.0], None,
+                                            directions(), rtol=1e-10, atol=1e-12)[0]
+    np.testing.assert_allclose(value_only, c, rtol=1e-12)   # the objective's value agrees
     for j in range(8):
         h = 1e-3 * theta0[j]
         up, down = theta0.copy(), theta0.copy()
