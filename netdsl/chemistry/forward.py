@@ -179,21 +179,28 @@ def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
     sensitivities), as PEtab's pre-equilibration; a SolverError naming the largest rate when
     no steady state is reached.
 
-    c and S are integrated to growing horizons until their weighted rates are small
-    (``_settle``). A regular J then gives c polished by Newton and S = -J⁻¹ ∂f/∂θ (implicit
-    function theorem); a singular J (cond > SINGULAR_CONDITION) keeps the integrated c and S.
-    The time column, if any, follows the integration time.
+    c is integrated to growing horizons until its weighted rates are small (``_settle``).
+    A regular J then gives c polished by Newton and S = -J⁻¹ ∂f/∂θ (implicit function
+    theorem), so the gradient costs one solve more than the value. A singular J
+    (cond > SINGULAR_CONDITION: conserved moieties) keeps the integrated c, and S is
+    integrated with it from c0, S0 until its rates are small too (c stays the one without
+    S). The time column, if any, follows the integration time.
     """
     p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
-    c = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
-    S = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
-    c, S, row, f, J, f_theta = _settle(compiled, c, S, fields_row, p, directions, rtol, atol,
-                                       first_horizon, max_horizon)
+    c0 = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
+    S0 = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
+    none = Directions([], [])
+    c, _, row, _, J, _ = _settle(compiled, c0, np.zeros((compiled.ns, 0)), fields_row, p,
+                                 none, rtol, atol, first_horizon, max_horizon)
     if np.linalg.cond(J) > SINGULAR_CONDITION:
-        return c, S
+        if directions.size == 0:
+            return c, S0
+        _, S, *_ = _settle(compiled, c0, S0, fields_row, p, directions, rtol, atol,
+                           first_horizon, max_horizon)
+        return c, S                     # c of the value alone, so value and gradient agree
     polished, ok = newton(compiled, c[None], row, p, tol=1e-12, max_iter=50,
                           least_squares=False)
     if ok[0]:
         c = polished[0]
-        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+    _, J, f_theta = _derivatives(compiled, c, row, p, directions)
     return c, -np.linalg.solve(J, f_theta)
