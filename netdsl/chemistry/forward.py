@@ -74,6 +74,13 @@ def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
                               "direction must be an input that is neither prescribed nor t")
 
 
+def default_order(rtol: float) -> int:
+    """Extrapolation depth of value and gradient: 6 for rtol >= 1e-7, else 8 (two more than
+    ``adaptive.integrate``: S needs more steps than c at a low order, while c costs about the
+    same; docs/theory.md §13.3)."""
+    return 6 if rtol >= 1e-7 else 8
+
+
 def _column_scales(p, row, directions: Directions) -> np.ndarray:
     """[1, |θ_1|, ..., |θ_nd|] (1 where θ_j = 0): S[:, j] is controlled with the absolute
     tolerance atol / |θ_j|, so that θ_j S[:, j], which has the units of c, is as accurate as
@@ -84,8 +91,8 @@ def _column_scales(p, row, directions: Directions) -> np.ndarray:
 
 def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_out,
                             directions: Directions, *, rtol: float = 1e-8,
-                            atol: float = 1e-10, max_steps: int = 1_000_000
-                            ) -> tuple[np.ndarray, np.ndarray]:
+                            atol: float = 1e-10, order: int | None = None,
+                            max_steps: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """(c [nt, ns], S [nt, ns, nd]) at the increasing times t_out [nt] (year), from c0 [ns]
     and S0 [ns, nd] at t_out[0]. fields_row [nf] and p [np] as ``simulate_well_mixed``
     (prescribed columns are filled from p; a time column follows the integration time); a
@@ -93,9 +100,10 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
 
     The integrator of ``adaptive.integrate`` (linearly implicit Euler extrapolation) on
     [c, S], with the error of θ_j S[:, j] controlled as that of c (``_column_scales``);
-    nd = 0 is that integration itself.
+    nd = 0 is that integration itself. order (2..8) defaults to ``default_order(rtol)``.
     """
-    t_out, p, order, t_col = request(compiled, t_out, p, rtol, None)
+    order = default_order(rtol) if order is None else order
+    t_out, p, order, t_col = request(compiled, t_out, p, rtol, order)
     _check_directions(compiled, directions)
     ns, nd = compiled.ns, directions.size
     c0 = np.ascontiguousarray(c0, dtype=np.float64).reshape(ns)

@@ -119,9 +119,11 @@ def test_without_directions_it_is_the_adaptive_integrator(hill):
     t = np.linspace(0.0, 3.0, 13)
     c0 = np.array([0.2, 0.1, 0.05])
     row = hill.prescribe(np.array([[0.6, 0.0, 0.0]]))[0]
-    c, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions(),
-                                   rtol=1e-6, atol=1e-9)
-    assert np.array_equal(c, integrate(hill, c0, row, None, t, rtol=1e-6, atol=1e-9))
+    for rtol, order in ((1e-6, 6), (1e-8, 8)):
+        c, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions(),
+                                       rtol=rtol, atol=1e-3 * rtol)
+        ref = integrate(hill, c0, row, None, t, rtol=rtol, atol=1e-3 * rtol, order=order)
+        assert np.array_equal(c, ref)
 
 
 def test_bad_directions_and_initial_sensitivities_are_refused(hill):
