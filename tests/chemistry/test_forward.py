@@ -126,6 +126,20 @@ def test_without_directions_it_is_the_adaptive_integrator(hill):
         assert np.array_equal(c, ref)
 
 
+def test_sensitivities_ride_on_the_steps_of_the_value(hill):
+    """With u = 0 and A(0) = 0, A stays 0 and the directions k1, n, EC50 have ∂f/∂θ = 0: S
+    stays 0, its error too, and c is bitwise the value's c (the driver with S and the one
+    without take the same steps)."""
+    t = np.linspace(0.0, 3.0, 13)
+    c0 = np.array([0.0, 0.4, 0.3])
+    row = [0.0, 0.0, 0.0]
+    value, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions())
+    c, S = integrate_sensitivities(hill, c0, np.zeros((3, 3)), row, None, t,
+                                   directions([0, 3, 4]))
+    assert np.array_equal(c, value) and not S.any()
+    assert c[-1, 1] == pytest.approx(0.4 * np.exp(-0.8 * 3.0), rel=1e-7)
+
+
 def test_bad_directions_and_initial_sensitivities_are_refused(hill):
     with pytest.raises(NetdslError, match=r"parameter index 7 out of range 0\.\.6"):
         integrate_sensitivities(hill, [0, 0, 0], np.zeros((3, 1)), [0.6, 0, 0], None,
