@@ -4,14 +4,13 @@ state, for θ a chosen set of parameters and constant input columns.
     dS/dt = J(c) S + ∂f/∂θ,   S = dc/dθ [ns, nd]
 
 J = ∂f/∂c and ∂f/∂θ come from the generated kernels (``jacobian``, ``d_params``,
-``d_inputs``; docs/theory.md, calibration). Both are total derivatives through the
+``d_inputs``; docs/theory.md §13). Both are total derivatives through the
 prescribed input columns, which are filled from p (and the time) by ``prescribe``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from pathlib import Path
 from types import ModuleType
 
