@@ -4,14 +4,13 @@ state, for θ a chosen set of parameters and constant input columns.
     dS/dt = J(c) S + ∂f/∂θ,   S = dc/dθ [ns, nd]
 
 J = ∂f/∂c and ∂f/∂θ come from the generated kernels (``jacobian``, ``d_params``,
-``d_inputs``; docs/theory.md, calibration). Both are total derivatives through the
+``d_inputs``; docs/theory.md §13). Both are total derivatives through the
 prescribed input columns, which are filled from p (and the time) by ``prescribe``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from pathlib import Path
 from types import ModuleType
 
@@ -19,6 +18,7 @@ import numpy as np
 
 from netdsl.chemistry import linalg
 from netdsl.chemistry.adaptive import request
+from netdsl.chemistry.drivers import drivers
 from netdsl.chemistry.steady import newton
 from netdsl.codegen import CompiledSystem, cache, notice
 from netdsl.errors import NetdslError, SolverError
@@ -74,6 +74,13 @@ def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
                               "direction must be an input that is neither prescribed nor t")
 
 
+def default_order(rtol: float) -> int:
+    """Extrapolation depth of value and gradient: 6 for rtol >= 1e-7, else 8 (two more than
+    ``adaptive.integrate``: S needs more steps than c at a low order, while c costs about the
+    same; docs/theory.md §13.3)."""
+    return 6 if rtol >= 1e-7 else 8
+
+
 def _column_scales(p, row, directions: Directions) -> np.ndarray:
     """[1, |θ_1|, ..., |θ_nd|] (1 where θ_j = 0): S[:, j] is controlled with the absolute
     tolerance atol / |θ_j|, so that θ_j S[:, j], which has the units of c, is as accurate as
@@ -84,8 +91,8 @@ def _column_scales(p, row, directions: Directions) -> np.ndarray:
 
 def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_out,
                             directions: Directions, *, rtol: float = 1e-8,
-                            atol: float = 1e-10, max_steps: int = 1_000_000
-                            ) -> tuple[np.ndarray, np.ndarray]:
+                            atol: float = 1e-10, order: int | None = None,
+                            max_steps: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """(c [nt, ns], S [nt, ns, nd]) at the increasing times t_out [nt] (year), from c0 [ns]
     and S0 [ns, nd] at t_out[0]. fields_row [nf] and p [np] as ``simulate_well_mixed``
     (prescribed columns are filled from p; a time column follows the integration time); a
@@ -93,24 +100,35 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
 
     The integrator of ``adaptive.integrate`` (linearly implicit Euler extrapolation) on
     [c, S], with the error of θ_j S[:, j] controlled as that of c (``_column_scales``);
-    nd = 0 is that integration itself.
+    nd = 0 is that integration itself (``extrapolate``). order (2..8) defaults to
+    ``default_order(rtol)``.
     """
-    t_out, p, order, t_col = request(compiled, t_out, p, rtol, None)
+    order = default_order(rtol) if order is None else order
+    t_out, p, order, t_col = request(compiled, t_out, p, rtol, order)
     _check_directions(compiled, directions)
     ns, nd = compiled.ns, directions.size
     c0 = np.ascontiguousarray(c0, dtype=np.float64).reshape(ns)
-    S0 = np.ascontiguousarray(S0, dtype=np.float64).reshape(ns, nd)
+    S0 = np.ascontiguousarray(S0, dtype=np.float64)
+    if S0.shape != (ns, nd):
+        raise NetdslError(f"S0 has shape {S0.shape}, expected ({ns}, {nd}): one row per "
+                          "species, one column per direction")
     row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64).reshape(1, compiled.nf),
                              p)[0]
-    Y = np.ascontiguousarray(np.concatenate([c0[:, None], S0], axis=1))
-    Y_out = np.empty((t_out.size, ns, 1 + nd))
-    steps = _driver(compiled).extrapolate_sensitivities(
-        Y, row, p, t_out, rtol, atol, order, t_col, max_steps,
-        directions.params, directions.inputs, _column_scales(p, row, directions), Y_out)
+    if nd == 0:         # the same steps as the driver below with no S (tested), 30 % faster
+        c = np.empty((t_out.size, ns))
+        steps = drivers(compiled).extrapolate(c0, row, p, t_out, rtol, atol, order, t_col,
+                                              max_steps, c)
+        Y_out = c[:, :, None]
+    else:
+        Y_out = np.empty((t_out.size, ns, 1 + nd))
+        steps = _driver(compiled).extrapolate_sensitivities(
+            np.concatenate([c0[:, None], S0], axis=1), row, p, t_out, rtol, atol, order,
+            t_col, max_steps, directions.params, directions.inputs,
+            _column_scales(p, row, directions), Y_out)
     if steps < 0:
         raise SolverError(f"sensitivity integration failed (step size underflow or "
                           f"{max_steps} steps) between t = {t_out[0]:g} and {t_out[-1]:g} year")
-    return Y_out[:, :, 0].copy(), Y_out[:, :, 1:].copy()
+    return np.ascontiguousarray(Y_out[:, :, 0]), np.ascontiguousarray(Y_out[:, :, 1:])
 
 
 def _row_at(compiled: CompiledSystem, fields_row, p, t: float) -> np.ndarray:
@@ -176,21 +194,28 @@ def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
     sensitivities), as PEtab's pre-equilibration; a SolverError naming the largest rate when
     no steady state is reached.
 
-    c and S are integrated to growing horizons until their weighted rates are small
-    (``_settle``). A regular J then gives c polished by Newton and S = -J⁻¹ ∂f/∂θ (implicit
-    function theorem); a singular J (cond > SINGULAR_CONDITION) keeps the integrated c and S.
-    The time column, if any, follows the integration time.
+    c is integrated to growing horizons until its weighted rates are small (``_settle``).
+    A regular J then gives c polished by Newton and S = -J⁻¹ ∂f/∂θ (implicit function
+    theorem), so the gradient costs one solve more than the value. A singular J
+    (cond > SINGULAR_CONDITION: conserved moieties) keeps the integrated c, and S is
+    integrated with it from c0, S0 until its rates are small too (c stays the one without
+    S). The time column, if any, follows the integration time.
     """
     p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
-    c = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
-    S = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
-    c, S, row, f, J, f_theta = _settle(compiled, c, S, fields_row, p, directions, rtol, atol,
-                                       first_horizon, max_horizon)
+    c0 = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
+    S0 = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
+    none = Directions([], [])
+    c, _, row, _, J, _ = _settle(compiled, c0, np.zeros((compiled.ns, 0)), fields_row, p,
+                                 none, rtol, atol, first_horizon, max_horizon)
     if np.linalg.cond(J) > SINGULAR_CONDITION:
-        return c, S
+        if directions.size == 0:
+            return c, S0
+        _, S, *_ = _settle(compiled, c0, S0, fields_row, p, directions, rtol, atol,
+                           first_horizon, max_horizon)
+        return c, S                     # c of the value alone, so value and gradient agree
     polished, ok = newton(compiled, c[None], row, p, tol=1e-12, max_iter=50,
                           least_squares=False)
     if ok[0]:
         c = polished[0]
-        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+    _, J, f_theta = _derivatives(compiled, c, row, p, directions)
     return c, -np.linalg.solve(J, f_theta)
