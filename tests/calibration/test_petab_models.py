@@ -128,4 +128,4 @@ def test_an_estimated_compartment_size(tmp_path):
                                                closed_form_b(t, 0.5, 0.2)]), rtol=1e-7)
     x = objective.estimated.nominal + 0.1
     np.testing.assert_allclose(objective.value_and_gradient(x)[1],
-                               central_differences(objective, x), rtol=1e-5)
+                               central_differences(objective, x, h=1e-4), rtol=1e-5)

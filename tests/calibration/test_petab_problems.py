@@ -108,6 +108,8 @@ def test_objective_pickles_by_rebuilding_from_its_file(tmp_path):
     assert (again.rtol, again.atol) == (1e-9, 1e-12)
     x = objective.estimated.nominal
     assert again(x) == objective(x)
+    import copy
+    assert copy.deepcopy(objective) is objective
 
 
 def test_no_simulation_at_x_is_infinite(tmp_path):
