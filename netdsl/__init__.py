@@ -6,6 +6,7 @@ use, so ``import netdsl`` stays cheap (no numpy, sympy or numba)::
     import netdsl
     model = netdsl.load_model("models/aneurysm.net")
     run = model.simulate(t_end=10, dt=0.1, inputs={"TGFb": 0.5})
+    fitted = netdsl.fit("problem.yaml", starts=10, profile=True, out="fit")
 """
 
 import os
@@ -18,7 +19,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 __version__ = "0.1.0"
 
 _API = ("load_model", "load_scene", "run_scene", "read_run", "Model", "Trajectory",
-        "Equilibrium", "Scene", "Run")
+        "Equilibrium", "Scene", "Run", "load_objective", "fit", "FitResult")
 _ERRORS = ("NetdslError", "ModelError", "SceneError", "SolverError")
 
 __all__ = ["__version__", *_API, *_ERRORS]

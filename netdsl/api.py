@@ -10,6 +10,8 @@
                               settings={"time.end": 1.0})
     result.summary["theta_max"], result.field("theta", time=1.0)
     netdsl.read_run("out")                                   # the same Run, from the folder
+    fitted = netdsl.fit("problem.yaml", starts=10, out="fit")  # a PEtab problem or a scene
+    fitted.linear, fitted.intervals                          # calibration (FitResult)
 
 Values go in as Python numbers (and strings, lists, booleans for scene keys); results come out
 as numpy arrays, dicts and tuples of names. Every failure is a :class:`netdsl.errors.NetdslError`
@@ -33,7 +35,7 @@ from netdsl.errors import ModelError, NetdslError, SceneError, finite_number
 from netdsl.scene.scene import Scene as SceneBase
 
 __all__ = ["Model", "Trajectory", "Equilibrium", "Scene", "Run", "load_model", "load_scene",
-           "run_scene", "read_run"]
+           "run_scene", "read_run", "load_objective", "fit", "FitResult"]
 
 # reserved inputs a well-mixed run or a sweep can set (netdsl.network.odesystem.RESERVED)
 _RESERVED = ("X", "Y", "Z", "t", "tr_sigma", "J", "theta")
@@ -399,5 +401,40 @@ def run_scene(scene, out, *, settings: Mapping | None = None, resolution=None, b
     return read_run(out)
 
 
+# ----- calibration: a PEtab problem (.yaml) or a scene calibration (.toml) fitted to data
+
+def load_objective(problem, *, workers: int | None = None, scheduler: str | None = None):
+    """The objective (``netdsl.calibration.objective.Objective``) of a calibration problem
+    file: a PEtab problem ``.yaml``/``.yml`` (``netdsl.calibration.petab``) or a scene
+    calibration ``.toml`` (``netdsl.calibration.scene``, whose runs go to ``workers`` /
+    ``scheduler``)."""
+    path = str(problem)
+    if path.endswith((".yaml", ".yml")):
+        from netdsl.calibration.petab import load_objective as load_petab
+        return load_petab(path)
+    if path.endswith(".toml"):
+        from netdsl.calibration.scene import load_objective as load_scene_objective
+        return load_scene_objective(path, workers=workers, scheduler=scheduler)
+    raise NetdslError(f"{path}: not a calibration problem: give a PEtab problem (.yaml or "
+                      ".yml) or a scene calibration (.toml)")
+
+
+def fit(problem, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
+        workers: int | None = None, scheduler: str | None = None, profile: bool = False,
+        out=None, progress: bool = False) -> "FitResult":
+    """Fit a calibration problem (a path as for :func:`load_objective`, or an Objective) by
+    multi-start local optimisation; see ``netdsl.calibration.optimize.fit`` for the options
+    and docs/guide/calibration.md for the files written into ``out``."""
+    from netdsl.calibration.objective import Objective
+    from netdsl.calibration.optimize import fit as fit_objective
+
+    objective = (problem if isinstance(problem, Objective)
+                 else load_objective(problem, workers=workers, scheduler=scheduler))
+    return fit_objective(objective, starts=starts, optimizer=optimizer, seed=seed,
+                         workers=workers, scheduler=scheduler, profile=profile, out=out,
+                         progress=progress)
+
+
 # ----- run folders: the reader's Run (points, tets, times, fields, field, summary, report)
 from netdsl.output.reader import Run, read_run  # noqa: E402  (exported as they are)
+from netdsl.calibration.optimize import FitResult  # noqa: E402

@@ -20,14 +20,14 @@ import traceback
 import warnings
 from pathlib import Path
 
-from netdsl.cli import compare, compile, equilibrium, sensitivity, simulate, study, sweep
+from netdsl.cli import compare, compile, equilibrium, fit, sensitivity, simulate, study, sweep
 from netdsl.cli import export, import_
 from netdsl import __version__
 from netdsl.errors import Interrupted, NetdslError
 
 COMMANDS = {"compile": compile, "simulate": simulate, "equilibrium": equilibrium,
             "compare": compare, "study": study, "sweep": sweep,
-            "sensitivity": sensitivity}
+            "sensitivity": sensitivity, "fit": fit}
 COMMANDS.update({"import": import_, "export": export})   # other tools' formats in and out
 
 
