@@ -202,8 +202,9 @@ class SceneObjective(Objective):
         return math.inf if y is None else float(self.likelihood(y)[0].sum())
 
     def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
-        f = self(x)
+        """The value and gradient, the runs at x and of the stencil submitted together."""
         D = self.derivative(x, lambda y: y)
+        f = self(x)
         if not math.isfinite(f) or D is None:
             return f, np.full(len(self.estimated.names), math.nan)
         return f, self.likelihood(self.simulate([x])[0])[1] @ D
