@@ -25,7 +25,6 @@ import numpy as np
 from netdsl.calibration.likelihood import terms
 from netdsl.calibration.objective import Objective
 from netdsl.calibration.scene_file import Calibration, read_calibration
-from netdsl.errors import NetdslError
 
 #: parameter vectors whose simulations are kept (an optimiser asks value and gradient at the
 #: same point, and a line search returns to earlier points)

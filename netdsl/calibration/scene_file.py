@@ -274,8 +274,8 @@ def _float(text: str, where: str, column: str) -> float:
 def default_step(gradient: str, scene) -> float:
     """The relative step δ where truncation (TRUNCATION) and the runs' noise balance: the
     noise ε is the scene's innermost relative tolerance (solver.newton_rtol; with iterated
-    two-way coupling also coupling.tolerance), so forward differences err by c δ + 2ε/δ
-    (least at δ = sqrt(2ε/c)) and central ones by c δ² + ε/δ (least at δ = (ε/2c)^(1/3))."""
+    two-way coupling also coupling.tolerance); forward differences err by c δ + 2ε/δ (least
+    at δ = sqrt(2ε/c)), central ones by c δ² + ε/δ (least at δ = (ε/2c)^(1/3))."""
     eps = scene["solver.newton_rtol"]
     if scene["coupling.iterations"] > 1:
         eps = max(eps, scene["coupling.tolerance"])
@@ -343,6 +343,10 @@ def _observable_ids(base, observables: dict, file: str) -> list[str]:
     if observables and base["mesh.builtin"] != "tube":
         raise SceneError("tube measures need the built-in tube mesh (mesh.builtin = "
                          "\"tube\")", file=file, key=f"observables.{next(iter(observables))}")
+    fields = base["output.fields"]
+    if observables and fields is not None and "u" not in fields:
+        raise SceneError("tube measures read the displacement: add \"u\" to output.fields",
+                         file=file, key=f"observables.{next(iter(observables))}")
     z = builtin_mesh("tube", "coarse").points[:, 2] if observables else None
     for name, (_, at) in observables.items():
         if name in columns:
@@ -360,6 +364,10 @@ def read_calibration(path: str | Path) -> Calibration:
     file = str(path)
     raw = _read_toml(path)
     _unknown(raw, KEYS, file, "")
+    for key in ("settings", "parameters", "observables", "data"):
+        if key in raw and not isinstance(raw[key], dict):
+            raise SceneError(f"expected a table: write [{key}] and its keys below it",
+                             file=file, key=key)
     if not isinstance(raw.get("scene"), str):
         raise SceneError("required: the scene file (a path relative to this file)", file=file,
                          key="scene")
@@ -378,7 +386,7 @@ def read_calibration(path: str | Path) -> Calibration:
         raise SceneError("give the measurements once: measurements = \"TABLE.tsv\" or "
                          "[data.OBSERVABLE] tables", file=file, key="measurements")
     if "data" in raw:
-        if not isinstance(raw["data"], dict) or not raw["data"]:
+        if not raw["data"]:
             raise SceneError("expected [data.OBSERVABLE] tables", file=file, key="data")
         df, where = _inline(raw, file)
     else:

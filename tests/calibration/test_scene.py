@@ -98,6 +98,13 @@ def error_of(path: Path) -> str:
      "did you mean thickness?"),
     ("z = 0.0\n\n[observables.r0]", "z = 7.0\n\n[observables.r0]",
      "[observables.wall.z]: error: z = 7 lies outside the tube (Z from 0 to 3 mm)"),
+    ("[settings]", 'data = 3\n[settings]',
+     "[data]: error: expected a table: write [data] and its keys below it"),
+    ("time.end = 1.0", 'time.end = 1.0\noutput.fields = ["theta"]',
+     "[observables.wall]: error: tube measures read the displacement: add \"u\" to "
+     "output.fields"),
+    ('scene = "aneurysm_case1.toml"', 'scene = "aneurysm_case9.toml"',
+     "[scene]: error: no such scene file"),
 ])
 def test_calibration_keys_are_checked(tmp_path, old, new, expected):
     text = HEAD.format(measurements='measurements = "m.tsv"')
