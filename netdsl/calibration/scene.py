@@ -25,6 +25,7 @@ import numpy as np
 from netdsl.calibration.likelihood import terms
 from netdsl.calibration.objective import Objective
 from netdsl.calibration.scene_file import Calibration, read_calibration
+from netdsl.errors import NetdslError
 
 #: parameter vectors whose simulations are kept (an optimiser asks value and gradient at the
 #: same point, and a line search returns to earlier points)
@@ -55,22 +56,27 @@ def thickness_at(mesh, u: np.ndarray, z: float) -> float:
 MEASURE = {"thickness": thickness_at, "inner_radius": inner_radius_at}
 
 
-def scene_run(scene: str, settings: dict, observables: dict, names: tuple, times) -> np.ndarray:
+def scene_run(scene: str, settings: dict, observables: dict, names: tuple,
+              times) -> np.ndarray | str:
     """Dask task: run the scene with settings in a temporary folder; the simulated value [m]
-    of each measurement (observable names[i] at times[i]). Raises NetdslError on failure."""
+    of each measurement (observable names[i] at times[i]), or the text of the NetdslError of
+    a run that failed (an answer, +inf, rather than an exception Dask logs with a traceback)."""
     from netdsl.driver import run_plan
     from netdsl.output.reader import read_run
     from netdsl.scene.plan import make_plan
     from netdsl.scene.schema import load_scene
     from netdsl.sensitivity import summary_value
 
-    plan = make_plan(load_scene(scene, settings))
-    with tempfile.TemporaryDirectory(prefix="netdsl-fit-") as tmp:
-        run_plan(plan, tmp, progress=False, settings=settings)
-        run = read_run(tmp)
-        summary = run.summary
-        fields = {t: run.field("u", time=t) for t in
-                  {t for n, t in zip(names, times) if n in observables}}
+    try:
+        plan = make_plan(load_scene(scene, settings))
+        with tempfile.TemporaryDirectory(prefix="netdsl-fit-") as tmp:
+            run_plan(plan, tmp, progress=False, settings=settings)
+            run = read_run(tmp)
+            summary = run.summary
+            fields = {t: run.field("u", time=t) for t in
+                      {t for n, t in zip(names, times) if n in observables}}
+    except NetdslError as err:
+        return " ".join(str(err).split())
     y = np.empty(len(names))
     for i, (name, t) in enumerate(zip(names, times)):
         if name in observables:
@@ -89,8 +95,8 @@ class SceneObjective(Objective):
     parallel_inside = True
 
     def __init__(self, path: str | Path, *, workers: int | None = None,
-                 scheduler: str | None = None, log=sys.stderr):
-        self.path, self.workers, self.scheduler, self.log = Path(path), workers, scheduler, log
+                 scheduler: str | None = None):
+        self.path, self.workers, self.scheduler = Path(path), workers, scheduler
         self.calibration: Calibration = read_calibration(path)
         self.estimated = self.calibration.estimated
         self.runs = 0
@@ -131,16 +137,17 @@ class SceneObjective(Objective):
         missing = [k for k in dict.fromkeys(keys) if k not in self._cache]
         if missing:
             if self._executor is None:
-                self._executor = Executor(self.workers, self.scheduler, log=self.log)
+                self._executor = Executor(self.workers, self.scheduler, log=sys.stderr)
             cal, data = self.calibration, self.calibration.measurements
             tasks = {k: (cal.scene, self.settings(k), cal.observables, data.observable,
                          tuple(data.time)) for k in missing}
             for k, y, error in self._executor.run(scene_run, tasks):
                 self.runs += 1
-                if error is not None and self.log is not None:
+                error = y if isinstance(y, str) else error
+                if error is not None:
                     at = ", ".join(f"{n}={v:.6g}" for n, v in
                                    zip(self.estimated.names, self.estimated.linear(k)))
-                    print(f"scene run failed ({at}): {error}", file=self.log)
+                    print(f"scene run failed ({at}): {error}", file=sys.stderr)
                 self._cache[k] = None if error is not None else np.asarray(y)
             while len(self._cache) > CACHE_SIZE:
                 self._cache.popitem(last=False)

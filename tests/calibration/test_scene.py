@@ -219,3 +219,22 @@ def test_tube_measures_match_the_run_outputs(objective, tmp_path):
     assert done.returncode == 0, done.stderr
     thickness = np.loadtxt(tmp_path / "run" / "thickness_vs_z.csv", delimiter=",", skiprows=1)
     assert sim["wall"] == pytest.approx(thickness[0, 1], rel=1e-12)
+
+
+def test_a_failed_run_is_an_infinite_value_and_leaves_no_folder(tmp_path, monkeypatch,
+                                                                  capsys):
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))          # the workers' temporary folders
+    text = HEAD.format(measurements='measurements = "m.tsv"').replace(
+        "time.end = 1.0", "time.end = 1.0\nsolver.newton_max_iterations = 1")
+    (tmp_path / "cal").mkdir()
+    with load_objective(folder(tmp_path / "cal", text), workers=1) as objective:
+        f, g = objective.value_and_gradient(objective.estimated.nominal)
+        assert f == np.inf and np.all(np.isnan(g))
+        assert objective.llh_chi2(objective.estimated.nominal) == (-np.inf, np.inf)
+        assert objective.fisher(objective.estimated.nominal) is None
+    err = capsys.readouterr().err
+    assert "scene run failed (kd=1.2, growth.gain=5): " in err
+    assert "Newton did not converge in 1 iterations" in err
+    assert [p.name for p in scratch.iterdir() if p.name.startswith("netdsl-fit-")] == []
