@@ -204,8 +204,11 @@ class SceneObjective(Objective):
         return np.column_stack(columns)
 
     def __call__(self, x) -> float:
+        """The value; +inf where a run failed or the likelihood is not finite (a simulation
+        <= 0 under a log transformation)."""
         y = self.simulate([x])[0]
-        return math.inf if y is None else float(self.likelihood(y)[0].sum())
+        f = math.inf if y is None else float(self.likelihood(y)[0].sum())
+        return f if math.isfinite(f) else math.inf
 
     def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
         """The value and gradient, the runs at x and of the stencil submitted together."""

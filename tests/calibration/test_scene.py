@@ -47,12 +47,12 @@ z = 0.0
 measure = "inner_radius"
 z = 0.0
 '''
-TABLE = """observableId\ttime\tmeasurement\tnoiseParameters\tobservableTransformation
-volume\t0.5\t0.45\t0.005\tlin
-volume\t1.0\t0.50\t0.005\tlog
-wall\t1.0\t0.20\t0.002\tlin
-r0\t1.0\t0.55\t0.003\tlin
-inner_radius_z0\t1.0\t0.57\t0.003\tlog10
+TABLE = ("observableId\ttime\tmeasurement\tnoiseParameters\tobservableTransformation\t"
+         "noiseDistribution\n") + """volume\t0.5\t0.45\t0.005\tlin\tnormal
+volume\t1.0\t0.50\t0.005\tlog\tlaplace
+wall\t1.0\t0.20\t0.002\tlin\tnormal
+r0\t1.0\t0.55\t0.003\tlin\t
+inner_radius_z0\t1.0\t0.57\t0.003\tlog10\tnormal
 """
 
 
@@ -166,6 +166,28 @@ def test_cli_reports_one_line_and_exit_2(tmp_path):
     assert not (tmp_path / "fit").exists()
 
 
+def test_stencil_steps_relative_and_one_sided_at_bounds(tmp_path):
+    text = HEAD.format(measurements='measurements = "m.tsv"').replace(
+        'scale = "log10"\nlower = 1.0', 'scale = "lin"\nlower = 1.0')
+    objective = load_objective(folder(tmp_path, text))
+    est, delta = objective.estimated, objective.calibration.step
+    assert est.scales == ("log10", "lin") and delta == pytest.approx(2e-5)  # sqrt(2e-10/0.5)
+    x = np.array([0.0, 5.0])
+    points, offsets = objective.stencil(x)
+    assert offsets == [[pytest.approx(delta / np.log(10))], [pytest.approx(delta * 5.0)]]
+    np.testing.assert_allclose(est.linear(points[1]) / est.linear(x), [1 + delta, 1], rtol=1e-9)
+    top = np.array([est.upper[0], est.upper[1]])
+    assert [s[0] < 0 for s in objective.stencil(top)[1]] == [True, True]
+    central = HEAD.format(measurements='measurements = "m.tsv"\ngradient = "central"')
+    objective = load_objective(folder(tmp_path, central))
+    assert objective.calibration.step == pytest.approx((1e-10 / 0.8) ** (1 / 3))
+    points, offsets = objective.stencil(objective.estimated.nominal)
+    assert len(points) == 5 and [len(s) for s in offsets] == [2, 2]
+    points, offsets = objective.stencil(objective.estimated.lower)
+    assert len(points) == 3 and all(s[0] > 0 for s in offsets)
+    assert objective.runs == 0                               # no run to look at the stencil
+
+
 @pytest.fixture(scope="module")
 def objective(tmp_path_factory):
     path = folder(tmp_path_factory.mktemp("scene"))
@@ -195,7 +217,8 @@ def test_llh_chi2_fisher_and_simulation_table(objective):
     llh, chi2 = objective.llh_chi2(x)
     rows = table.itertuples()
     expected = sum(calculate_single_llh(r.measurement, r.simulation,
-                                        r.observableTransformation, "normal",
+                                        r.observableTransformation,
+                                        r.noiseDistribution or "normal",
                                         r.noiseParameters) for r in rows)
     assert llh == pytest.approx(expected, rel=1e-12)
     assert objective(x) == pytest.approx(-llh, rel=1e-14)
