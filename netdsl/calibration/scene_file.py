@@ -156,11 +156,8 @@ def _estimated(raw: dict, file: str) -> Estimated:
 
 def _settings(raw: dict, file: str, estimated: Estimated) -> dict:
     """[settings]: fixed scene overrides, dotted key -> TOML text."""
-    table = raw.get("settings") or {}
-    if not isinstance(table, dict):
-        raise SceneError("expected a table of scene keys and values", file=file, key="settings")
     settings = {k: toml_text(v, f"settings.{k}", file)
-                for k, v in _leaves(table, "", lambda t: False).items()}
+                for k, v in _leaves(raw.get("settings") or {}, "", lambda t: False).items()}
     for key in estimated.names:
         if key in settings:
             raise SceneError(f"{key} is estimated ([parameters.{key}]) and fixed here",
@@ -182,8 +179,9 @@ def _observables(raw: dict, file: str) -> dict:
 
 
 def _check_scene(cal_file: str, scene: str, settings: dict, estimated: Estimated):
-    """The scene with its settings, and with every estimated key at its lower and upper
-    bound, checked by the scene's own schema; returns the scene at the nominal point."""
+    """The scene with its settings, and with every estimated key at its lower bound, upper
+    bound and nominal value, checked by the scene's own schema; returns the scene with the
+    settings alone (its own values of the estimated keys)."""
     from netdsl.scene.schema import load_scene
     from netdsl.sweep import blamed
 
