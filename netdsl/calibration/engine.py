@@ -10,6 +10,7 @@ import numpy as np
 from pypesto.engine import Engine
 from pypesto.startpoint import LatinHypercubeStartpoints
 
+from netdsl.errors import NetdslError
 from netdsl.executor import TaskProgress
 
 
@@ -54,8 +55,15 @@ class NetdslEngine(Engine):
             try:
                 yield i, execute_task(task), None
             except Exception as err:  # noqa: BLE001 - reported as this task's failure
-                text = " ".join(str(err).split()) or type(err).__name__
-                yield i, None, f"{type(err).__name__}: {text}"
+                yield i, None, _error_text(err)
+
+
+def _error_text(err: Exception) -> str:
+    """One line, as the executor reports a task's error: a NetdslError's message, else the
+    exception's type and first line."""
+    lines = str(err).strip().splitlines()
+    text = lines[0] if lines else type(err).__name__
+    return text if isinstance(err, NetdslError) else f"{type(err).__name__}: {text}"
 
 
 class SeededStarts(LatinHypercubeStartpoints):

@@ -42,7 +42,8 @@ class FitResult:
     intervals: name -> (lower, upper) on the linear scale at ``confidence`` (0.95), by
     ``interval_method`` ("profile" or "fisher"), where they could be computed.
     starts: one dict per start, best first (``start`` its index, 0 the nominal point;
-    ``fval``, ``evaluations``, ``wall_s``, ``message``, ``ok``); optimizer and seed as given;
+    ``fval``, ``evaluations``, ``wall_s``, ``message``, ``ok``, ``x0`` its start point on
+    scale); optimizer and seed as given;
     profiles: name -> (x on scale [k], likelihood ratio [k]) with ``profile``.
     """
 
@@ -114,9 +115,10 @@ def _fit_on(executor, objective, problem, local, starts: int, profile: bool, log
 
     from netdsl.calibration.engine import NetdslEngine
 
+    # an exception in a start ends its task: the engine reports it (_failed_start)
     engine = NetdslEngine(executor, _start_line, _failed_start, "starts", log)
     result = minimize(problem, local, n_starts=starts, engine=engine,
-                      options=OptimizeOptions(allow_failed_starts=True), progress_bar=False)
+                      options=OptimizeOptions(allow_failed_starts=False), progress_bar=False)
     failed = [r for r in result.optimize_result.list if not _ok(r)]
     if len(failed) == len(result.optimize_result.list):
         raise NetdslError(f"all {starts} starts failed; start {failed[0].id}: "
@@ -160,22 +162,28 @@ def make_optimizer(name: str):
     return ScipyOptimizer(method="L-BFGS-B")
 
 
-class _ValueAndGradient:
-    """(f, g) of an objective at x, for pypesto.Objective(fun=..., grad=True)."""
+class _Wrapper:
+    """A callable around an objective. pyPESTO deep-copies its problems: the copy shares
+    the objective (a deep copy would rebuild it from its files, ``Objective.__reduce__``);
+    pickling to a worker still rebuilds it there."""
 
     def __init__(self, objective: Objective):
         self.objective = objective
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+class _ValueAndGradient(_Wrapper):
+    """(f, g) of an objective at x, for pypesto.Objective(fun=..., grad=True)."""
 
     def __call__(self, x):
         f, g = self.objective.value_and_gradient(np.asarray(x, float))
         return float(f), np.asarray(g, float)
 
 
-class _Fisher:
+class _Fisher(_Wrapper):
     """The objective's Fisher information at x, as pyPESTO's Hessian."""
-
-    def __init__(self, objective: Objective):
-        self.objective = objective
 
     def __call__(self, x):
         fim = self.objective.fisher(np.asarray(x, float))
@@ -224,7 +232,8 @@ def _fit_result(objective, result, optimizer: str, seed: int, wall_s: float) -> 
     llh, chi2 = _llh_chi2(objective, x)
     rows = [{"start": int(r.id), "fval": float(r.fval) if _ok(r) else float("inf"),
              "evaluations": int(r.n_fval or 0), "wall_s": float(r.time or 0.0),
-             "message": _message(r), "ok": _ok(r)} for r in runs]
+             "message": _message(r), "ok": _ok(r),
+             "x0": [float(v) for v in np.asarray(r.x0, float)]} for r in runs]
     fitted = FitResult(names=tuple(est.names), scales=tuple(est.scales), x=x,
                        linear=est.linear(x), fval=float(best.fval), llh=llh, chi2=chi2,
                        fvals=np.array([r["fval"] for r in rows]),

@@ -176,7 +176,8 @@ def plot_observables(folder: Path, table) -> None:
             color = f"C{k % 10}"
             if "measurement" in sub:
                 ax.plot(sub["time"], sub["measurement"], "o", color=color, ms=4)
-            ax.plot(sub["time"], sub["simulation"], "-", color=color, label=str(condition))
+            line = sub.groupby("time")["simulation"].first()      # replicates: once
+            ax.plot(line.index, line.values, "-", color=color, label=str(condition))
         ax.set_xlabel("time")
         ax.set_ylabel(str(observable))
         ax.set_title(f"{observable}: data (dots) and fit (lines)")
