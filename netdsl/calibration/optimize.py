@@ -81,6 +81,7 @@ def fit(objective: Objective, *, starts: int = 20, optimizer: str = "fides", see
     from netdsl.executor import executor_for
 
     check_options(starts, optimizer, seed)
+    check_bounds(objective.estimated)
     folder = prepare_out(out) if out is not None else None
     log = sys.stderr if progress else None
     began = time.perf_counter()
@@ -147,10 +148,29 @@ def pypesto_problem(objective: Objective, seed: int):
 
 
 def _gives_fisher(objective: Objective) -> bool:
-    """Whether objective gives a Fisher information matrix (asked at the nominal point)."""
+    """Whether objective gives a Fisher information matrix (asked at the nominal point; a
+    model that cannot be simulated there says nothing about it)."""
     if type(objective).fisher is Objective.fisher:
         return False
-    return objective.fisher(np.asarray(objective.estimated.nominal, float)) is not None
+    try:
+        return objective.fisher(np.asarray(objective.estimated.nominal, float)) is not None
+    except NetdslError:
+        return True
+
+
+def check_bounds(estimated) -> None:
+    """A NetdslError naming the parameter whose bounds on scale are not finite or not
+    ordered, or whose nominal value lies outside them."""
+    for name, scale, low, high, nominal in zip(estimated.names, estimated.scales,
+                                               estimated.lower, estimated.upper,
+                                               estimated.nominal):
+        where = f"estimated parameter {name}: bounds [{low:g}, {high:g}] on its scale {scale}"
+        if not (np.isfinite(low) and np.isfinite(high)):
+            raise NetdslError(f"{where}: the starts need finite bounds")
+        if not low < high:
+            raise NetdslError(f"{where}: the lower bound must be below the upper")
+        if not low <= nominal <= high:
+            raise NetdslError(f"{where}: the nominal value {nominal:g} lies outside them")
 
 
 def make_optimizer(name: str):

@@ -259,6 +259,18 @@ def test_bad_options_are_errors_naming_them(options, message):
         fit(straight_line(), progress=False, **options)
 
 
+@pytest.mark.parametrize("bounds, nominal, message", [
+    (((-np.inf, 10), (-10, 10)), (0, 0), r"estimated parameter a: bounds \[-inf, 10\] on its "
+     "scale lin: the starts need finite bounds"),
+    (((-10, 10), (3, 3)), (0, 3), r"parameter b: bounds \[3, 3\] on its scale lin: the lower "
+     "bound must be below the upper"),
+    (((-10, 10), (-10, 10)), (0, 11), "parameter b: .*: the nominal value 11 lies outside them"),
+])
+def test_bounds_that_cannot_start_a_fit_are_errors(bounds, nominal, message):
+    with pytest.raises(NetdslError, match=message):
+        fit(straight_line(bounds=bounds, nominal=nominal), progress=False)
+
+
 # ----------------------------------------------------------------------------- files
 
 def test_the_result_files(executor, tmp_path):
