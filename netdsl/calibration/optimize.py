@@ -84,6 +84,11 @@ def fit(objective: Objective, *, starts: int = 20, optimizer: str = "fides", see
     check_bounds(objective.estimated)
     folder = prepare_out(out) if out is not None else None
     log = sys.stderr if progress else None
+    if log is not None:
+        est = objective.estimated
+        print(f"fit of {len(est.names)} parameters ({', '.join(est.names)}): {starts} starts "
+              f"with {optimizer}, seed {seed}" + (", then profiles" if profile else ""),
+              file=log)
     began = time.perf_counter()
     problem = pypesto_problem(objective, seed)
     local = make_optimizer(optimizer)

@@ -180,7 +180,8 @@ def plot_observables(folder: Path, table) -> None:
             ax.plot(line.index, line.values, "-", color=color, label=str(condition))
         ax.set_xlabel("time")
         ax.set_ylabel(str(observable))
-        ax.set_title(f"{observable}: data (dots) and fit (lines)")
+        ax.set_title(f"{observable}: data (dots) and fit (lines)" if "measurement" in rows
+                     else f"{observable}: fit (no measurements in the simulation table)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, title="condition", title_fontsize=7)
         save(fig, folder / f"fit_{_file_safe(str(observable))}.png")

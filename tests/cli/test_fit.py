@@ -33,3 +33,90 @@ def status(argv: list[str]) -> int:
         return main(argv)
     except SystemExit as stop:
         return stop.code
+
+
+# ----------------------------------------------------------------------------- end to end
+
+CONVERSION = """species A [init = 1], B
+param k1 = 0.8
+param k2 = 0.4
+A <-> B @ k1, k2
+"""
+TRUTH = {"k1": 0.8, "k2": 0.4}
+
+
+def conversion_problem(folder, sigma=0.02, seed=0):
+    """The conversion reaction A <-> B as a PEtab problem: A measured at t = 0..10 in one
+    condition, simulated at TRUTH (closed form) with normal noise sigma; k1, k2 on log10."""
+    import numpy as np
+
+    (folder / "conversion.net").write_text(CONVERSION)
+    assert main(["export", str(folder / "conversion.net"), "--to", "sbml", "-o",
+                 str(folder / "conversion.xml")]) == 0
+    t = np.arange(11.0)
+    m = closed_form(t, TRUTH["k1"], TRUTH["k2"]) + sigma * np.random.default_rng(seed).standard_normal(len(t))
+    tables = {
+        "measurements.tsv": ["observableId\tsimulationConditionId\ttime\tmeasurement",
+                             *(f"obs_a\tc0\t{ti}\t{mi!r}" for ti, mi in zip(t, m))],
+        "conditions.tsv": ["conditionId", "c0"],
+        "observables.tsv": ["observableId\tobservableFormula\tnoiseFormula\t"
+                            "observableTransformation\tnoiseDistribution",
+                            f"obs_a\tA\t{sigma}\tlin\tnormal"],
+        "parameters.tsv": ["parameterId\tparameterScale\tlowerBound\tupperBound\t"
+                           "nominalValue\testimate",
+                           *(f"{k}\tlog10\t0.001\t1000\t1\t1" for k in TRUTH)],
+    }
+    for name, lines in tables.items():
+        (folder / name).write_text("\n".join(lines) + "\n")
+    (folder / "problem.yaml").write_text(
+        "format_version: 1\nparameter_file: parameters.tsv\nproblems:\n"
+        "  - sbml_files: [conversion.xml]\n    condition_files: [conditions.tsv]\n"
+        "    measurement_files: [measurements.tsv]\n    observable_files: [observables.tsv]\n")
+    return folder / "problem.yaml"
+
+
+def closed_form(t, k1, k2):
+    import numpy as np
+
+    return (k2 + k1 * np.exp(-(k1 + k2) * t)) / (k1 + k2)
+
+
+def least_squares_fit(folder, sigma=0.02):
+    """scipy's least squares on the closed form, for the measurements in folder."""
+    import numpy as np
+    from scipy.optimize import least_squares
+
+    rows = [r.split("\t") for r in (folder / "measurements.tsv").read_text().splitlines()[1:]]
+    t, m = (np.array([float(r[i]) for r in rows]) for i in (2, 3))
+    return least_squares(lambda k: (closed_form(t, *k) - m) / sigma, [1.0, 1.0],
+                         xtol=1e-14, ftol=1e-14, gtol=1e-14)
+
+
+def test_fit_a_petab_problem_end_to_end(tmp_path, capsys):
+    import numpy as np
+    import yaml
+
+    problem = conversion_problem(tmp_path)
+    out = tmp_path / "fit"
+    assert main(["fit", str(problem), "--out", str(out), "--starts", "4", "--workers", "2",
+                 "--profile"]) == 0
+    captured = capsys.readouterr()
+    assert "best of 4 starts (0 failed)" in captured.out
+    assert captured.err.count("  start ") == 4
+    result = yaml.safe_load((out / "result.yaml").read_text())
+    assert result["interval_method"] == "profile" and result["starts"]["failed"] == 0
+    for name, true in TRUTH.items():
+        p = result["parameters"][name]
+        assert p["lower"] < true < p["upper"] and p["scale"] == "log10"
+        assert p["value"] == 10 ** p["estimate"]
+    # the least-squares optimum of the closed form A(t), found independently
+    best = least_squares_fit(tmp_path)
+    assert result["chi2"] == pytest.approx(best.cost * 2, rel=1e-6)
+    for name, value in zip(TRUTH, best.x):
+        assert result["parameters"][name]["value"] == pytest.approx(value, rel=1e-4)
+    assert result["fval"] == pytest.approx(-result["llh"], rel=1e-12)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "fit_obs_a.png", "parameters.tsv", "profiles.png", "result.yaml", "starts.tsv",
+        "waterfall.png"]
+    fvals = [float(r.split("\t")[1]) for r in (out / "starts.tsv").read_text().splitlines()[1:]]
+    assert np.all(np.diff(fvals) >= 0) and fvals[0] == result["fval"]
