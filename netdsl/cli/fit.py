@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
                           "fitted through a PEtab problem that names it)")
     check_options(args.starts, args.optimizer, args.seed)
     executor = Executor(workers=args.workers, scheduler=args.scheduler,
-                        timeout=args.scheduler_timeout)
+                        timeout=args.scheduler_timeout, log=sys.stderr)
     try:
         if args.scheduler:
             executor.start()      # an unreachable scheduler is the first and only message

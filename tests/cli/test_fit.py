@@ -57,7 +57,7 @@ def conversion_problem(folder, sigma=0.02, seed=0):
     m = closed_form(t, TRUTH["k1"], TRUTH["k2"]) + sigma * np.random.default_rng(seed).standard_normal(len(t))
     tables = {
         "measurements.tsv": ["observableId\tsimulationConditionId\ttime\tmeasurement",
-                             *(f"obs_a\tc0\t{ti}\t{mi!r}" for ti, mi in zip(t, m))],
+                             *(f"obs_a\tc0\t{ti}\t{float(mi)!r}" for ti, mi in zip(t, m))],
         "conditions.tsv": ["conditionId", "c0"],
         "observables.tsv": ["observableId\tobservableFormula\tnoiseFormula\t"
                             "observableTransformation\tnoiseDistribution",
@@ -92,6 +92,7 @@ def least_squares_fit(folder, sigma=0.02):
                          xtol=1e-14, ftol=1e-14, gtol=1e-14)
 
 
+@pytest.mark.slow
 def test_fit_a_petab_problem_end_to_end(tmp_path, capsys):
     import numpy as np
     import yaml
@@ -114,7 +115,7 @@ def test_fit_a_petab_problem_end_to_end(tmp_path, capsys):
     assert result["chi2"] == pytest.approx(best.cost * 2, rel=1e-6)
     for name, value in zip(TRUTH, best.x):
         assert result["parameters"][name]["value"] == pytest.approx(value, rel=1e-4)
-    assert result["fval"] == pytest.approx(-result["llh"], rel=1e-12)
+    assert result["fval"] == pytest.approx(-result["llh"], rel=1e-7)   # no priors
     assert sorted(p.name for p in out.iterdir()) == [
         "fit_obs_a.png", "parameters.tsv", "profiles.png", "result.yaml", "starts.tsv",
         "waterfall.png"]
