@@ -13,7 +13,8 @@
 Everything is written into ``DIR/.fit.partial`` first, then moved into place file by file,
 replacing an earlier fit's files (and removing those the new fit does not write), so no
 half-written file appears under its name and a failed fit leaves nothing that blocks its
-rerun.
+rerun. A file of one of these names that a fit did not write (a PEtab parameter table
+``parameters.tsv``) is never replaced: the folder is refused.
 """
 
 from __future__ import annotations
@@ -30,13 +31,45 @@ FIT_FILES = ("parameters.tsv", "starts.tsv", "waterfall.png", "profiles.png", "r
 PARTIAL = ".fit.partial"
 
 
+#: the first line of a fit's tables: a file of that name with another header is not a fit's
+HEADERS = {"parameters.tsv": "parameterId\tparameterScale\testimate\tvalue\tlower\tupper\t"
+                             "method",
+           "starts.tsv": "start\tfval\tevaluations\twall_s\tstatus\tmessage"}
+
+
 def prepare_out(out: str | Path) -> Path:
-    """The checked output folder (created): not another command's results folder."""
+    """The checked output folder (created): not another command's results folder, and no
+    file a fit would replace that is not an earlier fit's (a PEtab parameter table named
+    parameters.tsv, a result.yaml of ``netdsl simulate``)."""
+    from netdsl.errors import PathError
     from netdsl.output.writers import check_foreign, prepare_folder
 
     folder = Path(out)
     check_foreign(folder, "fit")
+    for name in FIT_FILES:
+        if (folder / name).is_file() and not _from_a_fit(folder / name):
+            raise PathError(folder / name, "it is not a file of an earlier fit",
+                            what="refusing to replace",
+                            hint="choose another --out (a fit writes parameters.tsv, "
+                                 "starts.tsv, result.yaml and plots there)")
     return prepare_folder(folder)
+
+
+def _from_a_fit(path: Path) -> bool:
+    """Whether the file at path was written by a fit (tables by their header, result.yaml by
+    its keys; plots by their names)."""
+    if path.name in HEADERS:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.readline().rstrip("\n") == HEADERS[path.name]
+    if path.name == "result.yaml":
+        import yaml
+
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError):
+            return False
+        return isinstance(data, dict) and {"optimizer", "interval_method"} <= set(data)
+    return True
 
 
 def write_fit(folder: Path, fitted, objective) -> list[Path]:
@@ -104,15 +137,14 @@ def write_parameters(path: Path, fitted) -> None:
     for name, scale, x, v in zip(fitted.names, fitted.scales, fitted.x, fitted.linear):
         low, high = fitted.intervals.get(name, (None, None))
         rows.append([name, scale, float(x), float(v), low, high, fitted.interval_method])
-    _tsv(path, ["parameterId", "parameterScale", "estimate", "value", "lower", "upper",
-                "method"], rows)
+    _tsv(path, HEADERS["parameters.tsv"].split("\t"), rows)
 
 
 def write_starts(path: Path, fitted) -> None:
     rows = [[s["start"], s["fval"], s["evaluations"], s["wall_s"],
              "ok" if s["ok"] else "failed", s["message"]]
             for s in fitted.starts]
-    _tsv(path, ["start", "fval", "evaluations", "wall_s", "status", "message"], rows)
+    _tsv(path, HEADERS["starts.tsv"].split("\t"), rows)
 
 
 def result_dict(fitted) -> dict:

@@ -306,6 +306,18 @@ def test_the_result_files(executor, tmp_path):
     assert "\tfisher" in (out / "parameters.tsv").read_text()
 
 
+@pytest.mark.parametrize("name, text", [
+    ("parameters.tsv", "parameterId\tparameterScale\tlowerBound\tupperBound\n"),
+    ("result.yaml", "chi2: 1.0\nllh: -3.0\n"),
+])
+def test_a_file_a_fit_did_not_write_is_never_replaced(tmp_path, name, text):
+    (tmp_path / name).write_text(text)
+    with pytest.raises(NetdslError, match=f"{name}: error: refusing to replace: it is not a "
+                       "file of an earlier fit"):
+        fit(straight_line(), starts=1, progress=False, out=tmp_path)
+    assert (tmp_path / name).read_text() == text
+
+
 def test_a_folder_of_another_command_is_refused(tmp_path):
     (tmp_path / "run.json").write_text("{}")
     with pytest.raises(NetdslError, match="not an output folder for netdsl fit"):
