@@ -38,13 +38,23 @@ HEADERS = {"parameters.tsv": "parameterId\tparameterScale\testimate\tvalue\tlowe
 
 
 def prepare_out(out: str | Path) -> Path:
-    """The checked output folder (created): not another command's results folder, and no
-    file a fit would replace that is not an earlier fit's (a PEtab parameter table named
-    parameters.tsv, a result.yaml of ``netdsl simulate``)."""
+    """The output folder, checked (`check_out`) and created."""
+    from netdsl.output.writers import prepare_folder
+
+    return prepare_folder(check_out(out))
+
+
+def check_out(out: str | Path) -> Path:
+    """The output folder if a fit may write there: not another command's results folder, and
+    no file a fit would replace that is not an earlier fit's (a PEtab parameter table named
+    parameters.tsv, a result.yaml of ``netdsl simulate``); a PathError otherwise."""
     from netdsl.errors import PathError
-    from netdsl.output.writers import check_foreign, prepare_folder
+    from netdsl.output.writers import check_foreign
 
     folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        raise PathError(folder, "exists and is not a folder",
+                        hint="give a folder name for the outputs")
     check_foreign(folder, "fit")
     for name in FIT_FILES:
         if (folder / name).is_file() and not _from_a_fit(folder / name):
@@ -52,7 +62,7 @@ def prepare_out(out: str | Path) -> Path:
                             what="refusing to replace",
                             hint="choose another --out (a fit writes parameters.tsv, "
                                  "starts.tsv, result.yaml and plots there)")
-    return prepare_folder(folder)
+    return folder
 
 
 def _from_a_fit(path: Path) -> bool:

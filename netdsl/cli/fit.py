@@ -38,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from netdsl.api import load_objective
     from netdsl.calibration.optimize import check_options, fit
+    from netdsl.calibration.report import check_out
     from netdsl.executor import Executor
 
     if not args.problem.endswith((".yaml", ".yml", ".toml")):
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
                           "problem .yaml/.yml or a scene calibration .toml; a .net model is "
                           "fitted through a PEtab problem that names it)")
     check_options(args.starts, args.optimizer, args.seed)
+    check_out(args.out)                 # before the problem is read and compiled
     executor = Executor(workers=args.workers, scheduler=args.scheduler,
                         timeout=args.scheduler_timeout, log=sys.stderr)
     try:

@@ -27,6 +27,19 @@ def test_bad_options_exit_2_with_one_line(argv, message, capsys, tmp_path, monke
     assert not (tmp_path / "f").exists()
 
 
+def test_an_output_folder_holding_the_problem_is_refused_before_any_work(tmp_path, capsys):
+    problem = conversion_problem(tmp_path)
+    capsys.readouterr()
+    assert main(["fit", str(problem), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"{tmp_path / 'parameters.tsv'}: error: refusing to replace: it is "
+                          "not a file of an earlier fit\n  hint: choose another --out")
+    assert "compiling" not in err and "fit of" not in err
+    (tmp_path / "file").write_text("")
+    assert main(["fit", str(problem), "--out", str(tmp_path / "file")]) == 2
+    assert "file: error: cannot write: exists and is not a folder" in capsys.readouterr().err
+
+
 def status(argv: list[str]) -> int:
     """The exit status of netdsl argv (argparse's usage errors exit by SystemExit)."""
     try:
