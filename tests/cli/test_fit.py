@@ -18,6 +18,8 @@ from netdsl.cli import main
     (["p.yaml", "--out", "f", "--workers", "2", "--scheduler", "tcp://h:1"],
      "argument --scheduler: not allowed with argument --workers"),
     (["p.yaml", "--out", "f", "--begin", "3"], "netdsl fit has no option --begin"),
+    (["p.yaml", "--out", "f", "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "0.5"],
+     "--scheduler tcp://127.0.0.1:9: no Dask scheduler answered within 0.5 s"),
 ])
 def test_bad_options_exit_2_with_one_line(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
