@@ -12,12 +12,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-import scipy.integrate
-import scipy.sparse
+from pathlib import Path
+from types import ModuleType
 
+import numpy as np
+
+from netdsl.chemistry import linalg
 from netdsl.chemistry.adaptive import request
-from netdsl.codegen import CompiledSystem
+from netdsl.chemistry.steady import newton
+from netdsl.codegen import CompiledSystem, cache, notice
 from netdsl.errors import NetdslError, SolverError
 from netdsl.network.odesystem import TIME
 
@@ -30,60 +33,31 @@ class Directions:
     params: np.ndarray
     inputs: np.ndarray
 
+    def __post_init__(self):
+        for name in ("params", "inputs"):
+            object.__setattr__(self, name, np.array(getattr(self, name), dtype=np.int64)
+                               .reshape(-1))
+
     @property
     def size(self) -> int:
         return len(self.params) + len(self.inputs)
 
 
-class _Augmented:
-    """Right-hand side and block-diagonal Jacobian of y = [c, S[:, 0], ..., S[:, nd-1]]."""
+_TEMPLATE = Path(__file__).parent / "_forward_src.py"
+_KERNELS = ("rates", "jacobian", "prescribe", "d_params", "d_inputs")
+_LOADED: dict[Path, ModuleType] = {}             # kernel module path -> its driver module
 
-    def __init__(self, compiled: CompiledSystem, fields_row, p, directions: Directions):
-        self.k, self.p = compiled.kernels, p
-        self.ns, self.nd = compiled.ns, directions.size
-        self.params = np.asarray(directions.params, dtype=np.int64)
-        self.inputs = np.asarray(directions.inputs, dtype=np.int64)
-        self.row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64)
-                                      .reshape(1, compiled.nf), p)
-        self.t_col = compiled.input_names.index(TIME) if TIME in compiled.input_names else -1
-        self.r = np.empty((1, self.ns))
-        self.J = np.empty((1, self.ns, self.ns))
-        self.dp = np.empty((1, self.ns, compiled.np_))
-        self.dx = np.empty((1, self.ns, compiled.nf))
 
-    def _at(self, t, y):
-        if self.t_col >= 0:
-            self.row[0, self.t_col] = t
-            self.k.prescribe(self.row, self.p)
-        return np.ascontiguousarray(y[:self.ns]).reshape(1, self.ns)
-
-    def d_theta(self, c) -> np.ndarray:
-        """∂f/∂θ [ns, nd] at c [1, ns] (self.row current)."""
-        out = np.empty((self.ns, self.nd))
-        kp = len(self.params)
-        if kp:
-            self.k.d_params(c, self.row, self.p, self.dp)
-            out[:, :kp] = self.dp[0][:, self.params]
-        if len(self.inputs):
-            self.k.d_inputs(c, self.row, self.p, self.dx)
-            out[:, kp:] = self.dx[0][:, self.inputs]
-        return out
-
-    def rhs(self, t, y):
-        c = self._at(t, y)
-        self.k.rates(c, self.row, self.p, self.r)
-        if self.nd == 0:
-            return self.r[0].copy()
-        self.k.jacobian(c, self.row, self.p, self.J)
-        S = y[self.ns:].reshape(self.nd, self.ns).T
-        dS = self.J[0] @ S + self.d_theta(c)
-        return np.concatenate([self.r[0], dS.T.ravel()])
-
-    def jac(self, t, y):
-        c = self._at(t, y)
-        self.k.jacobian(c, self.row, self.p, self.J)
-        return scipy.sparse.kron(scipy.sparse.identity(self.nd + 1, format="csc"),
-                                 scipy.sparse.csc_array(self.J[0]), format="csc")
+def _driver(compiled: CompiledSystem) -> ModuleType:
+    """The forward-sensitivity driver (``_forward_src.py``) bound to ``compiled``'s kernels,
+    cached beside them (as ``netdsl.chemistry.drivers``)."""
+    if compiled.path not in _LOADED:
+        module = cache.load_module(
+            cache.bind(_TEMPLATE, compiled.kernels, _KERNELS), "netdsl_forward",
+            depends=(Path(linalg.__file__),), directory=compiled.path.parent)
+        notice.join(module.__name__, compiled.kernels.__name__)
+        _LOADED[compiled.path] = module
+    return _LOADED[compiled.path]
 
 
 def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
@@ -100,38 +74,123 @@ def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
                               "direction must be an input that is neither prescribed nor t")
 
 
+def _column_scales(p, row, directions: Directions) -> np.ndarray:
+    """[1, |θ_1|, ..., |θ_nd|] (1 where θ_j = 0): S[:, j] is controlled with the absolute
+    tolerance atol / |θ_j|, so that θ_j S[:, j], which has the units of c, is as accurate as
+    c (the parameter scaling of CVODES)."""
+    theta = np.abs(np.concatenate([p[directions.params], row[directions.inputs]]))
+    return np.concatenate([[1.0], np.where(theta > 0.0, theta, 1.0)])
+
+
 def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_out,
                             directions: Directions, *, rtol: float = 1e-8,
-                            atol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+                            atol: float = 1e-10, max_steps: int = 1_000_000
+                            ) -> tuple[np.ndarray, np.ndarray]:
     """(c [nt, ns], S [nt, ns, nd]) at the increasing times t_out [nt] (year), from c0 [ns]
     and S0 [ns, nd] at t_out[0]. fields_row [nf] and p [np] as ``simulate_well_mixed``
-    (prescribed columns are filled from p); a SolverError where the integration fails."""
-    t_out, p, _, _ = request(compiled, t_out, p, rtol, None)
+    (prescribed columns are filled from p; a time column follows the integration time); a
+    SolverError where the integration fails.
+
+    The integrator of ``adaptive.integrate`` (linearly implicit Euler extrapolation) on
+    [c, S], with the error of θ_j S[:, j] controlled as that of c (``_column_scales``);
+    nd = 0 is that integration itself.
+    """
+    t_out, p, order, t_col = request(compiled, t_out, p, rtol, None)
     _check_directions(compiled, directions)
     ns, nd = compiled.ns, directions.size
-    c0 = np.asarray(c0, dtype=np.float64).reshape(ns)
-    S0 = np.asarray(S0, dtype=np.float64).reshape(ns, nd)
-    system = _Augmented(compiled, fields_row, p, directions)
-    y0 = np.concatenate([c0, S0.T.ravel()])
-    c = np.empty((t_out.size, ns))
-    S = np.empty((t_out.size, ns, nd))
-    c[0], S[0] = c0, S0
-    if t_out.size > 1:
-        sol = scipy.integrate.solve_ivp(system.rhs, (t_out[0], t_out[-1]), y0, method="BDF",
-                                        t_eval=t_out, rtol=rtol, atol=atol, jac=system.jac)
-        if sol.status != 0:
-            raise SolverError(f"sensitivity integration failed between t = {t_out[0]:g} and "
-                              f"{t_out[-1]:g} year: {sol.message}")
-        y = sol.y.T
-        c[1:] = y[1:, :ns]
-        S[1:] = y[1:, ns:].reshape(t_out.size - 1, nd, ns).transpose(0, 2, 1)
-    return c, S
+    c0 = np.ascontiguousarray(c0, dtype=np.float64).reshape(ns)
+    S0 = np.ascontiguousarray(S0, dtype=np.float64).reshape(ns, nd)
+    row = compiled.prescribe(np.asarray(fields_row, dtype=np.float64).reshape(1, compiled.nf),
+                             p)[0]
+    Y = np.ascontiguousarray(np.concatenate([c0[:, None], S0], axis=1))
+    Y_out = np.empty((t_out.size, ns, 1 + nd))
+    steps = _driver(compiled).extrapolate_sensitivities(
+        Y, row, p, t_out, rtol, atol, order, t_col, max_steps,
+        directions.params, directions.inputs, _column_scales(p, row, directions), Y_out)
+    if steps < 0:
+        raise SolverError(f"sensitivity integration failed (step size underflow or "
+                          f"{max_steps} steps) between t = {t_out[0]:g} and {t_out[-1]:g} year")
+    return Y_out[:, :, 0].copy(), Y_out[:, :, 1:].copy()
+
+
+def _row_at(compiled: CompiledSystem, fields_row, p, t: float) -> np.ndarray:
+    """The input row [1, nf] at time t: the time column (if any) set, prescribed filled."""
+    row = np.array(fields_row, dtype=np.float64).reshape(1, compiled.nf)
+    if TIME in compiled.input_names:
+        row[0, compiled.input_names.index(TIME)] = t
+    return compiled.prescribe(row, p)
+
+
+def _derivatives(compiled: CompiledSystem, c, row, p, directions: Directions):
+    """(f [ns], J [ns, ns], ∂f/∂θ [ns, nd]) at c [ns] and row [1, nf]."""
+    c = np.asarray(c, dtype=np.float64)[None]
+    f_theta = np.concatenate([compiled.d_params(c, row, p)[0][:, directions.params],
+                              compiled.d_inputs(c, row, p)[0][:, directions.inputs]], axis=1)
+    return compiled.rates(c, row, p)[0], compiled.jacobian(c, row, p)[0], f_theta
+
+
+def _wrms(G, Y, scale, rtol: float, atol: float) -> float:
+    """The largest over the columns of Y = [c | S] [ns, 1 + nd] of the root mean square of
+    G / (atol / scale + rtol |Y|), G = dY/dt (1 year times the rates, as the integrator
+    weighs its errors)."""
+    w = G / (atol / scale + rtol * np.abs(Y))
+    return float(np.max(np.sqrt(np.mean(w ** 2, axis=0))))
+
+
+SINGULAR_CONDITION = 1e12
+"""Above this condition number of J a steady state's sensitivities are the integrated ones
+(conserved moieties make J singular and the steady state depend on the initial values)."""
+
+
+def _settle(compiled: CompiledSystem, c, S, fields_row, p, directions: Directions,
+            rtol: float, atol: float, first_horizon: float, max_horizon: float):
+    """c [ns], S [ns, nd] integrated from t = 0 to horizons growing tenfold from
+    first_horizon (year) until ``_wrms`` of their rates is below 1; returns (c, S, row at the
+    last horizon [1, nf], f, J, ∂f/∂θ there). A SolverError naming the largest weighted rate
+    after max_horizon."""
+    t, horizon = 0.0, first_horizon
+    while True:
+        c_t, S_t = integrate_sensitivities(compiled, c, S, fields_row, p, [t, horizon],
+                                           directions, rtol=rtol, atol=atol)
+        c, S, t = c_t[-1], S_t[-1], horizon
+        row = _row_at(compiled, fields_row, p, t)
+        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+        G = np.concatenate([f[:, None], J @ S + f_theta], axis=1)
+        Y = np.concatenate([c[:, None], S], axis=1)
+        if _wrms(G, Y, _column_scales(p, row[0], directions), rtol, atol) < 1.0:
+            return c, S, row, f, J, f_theta
+        if horizon >= max_horizon:
+            i = int(np.argmax(np.abs(f) / (atol + rtol * np.abs(c))))
+            raise SolverError(
+                f"no steady state reached by t = {t:g} year (pre-equilibration): the largest "
+                f"weighted rate is d{compiled.state_names[i]}/dt = {f[i]:.3g} at "
+                f"{compiled.state_names[i]} = {c[i]:.3g}")
+        horizon *= 10.0
 
 
 def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
                                directions: Directions, *, rtol: float = 1e-8,
-                               atol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+                               atol: float = 1e-10, first_horizon: float = 1e-2,
+                               max_horizon: float = 1e8) -> tuple[np.ndarray, np.ndarray]:
     """(c [ns], S [ns, nd]) at the steady state reached from c0 [ns] (S0 [ns, nd] its
     sensitivities), as PEtab's pre-equilibration; a SolverError naming the largest rate when
-    no steady state is reached."""
-    raise NotImplementedError("netdsl.chemistry.forward is being written")
+    no steady state is reached.
+
+    c and S are integrated to growing horizons until their weighted rates are small
+    (``_settle``). A regular J then gives c polished by Newton and S = -J⁻¹ ∂f/∂θ (implicit
+    function theorem); a singular J (cond > SINGULAR_CONDITION) keeps the integrated c and S.
+    The time column, if any, follows the integration time.
+    """
+    p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
+    c = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
+    S = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
+    c, S, row, f, J, f_theta = _settle(compiled, c, S, fields_row, p, directions, rtol, atol,
+                                       first_horizon, max_horizon)
+    if np.linalg.cond(J) > SINGULAR_CONDITION:
+        return c, S
+    polished, ok = newton(compiled, c[None], row, p, tol=1e-12, max_iter=50,
+                          least_squares=False)
+    if ok[0]:
+        c = polished[0]
+        f, J, f_theta = _derivatives(compiled, c, row, p, directions)
+    return c, -np.linalg.solve(J, f_theta)
