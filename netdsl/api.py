@@ -428,11 +428,24 @@ def fit(problem, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
     from netdsl.calibration.objective import Objective
     from netdsl.calibration.optimize import fit as fit_objective
 
-    objective = (problem if isinstance(problem, Objective)
-                 else load_objective(problem, workers=workers, scheduler=scheduler))
-    return fit_objective(objective, starts=starts, optimizer=optimizer, seed=seed,
-                         workers=workers, scheduler=scheduler, profile=profile, out=out,
-                         progress=progress)
+    if isinstance(problem, Objective):
+        return fit_objective(problem, starts=starts, optimizer=optimizer, seed=seed,
+                             workers=workers, scheduler=scheduler, profile=profile, out=out,
+                             progress=progress)
+    objective = load_objective(problem, workers=workers, scheduler=scheduler)
+    try:
+        return fit_objective(objective, starts=starts, optimizer=optimizer, seed=seed,
+                             workers=workers, scheduler=scheduler, profile=profile, out=out,
+                             progress=progress)
+    finally:
+        close_objective(objective)
+
+
+def close_objective(objective) -> None:
+    """Stop what an objective started (a scene calibration's Dask cluster), if anything."""
+    close = getattr(objective, "close", None)
+    if close is not None:
+        close()
 
 
 # ----- run folders: the reader's Run (points, tets, times, fields, field, summary, report)

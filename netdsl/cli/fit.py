@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from netdsl.api import load_objective
+    from netdsl.api import close_objective, load_objective
     from netdsl.calibration.optimize import check_options, fit
     from netdsl.calibration.report import check_out
     from netdsl.executor import Executor
@@ -54,8 +54,11 @@ def run(args: argparse.Namespace) -> int:
             executor.start()      # an unreachable scheduler is the first and only message
         objective = load_objective(args.problem, workers=args.workers,
                                    scheduler=args.scheduler)
-        fitted = fit(objective, starts=args.starts, optimizer=args.optimizer, seed=args.seed,
-                     profile=args.profile, out=args.out, executor=executor)
+        try:
+            fitted = fit(objective, starts=args.starts, optimizer=args.optimizer,
+                         seed=args.seed, profile=args.profile, out=args.out, executor=executor)
+        finally:
+            close_objective(objective)
     finally:
         executor.close()
     _print_summary(fitted, args.out)
