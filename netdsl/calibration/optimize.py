@@ -29,6 +29,8 @@ from netdsl.errors import NetdslError
 
 OPTIMIZERS = ("fides", "lbfgsb")
 CONFIDENCE = 0.95
+#: the exit flag of a start whose task failed (no flag of fides or scipy)
+TASK_FAILED = -100
 
 
 @dataclass
@@ -234,7 +236,11 @@ def _start_line(task, result) -> tuple[str, bool]:
 
 
 def _message(result) -> str:
+    """The optimiser's exit message, saying when it ended at a non-finite value; for a start
+    whose task failed (``_failed_start``) the error."""
     text = " ".join(str(result.message or "").split())
+    if result.exitflag == TASK_FAILED:
+        return text
     if result.fval is not None and not np.isfinite(result.fval) and "finite" not in text:
         text = f"non-finite objective value ({text})" if text else "non-finite objective value"
     return text or f"exit flag {result.exitflag}"
@@ -244,8 +250,8 @@ def _failed_start(task, error: str):
     """The OptimizerResult standing in for a start whose task failed (error: why)."""
     from pypesto.result import OptimizerResult
 
-    return OptimizerResult(id=task.id, x0=task.x0, fval=np.inf, exitflag=-1, message=error,
-                           n_fval=0, time=0.0)
+    return OptimizerResult(id=task.id, x0=task.x0, fval=np.inf, exitflag=TASK_FAILED,
+                           message=error, n_fval=0, time=0.0)
 
 
 def _fit_result(objective, result, optimizer: str, seed: int, wall_s: float) -> FitResult:

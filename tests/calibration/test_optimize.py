@@ -203,6 +203,17 @@ def test_an_objective_parallel_inside_runs_its_starts_here(tmp_path):
     np.testing.assert_allclose(fitted.linear, analytic(base)[0], rtol=1e-7)
 
 
+def test_a_start_that_raises_here_is_reported_as_in_a_worker():
+    base = straight_line(bounds=((-10, 10), (-10, 10)))
+    objective = InsideObjective(*base.args, raise_above=5.0)
+    fitted = fit(objective, starts=8, seed=3, progress=False)
+    failed = [s for s in fitted.starts if not s["ok"]]
+    assert failed and all(s["message"].startswith("ValueError: x[0] = ")
+                          and s["message"].endswith("is out of the model's range")
+                          for s in failed)
+    np.testing.assert_allclose(fitted.linear, analytic(base)[0], rtol=1e-7)
+
+
 def test_start_points_the_nominal_first_then_a_seeded_latin_hypercube(executor):
     objective = straight_line(bounds=((-10, 10), (-5, 5)))
     runs = [fit(objective, starts=5, seed=s, executor=executor, progress=False)
