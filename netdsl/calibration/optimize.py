@@ -92,14 +92,14 @@ def fit(objective: Objective, *, starts: int = 20, optimizer: str = "fides", see
               f"with {optimizer}, seed {seed}" + (", then profiles" if profile else ""),
               file=log)
     began = time.perf_counter()
-    problem = pypesto_problem(objective, seed)
+    problem = pypesto_problem(objective, seed, hessian=optimizer == "fides")
     local = make_optimizer(optimizer)
     if objective.parallel_inside:
-        result = _fit_on(None, objective, problem, local, starts, profile, log)
+        result = _fit_on(None, problem, local, starts, profile, log)
     else:
         with executor_for(executor, workers=workers, scheduler=scheduler, log=log,
                           quiet=log is None) as ex:
-            result = _fit_on(ex, objective, problem, local, starts, profile, log)
+            result = _fit_on(ex, problem, local, starts, profile, log)
     fitted = _fit_result(objective, result, optimizer, seed, time.perf_counter() - began)
     if folder is not None:
         write_fit(folder, fitted, objective)
@@ -117,7 +117,7 @@ def check_options(starts, optimizer: str, seed) -> None:
         raise NetdslError(f"--seed {seed}: must be an integer in 0 .. 2**32 - 1")
 
 
-def _fit_on(executor, objective, problem, local, starts: int, profile: bool, log):
+def _fit_on(executor, problem, local, starts: int, profile: bool, log):
     """The pyPESTO Result of the starts (and profiles) run on executor (None: here)."""
     from pypesto.optimize import OptimizeOptions, minimize
 
@@ -138,15 +138,16 @@ def _fit_on(executor, objective, problem, local, starts: int, profile: bool, log
     return result
 
 
-def pypesto_problem(objective: Objective, seed: int):
+def pypesto_problem(objective: Objective, seed: int, hessian: bool = True):
     """The pyPESTO Problem of objective on scale: bounds, names, scales, the nominal point as
-    the first guess, Latin-hypercube starts drawn with seed."""
+    the first guess, Latin-hypercube starts drawn with seed; with ``hessian`` the objective's
+    Fisher information as the Hessian, where it gives one."""
     import pypesto
 
     from netdsl.calibration.engine import SeededStarts
 
     est = objective.estimated
-    hess = _Fisher(objective) if _gives_fisher(objective) else None
+    hess = _Fisher(objective) if hessian and _gives_fisher(objective) else None
     fun = pypesto.Objective(fun=_ValueAndGradient(objective), grad=True, hess=hess,
                             x_names=list(est.names))
     return pypesto.Problem(fun, lb=np.asarray(est.lower, float), ub=np.asarray(est.upper, float),
