@@ -17,7 +17,8 @@ import sympy as sp
 
 from netdsl.calibration.objective import Estimated
 from netdsl.calibration.petab_model import TIME, Model
-from netdsl.calibration.petab_problem import Problem, is_missing, observable_kind, quiet
+from netdsl.calibration.petab_problem import (Problem, is_missing, number, observable_kind,
+                                             quiet)
 from netdsl.calibration.scales import to_scale
 from netdsl.errors import ModelError
 
@@ -55,11 +56,8 @@ class Values:
         self.file = str(problem.yaml)
 
     def source(self, value, where: str) -> tuple[float, int]:
-        if isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                pass
+        if isinstance(value, str) and number(value) is not None:
+            value = float(value)
         if not isinstance(value, str):
             return float(value), -1
         if value in self.index:
@@ -132,24 +130,17 @@ def overridden_species(problem: Problem) -> tuple[set[str], set[str]]:
         if species.prescribed is not None:
             if any(not is_missing(v) for v in values):
                 prescribed.add(name)
-        elif any(isinstance(v, str) and not is_missing(v) and _float(v) is None
+        elif any(isinstance(v, str) and not is_missing(v) and number(v) is None
                  for v in values):
             solved.add(name)
     return solved, prescribed
-
-
-def _float(value) -> float | None:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return None
 
 
 def _model_parameters(problem: Problem, model: Model, values: Values, mapping: dict,
                       condition: str) -> Sourced:
     """The model parameters [np] of one condition: petab's mapping dict, then the condition
     table's compartment columns and the species that have a parameter of their own."""
-    const = model.compiled.p_default.copy()
+    const = np.array(model.system.param_values, dtype=np.float64)
     index = np.full(const.size, -1, dtype=np.int64)
     params = {n: j for j, n in enumerate(model.params)}
     for pid, value in mapping.items():
@@ -170,6 +161,10 @@ def _model_parameters(problem: Problem, model: Model, values: Values, mapping: d
         target = own.get(name, name if name in params and column not in sbml_params
                          else None)
         entry = df.loc[condition, column]
+        if name in model.network.params and name not in params and not is_missing(entry):
+            raise ModelError(f"column '{column}' of the condition table: '{column}' is defined "
+                             "by an expression in the model (an assignment), so a condition "
+                             "cannot set it", file=str(problem.yaml))
         if target is None or is_missing(entry) or name in model.network.species and \
                 name not in own:
             continue
@@ -297,21 +292,16 @@ def simulations(problem: Problem):
     return table, sims, [(m[0], m[1]) for m in mappings]
 
 
-def general_start(problem: Problem, values: Values, sims, mappings) -> bool:
-    """True when some pre-equilibration maps a model entity to an estimated parameter that
-    its simulation condition maps differently (then dc0/dx does not factor through the
+def carries_over(conds: list[Condition]) -> bool:
+    """True when every pre-equilibration maps each model parameter it estimates to the same
+    estimated parameter as its simulation condition (then dc0/dx factors through the
     simulation's parameters, see petab_objective)."""
-    df = problem.petab.condition_df
-    for (sim, pre), (map_pre, map_sim) in zip(sims.itertuples(index=False), mappings):
-        if not pre:
-            continue
-        pairs = [(map_pre[k], map_sim.get(k)) for k in map_pre]
-        pairs += [(df.loc[pre, c], df.loc[sim, c]) for c in df.columns
-                  if c != "conditionName"]
-        for a, b in pairs:
-            if isinstance(a, str) and a in values.index and a != b:
-                return True
-    return False
+    for cond in conds:
+        if cond.p_pre is not None:
+            pre, sim = cond.p_pre.index, cond.p_sim.index
+            if np.any((pre >= 0) & (pre != sim)):
+                return False
+    return True
 
 
 def conditions(problem: Problem, model: Model, values: Values, obs: list[Observable],
@@ -328,3 +318,19 @@ def conditions(problem: Problem, model: Model, values: Values, obs: list[Observa
             _initial_overrides(problem, model, values, pre) if pre else {},
             _blocks(problem, values, obs, rows, map_sim)))
     return out
+
+
+def check_estimated_used(problem: Problem, values: Values, conds: list[Condition]) -> None:
+    """A ModelError for an estimated parameter that reaches neither a model parameter nor
+    an observable or noise formula (the model defines it by an expression)."""
+    used = set()
+    for cond in conds:
+        for sourced in [cond.p_sim, cond.p_pre] + [b.q for b in cond.blocks]:
+            if sourced is not None:
+                used |= set(sourced.index[sourced.index >= 0].ravel().tolist())
+    unused = [pid for k, pid in enumerate(values.ids) if k not in used]
+    if unused:
+        raise ModelError(f"estimated parameter(s) {', '.join(unused)} reach no rate, initial "
+                         "value or formula: the model defines them by an expression (an "
+                         "initial assignment or rule), so they cannot be estimated",
+                         file=str(problem.yaml))

@@ -161,7 +161,10 @@ class PetabObjective(Objective):
         if self.laplace:
             return None
         x = np.asarray(x, dtype=np.float64)
-        e = self.evaluate(x, fim=True)
+        try:
+            e = self.evaluate(x, fim=True)
+        except NetdslError:             # no simulation at x: as the gradient there, NaN
+            return np.full((self.nx, self.nx), np.nan)
         d = linear_derivative(x, self.estimated.scales)
         return d[:, None] * e.fim * d[None, :] + self.priors(x)[2]
 
@@ -170,10 +173,12 @@ class PetabObjective(Objective):
         return -e.nllh, e.chi2
 
     def simulation_table(self, x):
+        """PEtab's simulation table at x, with the ``measurement`` column kept beside
+        ``simulation`` (for the plots of a fit; ``simulate_problem`` writes it without)."""
         e = self.evaluate(np.asarray(x, dtype=np.float64))
         table = self.problem.petab.measurement_df.reset_index(drop=True).copy()
-        table = table.rename(columns={"measurement": "simulation"})
-        table["simulation"] = e.simulations
+        table.insert(list(table.columns).index("measurement") + 1, "simulation",
+                     e.simulations)
         return table
 
 
