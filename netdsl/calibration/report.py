@@ -5,7 +5,8 @@
 - ``starts.tsv``: per start (best first) its index (0: the nominal point), final objective
   value, objective evaluations, wall time (s), status and the optimiser's exit message;
 - ``waterfall.png``: the final values of the starts, ascending;
-- ``fit_<observableId>.png``: data and fitted simulations against time, per condition;
+- ``fit_<observableId>.png``: data and fitted simulations against time, per condition (or
+  against the conditions, for one time per condition);
 - ``profiles.png`` (profiles only): each parameter's likelihood ratio with the threshold;
 - ``result.yaml``: llh, chi2, fval, the parameters, starts, evaluations, wall time, optimiser
   and seed (written last: its presence says the other files are complete).
@@ -207,25 +208,33 @@ def plot_waterfall(path: Path, fitted) -> None:
 
 def plot_observables(folder: Path, table) -> None:
     """fit_<observableId>.png: measurements (dots, when the table has them) and simulations
-    (lines) against time, one colour per condition."""
+    (lines with crosses) against time, one colour per condition; an observable measured at
+    one time per condition (a dose response) against the conditions instead."""
     from netdsl.output.plots import _figure, save
 
     plt = _figure()
     for observable, rows in table.groupby("observableId", sort=True):
         fig, ax = plt.subplots(figsize=(6.0, 4.0))
-        for k, (condition, sub) in enumerate(rows.groupby("simulationConditionId", sort=True)):
-            sub = sub.sort_values("time")
-            color = f"C{k % 10}"
+        groups = list(rows.groupby("simulationConditionId", sort=True))
+        by_condition = all(sub["time"].nunique() == 1 for _, sub in groups) and len(groups) > 1
+        for k, (condition, sub) in enumerate(groups):
+            x = np.full(len(sub), float(k)) if by_condition else sub["time"].to_numpy(float)
             if "measurement" in sub:
-                ax.plot(sub["time"], sub["measurement"], "o", color=color, ms=4)
-            line = sub.groupby("time")["simulation"].first()      # replicates: once
-            ax.plot(line.index, line.values, "-", color=color, label=str(condition))
-        ax.set_xlabel("time")
+                ax.plot(x, sub["measurement"], "o", color=f"C{k % 10}", ms=4)
+            line = sub.assign(x=x).groupby("x")["simulation"].first()     # replicates: once
+            ax.plot(line.index, line.values, "-x", color=f"C{k % 10}", ms=5,
+                    label=str(condition))
+        if by_condition:
+            ax.set_xticks(range(len(groups)), [str(c) for c, _ in groups], rotation=45,
+                          fontsize=7)
+            ax.set_xlabel(f"condition (time {groups[0][1]['time'].iloc[0]:g})")
+        else:
+            ax.set_xlabel("time")
+            ax.legend(fontsize=7, title="condition", title_fontsize=7)
         ax.set_ylabel(str(observable))
-        ax.set_title(f"{observable}: data (dots) and fit (lines)" if "measurement" in rows
+        ax.set_title(f"{observable}: data (dots) and fit (crosses)" if "measurement" in rows
                      else f"{observable}: fit (no measurements in the simulation table)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, title="condition", title_fontsize=7)
         save(fig, folder / f"fit_{_file_safe(str(observable))}.png")
 
 
