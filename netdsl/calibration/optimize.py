@@ -4,8 +4,8 @@ files of ``netdsl fit`` (``report``).
 
 The pyPESTO problem is the objective on its parameters' scales: value and gradient from
 ``value_and_gradient``, and, when the objective gives a Fisher information matrix, that as the
-Hessian (fides then starts from it and switches to BFGS updates, its hybrid scheme; without
-one fides uses BFGS alone). Starts: the nominal point, then Latin-hypercube points inside the
+Hessian (fides then starts from it and switches to BFGS updates after 20 iterations without a
+trust-region change, its hybrid scheme; without one fides uses BFGS alone). Starts: the nominal point, then Latin-hypercube points inside the
 bounds drawn with the seed. Intervals at 95 %: profile likelihoods (``profile``: the points
 where the log-likelihood falls by chi2_1(0.95) / 2 below the best, linearly interpolated
 between profile points) or Wald
