@@ -27,14 +27,15 @@ class LinearObjective(Objective):
 
     times [k], design X [k, n], measurements m [k]; ``pids``: a folder where each evaluation
     touches a file named by its process id; ``fail_above``: +inf where x[0] is above it;
-    ``raise_above``: an exception there; ``with_fisher``: whether ``fisher`` answers.
+    ``raise_above``: an exception there; ``die_above``: the process exits there;
+    ``with_fisher``: whether ``fisher`` answers.
     Only the optimiser's evaluations (value_and_gradient) touch ``pids``."""
 
     def __init__(self, times, design, measured, sigma, estimated_args, *, pids=None,
-                 fail_above=None, raise_above=None, with_fisher=True):
+                 fail_above=None, raise_above=None, die_above=None, with_fisher=True):
         self.args = (times, design, measured, sigma, estimated_args)
         self.options = {"pids": pids, "fail_above": fail_above, "raise_above": raise_above,
-                        "with_fisher": with_fisher}
+                        "die_above": die_above, "with_fisher": with_fisher}
         self.t, self.X, self.m = (np.asarray(a, float) for a in (times, design, measured))
         self.sigma = float(sigma)
         names, scales, lower, upper, nominal = estimated_args
@@ -47,6 +48,8 @@ class LinearObjective(Objective):
 
     def value_and_gradient(self, x):
         x = np.asarray(x, float)
+        if self.options.get("die_above") is not None and x[0] > self.options["die_above"]:
+            os._exit(1)                                 # the worker process dies
         if self.options["pids"] is not None:
             (Path(self.options["pids"]) / str(os.getpid())).touch()
         if self.options["raise_above"] is not None and x[0] > self.options["raise_above"]:
@@ -251,6 +254,17 @@ def test_failed_starts_are_reported_and_the_others_kept(executor, tmp_path):
     assert sum(r.split("\t")[4] == "failed" for r in rows[1:]) == len(failed)
     result = yaml.safe_load((tmp_path / "fit" / "result.yaml").read_text())
     assert result["starts"] == {"total": 12, "failed": len(failed)}
+
+
+def test_a_start_whose_worker_dies_is_reported_and_the_others_kept():
+    objective = straight_line(bounds=((-10, 10), (-10, 10)), die_above=5.0)
+    with Executor(workers=1, allowed_failures=0, quiet=True) as ex:
+        fitted = fit(objective, starts=6, seed=3, executor=ex, progress=False)
+    died = [s for s in fitted.starts if not s["ok"]]
+    assert died and all(s["message"] == "the worker running it died every time it was tried "
+                        "(killed or out of memory)" for s in died)
+    assert len(died) < 6
+    np.testing.assert_allclose(fitted.linear, analytic(objective)[0], rtol=1e-7)
 
 
 def test_all_starts_failing_is_an_error(executor):
