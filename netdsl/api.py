@@ -421,22 +421,23 @@ def load_objective(problem, *, workers: int | None = None, scheduler: str | None
 
 def fit(problem, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
         workers: int | None = None, scheduler: str | None = None, profile: bool = False,
-        out=None, progress: bool = False) -> "FitResult":
+        out=None, overwrite: bool = True, progress: bool = False) -> "FitResult":
     """Fit a calibration problem (a path as for :func:`load_objective`, or an Objective) by
     multi-start local optimisation; see ``netdsl.calibration.optimize.fit`` for the options
-    and docs/guide/calibration.md for the files written into ``out``."""
+    and docs/guide/calibration.md for the files written into ``out`` (an earlier fit's
+    replaced with ``overwrite``, else refused)."""
     from netdsl.calibration.objective import Objective
     from netdsl.calibration.optimize import fit as fit_objective
 
     if isinstance(problem, Objective):
         return fit_objective(problem, starts=starts, optimizer=optimizer, seed=seed,
                              workers=workers, scheduler=scheduler, profile=profile, out=out,
-                             progress=progress)
+                             overwrite=overwrite, progress=progress)
     objective = load_objective(problem, workers=workers, scheduler=scheduler)
     try:
         return fit_objective(objective, starts=starts, optimizer=optimizer, seed=seed,
                              workers=workers, scheduler=scheduler, profile=profile, out=out,
-                             progress=progress)
+                             overwrite=overwrite, progress=progress)
     finally:
         close_objective(objective)
 

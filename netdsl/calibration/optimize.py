@@ -70,13 +70,15 @@ class FitResult:
 
 def fit(objective: Objective, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
         workers: int | None = None, scheduler: str | None = None, profile: bool = False,
-        out: str | Path | None = None, progress: bool = True, executor=None) -> FitResult:
+        out: str | Path | None = None, progress: bool = True, executor=None,
+        overwrite: bool = True) -> FitResult:
     """Fit ``objective`` by ``starts`` local optimisations from Latin-hypercube points inside
     the bounds (the nominal point first); starts run as Dask tasks on ``workers`` local
     processes or the cluster at ``scheduler`` (one after another when
     ``objective.parallel_inside``), or on ``executor`` (a ``netdsl.executor.Executor``, left
     open). profile adds profile likelihoods and their intervals.
-    With ``out`` the tables, plots and result.yaml are written there (docs/guide/calibration.md).
+    With ``out`` the tables, plots and result.yaml are written there (docs/guide/calibration.md);
+    an earlier fit's there is replaced with ``overwrite``, else refused.
     A start that fails (an infinite value, an error) is reported in ``starts``; all failing is
     a NetdslError."""
     from netdsl.calibration.report import prepare_out, write_fit
@@ -84,7 +86,7 @@ def fit(objective: Objective, *, starts: int = 20, optimizer: str = "fides", see
 
     check_options(starts, optimizer, seed)
     check_bounds(objective.estimated)
-    folder = prepare_out(out) if out is not None else None
+    folder = prepare_out(out, overwrite) if out is not None else None
     log = sys.stderr if progress else None
     if log is not None:
         est = objective.estimated

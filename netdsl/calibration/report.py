@@ -11,11 +11,13 @@
 - ``result.yaml``: llh, chi2, fval, the parameters, starts, evaluations, wall time, optimiser
   and seed (written last: its presence says the other files are complete).
 
-Everything is written into ``DIR/.fit.partial`` first, then moved into place file by file,
-replacing an earlier fit's files (and removing those the new fit does not write), so no
-half-written file appears under its name and a failed fit leaves nothing that blocks its
-rerun. A file of one of these names that a fit did not write (a PEtab parameter table
-``parameters.tsv``) is never replaced: the folder is refused.
+The folder follows the rule of every command that writes one
+(``netdsl.output.writers.claim_folder``): an earlier complete fit there (its result.yaml) is
+refused unless ``overwrite``, then removed first; what an unfinished fit left is removed. A file
+of one of these names that a fit did not write (a PEtab parameter table ``parameters.tsv``) is
+never replaced: the folder is refused. Everything is written into ``DIR/.fit.partial`` first,
+then moved into place file by file, result.yaml last, so no half-written file appears under its
+name.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-#: files of an earlier fit that a new one replaces or removes
+#: the files of a fit (and its fit_<observableId>.png)
 FIT_FILES = ("parameters.tsv", "starts.tsv", "waterfall.png", "profiles.png", "result.yaml")
 PARTIAL = ".fit.partial"
 
@@ -38,19 +40,22 @@ HEADERS = {"parameters.tsv": "parameterId\tparameterScale\testimate\tvalue\tlowe
            "starts.tsv": "start\tfval\tevaluations\twall_s\tstatus\tmessage"}
 
 
-def prepare_out(out: str | Path) -> Path:
-    """The output folder, checked (`check_out`) and created."""
-    from netdsl.output.writers import prepare_folder
-
-    return prepare_folder(check_out(out))
+def prepare_out(out: str | Path, overwrite: bool = False) -> Path:
+    """The output folder, checked (`check_out`) and created, an earlier fit's files removed."""
+    return _claim(out, overwrite, create=True)
 
 
-def check_out(out: str | Path) -> Path:
-    """The output folder if a fit may write there: not another command's results folder, and
-    no file a fit would replace that is not an earlier fit's (a PEtab parameter table named
-    parameters.tsv, a result.yaml of ``netdsl simulate``); a PathError otherwise."""
+def check_out(out: str | Path, overwrite: bool = False) -> Path:
+    """The output folder if a fit may write there (nothing on disk changes): not another
+    command's results folder; no earlier complete fit (its result.yaml) unless ``overwrite``;
+    and no file a fit would replace that is not an earlier fit's (a PEtab parameter table
+    named parameters.tsv, a result.yaml of ``netdsl simulate``). A PathError otherwise."""
+    return _claim(out, overwrite, create=False)
+
+
+def _claim(out, overwrite: bool, create: bool) -> Path:
     from netdsl.errors import PathError
-    from netdsl.output.writers import check_foreign
+    from netdsl.output.writers import check_foreign, claim_folder
 
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
@@ -63,7 +68,10 @@ def check_out(out: str | Path) -> Path:
                             what="refusing to replace",
                             hint="choose another --out (a fit writes parameters.tsv, "
                                  "starts.tsv, result.yaml and plots there)")
-    return folder
+    earlier = [p for p in [*(folder / n for n in FIT_FILES), *folder.glob("fit_*.png"),
+                           folder / PARTIAL] if p.exists()]
+    return claim_folder(folder, "fit", earlier, blocks=(folder / "result.yaml").is_file(),
+                        overwrite=overwrite, create=create)
 
 
 def _from_a_fit(path: Path) -> bool:
@@ -104,14 +112,9 @@ def write_fit(folder: Path, fitted, objective) -> list[Path]:
 
 
 def _move_into(partial: Path, folder: Path) -> list[Path]:
-    """Replace the earlier fit's files in folder by those in partial (result.yaml last)."""
-    new = sorted(partial.iterdir(), key=lambda p: p.name == "result.yaml")
-    names = {p.name for p in new}
-    for old in [*(folder / n for n in FIT_FILES), *folder.glob("fit_*.png")]:
-        if old.name not in names and old.is_file():
-            old.unlink()
+    """Move the files from partial into folder, result.yaml last."""
     moved = []
-    for path in new:
+    for path in sorted(partial.iterdir(), key=lambda p: p.name == "result.yaml"):
         os.replace(path, folder / path.name)
         moved.append(folder / path.name)
     return moved

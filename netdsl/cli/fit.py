@@ -19,8 +19,9 @@ EXAMPLE = ("netdsl fit problem.yaml --out fit --starts 20 --profile\n"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("problem", help="a PEtab problem (.yaml, .yml) or a scene calibration "
                         "(.toml)")
-    parser.add_argument("--out", required=True, metavar="DIR",
-                        help="output folder (an earlier fit's files in it are replaced)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an earlier fit's results in --out (removed first)")
     parser.add_argument("--starts", type=int, default=20, metavar="N",
                         help="local optimisations: the nominal point, then Latin-hypercube "
                              "points inside the bounds (default 20)")
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
                           "problem .yaml/.yml or a scene calibration .toml; a .net model is "
                           "fitted through a PEtab problem that names it)")
     check_options(args.starts, args.optimizer, args.seed)
-    check_out(args.out)                 # before the problem is read and compiled
+    check_out(args.out, args.overwrite)     # before the problem is read and compiled
     executor = Executor(workers=args.workers, scheduler=args.scheduler,
                         timeout=args.scheduler_timeout, log=sys.stderr)
     try:
@@ -56,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
                                    scheduler=args.scheduler)
         try:
             fitted = fit(objective, starts=args.starts, optimizer=args.optimizer,
-                         seed=args.seed, profile=args.profile, out=args.out, executor=executor)
+                         seed=args.seed, profile=args.profile, out=args.out,
+                         overwrite=args.overwrite, executor=executor)
         finally:
             close_objective(objective)
     finally:

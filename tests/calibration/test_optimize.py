@@ -325,8 +325,11 @@ def test_the_result_files(executor, tmp_path):
                                          "upper": fitted.intervals["b"][1]}
     assert result["optimizer"] == "fides" and result["seed"] == 0
     assert result["fevals"] == fitted.fevals and result["interval_method"] == "profile"
-    # a rerun without profiles replaces the files and removes profiles.png
-    fit(objective, starts=2, executor=executor, progress=False, out=out)
+    # a rerun is refused without overwrite; with it the files are replaced (profiles.png
+    # removed)
+    with pytest.raises(NetdslError, match="it holds the results of an earlier fit"):
+        fit(objective, starts=2, executor=executor, progress=False, out=out, overwrite=False)
+    fit(objective, starts=2, executor=executor, progress=False, out=out, overwrite=True)
     assert not (out / "profiles.png").exists() and not (out / ".fit.partial").exists()
     assert "\tfisher" in (out / "parameters.tsv").read_text()
 

@@ -42,6 +42,28 @@ def test_an_output_folder_holding_the_problem_is_refused_before_any_work(tmp_pat
     assert "file: error: cannot write: exists and is not a folder" in capsys.readouterr().err
 
 
+def test_an_earlier_fit_is_refused_without_overwrite_and_an_unfinished_one_never(tmp_path,
+                                                                                 capsys):
+    from netdsl.calibration.report import HEADERS
+
+    problem = conversion_problem(tmp_path)
+    out = tmp_path / "fit"
+    out.mkdir()
+    (out / "parameters.tsv").write_text(HEADERS["parameters.tsv"] + "\n")
+    (out / "result.yaml").write_text("optimizer: fides\ninterval_method: fisher\n")
+    capsys.readouterr()
+    assert main(["fit", str(problem), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
+                 "--scheduler-timeout", "0.2"]) == 2
+    assert capsys.readouterr().err == (
+        f"{out}: error: refusing to replace: it holds the results of an earlier fit "
+        "(parameters.tsv, result.yaml)\n  hint: pass --overwrite to replace them, or choose "
+        "another --out\n")
+    (out / "result.yaml").unlink()          # an unfinished fit: the next step is reached
+    assert main(["fit", str(problem), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
+                 "--scheduler-timeout", "0.2"]) == 2
+    assert "no Dask scheduler answered" in capsys.readouterr().err
+
+
 def status(argv: list[str]) -> int:
     """The exit status of netdsl argv (argparse's usage errors exit by SystemExit)."""
     try:
