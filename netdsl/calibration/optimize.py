@@ -188,7 +188,7 @@ def make_optimizer(name: str):
     from pypesto.optimize import FidesOptimizer, ScipyOptimizer
 
     if name == "fides":
-        return FidesOptimizer(verbose=logging.WARNING)
+        return FidesOptimizer(verbose=logging.ERROR)     # its exit message is reported
     return ScipyOptimizer(method="L-BFGS-B")
 
 
