@@ -169,8 +169,11 @@ def _gives_fisher(objective: Objective) -> bool:
 
 
 def check_bounds(estimated) -> None:
-    """A NetdslError naming the parameter whose bounds on scale are not finite or not
-    ordered, or whose nominal value lies outside them."""
+    """A NetdslError when nothing is estimated, or naming the parameter whose bounds on scale
+    are not finite or not ordered, or whose nominal value lies outside them."""
+    if not estimated.names:
+        raise NetdslError("nothing to fit: the problem estimates no parameter (PEtab: "
+                          "estimate = 1 in the parameter table)")
     for name, scale, low, high, nominal in zip(estimated.names, estimated.scales,
                                                estimated.lower, estimated.upper,
                                                estimated.nominal):

@@ -284,6 +284,13 @@ def test_bad_options_are_errors_naming_them(options, message):
         fit(straight_line(), progress=False, **options)
 
 
+def test_a_problem_estimating_nothing_is_an_error():
+    base = straight_line()
+    objective = LinearObjective(base.t, base.X[:, :0], base.m, 0.1, ((), (), (), (), ()))
+    with pytest.raises(NetdslError, match="nothing to fit: the problem estimates no parameter"):
+        fit(objective, progress=False)
+
+
 @pytest.mark.parametrize("bounds, nominal, message", [
     (((-np.inf, 10), (-10, 10)), (0, 0), r"estimated parameter a: bounds \[-inf, 10\] on its "
      "scale lin: the starts need finite bounds"),
