@@ -5,15 +5,19 @@
 - ``starts.tsv``: per start (best first) its index (0: the nominal point), final objective
   value, objective evaluations, wall time (s), status and the optimiser's exit message;
 - ``waterfall.png``: the final values of the starts, ascending;
-- ``fit_<observableId>.png``: data and fitted simulations against time, per condition;
+- ``fit_<observableId>.png``: data and fitted simulations against time, per condition (or
+  against the conditions, for one time per condition);
 - ``profiles.png`` (profiles only): each parameter's likelihood ratio with the threshold;
 - ``result.yaml``: llh, chi2, fval, the parameters, starts, evaluations, wall time, optimiser
   and seed (written last: its presence says the other files are complete).
 
-Everything is written into ``DIR/.fit.partial`` first, then moved into place file by file,
-replacing an earlier fit's files (and removing those the new fit does not write), so no
-half-written file appears under its name and a failed fit leaves nothing that blocks its
-rerun.
+The folder follows the rule of every command that writes one
+(``netdsl.output.writers.claim_folder``): an earlier complete fit there (its result.yaml) is
+refused unless ``overwrite``, then removed first; what an unfinished fit left is removed. A file
+of one of these names that a fit did not write (a PEtab parameter table ``parameters.tsv``) is
+never replaced: the folder is refused. Everything is written into ``DIR/.fit.partial`` first,
+then moved into place file by file, result.yaml last, so no half-written file appears under its
+name.
 """
 
 from __future__ import annotations
@@ -25,18 +29,66 @@ from pathlib import Path
 
 import numpy as np
 
-#: files of an earlier fit that a new one replaces or removes
+#: the files of a fit (and its fit_<observableId>.png)
 FIT_FILES = ("parameters.tsv", "starts.tsv", "waterfall.png", "profiles.png", "result.yaml")
 PARTIAL = ".fit.partial"
 
 
-def prepare_out(out: str | Path) -> Path:
-    """The checked output folder (created): not another command's results folder."""
-    from netdsl.output.writers import check_foreign, prepare_folder
+#: the first line of a fit's tables: a file of that name with another header is not a fit's
+HEADERS = {"parameters.tsv": "parameterId\tparameterScale\testimate\tvalue\tlower\tupper\t"
+                             "method",
+           "starts.tsv": "start\tfval\tevaluations\twall_s\tstatus\tmessage"}
+
+
+def prepare_out(out: str | Path, overwrite: bool = False) -> Path:
+    """The output folder, checked (`check_out`) and created, an earlier fit's files removed."""
+    return _claim(out, overwrite, create=True)
+
+
+def check_out(out: str | Path, overwrite: bool = False) -> Path:
+    """The output folder if a fit may write there (nothing on disk changes): not another
+    command's results folder; no earlier complete fit (its result.yaml) unless ``overwrite``;
+    and no file a fit would replace that is not an earlier fit's (a PEtab parameter table
+    named parameters.tsv, a result.yaml of ``netdsl simulate``). A PathError otherwise."""
+    return _claim(out, overwrite, create=False)
+
+
+def _claim(out, overwrite: bool, create: bool) -> Path:
+    from netdsl.errors import PathError
+    from netdsl.output.writers import check_foreign, claim_folder
 
     folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        raise PathError(folder, "exists and is not a folder",
+                        hint="give a folder name for the outputs")
     check_foreign(folder, "fit")
-    return prepare_folder(folder)
+    for name in FIT_FILES:
+        if (folder / name).is_file() and not _from_a_fit(folder / name):
+            raise PathError(folder / name, "it is not a file of an earlier fit",
+                            what="refusing to replace",
+                            hint="choose another --out (a fit writes parameters.tsv, "
+                                 "starts.tsv, result.yaml and plots there)")
+    earlier = [p for p in [*(folder / n for n in FIT_FILES), *folder.glob("fit_*.png"),
+                           folder / PARTIAL] if p.exists()]
+    return claim_folder(folder, "fit", earlier, blocks=(folder / "result.yaml").is_file(),
+                        overwrite=overwrite, create=create)
+
+
+def _from_a_fit(path: Path) -> bool:
+    """Whether the file at path was written by a fit (tables by their header, result.yaml by
+    its keys; plots by their names)."""
+    if path.name in HEADERS:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.readline().rstrip("\n") == HEADERS[path.name]
+    if path.name == "result.yaml":
+        import yaml
+
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError):
+            return False
+        return isinstance(data, dict) and {"optimizer", "interval_method"} <= set(data)
+    return True
 
 
 def write_fit(folder: Path, fitted, objective) -> list[Path]:
@@ -60,14 +112,9 @@ def write_fit(folder: Path, fitted, objective) -> list[Path]:
 
 
 def _move_into(partial: Path, folder: Path) -> list[Path]:
-    """Replace the earlier fit's files in folder by those in partial (result.yaml last)."""
-    new = sorted(partial.iterdir(), key=lambda p: p.name == "result.yaml")
-    names = {p.name for p in new}
-    for old in [*(folder / n for n in FIT_FILES), *folder.glob("fit_*.png")]:
-        if old.name not in names and old.is_file():
-            old.unlink()
+    """Move the files from partial into folder, result.yaml last."""
     moved = []
-    for path in new:
+    for path in sorted(partial.iterdir(), key=lambda p: p.name == "result.yaml"):
         os.replace(path, folder / path.name)
         moved.append(folder / path.name)
     return moved
@@ -104,15 +151,14 @@ def write_parameters(path: Path, fitted) -> None:
     for name, scale, x, v in zip(fitted.names, fitted.scales, fitted.x, fitted.linear):
         low, high = fitted.intervals.get(name, (None, None))
         rows.append([name, scale, float(x), float(v), low, high, fitted.interval_method])
-    _tsv(path, ["parameterId", "parameterScale", "estimate", "value", "lower", "upper",
-                "method"], rows)
+    _tsv(path, HEADERS["parameters.tsv"].split("\t"), rows)
 
 
 def write_starts(path: Path, fitted) -> None:
     rows = [[s["start"], s["fval"], s["evaluations"], s["wall_s"],
              "ok" if s["ok"] else "failed", s["message"]]
             for s in fitted.starts]
-    _tsv(path, ["start", "fval", "evaluations", "wall_s", "status", "message"], rows)
+    _tsv(path, HEADERS["starts.tsv"].split("\t"), rows)
 
 
 def result_dict(fitted) -> dict:
@@ -165,23 +211,33 @@ def plot_waterfall(path: Path, fitted) -> None:
 
 def plot_observables(folder: Path, table) -> None:
     """fit_<observableId>.png: measurements (dots, when the table has them) and simulations
-    (lines) against time, one colour per condition."""
+    (lines with crosses) against time, one colour per condition; an observable measured at
+    one time per condition (a dose response) against the conditions instead."""
     from netdsl.output.plots import _figure, save
 
     plt = _figure()
     for observable, rows in table.groupby("observableId", sort=True):
         fig, ax = plt.subplots(figsize=(6.0, 4.0))
-        for k, (condition, sub) in enumerate(rows.groupby("simulationConditionId", sort=True)):
-            sub = sub.sort_values("time")
-            color = f"C{k % 10}"
+        groups = list(rows.groupby("simulationConditionId", sort=True))
+        by_condition = all(sub["time"].nunique() == 1 for _, sub in groups) and len(groups) > 1
+        for k, (condition, sub) in enumerate(groups):
+            x = np.full(len(sub), float(k)) if by_condition else sub["time"].to_numpy(float)
             if "measurement" in sub:
-                ax.plot(sub["time"], sub["measurement"], "o", color=color, ms=4)
-            ax.plot(sub["time"], sub["simulation"], "-", color=color, label=str(condition))
-        ax.set_xlabel("time")
+                ax.plot(x, sub["measurement"], "o", color=f"C{k % 10}", ms=4)
+            line = sub.assign(x=x).groupby("x")["simulation"].first()     # replicates: once
+            ax.plot(line.index, line.values, "-x", color=f"C{k % 10}", ms=5,
+                    label=str(condition))
+        if by_condition:
+            ax.set_xticks(range(len(groups)), [str(c) for c, _ in groups], rotation=45,
+                          fontsize=7)
+            ax.set_xlabel(f"condition (time {groups[0][1]['time'].iloc[0]:g})")
+        else:
+            ax.set_xlabel("time")
+            ax.legend(fontsize=7, title="condition", title_fontsize=7)
         ax.set_ylabel(str(observable))
-        ax.set_title(f"{observable}: data (dots) and fit (lines)")
+        ax.set_title(f"{observable}: data (dots) and fit (crosses)" if "measurement" in rows
+                     else f"{observable}: fit (no measurements in the simulation table)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, title="condition", title_fontsize=7)
         save(fig, folder / f"fit_{_file_safe(str(observable))}.png")
 
 
