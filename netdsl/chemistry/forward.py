@@ -12,15 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 
 from netdsl.chemistry import linalg
 from netdsl.chemistry.adaptive import request
-from netdsl.chemistry.drivers import drivers
+from netdsl.chemistry.drivers import Template, bound, drivers
 from netdsl.chemistry.steady import newton
-from netdsl.codegen import CompiledSystem, cache, notice
+from netdsl.codegen import CompiledSystem
 from netdsl.errors import NetdslError, SolverError
 from netdsl.network.odesystem import TIME
 
@@ -43,21 +42,9 @@ class Directions:
         return len(self.params) + len(self.inputs)
 
 
-_TEMPLATE = Path(__file__).parent / "_forward_src.py"
-_KERNELS = ("rates", "jacobian", "prescribe", "d_params", "d_inputs")
-_LOADED: dict[Path, ModuleType] = {}             # kernel module path -> its driver module
-
-
-def _driver(compiled: CompiledSystem) -> ModuleType:
-    """The forward-sensitivity driver (``_forward_src.py``) bound to ``compiled``'s kernels,
-    cached beside them (as ``netdsl.chemistry.drivers``)."""
-    if compiled.path not in _LOADED:
-        module = cache.load_module(
-            cache.bind(_TEMPLATE, compiled.kernels, _KERNELS), "netdsl_forward",
-            depends=(Path(linalg.__file__),), directory=compiled.path.parent)
-        notice.join(module.__name__, compiled.kernels.__name__)
-        _LOADED[compiled.path] = module
-    return _LOADED[compiled.path]
+_FORWARD = Template(Path(__file__).parent / "_forward_src.py", "netdsl_forward",
+                    ("rates", "jacobian", "prescribe", "d_params", "d_inputs"),
+                    (Path(linalg.__file__),))
 
 
 def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:
@@ -121,7 +108,7 @@ def integrate_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p, t_o
         Y_out = c[:, :, None]
     else:
         Y_out = np.empty((t_out.size, ns, 1 + nd))
-        steps = _driver(compiled).extrapolate_sensitivities(
+        steps = bound(compiled, _FORWARD).extrapolate_sensitivities(
             np.concatenate([c0[:, None], S0], axis=1), row, p, t_out, rtol, atol, order,
             t_col, max_steps, directions.params, directions.inputs,
             _column_scales(p, row, directions), Y_out)
