@@ -23,8 +23,6 @@ folders). This module calls the same layers as the command line (``netdsl.format
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -304,28 +302,11 @@ class Equilibrium:
 
 
 # ----- scenes -------------------------------------------------------------------------------
-def _toml(value: Any, key: str) -> str:
-    """A Python value as TOML value text (what scene settings hold)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        x = float(value)
-        if not math.isfinite(x):
-            raise SceneError(f"expected a finite number, got {value!r}", key=key)
-        return repr(x)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml(v, key) for v in value) + "]"
-    raise SceneError(f"cannot set a {type(value).__name__} ({value!r}); use a number, string, "
-                     "boolean or list", key=key)
-
-
 def _settings(settings: Mapping | None, resolution=None, backend=None,
               overrides: Mapping | None = None) -> dict[str, str]:
     """Scene settings (dotted key -> TOML text) from Python values, as the CLI builds them."""
+    from netdsl.scene.schema import setting_text
+
     merged = {**dict(settings or {}), **dict(overrides or {})}
     if resolution is not None:
         merged["mesh.resolution"] = resolution
@@ -336,7 +317,7 @@ def _settings(settings: Mapping | None, resolution=None, backend=None,
         if not isinstance(key, str) or not key:
             raise SceneError(f"setting keys are dotted scene keys or parameter names, not "
                              f"{key!r}")
-        text[key] = _toml(value, key)
+        text[key] = setting_text(value, key)
     return text
 
 
@@ -433,20 +414,10 @@ def fit(problem, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
         return fit_objective(problem, starts=starts, optimizer=optimizer, seed=seed,
                              workers=workers, scheduler=scheduler, profile=profile, out=out,
                              overwrite=overwrite, progress=progress)
-    objective = load_objective(problem, workers=workers, scheduler=scheduler)
-    try:
+    with load_objective(problem, workers=workers, scheduler=scheduler) as objective:
         return fit_objective(objective, starts=starts, optimizer=optimizer, seed=seed,
                              workers=workers, scheduler=scheduler, profile=profile, out=out,
                              overwrite=overwrite, progress=progress)
-    finally:
-        close_objective(objective)
-
-
-def close_objective(objective) -> None:
-    """Stop what an objective started (a scene calibration's Dask cluster), if anything."""
-    close = getattr(objective, "close", None)
-    if close is not None:
-        close()
 
 
 # ----- run folders: the reader's Run (points, tets, times, fields, field, summary, report)

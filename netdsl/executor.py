@@ -58,11 +58,16 @@ def executor_for(executor=None, **options) -> Iterator["Executor"]:
         own.close()
 
 
+#: the default ``log``: sys.stderr as it is when the object is made (not when this module is
+#: imported: pytest and other callers replace it)
+STDERR = object()
+
+
 class Executor:
     """A dask.distributed client, local or remote; use as a context manager."""
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
-                 timeout: float = 5.0, allowed_failures: int = 3, log=sys.stderr,
+                 timeout: float = 5.0, allowed_failures: int = 3, log=STDERR,
                  quiet: bool = False):
         if workers is not None and scheduler is not None:
             raise NetdslError("--workers and --scheduler exclude each other: the scheduler's "
@@ -70,7 +75,8 @@ class Executor:
         if workers is not None and workers < 1:
             raise NetdslError(f"--workers {workers}: must be >= 1")
         self.workers, self.scheduler, self.timeout = workers, scheduler, float(timeout)
-        self.allowed_failures, self.log, self.quiet = allowed_failures, log, quiet
+        self.allowed_failures, self.quiet = allowed_failures, quiet
+        self.log = sys.stderr if log is STDERR else log
         self.client = self.cluster = None
 
     # ----------------------------------------------------------------------------- lifecycle
@@ -213,8 +219,9 @@ class TaskProgress:
 
     WIDTH = 30
 
-    def __init__(self, total: int, what: str = "variants", log=sys.stderr):
-        self.total, self.what, self.log = total, what, log
+    def __init__(self, total: int, what: str = "variants", log=STDERR):
+        self.total, self.what = total, what
+        self.log = sys.stderr if log is STDERR else log
         self.done = self.failed = 0
         self.start = time.perf_counter()
         self.tty = log is not None and getattr(log, "isatty", lambda: False)()

@@ -452,7 +452,7 @@ def summary_value(summary: dict, column: str, at: float | None) -> float:
     return float(summary[column][hits[0]])
 
 
-def _summary_columns(scene) -> list[str] | None:
+def summary_columns_of(scene) -> list[str] | None:
     """The columns summary.csv of this scene will have (None when they cannot be told)."""
     from netdsl.formats import load_model
     from netdsl.output.writers import summary_columns
@@ -493,7 +493,7 @@ class SceneModel:
                     abs(self.at - end) > 1e-9 * max(1.0, end):
                 raise NetdslError(f"--observe {observe}: t = {self.at:g} is not an output "
                                   f"time (time.output_every = {every:g}, time.end = {end:g})")
-        known = _summary_columns(base)
+        known = summary_columns_of(base)
         if known is not None and self.column not in known:
             raise NetdslError(f"--observe {observe}: no column {self.column!r} in summary.csv "
                               f"(columns: {', '.join(known)})")

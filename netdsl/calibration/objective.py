@@ -43,6 +43,20 @@ class Objective(ABC):
     #: finite-element runs): the optimiser then runs its starts one after another
     parallel_inside: bool = False
 
+    def __enter__(self) -> "Objective":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop what the objective started (a Dask cluster of its own); nothing by default."""
+
+    def __deepcopy__(self, memo) -> "Objective":
+        """Itself: evaluations change nothing but caches, and pyPESTO deep-copies the problem
+        of every start (a copy would reload and recompile, or start a second cluster)."""
+        return self
+
     def __call__(self, x) -> float:
         """Value only (may be cheaper than with the gradient)."""
         return self.value_and_gradient(x)[0]
@@ -62,8 +76,8 @@ class Objective(ABC):
 
     def simulation_table(self, x):
         """The measurements with the simulated value of each at x: a pandas DataFrame in
-        PEtab's simulation-table form (the measurement table with ``measurement`` renamed
-        ``simulation``), for the tables and plots of a fit."""
+        PEtab's simulation-table form (the measurement table with a ``simulation`` column),
+        keeping ``measurement`` beside it for the tables and plots of a fit."""
         raise NotImplementedError(f"{type(self).__name__} gives no simulation table")
 
     @abstractmethod

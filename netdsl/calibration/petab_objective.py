@@ -82,11 +82,6 @@ class PetabObjective(Objective):
     def __reduce__(self):
         return rebuild, (self.path, self.rtol, self.atol)
 
-    def __deepcopy__(self, memo):
-        """Itself: an evaluation changes nothing but a cache of the last x's
-        pre-equilibrations (pyPESTO deep-copies its problems; a rebuild costs a load)."""
-        return self
-
     def evaluate(self, x, *, grad: bool = False, fim: bool = False) -> Evaluation:
         """The likelihood part at x [nx] (on scale); a SolverError where a simulation
         fails."""

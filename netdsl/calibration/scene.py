@@ -26,6 +26,7 @@ from netdsl.calibration.likelihood import terms
 from netdsl.calibration.objective import Objective
 from netdsl.calibration.scene_file import Calibration, read_calibration
 from netdsl.errors import NetdslError
+from netdsl.output.tube import wall_radii
 
 #: parameter vectors whose simulations are kept (an optimiser asks value and gradient at the
 #: same point, and a line search returns to earlier points)
@@ -35,22 +36,14 @@ CACHE_SIZE = 256
 def inner_radius_at(mesh, u: np.ndarray, z: float) -> float:
     """Mean deformed radius (mm) of the inner wall at the reference Z = z (mm), linear
     between the axial stations of the mesh."""
-    inner = mesh.boundary_vertices("inner")
-    x = mesh.points[inner] + np.asarray(u, dtype=np.float64)[inner]
-    scale = max(np.ptp(mesh.points[:, 2]), 1.0)
-    key = np.round(mesh.points[inner, 2] / (1e-9 * scale)).astype(np.int64)
-    stations, of = np.unique(key, return_inverse=True)
-    radius = np.bincount(of, weights=np.hypot(x[:, 0], x[:, 1])) / np.bincount(of)
-    z_ref = np.bincount(of, weights=mesh.points[inner, 2]) / np.bincount(of)
-    return float(np.interp(z, z_ref, radius))
+    z_ref, _, r_in, _ = wall_radii(mesh, u)
+    return float(np.interp(z, z_ref, r_in))
 
 
 def thickness_at(mesh, u: np.ndarray, z: float) -> float:
     """Deformed wall thickness (mm) at the reference Z = z (mm), linear between stations."""
-    from netdsl.output.tube import thickness_vs_z
-
-    z_ref, _ = thickness_vs_z(mesh, np.zeros_like(mesh.points))
-    return float(np.interp(z, z_ref, thickness_vs_z(mesh, u)[1]))
+    z_ref, _, r_in, r_out = wall_radii(mesh, u)
+    return float(np.interp(z, z_ref, r_out - r_in))
 
 
 MEASURE = {"thickness": thickness_at, "inner_radius": inner_radius_at}
@@ -103,24 +96,14 @@ class SceneObjective(Objective):
         self._cache: OrderedDict = OrderedDict()
         self._executor = None
 
-    def __enter__(self) -> "SceneObjective":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def close(self) -> None:
+        """Stop the Dask cluster of the runs, if one was started."""
         if self._executor is not None:
             self._executor.close()
             self._executor = None
 
     def __reduce__(self):
         return _rebuild, (str(self.path), self.workers, self.scheduler)
-
-    def __deepcopy__(self, memo) -> "SceneObjective":
-        """Itself: its state is a cache of a pure function and its Dask cluster, which a copy
-        (pyPESTO copies the problem of each start) shares rather than starting its own."""
-        return self
 
     def settings(self, x) -> dict:
         """The scene settings (key -> TOML text) of x [n] on scale."""
@@ -137,7 +120,7 @@ class SceneObjective(Objective):
         missing = [k for k in dict.fromkeys(keys) if k not in self._cache]
         if missing:
             if self._executor is None:
-                self._executor = Executor(self.workers, self.scheduler, log=sys.stderr)
+                self._executor = Executor(self.workers, self.scheduler)
             cal, data = self.calibration, self.calibration.measurements
             tasks = {k: (cal.scene, self.settings(k), cal.observables, data.observable,
                          tuple(data.time)) for k in missing}

@@ -18,6 +18,7 @@ from netdsl.calibration.objective import Estimated
 from netdsl.calibration.scales import SCALES, to_scale
 from netdsl.errors import NetdslError, SceneError
 from netdsl.scene.check import suggestion
+from netdsl.scene.schema import setting_text
 
 KEYS = ("scene", "settings", "parameters", "observables", "measurements", "data", "gradient",
         "step")
@@ -65,20 +66,6 @@ class Calibration:
     measurements: Measurements
     gradient: str
     step: float
-
-
-def toml_text(value, key: str, file: str) -> str:
-    """A TOML value as the text a scene setting holds (``--set KEY=TEXT``)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list):
-        return "[" + ", ".join(toml_text(v, key, file) for v in value) + "]"
-    raise SceneError(f"cannot set a {type(value).__name__}; use a number, string, boolean "
-                     "or list", file=file, key=key)
 
 
 def _leaves(table: dict, prefix: str, stop) -> dict:
@@ -156,7 +143,7 @@ def _estimated(raw: dict, file: str) -> Estimated:
 
 def _settings(raw: dict, file: str, estimated: Estimated) -> dict:
     """[settings]: fixed scene overrides, dotted key -> TOML text."""
-    settings = {k: toml_text(v, f"settings.{k}", file)
+    settings = {k: setting_text(v, f"settings.{k}", file)
                 for k, v in _leaves(raw.get("settings") or {}, "", lambda t: False).items()}
     for key in estimated.names:
         if key in settings:
@@ -335,9 +322,9 @@ def _read_toml(path: Path) -> dict:
 def _observable_ids(base, observables: dict, file: str) -> list[str]:
     """The summary.csv columns of the scene and the tube measures' names (checked)."""
     from netdsl.meshes import builtin_mesh
-    from netdsl.sensitivity import _summary_columns
+    from netdsl.sensitivity import summary_columns_of
 
-    columns = [c for c in (_summary_columns(base) or []) if c != "t"]
+    columns = [c for c in (summary_columns_of(base) or []) if c != "t"]
     if observables and base["mesh.builtin"] != "tube":
         raise SceneError("tube measures need the built-in tube mesh (mesh.builtin = "
                          "\"tube\")", file=file, key=f"observables.{next(iter(observables))}")

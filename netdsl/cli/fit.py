@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from netdsl.api import close_objective, load_objective
+    from netdsl.api import load_objective
     from netdsl.calibration.optimize import check_options, fit
     from netdsl.calibration.report import check_out
     from netdsl.executor import Executor
@@ -49,18 +49,15 @@ def run(args: argparse.Namespace) -> int:
     check_options(args.starts, args.optimizer, args.seed)
     check_out(args.out, args.overwrite)     # before the problem is read and compiled
     executor = Executor(workers=args.workers, scheduler=args.scheduler,
-                        timeout=args.scheduler_timeout, log=sys.stderr)
+                        timeout=args.scheduler_timeout)
     try:
         if args.scheduler:
             executor.start()      # an unreachable scheduler is the first and only message
-        objective = load_objective(args.problem, workers=args.workers,
-                                   scheduler=args.scheduler)
-        try:
+        with load_objective(args.problem, workers=args.workers,
+                            scheduler=args.scheduler) as objective:
             fitted = fit(objective, starts=args.starts, optimizer=args.optimizer,
                          seed=args.seed, profile=args.profile, out=args.out,
                          overwrite=args.overwrite, executor=executor)
-        finally:
-            close_objective(objective)
     finally:
         executor.close()
     _print_summary(fitted, args.out)

@@ -60,14 +60,9 @@ def inner_radius_at_z0(mesh: TetMesh, u: np.ndarray) -> float:
     return float(_deformed_radius(mesh, u, bottom).mean())
 
 
-def thickness_vs_z(mesh: TetMesh, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Deformed wall thickness along the tube axis.
-
-    Vertices are grouped into axial stations by reference z. Per station, thickness (mm) =
-    mean deformed outer radius - mean deformed inner radius (equal to the mean over
-    circumferential positions of outer - inner, as both walls carry the same angles); the
-    station's z (mm) is the mean deformed z of its vertices. Returns (z[nz], thickness[nz]).
-    """
+def wall_radii(mesh: TetMesh, u: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per axial station (vertices grouped by reference z), each [nz]: the reference z and
+    the mean deformed z of its vertices (mm), the mean deformed inner and outer radius (mm)."""
     u = np.asarray(u, dtype=np.float64)
     scale = max(np.ptp(mesh.points[:, 2]), 1.0)
     key = np.round(mesh.points[:, 2] / (1e-9 * scale)).astype(np.int64)
@@ -82,10 +77,19 @@ def thickness_vs_z(mesh: TetMesh, u: np.ndarray) -> tuple[np.ndarray, np.ndarray
             raise ValueError("some axial station has no inner or outer wall vertex")
         return sums / counts
 
-    r_in = station_mean(_deformed_radius(mesh, u, inner), inner)
-    r_out = station_mean(_deformed_radius(mesh, u, outer), outer)
     every = np.arange(mesh.num_vertices)
-    z = station_mean(mesh.points[:, 2] + u[:, 2], every)
+    return (station_mean(mesh.points[:, 2], every),
+            station_mean(mesh.points[:, 2] + u[:, 2], every),
+            station_mean(_deformed_radius(mesh, u, inner), inner),
+            station_mean(_deformed_radius(mesh, u, outer), outer))
+
+
+def thickness_vs_z(mesh: TetMesh, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Deformed wall thickness along the tube axis: (z [nz], thickness [nz]) per axial station
+    (``wall_radii``), thickness = mean deformed outer radius - mean deformed inner radius (mm;
+    equal to the mean of outer - inner, as both walls carry the same angles), z the station's
+    mean deformed z (mm)."""
+    _, z, r_in, r_out = wall_radii(mesh, u)
     return z, r_out - r_in
 
 

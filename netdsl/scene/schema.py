@@ -12,6 +12,7 @@ SceneError naming the dotted key. Units: mm, MPa, year.
 from __future__ import annotations
 
 import copy
+import json
 import math
 import sys
 from pathlib import Path
@@ -21,6 +22,8 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+import numpy as np
 
 from netdsl.backend import BackendUnavailable, available_backends, backend_class
 from netdsl.errors import NetdslError, SceneError
@@ -612,6 +615,26 @@ def _parse_value(text: str):
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def setting_text(value: Any, key: str, file: str | None = None) -> str:
+    """A Python value as the TOML text of a setting (``--set KEY=TEXT``); a SceneError naming
+    ``key`` (in ``file``) for a value TOML cannot hold."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        x = float(value)
+        if not math.isfinite(x):
+            raise SceneError(f"expected a finite number, got {value!r}", file=file, key=key)
+        return repr(x)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(setting_text(v, key, file) for v in value) + "]"
+    raise SceneError(f"cannot set a {type(value).__name__} ({value!r}); use a number, string, "
+                     "boolean or list", file=file, key=key)
 
 
 def apply_settings(raw: dict, settings: dict[str, str], file: str) -> dict:
