@@ -83,7 +83,8 @@ def _petab(args: argparse.Namespace) -> int:
     given = [flag for dest, flag in dict(NET_ONLY, **SCENE_ONLY, set="--set", plot="--plot")
              .items() if getattr(args, dest) not in (None, False, [])]
     if given:
-        raise NetdslError(f"{', '.join(given)}: not options of simulate PROBLEM.yaml (a PEtab "
+        what = "not an option" if len(given) == 1 else "not options"
+        raise NetdslError(f"{', '.join(given)}: {what} of simulate PROBLEM.yaml (a PEtab "
                           "problem is simulated at its nominal parameters); it takes --out "
                           "DIR only")
     if not args.out:

@@ -51,9 +51,9 @@ def test_cli_simulate_problem(tmp_path):
 
 
 @pytest.mark.parametrize("extra, message", [
-    (("--t-end", "3"), "--t-end: not options of simulate PROBLEM.yaml"),
-    (("--set", "k1=2"), "--set: not options of simulate PROBLEM.yaml"),
-    (("--plot",), "--plot: not options of simulate PROBLEM.yaml"),
+    (("--t-end", "3"), "--t-end: not an option of simulate PROBLEM.yaml"),
+    (("--set", "k1=2"), "--set: not an option of simulate PROBLEM.yaml"),
+    (("--plot",), "--plot: not an option of simulate PROBLEM.yaml"),
     ((), "needs --out DIR"),
 ])
 def test_cli_simulate_problem_refuses_other_options(tmp_path, extra, message):
