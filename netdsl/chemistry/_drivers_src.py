@@ -13,6 +13,7 @@ from numba import njit
 from netdsl.chemistry.damping import (MAX_HALVINGS, accept, converged, project,
                                       take_full_step, update_norm)
 from netdsl.chemistry.linalg import lu_factor, lu_solve
+from netdsl.chemistry.stepsize import after_acceptance, after_rejection, step_factor
 
 _JIT = dict(cache=True, error_model="numpy")
 _NOGIL = dict(_JIT, nogil=True)       # the point steps: run by several Python threads at once
@@ -234,15 +235,6 @@ def _error(y, T, nonneg, rtol, atol):
     return np.sqrt(err / ns), ok
 
 
-@njit(**_INLINE)
-def _step_factor(err, order):
-    """Factor of the next step size: the standard controller limited to [0.2, 4]; 0.25 when
-    the error is not a number."""
-    if err == err:
-        return min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order)))
-    return 0.25
-
-
 @njit(**_JIT)
 def extrapolate(c0, fields_row, p, t_out, rtol, atol, order, t_col, max_steps, c_out):
     """Adaptive linearly implicit Euler extrapolation (harmonic sequence 1, 2, ..., order).
@@ -281,22 +273,21 @@ def extrapolate(c0, fields_row, p, t_out, rtol, atol, order, t_col, max_steps, c
         if ok:
             err, ok = _error(y, T, nonneg, rtol, atol)
             ok = ok and err == err and err <= 1.0
-        fac = _step_factor(err, order)
+        fac = step_factor(err, order)
         if not ok:
-            h = H * min(fac, 0.5)
-            if h <= 1e-14 * max(abs(t), span):
+            h = after_rejection(H, fac, t, span)
+            if h == 0.0:
                 return -1
             continue
         for k in range(ns):
             v = T[order - 1, order - 1, k]
             y[0, k] = 0.0 if nonneg[k] and v < 0.0 else v
         accepted += 1
+        h = after_acceptance(H, h, fac, last)
         if last:
             t = t_out[j_out]
             c_out[j_out, :] = y[0, :]
             j_out += 1
-            h = max(h, H * fac) if H < h else H * fac
         else:
             t += H
-            h = H * fac
     return accepted if j_out >= t_out.shape[0] else -1

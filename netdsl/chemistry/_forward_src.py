@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from netdsl.chemistry.linalg import lu_factor
+from netdsl.chemistry.stepsize import after_acceptance, after_rejection, step_factor
 
 _JIT = dict(cache=True, error_model="numpy")
 _NOGIL = dict(_JIT, nogil=True)      # conditions may be integrated by several threads at once
@@ -133,15 +134,6 @@ def _error(Y, T, nonneg, rtol, atol, scale, acc):
 
 
 @njit(**_JIT)
-def _step_factor(err, order):
-    """Factor of the next step size: the standard controller limited to [0.2, 4]; 0.25 when
-    the error is not a number."""
-    if err == err:
-        return min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order)))
-    return 0.25
-
-
-@njit(**_JIT)
 def _accept(Y, T, nonneg):
     """Y = the last diagonal tableau entry, species that started >= 0 clipped at 0."""
     order, ns = T.shape[0], Y.shape[0]
@@ -197,20 +189,19 @@ def extrapolate_sensitivities(Y, fields_row, p, t_out, rtol, atol, order, t_col,
         if ok:
             err, ok = _error(Y, T, nonneg, rtol, atol, scale, acc)
             ok = ok and err == err and err <= 1.0
-        fac = _step_factor(err, order)
+        fac = step_factor(err, order)
         if not ok:
-            h = H * min(fac, 0.5)
-            if h <= 1e-14 * max(abs(t), span):
+            h = after_rejection(H, fac, t, span)
+            if h == 0.0:
                 return -1
             continue
         _accept(Y, T, nonneg)
         accepted += 1
+        h = after_acceptance(H, h, fac, last)
         if last:
             t = t_out[j_out]
             Y_out[j_out] = Y
             j_out += 1
-            h = max(h, H * fac) if H < h else H * fac
         else:
             t += H
-            h = H * fac
     return accepted if j_out >= t_out.shape[0] else -1

@@ -31,7 +31,7 @@ class Template:
 
 #: be_step, trbdf2_step and extrapolate
 ODE = Template(_HERE / "_drivers_src.py", "netdsl_ode", ("rates", "jacobian", "prescribe"),
-               (_HERE / "linalg.py", _HERE / "damping.py"))
+               (_HERE / "linalg.py", _HERE / "damping.py", _HERE / "stepsize.py"))
 
 
 def bound(compiled: CompiledSystem, template: Template) -> ModuleType:

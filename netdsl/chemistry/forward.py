@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from netdsl.chemistry import linalg
+from netdsl.chemistry import linalg, stepsize
 from netdsl.chemistry.adaptive import request
 from netdsl.chemistry.drivers import Template, bound, drivers
 from netdsl.chemistry.steady import newton
@@ -44,7 +44,7 @@ class Directions:
 
 _FORWARD = Template(Path(__file__).parent / "_forward_src.py", "netdsl_forward",
                     ("rates", "jacobian", "prescribe", "d_params", "d_inputs"),
-                    (Path(linalg.__file__),))
+                    (Path(linalg.__file__), Path(stepsize.__file__)))
 
 
 def _check_directions(compiled: CompiledSystem, directions: Directions) -> None:

@@ -18,6 +18,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from netdsl.chemistry.adaptive import request
+from netdsl.chemistry.stepsize import after_acceptance, after_rejection, step_factor
 from netdsl.codegen import CompiledSystem
 from netdsl.errors import SolverError
 
@@ -136,22 +137,20 @@ def integrate_sparse(compiled: CompiledSystem, c0, fields_row, p, t_out, *, rtol
             scale = atol + rtol * np.maximum(np.abs(y), np.abs(new))
             err = float(np.sqrt(np.mean(((new - prev) / scale) ** 2)))
             ok = bool(np.all(~nonneg | (new >= -atol))) and err == err and err <= 1.0
-        fac = min(4.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1.0 / order))) if err == err \
-            else 0.25
+        fac = step_factor(err, order)
         if not ok:
-            h = H * min(fac, 0.5)
-            if h <= 1e-14 * max(abs(t), span):
+            h = after_rejection(H, fac, t, span)
+            if h == 0.0:
                 break
             continue
         y = np.where(nonneg & (T[-1][-1] < 0.0), 0.0, T[-1][-1])
+        h = after_acceptance(H, h, fac, last)
         if last:
             t = t_out[j_out]
             c_out[j_out] = y
             j_out += 1
-            h = max(h, H * fac) if H < h else H * fac
         else:
             t += H
-            h = H * fac
     if j_out >= t_out.size:
         return c_out
     raise SolverError(f"sparse adaptive integration failed (step size underflow or {max_steps} "
