@@ -70,6 +70,12 @@ class Objective(ABC):
         scale), or None where the objective cannot give one."""
         return None
 
+    def value_gradient_fisher(self, x) -> tuple[float, np.ndarray, np.ndarray | None]:
+        """(value, gradient [n], Fisher information [n, n] or None) at x; an objective that
+        gets all three from one simulation overrides it (what a trust-region step needs)."""
+        value, gradient = self.value_and_gradient(x)
+        return value, gradient, self.fisher(x)
+
     def llh_chi2(self, x) -> tuple[float, float]:
         """(log-likelihood without priors, chi2 = sum of squared weighted residuals) at x."""
         raise NotImplementedError(f"{type(self).__name__} does not report llh and chi2")

@@ -149,9 +149,12 @@ def pypesto_problem(objective: Objective, seed: int, hessian: bool = True):
     from netdsl.calibration.engine import SeededStarts
 
     est = objective.estimated
-    hess = _Fisher(objective) if hessian and _gives_fisher(objective) else None
-    fun = pypesto.Objective(fun=_ValueAndGradient(objective), grad=True, hess=hess,
-                            x_names=list(est.names))
+    if hessian and _gives_fisher(objective):
+        fun = pypesto.Objective(fun=_WithFisher(objective), grad=True, hess=True,
+                                x_names=list(est.names))
+    else:
+        fun = pypesto.Objective(fun=_ValueAndGradient(objective), grad=True,
+                                x_names=list(est.names))
     return pypesto.Problem(fun, lb=np.asarray(est.lower, float), ub=np.asarray(est.upper, float),
                            x_guesses=[np.asarray(est.nominal, float)], x_names=list(est.names),
                            x_scales=list(est.scales), startpoint_method=SeededStarts(seed))
@@ -215,15 +218,16 @@ class _ValueAndGradient(_Wrapper):
         return float(f), np.asarray(g, float)
 
 
-class _Fisher(_Wrapper):
-    """The objective's Fisher information at x, as pyPESTO's Hessian."""
+class _WithFisher(_Wrapper):
+    """(f, g, Fisher information as the Hessian) of an objective at x, from one evaluation,
+    for pypesto.Objective(fun=..., grad=True, hess=True)."""
 
     def __call__(self, x):
-        fim = self.objective.fisher(np.asarray(x, float))
+        f, g, fim = self.objective.value_gradient_fisher(np.asarray(x, float))
         if fim is None:
             raise NetdslError("the objective gave no Fisher information at "
                               f"x = {np.array2string(np.asarray(x), precision=4)}")
-        return np.asarray(fim, float)
+        return float(f), np.asarray(g, float), np.asarray(fim, float)
 
 
 # ----------------------------------------------------------------------------- starts

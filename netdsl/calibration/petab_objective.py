@@ -158,15 +158,23 @@ class PetabObjective(Objective):
         return e.nllh + self.priors(np.asarray(x, dtype=np.float64))[0]
 
     def fisher(self, x) -> np.ndarray | None:
-        if self.laplace:
-            return None
+        return None if self.laplace else self.value_gradient_fisher(x)[2]
+
+    def value_gradient_fisher(self, x) -> tuple[float, np.ndarray, np.ndarray | None]:
+        """All three from one simulation with sensitivities (NaN derivatives and +inf where
+        x cannot be simulated); the Fisher information is None under laplace noise."""
         x = np.asarray(x, dtype=np.float64)
+        fim = not self.laplace
         try:
-            e = self.evaluate(x, fim=True)
-        except NetdslError:             # no simulation at x: as the gradient there, NaN
-            return np.full((self.nx, self.nx), np.nan)
+            e = self.evaluate(x, grad=True, fim=fim)
+        except NetdslError:             # no simulation at x (a failed solve, bad Hill values)
+            nan = np.full((self.nx, self.nx), np.nan) if fim else None
+            return np.inf, np.full(self.nx, np.nan), nan
+        prior, prior_grad, prior_hess = self.priors(x)
         d = linear_derivative(x, self.estimated.scales)
-        return d[:, None] * e.fim * d[None, :] + self.priors(x)[2]
+        gradient = e.gradient * d + prior_grad
+        return (e.nllh + prior, gradient,
+                d[:, None] * e.fim * d[None, :] + prior_hess if fim else None)
 
     def llh_chi2(self, x) -> tuple[float, float]:
         e = self.evaluate(np.asarray(x, dtype=np.float64))
