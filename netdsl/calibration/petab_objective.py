@@ -122,8 +122,8 @@ class PetabObjective(Objective):
         if out.gradient is not None:
             out.gradient += terms.d_simulation @ dy + terms.d_sigma @ ds
         if out.fim is not None:
-            dz = {"lin": 1.0 / sigma, "log": 1.0 / (y * sigma),
-                  "log10": 1.0 / (y * np.log(10.0) * sigma)}[obs.transformation]
+            jac = {"lin": 1.0, "log": y, "log10": y * np.log(10.0)}[obs.transformation]
+            dz = 1.0 / (jac * sigma)
             Jr, Js = dy * dz[:, None], ds * (np.sqrt(2.0) / sigma)[:, None]
             out.fim += Jr.T @ Jr + Js.T @ Js
 
