@@ -10,6 +10,11 @@ import numpy as np
 
 from netdsl.calibration.petab_mapping import Condition
 
+#: steps of one integration (a condition, or a pre-equilibration's horizon) before the
+#: parameter point counts as one the model cannot be simulated at (objective +inf): an
+#: optimiser's trial point can make a network stiff or blow up, and 10^6 steps take minutes
+MAX_STEPS = 100_000
+
 
 @dataclass
 class Start:
@@ -64,7 +69,7 @@ class Simulator:
             c_ss, S_ss = steady_state_sensitivities(
                 self.model.compiled, c0_pre, G_pre[:, D_pre], self.row, p_pre,
                 Directions(D_pre, np.zeros(0, dtype=np.int64)), rtol=self.rtol,
-                atol=self.atol)
+                atol=self.atol, max_steps=MAX_STEPS)
             self._steady[key] = (c_ss, S_ss, D_pre, R_pre)
         return self._steady[key]
 
@@ -109,11 +114,12 @@ class Simulator:
         finite = times[np.isfinite(times)]
         t_out = finite if finite.size and finite[0] == 0 else np.concatenate([[0.0], finite])
         c, S = integrate_sensitivities(self.model.compiled, s.c0, s.S0, self.row, p, t_out,
-                                       directions, rtol=self.rtol, atol=self.atol)
+                                       directions, rtol=self.rtol, atol=self.atol,
+                                       max_steps=MAX_STEPS)
         c, S = c[t_out.size - finite.size:], S[t_out.size - finite.size:]
         if finite.size < times.size:
             c_ss, S_ss = steady_state_sensitivities(self.model.compiled, s.c0, s.S0,
                                                     self.row, p, directions, rtol=self.rtol,
-                                                    atol=self.atol)
+                                                    atol=self.atol, max_steps=MAX_STEPS)
             c, S = np.concatenate([c, c_ss[None]]), np.concatenate([S, S_ss[None]])
         return times, c, (S @ s.C if grad else None)

@@ -148,7 +148,8 @@ SINGULAR_CONDITION = 1e12
 
 
 def _settle(compiled: CompiledSystem, c, S, fields_row, p, directions: Directions,
-            rtol: float, atol: float, first_horizon: float, max_horizon: float):
+            rtol: float, atol: float, first_horizon: float, max_horizon: float,
+            max_steps: int):
     """c [ns], S [ns, nd] integrated from t = 0 to horizons growing tenfold from
     first_horizon (year) until ``_wrms`` of their rates is below 1; returns (c, S, row at the
     last horizon [1, nf], f, J, ∂f/∂θ there). A SolverError naming the largest weighted rate
@@ -156,7 +157,8 @@ def _settle(compiled: CompiledSystem, c, S, fields_row, p, directions: Direction
     t, horizon = 0.0, first_horizon
     while True:
         c_t, S_t = integrate_sensitivities(compiled, c, S, fields_row, p, [t, horizon],
-                                           directions, rtol=rtol, atol=atol)
+                                           directions, rtol=rtol, atol=atol,
+                                           max_steps=max_steps)
         c, S, t = c_t[-1], S_t[-1], horizon
         row = _row_at(compiled, fields_row, p, t)
         f, J, f_theta = _derivatives(compiled, c, row, p, directions)
@@ -176,7 +178,8 @@ def _settle(compiled: CompiledSystem, c, S, fields_row, p, directions: Direction
 def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
                                directions: Directions, *, rtol: float = 1e-8,
                                atol: float = 1e-10, first_horizon: float = 1e-2,
-                               max_horizon: float = 1e8) -> tuple[np.ndarray, np.ndarray]:
+                               max_horizon: float = 1e8,
+                               max_steps: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """(c [ns], S [ns, nd]) at the steady state reached from c0 [ns] (S0 [ns, nd] its
     sensitivities), as PEtab's pre-equilibration; a SolverError naming the largest rate when
     no steady state is reached.
@@ -186,19 +189,20 @@ def steady_state_sensitivities(compiled: CompiledSystem, c0, S0, fields_row, p,
     theorem), so the gradient costs one solve more than the value. A singular J
     (cond > SINGULAR_CONDITION: conserved moieties) keeps the integrated c, and S is
     integrated with it from c0, S0 until its rates are small too (c stays the one without
-    S). The time column, if any, follows the integration time.
+    S). The time column, if any, follows the integration time; max_steps bounds each
+    integration to a horizon.
     """
     p = compiled.p_default if p is None else np.ascontiguousarray(p, dtype=np.float64)
     c0 = np.asarray(c0, dtype=np.float64).reshape(compiled.ns)
     S0 = np.asarray(S0, dtype=np.float64).reshape(compiled.ns, directions.size)
     none = Directions([], [])
     c, _, row, _, J, _ = _settle(compiled, c0, np.zeros((compiled.ns, 0)), fields_row, p,
-                                 none, rtol, atol, first_horizon, max_horizon)
+                                 none, rtol, atol, first_horizon, max_horizon, max_steps)
     if np.linalg.cond(J) > SINGULAR_CONDITION:
         if directions.size == 0:
             return c, S0
         _, S, *_ = _settle(compiled, c0, S0, fields_row, p, directions, rtol, atol,
-                           first_horizon, max_horizon)
+                           first_horizon, max_horizon, max_steps)
         return c, S                     # c of the value alone, so value and gradient agree
     polished, ok = newton(compiled, c[None], row, p, tol=1e-12, max_iter=50,
                           least_squares=False)
