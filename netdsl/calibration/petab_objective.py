@@ -20,7 +20,9 @@ R = dp/dx_lin is a 0/1 matrix):
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -190,6 +192,19 @@ class PetabObjective(Objective):
         return table
 
 
+#: objectives rebuilt in this process, by problem, options and the files' modification times
+_REBUILT: dict[tuple, PetabObjective] = {}
+
+
 def rebuild(path: str, rtol: float, atol: float) -> PetabObjective:
-    """The objective again from its problem file and options (unpickling)."""
-    return PetabObjective(path, rtol=rtol, atol=atol)
+    """The objective again from its problem file and options (unpickling), built once per
+    process: a Dask worker gets one objective per start task, and a build costs about a
+    second (reading, sympy, loading the kernels)."""
+    folder = Path(path).resolve().parent
+    stamp = tuple(sorted((e.name, e.stat().st_mtime_ns) for e in os.scandir(folder)
+                         if e.is_file()))
+    key = (str(Path(path).resolve()), rtol, atol, stamp)
+    if key not in _REBUILT:
+        _REBUILT.clear()                # one problem per process at a time
+        _REBUILT[key] = PetabObjective(path, rtol=rtol, atol=atol)
+    return _REBUILT[key]
