@@ -5,6 +5,7 @@ end to end, restarted without measuring again."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -95,3 +96,26 @@ def test_an_unknown_problem_is_exit_2_with_a_hint(tmp_path):
     assert run.returncode == 2
     assert "Decay_Test2062 is not a problem in" in run.stderr
     assert "did you mean Decay_Test2026?" in run.stderr
+
+
+@pytest.mark.slow
+def test_one_tiny_run_end_to_end_and_restarted(tmp_path):
+    write_collection(tmp_path / "collection")
+    out, report = tmp_path / "runs", tmp_path / "petab-benchmarks.md"
+    cmd = [sys.executable, str(SCRIPT), "--collection", str(tmp_path / "collection"),
+           "--starts", "2", "--workers", "1", "--repeats", "1", "--out", str(out),
+           "--report", str(report)]
+    subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    kept = json.loads((out / "Decay_Test2026.json").read_text())
+    assert kept["llh"] == pytest.approx(kept["reference_llh"], abs=1e-6)
+    assert kept["sim_rel_diff"] < 1e-6
+    assert kept["best"] <= kept["reference_objective"] + 1e-9       # the fit is no worse
+    assert kept["converged"] == 2 and kept["near_reference"] == 2 and kept["fevals"] >= 2
+    assert kept["t_gradient"] > 0 and kept["t_objective"] > 0
+    text = report.read_text()
+    assert "Written by `benchmarks/petab_benchmarks.py`" in text and "- machine: " in text
+    assert "| Decay_Test2026 | 1 | 8 | 2 | 0 |" in text
+    stamp = (out / "Decay_Test2026.json").stat().st_mtime_ns
+    again = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    assert (out / "Decay_Test2026.json").stat().st_mtime_ns == stamp
+    assert "| Decay_Test2026 |" in again.stdout
