@@ -2,7 +2,7 @@
 reports; writes docs/reports/petab-benchmarks.md.
 
     .venv/bin/python benchmarks/petab_benchmarks.py --collection DIR [--problems NAME ...]
-        [--starts 20] [--workers 2] [--optimizer fides] [--seed 0] [--repeats 5]
+        [--starts 20 [NAME=N ...]] [--workers 2] [--optimizer fides] [--seed 0] [--repeats 5]
         [--out runs/petab-benchmarks] [--force] [--report [FILE.md]]
 
 DIR holds problems in the layout of the Benchmark-Models-PEtab collection: DIR/NAME/ with a
@@ -13,8 +13,9 @@ log-likelihood is petab.v1.calculate_llh of that table (the reference objective 
 negative); netdsl's objective and simulation at the nominal parameters are compared with it;
 one simulation, one objective and one objective+gradient evaluation are timed (the median of
 --repeats after one warm-up); then ``netdsl.calibration.optimize.fit`` runs --starts starts on
---workers Dask processes. Restartable: a problem's measurement is kept in OUT/NAME.json and
-reused by the same command unless --force.
+--workers Dask processes (``--starts 20 NAME=6``: 6 for problem NAME, 20 for the others).
+Restartable: a problem's measurement is kept in OUT/NAME.json and reused by the same command
+unless --force.
 """
 
 from __future__ import annotations
@@ -105,6 +106,27 @@ def reference(yaml: Path, name: str) -> dict:
             "reference_simulation": sim["simulation"].tolist()}
 
 
+def parse_starts(items: list[str]) -> tuple[int, dict[str, int]]:
+    """--starts: a default count and NAME=N overrides; a ValueError for anything else."""
+    default, per = None, {}
+    for item in items:
+        name, _, count = item.rpartition("=")
+        if not count.isdigit() or int(count) < 1 or (item.count("=") and not name):
+            raise ValueError(f"expected a count >= 1 or NAME=COUNT, got {item!r}")
+        if name:
+            per[name] = int(count)
+        elif default is None:
+            default = int(count)
+        else:
+            raise ValueError(f"two default counts: {default} and {item}")
+    return (20 if default is None else default), per
+
+
+def starts_of(args, name: str) -> int:
+    """The number of starts for problem `name`."""
+    return args.starts_per.get(name, args.starts)
+
+
 def median_time(call, repeats: int) -> float:
     """Median wall seconds of call() over `repeats` runs, after one warm-up run."""
     call()
@@ -134,19 +156,22 @@ def at_nominal(objective, ref: dict, repeats: int) -> dict:
     return got
 
 
-def fitted(objective, args, reference_objective: float | None) -> dict:
-    """The multi-start fit: best value, start counts, evaluations, wall time, load."""
+def fitted(objective, starts: int, args, reference_objective: float | None) -> dict:
+    """The multi-start fit: best value, start counts, evaluations, wall time, load; every
+    start's final value and the best point (linear scale) for the kept measurement."""
     from netdsl.calibration.optimize import fit
 
     load = os.getloadavg()[0]
-    result = fit(objective, starts=args.starts, optimizer=args.optimizer, seed=args.seed,
+    result = fit(objective, starts=starts, optimizer=args.optimizer, seed=args.seed,
                  workers=args.workers, progress=False)
     fvals = np.asarray(result.fvals, float)
     got = {"best": float(result.fval), "best_llh": float(result.llh),
            "converged": int(np.sum(fvals <= result.fval + CONVERGED)),
            "fevals": int(result.fevals), "fit_wall_s": float(result.wall_s),
            "failed": int(np.sum(~np.isfinite(fvals))),
-           "load": max(load, os.getloadavg()[0])}
+           "load": max(load, os.getloadavg()[0]),
+           "fvals": [float(v) for v in fvals],
+           "best_x": dict(zip(result.names, (float(v) for v in result.linear)))}
     if reference_objective is not None:
         got["near_reference"] = int(np.sum(fvals <= reference_objective + NEAR_REFERENCE))
     return got
@@ -162,8 +187,9 @@ def load_objective(yaml: Path):
 def measure(name: str, args) -> dict:
     """The problem's row: kept from the same command (unless --force), else measured."""
     yaml = problem_yaml(args.collection, name)
-    key = {"yaml": str(yaml.resolve()), "starts": args.starts, "workers": args.workers,
-           "optimizer": args.optimizer, "seed": args.seed, "repeats": args.repeats}
+    key = {"yaml": str(yaml.resolve()), "starts": starts_of(args, name),
+           "workers": args.workers, "optimizer": args.optimizer, "seed": args.seed,
+           "repeats": args.repeats}
     kept = args.out / f"{name}.json"
     if not args.force and kept.exists():
         got = json.loads(kept.read_text())
@@ -173,7 +199,7 @@ def measure(name: str, args) -> dict:
     objective = load_objective(yaml)
     ref_objective = -ref["reference_llh"] if "reference_llh" in ref else None
     got = {"problem": name, "key": key, **ref, **at_nominal(objective, ref, args.repeats),
-           **fitted(objective, args, ref_objective)}
+           **fitted(objective, key["starts"], args, ref_objective)}
     if ref_objective is not None:
         got["reference_objective"] = ref_objective
     got.pop("reference_simulation", None)
@@ -184,18 +210,22 @@ def measure(name: str, args) -> dict:
     return got
 
 
-def _cell(value) -> str:
+def _cell(key: str, value) -> str:
+    """Objective values with 8 digits, times, ratios and loads with 3, small differences
+    with 2; a missing value as a dash."""
     if value is None or value == "":
         return "—"
-    if isinstance(value, float):
-        return f"{value:.6g}" if abs(value) >= 1e-3 or value == 0 else f"{value:.2g}"
-    return str(value)
+    if not isinstance(value, float):
+        return str(value)
+    if key.startswith(("t_", "ratio", "load")) or key.endswith("_s"):
+        return f"{value:.3g}"
+    return f"{value:.8g}" if abs(value) >= 1e-2 or value == 0 else f"{value:.2g}"
 
 
 def table(rows: list[dict], columns: dict[str, str]) -> str:
     """A Markdown table of rows, columns: key -> heading."""
     lines = ["| " + " | ".join(columns.values()) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(_cell(r.get(k)) for k in columns) + " |" for r in rows]
+    lines += ["| " + " | ".join(_cell(k, r.get(k)) for k in columns) + " |" for r in rows]
     return "\n".join(lines)
 
 
@@ -229,8 +259,8 @@ def sections(rows: list[dict], args) -> str:
     """The three tables and the failures."""
     good = [derived(r) for r in rows if "error" not in r]
     parts = ["## At the nominal parameters", table(good, NOMINAL),
-             f"## Fits ({args.optimizer}, {args.starts} starts, seed {args.seed}, "
-             f"{args.workers} workers)", table(good, FITS),
+             f"## Fits ({args.optimizer}, seed {args.seed}, {args.workers} workers)",
+             table(good, FITS),
              f"## Time of one evaluation at the nominal parameters (median of "
              f"{args.repeats} after a warm-up)", table(good, SPEED)]
     failed = [r for r in rows if "error" in r]
@@ -255,7 +285,8 @@ def preamble(rows: list[dict], args) -> str:
             f"collection's. **Fits**: `netdsl.calibration.optimize.fit` with the nominal point "
             f"as the first start and Latin-hypercube points inside the bounds after it; the "
             f"best objective is the negative log-likelihood reached; function evaluations are "
-            f"pyPESTO's count over all starts (each an objective with its gradient); wall time "
+            f"pyPESTO's count over all starts (each an objective with its gradient; with fides "
+            f"the Fisher information matrix is asked for at the same points); wall time "
             f"is the whole fit (Dask start-up and the interval computation included). **Time "
             f"of one evaluation**: a simulation (`simulation_table`), an objective value and "
             f"an objective with its gradient (forward sensitivities) at the nominal point, in "
@@ -290,8 +321,15 @@ def _check(ap, args) -> list[str]:
             hint = f"; did you mean {close[0]}?" if close else \
                 f" (it has: {', '.join(known) or 'no problems'})"
             ap.error(f"argument --problems: {name} is not a problem in {args.collection}{hint}")
-    if args.starts < 1 or args.workers < 1 or args.repeats < 1:
-        ap.error("--starts, --workers and --repeats must be at least 1")
+    try:
+        args.starts, args.starts_per = parse_starts(args.starts)
+    except ValueError as err:
+        ap.error(f"argument --starts: {err}")
+    wrong = sorted(set(args.starts_per) - set(known))
+    if wrong:
+        ap.error(f"argument --starts: {wrong[0]} is not a problem in {args.collection}")
+    if args.workers < 1 or args.repeats < 1:
+        ap.error("--workers and --repeats must be at least 1")
     names = args.problems or known
     if not names:
         ap.error(f"argument --collection: no PEtab problem in {args.collection} "
@@ -304,7 +342,8 @@ def main() -> None:
     ap.add_argument("--collection", type=Path, required=True,
                     help="a folder of PEtab problems in the collection's layout")
     ap.add_argument("--problems", nargs="+", metavar="NAME", help="default: all in --collection")
-    ap.add_argument("--starts", type=int, default=20, help="starts per problem (default 20)")
+    ap.add_argument("--starts", nargs="+", default=["20"], metavar="N|NAME=N",
+                    help="starts per problem (default 20); NAME=N for one problem")
     ap.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     ap.add_argument("--optimizer", choices=("fides", "lbfgsb"), default="fides")
     ap.add_argument("--seed", type=int, default=0)

@@ -103,7 +103,7 @@ def test_one_tiny_run_end_to_end_and_restarted(tmp_path):
     write_collection(tmp_path / "collection")
     out, report = tmp_path / "runs", tmp_path / "petab-benchmarks.md"
     cmd = [sys.executable, str(SCRIPT), "--collection", str(tmp_path / "collection"),
-           "--starts", "2", "--workers", "1", "--repeats", "1", "--out", str(out),
+           "--starts", "1", "Decay_Test2026=2", "--workers", "1", "--repeats", "1", "--out", str(out),
            "--report", str(report)]
     subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
     kept = json.loads((out / "Decay_Test2026.json").read_text())
@@ -119,3 +119,14 @@ def test_one_tiny_run_end_to_end_and_restarted(tmp_path):
     again = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
     assert (out / "Decay_Test2026.json").stat().st_mtime_ns == stamp
     assert "| Decay_Test2026 |" in again.stdout
+
+
+def test_starts_take_a_default_and_per_problem_counts():
+    from petab_benchmarks import parse_starts
+
+    assert parse_starts(["20"]) == (20, {})
+    assert parse_starts(["Brannmark_JBC2010=6", "30"]) == (30, {"Brannmark_JBC2010": 6})
+    for bad, why in [(["0"], "got '0'"), (["=5"], "got '=5'"), (["5", "6"], "two default"),
+                     (["A=x"], "got 'A=x'")]:
+        with pytest.raises(ValueError, match=why):
+            parse_starts(bad)
