@@ -163,7 +163,7 @@ def fitted(objective, starts: int, args, reference_objective: float | None) -> d
 
     load = os.getloadavg()[0]
     result = fit(objective, starts=starts, optimizer=args.optimizer, seed=args.seed,
-                 workers=args.workers, progress=False)
+                 workers=args.workers, progress=True)
     fvals = np.asarray(result.fvals, float)
     got = {"best": float(result.fval), "best_llh": float(result.llh),
            "converged": int(np.sum(fvals <= result.fval + CONVERGED)),
