@@ -29,7 +29,7 @@ from netdsl.calibration.objective import Objective
 from netdsl.calibration.petab_build import build
 from netdsl.calibration.petab_mapping import Block, Sourced
 from netdsl.calibration.scales import linear_derivative, to_linear
-from netdsl.errors import SolverError
+from netdsl.errors import NetdslError, SolverError
 
 
 @dataclass
@@ -81,6 +81,11 @@ class PetabObjective(Objective):
 
     def __reduce__(self):
         return rebuild, (self.path, self.rtol, self.atol)
+
+    def __deepcopy__(self, memo):
+        """Itself: an evaluation changes nothing but a cache of the last x's
+        pre-equilibrations (pyPESTO deep-copies its problems; a rebuild costs a load)."""
+        return self
 
     def evaluate(self, x, *, grad: bool = False, fim: bool = False) -> Evaluation:
         """The likelihood part at x [nx] (on scale); a SolverError where a simulation
@@ -144,7 +149,7 @@ class PetabObjective(Objective):
         x = np.asarray(x, dtype=np.float64)
         try:
             e = self.evaluate(x, grad=True)
-        except SolverError:
+        except NetdslError:             # no simulation at x (a failed solve, bad Hill values)
             return np.inf, np.full(self.nx, np.nan)
         prior, prior_grad, _ = self.priors(x)
         return (e.nllh + prior,
@@ -153,7 +158,7 @@ class PetabObjective(Objective):
     def __call__(self, x) -> float:
         try:
             e = self.evaluate(np.asarray(x, dtype=np.float64))
-        except SolverError:
+        except NetdslError:
             return np.inf
         return e.nllh + self.priors(np.asarray(x, dtype=np.float64))[0]
 
@@ -161,7 +166,10 @@ class PetabObjective(Objective):
         if self.laplace:
             return None
         x = np.asarray(x, dtype=np.float64)
-        e = self.evaluate(x, fim=True)
+        try:
+            e = self.evaluate(x, fim=True)
+        except NetdslError:             # no simulation at x: as the gradient there, NaN
+            return np.full((self.nx, self.nx), np.nan)
         d = linear_derivative(x, self.estimated.scales)
         return d[:, None] * e.fim * d[None, :] + self.priors(x)[2]
 
@@ -170,10 +178,12 @@ class PetabObjective(Objective):
         return -e.nllh, e.chi2
 
     def simulation_table(self, x):
+        """PEtab's simulation table at x, with the ``measurement`` column kept beside
+        ``simulation`` (for the plots of a fit; ``simulate_problem`` writes it without)."""
         e = self.evaluate(np.asarray(x, dtype=np.float64))
         table = self.problem.petab.measurement_df.reset_index(drop=True).copy()
-        table = table.rename(columns={"measurement": "simulation"})
-        table["simulation"] = e.simulations
+        table.insert(list(table.columns).index("measurement") + 1, "simulation",
+                     e.simulations)
         return table
 
 

@@ -20,13 +20,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from netdsl.calibration.likelihood import DISTRIBUTIONS, TRANSFORMATIONS
 from netdsl.calibration.scales import SCALES
 from netdsl.errors import ModelError
 from netdsl.network.model import Network
 
 MEASUREMENT_COLUMNS = ("observableId", "simulationConditionId", "time", "measurement")
-TRANSFORMATIONS = ("lin", "log", "log10")
-DISTRIBUTIONS = ("normal", "laplace")
 
 
 @dataclass
@@ -86,6 +85,9 @@ def _model_file(config: dict, path: Path) -> Path:
     if str(config.get("format_version", "")).split(".")[0] not in ("1", ""):
         raise _fail(f"format_version {config['format_version']}: netdsl reads PEtab v1 "
                     "problems", path, hint="convert the problem to PEtab v1")
+    if config.get("extensions"):
+        raise _fail(f"extensions: PEtab extensions ({', '.join(map(str, config['extensions']))}"
+                    ") are not supported", path)
     problems = config.get("problems")
     if not isinstance(problems, list) or len(problems) != 1:
         raise _fail(f"problems: netdsl reads a problem with exactly one entry, found "
@@ -131,10 +133,11 @@ def _read_table(file: Path) -> pd.DataFrame:
         raise _fail(f"cannot read the table: {err}", file) from None
 
 
-def _number(text: str) -> float | None:
+def number(text) -> float | None:
+    """``text`` as a float, or None where it is not a number."""
     try:
         return float(text)
-    except ValueError:
+    except (TypeError, ValueError):
         return None
 
 
@@ -159,7 +162,7 @@ def _check_measurements(file: Path, observables: pd.DataFrame,
                 raise _fail(f"{key} '{cid}' is not in the condition table", file, line,
                             hint=_close(cid, conditions))
         for key in ("time", "measurement"):
-            value = _number(row[key])
+            value = number(row[key])
             if value is None or math.isnan(value):
                 raise _fail(f"{key} '{row[key]}' is not a number", file, line)
         t = float(row["time"])
@@ -194,7 +197,7 @@ def _check_parameters(file: Path) -> None:
                         file, line)
         if row["estimate"] == "0":
             continue
-        lower, upper = _number(row["lowerBound"]), _number(row["upperBound"])
+        lower, upper = number(row["lowerBound"]), number(row["upperBound"])
         if lower is None or upper is None or not lower < upper:
             raise _fail(f"parameter '{pid}': bounds [{row['lowerBound']}, "
                         f"{row['upperBound']}] must be numbers with lowerBound < upperBound",

@@ -3,9 +3,6 @@ and refusals of netdsl's PEtab support (``netdsl.calibration.petab``)."""
 
 from __future__ import annotations
 
-import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +11,6 @@ import pytest
 import yaml
 
 from netdsl.calibration.petab import load_objective
-from netdsl.errors import ModelError
 
 CONVERSION = """
 model conversion
@@ -85,6 +81,9 @@ def test_thin_problem_value_matches_the_closed_form(tmp_path):
     assert objective.estimated.names == ("k1", "k2")
     np.testing.assert_allclose(objective.estimated.nominal, np.log10([0.5, 0.2]))
     table = objective.simulation_table(objective.estimated.nominal)
+    assert list(table.columns) == ["observableId", "simulationConditionId", "time",
+                                   "measurement", "simulation"]
+    np.testing.assert_array_equal(table["measurement"], [0.35, 0.6, 1.3])
     expected = closed_form_b(np.array([0.5, 1.0, 4.0]), 0.5, 0.2)
     np.testing.assert_allclose(table["simulation"], expected, rtol=1e-7)
     r = (expected - [0.35, 0.6, 1.3]) / 0.1
@@ -109,3 +108,21 @@ def test_objective_pickles_by_rebuilding_from_its_file(tmp_path):
     assert (again.rtol, again.atol) == (1e-9, 1e-12)
     x = objective.estimated.nominal
     assert again(x) == objective(x)
+    import copy
+    assert copy.deepcopy(objective) is objective
+
+
+def test_no_simulation_at_x_is_infinite(tmp_path):
+    """A simulation the noise model cannot take (log of a negative value) makes the objective
+    +inf with a NaN gradient and FIM, so an optimiser steps back."""
+    path = thin_problem(tmp_path)
+    observables = path.parent / "observables.tsv"
+    df = pd.read_csv(observables, sep="\t")
+    df["observableFormula"], df["observableTransformation"] = "B - 0.5", "log"
+    df.to_csv(observables, sep="\t", index=False)
+    objective = load_objective(path)
+    x = objective.estimated.nominal
+    assert objective(x) == np.inf
+    f, g = objective.value_and_gradient(x)
+    assert f == np.inf and np.isnan(g).all()
+    assert np.isnan(objective.fisher(x)).all()

@@ -119,9 +119,34 @@ def test_without_directions_it_is_the_adaptive_integrator(hill):
     t = np.linspace(0.0, 3.0, 13)
     c0 = np.array([0.2, 0.1, 0.05])
     row = hill.prescribe(np.array([[0.6, 0.0, 0.0]]))[0]
-    c, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions(),
-                                   rtol=1e-6, atol=1e-9)
-    assert np.array_equal(c, integrate(hill, c0, row, None, t, rtol=1e-6, atol=1e-9))
+    for rtol, order in ((1e-6, 6), (1e-8, 8)):
+        c, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions(),
+                                       rtol=rtol, atol=1e-3 * rtol)
+        ref = integrate(hill, c0, row, None, t, rtol=rtol, atol=1e-3 * rtol, order=order)
+        assert np.array_equal(c, ref)
+
+
+def test_sensitivities_ride_on_the_steps_of_the_value(hill):
+    """With u = 0 and A(0) = 0, A stays 0 and the directions k1, n, EC50 have ∂f/∂θ = 0: S
+    stays 0, its error too, and c is bitwise the value's c (the driver with S and the one
+    without take the same steps)."""
+    t = np.linspace(0.0, 3.0, 13)
+    c0 = np.array([0.0, 0.4, 0.3])
+    row = [0.0, 0.0, 0.0]
+    value, _ = integrate_sensitivities(hill, c0, np.zeros((3, 0)), row, None, t, directions())
+    c, S = integrate_sensitivities(hill, c0, np.zeros((3, 3)), row, None, t,
+                                   directions([0, 3, 4]))
+    assert np.array_equal(c, value) and not S.any()
+    assert c[-1, 1] == pytest.approx(0.4 * np.exp(-0.8 * 3.0), rel=1e-7)
+
+
+def test_bad_directions_and_initial_sensitivities_are_refused(hill):
+    with pytest.raises(NetdslError, match=r"parameter index 7 out of range 0\.\.6"):
+        integrate_sensitivities(hill, [0, 0, 0], np.zeros((3, 1)), [0.6, 0, 0], None,
+                                [0.0, 1.0], directions([7]))
+    with pytest.raises(NetdslError, match=r"S0 has shape \(3, 2\), expected \(3, 1\)"):
+        integrate_sensitivities(hill, [0, 0, 0], np.zeros((3, 2)), [0.6, 0, 0], None,
+                                [0.0, 1.0], directions([0]))
 
 
 def test_prescribed_or_time_column_is_not_a_direction(hill):
@@ -171,7 +196,10 @@ def test_steady_state_of_the_hill_network_against_central_differences(hill):
         return steady_state_sensitivities(hill, c0, np.zeros((3, 8)), [theta[7], 0.0, 0.0],
                                           p, dirs, rtol=1e-10, atol=1e-12)
 
-    _, S = run(theta0)
+    c, S = run(theta0)
+    value_only = steady_state_sensitivities(hill, c0, np.zeros((3, 0)), [0.6, 0.0, 0.0], None,
+                                            directions(), rtol=1e-10, atol=1e-12)[0]
+    np.testing.assert_allclose(value_only, c, rtol=1e-12)   # the objective's value agrees
     for j in range(8):
         h = 1e-3 * theta0[j]
         up, down = theta0.copy(), theta0.copy()
