@@ -4,8 +4,8 @@ files of ``netdsl fit`` (``report``).
 
 The pyPESTO problem is the objective on its parameters' scales: value and gradient from
 ``value_and_gradient``, and, when the objective gives a Fisher information matrix, that as the
-Hessian (fides then starts from it and switches to BFGS updates, its hybrid scheme; without
-one fides uses BFGS alone). Starts: the nominal point, then Latin-hypercube points inside the
+Hessian (fides then starts from it and switches to BFGS updates after 20 iterations without a
+trust-region change, its hybrid scheme; without one fides uses BFGS alone). Starts: the nominal point, then Latin-hypercube points inside the
 bounds drawn with the seed. Intervals at 95 %: profile likelihoods (``profile``: the points
 where the log-likelihood falls by chi2_1(0.95) / 2 below the best, linearly interpolated
 between profile points) or Wald
@@ -29,6 +29,8 @@ from netdsl.errors import NetdslError
 
 OPTIMIZERS = ("fides", "lbfgsb")
 CONFIDENCE = 0.95
+#: the exit flag of a start whose task failed (no flag of fides or scipy)
+TASK_FAILED = -100
 
 
 @dataclass
@@ -68,30 +70,38 @@ class FitResult:
 
 def fit(objective: Objective, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
         workers: int | None = None, scheduler: str | None = None, profile: bool = False,
-        out: str | Path | None = None, progress: bool = True, executor=None) -> FitResult:
+        out: str | Path | None = None, progress: bool = True, executor=None,
+        overwrite: bool = True) -> FitResult:
     """Fit ``objective`` by ``starts`` local optimisations from Latin-hypercube points inside
     the bounds (the nominal point first); starts run as Dask tasks on ``workers`` local
     processes or the cluster at ``scheduler`` (one after another when
     ``objective.parallel_inside``), or on ``executor`` (a ``netdsl.executor.Executor``, left
     open). profile adds profile likelihoods and their intervals.
-    With ``out`` the tables, plots and result.yaml are written there (docs/guide/calibration.md).
+    With ``out`` the tables, plots and result.yaml are written there (docs/guide/calibration.md);
+    an earlier fit's there is replaced with ``overwrite``, else refused.
     A start that fails (an infinite value, an error) is reported in ``starts``; all failing is
     a NetdslError."""
     from netdsl.calibration.report import prepare_out, write_fit
     from netdsl.executor import executor_for
 
     check_options(starts, optimizer, seed)
-    folder = prepare_out(out) if out is not None else None
+    check_bounds(objective.estimated)
+    folder = prepare_out(out, overwrite) if out is not None else None
     log = sys.stderr if progress else None
+    if log is not None:
+        est = objective.estimated
+        print(f"fit of {len(est.names)} parameters ({', '.join(est.names)}): {starts} starts "
+              f"with {optimizer}, seed {seed}" + (", then profiles" if profile else ""),
+              file=log)
     began = time.perf_counter()
-    problem = pypesto_problem(objective, seed)
+    problem = pypesto_problem(objective, seed, hessian=optimizer == "fides")
     local = make_optimizer(optimizer)
     if objective.parallel_inside:
-        result = _fit_on(None, objective, problem, local, starts, profile, log)
+        result = _fit_on(None, problem, local, starts, profile, log)
     else:
         with executor_for(executor, workers=workers, scheduler=scheduler, log=log,
                           quiet=log is None) as ex:
-            result = _fit_on(ex, objective, problem, local, starts, profile, log)
+            result = _fit_on(ex, problem, local, starts, profile, log)
     fitted = _fit_result(objective, result, optimizer, seed, time.perf_counter() - began)
     if folder is not None:
         write_fit(folder, fitted, objective)
@@ -109,7 +119,7 @@ def check_options(starts, optimizer: str, seed) -> None:
         raise NetdslError(f"--seed {seed}: must be an integer in 0 .. 2**32 - 1")
 
 
-def _fit_on(executor, objective, problem, local, starts: int, profile: bool, log):
+def _fit_on(executor, problem, local, starts: int, profile: bool, log):
     """The pyPESTO Result of the starts (and profiles) run on executor (None: here)."""
     from pypesto.optimize import OptimizeOptions, minimize
 
@@ -130,15 +140,16 @@ def _fit_on(executor, objective, problem, local, starts: int, profile: bool, log
     return result
 
 
-def pypesto_problem(objective: Objective, seed: int):
+def pypesto_problem(objective: Objective, seed: int, hessian: bool = True):
     """The pyPESTO Problem of objective on scale: bounds, names, scales, the nominal point as
-    the first guess, Latin-hypercube starts drawn with seed."""
+    the first guess, Latin-hypercube starts drawn with seed; with ``hessian`` the objective's
+    Fisher information as the Hessian, where it gives one."""
     import pypesto
 
     from netdsl.calibration.engine import SeededStarts
 
     est = objective.estimated
-    hess = _Fisher(objective) if _gives_fisher(objective) else None
+    hess = _Fisher(objective) if hessian and _gives_fisher(objective) else None
     fun = pypesto.Objective(fun=_ValueAndGradient(objective), grad=True, hess=hess,
                             x_names=list(est.names))
     return pypesto.Problem(fun, lb=np.asarray(est.lower, float), ub=np.asarray(est.upper, float),
@@ -147,10 +158,32 @@ def pypesto_problem(objective: Objective, seed: int):
 
 
 def _gives_fisher(objective: Objective) -> bool:
-    """Whether objective gives a Fisher information matrix (asked at the nominal point)."""
+    """Whether objective gives a Fisher information matrix (asked at the nominal point; a
+    model that cannot be simulated there says nothing about it)."""
     if type(objective).fisher is Objective.fisher:
         return False
-    return objective.fisher(np.asarray(objective.estimated.nominal, float)) is not None
+    try:
+        return objective.fisher(np.asarray(objective.estimated.nominal, float)) is not None
+    except NetdslError:
+        return True
+
+
+def check_bounds(estimated) -> None:
+    """A NetdslError when nothing is estimated, or naming the parameter whose bounds on scale
+    are not finite or not ordered, or whose nominal value lies outside them."""
+    if not estimated.names:
+        raise NetdslError("nothing to fit: the problem estimates no parameter (PEtab: "
+                          "estimate = 1 in the parameter table)")
+    for name, scale, low, high, nominal in zip(estimated.names, estimated.scales,
+                                               estimated.lower, estimated.upper,
+                                               estimated.nominal):
+        where = f"estimated parameter {name}: bounds [{low:g}, {high:g}] on its scale {scale}"
+        if not (np.isfinite(low) and np.isfinite(high)):
+            raise NetdslError(f"{where}: the starts need finite bounds")
+        if not low < high:
+            raise NetdslError(f"{where}: the lower bound must be below the upper")
+        if not low <= nominal <= high:
+            raise NetdslError(f"{where}: the nominal value {nominal:g} lies outside them")
 
 
 def make_optimizer(name: str):
@@ -158,7 +191,7 @@ def make_optimizer(name: str):
     from pypesto.optimize import FidesOptimizer, ScipyOptimizer
 
     if name == "fides":
-        return FidesOptimizer(verbose=logging.WARNING)
+        return FidesOptimizer(verbose=logging.ERROR)     # its exit message is reported
     return ScipyOptimizer(method="L-BFGS-B")
 
 
@@ -209,7 +242,11 @@ def _start_line(task, result) -> tuple[str, bool]:
 
 
 def _message(result) -> str:
+    """The optimiser's exit message, saying when it ended at a non-finite value; for a start
+    whose task failed (``_failed_start``) the error."""
     text = " ".join(str(result.message or "").split())
+    if result.exitflag == TASK_FAILED:
+        return text
     if result.fval is not None and not np.isfinite(result.fval) and "finite" not in text:
         text = f"non-finite objective value ({text})" if text else "non-finite objective value"
     return text or f"exit flag {result.exitflag}"
@@ -219,8 +256,8 @@ def _failed_start(task, error: str):
     """The OptimizerResult standing in for a start whose task failed (error: why)."""
     from pypesto.result import OptimizerResult
 
-    return OptimizerResult(id=task.id, x0=task.x0, fval=np.inf, exitflag=-1, message=error,
-                           n_fval=0, time=0.0)
+    return OptimizerResult(id=task.id, x0=task.x0, fval=np.inf, exitflag=TASK_FAILED,
+                           message=error, n_fval=0, time=0.0)
 
 
 def _fit_result(objective, result, optimizer: str, seed: int, wall_s: float) -> FitResult:

@@ -27,14 +27,15 @@ class LinearObjective(Objective):
 
     times [k], design X [k, n], measurements m [k]; ``pids``: a folder where each evaluation
     touches a file named by its process id; ``fail_above``: +inf where x[0] is above it;
-    ``raise_above``: an exception there; ``with_fisher``: whether ``fisher`` answers.
+    ``raise_above``: an exception there; ``die_above``: the process exits there;
+    ``with_fisher``: whether ``fisher`` answers.
     Only the optimiser's evaluations (value_and_gradient) touch ``pids``."""
 
     def __init__(self, times, design, measured, sigma, estimated_args, *, pids=None,
-                 fail_above=None, raise_above=None, with_fisher=True):
+                 fail_above=None, raise_above=None, die_above=None, with_fisher=True):
         self.args = (times, design, measured, sigma, estimated_args)
         self.options = {"pids": pids, "fail_above": fail_above, "raise_above": raise_above,
-                        "with_fisher": with_fisher}
+                        "die_above": die_above, "with_fisher": with_fisher}
         self.t, self.X, self.m = (np.asarray(a, float) for a in (times, design, measured))
         self.sigma = float(sigma)
         names, scales, lower, upper, nominal = estimated_args
@@ -47,6 +48,8 @@ class LinearObjective(Objective):
 
     def value_and_gradient(self, x):
         x = np.asarray(x, float)
+        if self.options.get("die_above") is not None and x[0] > self.options["die_above"]:
+            os._exit(1)                                 # the worker process dies
         if self.options["pids"] is not None:
             (Path(self.options["pids"]) / str(os.getpid())).touch()
         if self.options["raise_above"] is not None and x[0] > self.options["raise_above"]:
@@ -203,6 +206,17 @@ def test_an_objective_parallel_inside_runs_its_starts_here(tmp_path):
     np.testing.assert_allclose(fitted.linear, analytic(base)[0], rtol=1e-7)
 
 
+def test_a_start_that_raises_here_is_reported_as_in_a_worker():
+    base = straight_line(bounds=((-10, 10), (-10, 10)))
+    objective = InsideObjective(*base.args, raise_above=5.0)
+    fitted = fit(objective, starts=8, seed=3, progress=False)
+    failed = [s for s in fitted.starts if not s["ok"]]
+    assert failed and all(s["message"].startswith("ValueError: x[0] = ")
+                          and s["message"].endswith("is out of the model's range")
+                          for s in failed)
+    np.testing.assert_allclose(fitted.linear, analytic(base)[0], rtol=1e-7)
+
+
 def test_start_points_the_nominal_first_then_a_seeded_latin_hypercube(executor):
     objective = straight_line(bounds=((-10, 10), (-5, 5)))
     runs = [fit(objective, starts=5, seed=s, executor=executor, progress=False)
@@ -242,6 +256,17 @@ def test_failed_starts_are_reported_and_the_others_kept(executor, tmp_path):
     assert result["starts"] == {"total": 12, "failed": len(failed)}
 
 
+def test_a_start_whose_worker_dies_is_reported_and_the_others_kept():
+    objective = straight_line(bounds=((-10, 10), (-10, 10)), die_above=5.0)
+    with Executor(workers=1, allowed_failures=0, quiet=True) as ex:
+        fitted = fit(objective, starts=6, seed=3, executor=ex, progress=False)
+    died = [s for s in fitted.starts if not s["ok"]]
+    assert died and all(s["message"] == "the worker running it died every time it was tried "
+                        "(killed or out of memory)" for s in died)
+    assert len(died) < 6
+    np.testing.assert_allclose(fitted.linear, analytic(objective)[0], rtol=1e-7)
+
+
 def test_all_starts_failing_is_an_error(executor):
     objective = straight_line(bounds=((6, 10), (-10, 10)), nominal=(7, 0), fail_above=5.0)
     with pytest.raises(NetdslError, match=r"all 3 starts failed; start \d+: .*non-finite"):
@@ -257,6 +282,25 @@ def test_all_starts_failing_is_an_error(executor):
 def test_bad_options_are_errors_naming_them(options, message):
     with pytest.raises(NetdslError, match=message):
         fit(straight_line(), progress=False, **options)
+
+
+def test_a_problem_estimating_nothing_is_an_error():
+    base = straight_line()
+    objective = LinearObjective(base.t, base.X[:, :0], base.m, 0.1, ((), (), (), (), ()))
+    with pytest.raises(NetdslError, match="nothing to fit: the problem estimates no parameter"):
+        fit(objective, progress=False)
+
+
+@pytest.mark.parametrize("bounds, nominal, message", [
+    (((-np.inf, 10), (-10, 10)), (0, 0), r"estimated parameter a: bounds \[-inf, 10\] on its "
+     "scale lin: the starts need finite bounds"),
+    (((-10, 10), (3, 3)), (0, 3), r"parameter b: bounds \[3, 3\] on its scale lin: the lower "
+     "bound must be below the upper"),
+    (((-10, 10), (-10, 10)), (0, 11), "parameter b: .*: the nominal value 11 lies outside them"),
+])
+def test_bounds_that_cannot_start_a_fit_are_errors(bounds, nominal, message):
+    with pytest.raises(NetdslError, match=message):
+        fit(straight_line(bounds=bounds, nominal=nominal), progress=False)
 
 
 # ----------------------------------------------------------------------------- files
@@ -288,10 +332,25 @@ def test_the_result_files(executor, tmp_path):
                                          "upper": fitted.intervals["b"][1]}
     assert result["optimizer"] == "fides" and result["seed"] == 0
     assert result["fevals"] == fitted.fevals and result["interval_method"] == "profile"
-    # a rerun without profiles replaces the files and removes profiles.png
-    fit(objective, starts=2, executor=executor, progress=False, out=out)
+    # a rerun is refused without overwrite; with it the files are replaced (profiles.png
+    # removed)
+    with pytest.raises(NetdslError, match="it holds the results of an earlier fit"):
+        fit(objective, starts=2, executor=executor, progress=False, out=out, overwrite=False)
+    fit(objective, starts=2, executor=executor, progress=False, out=out, overwrite=True)
     assert not (out / "profiles.png").exists() and not (out / ".fit.partial").exists()
     assert "\tfisher" in (out / "parameters.tsv").read_text()
+
+
+@pytest.mark.parametrize("name, text", [
+    ("parameters.tsv", "parameterId\tparameterScale\tlowerBound\tupperBound\n"),
+    ("result.yaml", "chi2: 1.0\nllh: -3.0\n"),
+])
+def test_a_file_a_fit_did_not_write_is_never_replaced(tmp_path, name, text):
+    (tmp_path / name).write_text(text)
+    with pytest.raises(NetdslError, match=f"{name}: error: refusing to replace: it is not a "
+                       "file of an earlier fit"):
+        fit(straight_line(), starts=1, progress=False, out=tmp_path)
+    assert (tmp_path / name).read_text() == text
 
 
 def test_a_folder_of_another_command_is_refused(tmp_path):
