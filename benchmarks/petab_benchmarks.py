@@ -38,6 +38,7 @@ YAMLS = ("{name}.yaml", "problem.yaml", "v1/problem.yaml")
 TABLES = ("simulatedData_{name}.tsv", "simulations.tsv")
 CONVERGED = 1e-3        # a start reached the best when its value is within this of it
 NEAR_REFERENCE = 0.5    # ... and the reference when within this of the reference objective
+TIGHT = (1e-12, 1e-14)  # rtol, atol of the re-evaluation of the best point
 
 
 def problem_yaml(collection: Path, name: str) -> Path | None:
@@ -156,16 +157,20 @@ def at_nominal(objective, ref: dict, repeats: int) -> dict:
     return got
 
 
-def fitted(objective, starts: int, args, reference_objective: float | None) -> dict:
-    """The multi-start fit: best value, start counts, evaluations, wall time, load; every
-    start's final value and the best point (linear scale) for the kept measurement."""
+def fitted(objective, starts: int, args, reference_objective: float | None, yaml: Path
+           ) -> dict:
+    """The multi-start fit: best value (also re-evaluated with TIGHT tolerances), start
+    counts, evaluations, wall time, load; every start's final value and the best point
+    (linear scale) for the kept measurement."""
     from netdsl.calibration.optimize import fit
 
     load = os.getloadavg()[0]
     result = fit(objective, starts=starts, optimizer=args.optimizer, seed=args.seed,
                  workers=args.workers, progress=True)
     fvals = np.asarray(result.fvals, float)
+    tight = load_objective(yaml, rtol=TIGHT[0], atol=TIGHT[1])
     got = {"best": float(result.fval), "best_llh": float(result.llh),
+           "best_tight": float(tight(np.asarray(result.x, float))),
            "converged": int(np.sum(fvals <= result.fval + CONVERGED)),
            "fevals": int(result.fevals), "fit_wall_s": float(result.wall_s),
            "failed": int(np.sum(~np.isfinite(fvals))),
@@ -177,11 +182,12 @@ def fitted(objective, starts: int, args, reference_objective: float | None) -> d
     return got
 
 
-def load_objective(yaml: Path):
-    """netdsl's objective of the PEtab problem at `yaml`."""
+def load_objective(yaml: Path, **tolerances):
+    """netdsl's objective of the PEtab problem at `yaml` (its default tolerances unless
+    rtol, atol are given)."""
     from netdsl.calibration.petab import load_objective as load
 
-    return load(yaml)
+    return load(yaml, **tolerances)
 
 
 def measure(name: str, args) -> dict:
@@ -199,7 +205,7 @@ def measure(name: str, args) -> dict:
     objective = load_objective(yaml)
     ref_objective = -ref["reference_llh"] if "reference_llh" in ref else None
     got = {"problem": name, "key": key, **ref, **at_nominal(objective, ref, args.repeats),
-           **fitted(objective, key["starts"], args, ref_objective)}
+           **fitted(objective, key["starts"], args, ref_objective, yaml)}
     if ref_objective is not None:
         got["reference_objective"] = ref_objective
     got.pop("reference_simulation", None)
@@ -234,7 +240,8 @@ NOMINAL = {"problem": "problem", "parameters": "estimated parameters", "data": "
            "reference_llh": "reference llh", "llh": "netdsl llh", "d_llh": "llh difference",
            "sim_rel_diff": "simulation: max rel. difference"}
 FITS = {"problem": "problem", "starts": "starts", "reference_objective": "reference objective",
-        "best": "best objective", "d_best": "best − reference",
+        "best": "best objective", "best_tight": f"best, re-evaluated (rtol {TIGHT[0]:g})",
+        "d_best": "best (re-evaluated) − reference",
         "converged": f"starts within {CONVERGED:g} of best",
         "near_reference": f"starts within {NEAR_REFERENCE:g} of reference",
         "failed": "failed starts", "fevals": "function evaluations",
@@ -249,7 +256,7 @@ def derived(row: dict) -> dict:
     out = dict(row, starts=row["key"]["starts"])
     if "reference_llh" in row:
         out["d_llh"] = row["llh"] - row["reference_llh"]
-        out["d_best"] = row["best"] - row["reference_objective"]
+        out["d_best"] = row["best_tight"] - row["reference_objective"]
     out["ratio"] = row["t_gradient"] / row["t_objective"]
     out["ratio_sim"] = row["t_gradient"] / row["t_simulation"]
     return out
@@ -286,7 +293,9 @@ def preamble(rows: list[dict], args) -> str:
             f"as the first start and Latin-hypercube points inside the bounds after it; the "
             f"best objective is the negative log-likelihood reached; function evaluations are "
             f"pyPESTO's count over all starts (each an objective with its gradient; with fides "
-            f"the Fisher information matrix is asked for at the same points); wall time "
+            f"the Fisher information matrix is asked for at the same points); the best point is "
+            f"evaluated again with rtol {TIGHT[0]:g}, atol {TIGHT[1]:g} (the fit runs at the "
+            f"objective's defaults), and that value is compared with the reference; wall time "
             f"is the whole fit (Dask start-up and the interval computation included). **Time "
             f"of one evaluation**: a simulation (`simulation_table`), an objective value and "
             f"an objective with its gradient (forward sensitivities) at the nominal point, in "

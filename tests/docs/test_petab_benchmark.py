@@ -110,6 +110,7 @@ def test_one_tiny_run_end_to_end_and_restarted(tmp_path):
     assert kept["llh"] == pytest.approx(kept["reference_llh"], abs=1e-6)
     assert kept["sim_rel_diff"] < 1e-6
     assert kept["best"] <= kept["reference_objective"] + 1e-9       # the fit is no worse
+    assert kept["best_tight"] == pytest.approx(kept["best"], abs=1e-6)
     assert kept["converged"] == 2 and kept["near_reference"] == 2 and kept["fevals"] >= 2
     assert kept["t_gradient"] > 0 and kept["t_objective"] > 0
     text = report.read_text()
