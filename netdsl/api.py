@@ -384,15 +384,22 @@ def run_scene(scene, out, *, settings: Mapping | None = None, resolution=None, b
 
 # ----- calibration: a PEtab problem (.yaml) or a scene calibration (.toml) fitted to data
 
-def load_objective(problem, *, workers: int | None = None, scheduler: str | None = None):
+def load_objective(problem, *, workers: int | None = None, scheduler: str | None = None,
+                   rtol: float | None = None, atol: float | None = None):
     """The objective (``netdsl.calibration.objective.Objective``) of a calibration problem
-    file: a PEtab problem ``.yaml``/``.yml`` (``netdsl.calibration.petab``) or a scene
-    calibration ``.toml`` (``netdsl.calibration.scene``, whose runs go to ``workers`` /
-    ``scheduler``)."""
+    file: a PEtab problem ``.yaml``/``.yml`` (``netdsl.calibration.petab``; rtol and atol,
+    default 1e-8 and 1e-10, are its integrators' tolerances) or a scene calibration
+    ``.toml`` (``netdsl.calibration.scene``, whose runs go to ``workers`` / ``scheduler`` and
+    use the scene's own solver tolerances)."""
     path = str(problem)
+    tolerances = {k: v for k, v in (("rtol", rtol), ("atol", atol)) if v is not None}
     if path.endswith((".yaml", ".yml")):
         from netdsl.calibration.petab import load_objective as load_petab
-        return load_petab(path)
+        return load_petab(path, **tolerances)
+    if path.endswith(".toml") and tolerances:
+        raise NetdslError(f"{path}: --{next(iter(tolerances))} applies to PEtab problems; a "
+                          "scene calibration's runs use the scene's solver tolerances (hint: "
+                          "set them in its [settings], e.g. solver.newton_rtol)")
     if path.endswith(".toml"):
         from netdsl.calibration.scene import load_objective as load_scene_objective
         return load_scene_objective(path, workers=workers, scheduler=scheduler)
@@ -402,19 +409,24 @@ def load_objective(problem, *, workers: int | None = None, scheduler: str | None
 
 def fit(problem, *, starts: int = 20, optimizer: str = "fides", seed: int = 0,
         workers: int | None = None, scheduler: str | None = None, profile: bool = False,
-        out=None, overwrite: bool = True, progress: bool = False) -> "FitResult":
-    """Fit a calibration problem (a path as for :func:`load_objective`, or an Objective) by
-    multi-start local optimisation; see ``netdsl.calibration.optimize.fit`` for the options
+        out=None, overwrite: bool = True, progress: bool = False,
+        rtol: float | None = None, atol: float | None = None) -> "FitResult":
+    """Fit a calibration problem (a path as for :func:`load_objective`, with its rtol and
+    atol, or an Objective) by multi-start local optimisation; see ``netdsl.calibration.optimize.fit`` for the options
     and docs/guide/calibration.md for the files written into ``out`` (an earlier fit's
     replaced with ``overwrite``, else refused)."""
     from netdsl.calibration.objective import Objective
     from netdsl.calibration.optimize import fit as fit_objective
 
     if isinstance(problem, Objective):
+        if rtol is not None or atol is not None:
+            raise NetdslError("rtol and atol apply to a problem file: an objective was built "
+                              "with its own tolerances")
         return fit_objective(problem, starts=starts, optimizer=optimizer, seed=seed,
                              workers=workers, scheduler=scheduler, profile=profile, out=out,
                              overwrite=overwrite, progress=progress)
-    with load_objective(problem, workers=workers, scheduler=scheduler) as objective:
+    with load_objective(problem, workers=workers, scheduler=scheduler, rtol=rtol,
+                        atol=atol) as objective:
         return fit_objective(objective, starts=starts, optimizer=optimizer, seed=seed,
                              workers=workers, scheduler=scheduler, profile=profile, out=out,
                              overwrite=overwrite, progress=progress)

@@ -20,11 +20,17 @@ from __future__ import annotations
 
 from netdsl.calibration.petab_objective import PetabObjective
 from netdsl.calibration.petab_simulate import simulate_problem
+from netdsl.errors import NetdslError
 
 __all__ = ["load_objective", "simulate_problem"]
 
 
 def load_objective(path, *, rtol: float = 1e-8, atol: float = 1e-10) -> PetabObjective:
     """The objective (negative log-posterior, exact gradient) of the PEtab problem whose YAML
-    file is ``path``; rtol and atol are the integrators' tolerances."""
+    file is ``path``; rtol and atol are the integrators' tolerances (a NetdslError unless
+    0 < rtol < 1 and atol > 0)."""
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(value, (int, float)) and 0 < value < 1):
+            raise NetdslError(f"--{name} {value}: must be a number between 0 and 1 (the "
+                              "integrators' relative and absolute tolerances, e.g. 1e-10)")
     return PetabObjective(path, rtol=rtol, atol=atol)

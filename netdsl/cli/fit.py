@@ -28,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--optimizer", default="fides", choices=["fides", "lbfgsb"],
                         help="local optimiser: fides (trust region, Fisher information as "
                              "Hessian where the problem gives it) or lbfgsb (default fides)")
+    parser.add_argument("--rtol", type=float, default=None, metavar="R",
+                        help="PEtab problems: relative tolerance of the integrators (default "
+                             "1e-8; tighter for models whose fit is tolerance-sensitive)")
+    parser.add_argument("--atol", type=float, default=None, metavar="A",
+                        help="PEtab problems: absolute tolerance (default 1e-10)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the Latin-hypercube start points (default 0)")
     parser.add_argument("--profile", action="store_true",
@@ -53,8 +58,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.scheduler:
             executor.start()      # an unreachable scheduler is the first and only message
-        with load_objective(args.problem, workers=args.workers,
-                            scheduler=args.scheduler) as objective:
+        with load_objective(args.problem, workers=args.workers, scheduler=args.scheduler,
+                            rtol=args.rtol, atol=args.atol) as objective:
             fitted = fit(objective, starts=args.starts, optimizer=args.optimizer,
                          seed=args.seed, profile=args.profile, out=args.out,
                          overwrite=args.overwrite, executor=executor)
