@@ -397,7 +397,7 @@ def load_objective(problem, *, workers: int | None = None, scheduler: str | None
         from netdsl.calibration.petab import load_objective as load_petab
         return load_petab(path, **tolerances)
     if path.endswith(".toml") and tolerances:
-        raise NetdslError(f"{path}: --{next(iter(tolerances))} applies to PEtab problems; a "
+        raise NetdslError(f"{path}: error: --{next(iter(tolerances))} applies to PEtab problems; a "
                           "scene calibration's runs use the scene's solver tolerances (hint: "
                           "set them in its [settings], e.g. solver.newton_rtol)")
     if path.endswith(".toml"):

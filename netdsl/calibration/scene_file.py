@@ -7,7 +7,6 @@ line); the scene itself is checked by its own schema, with each estimated key at
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from netdsl.calibration.objective import Estimated
 from netdsl.calibration.scales import SCALES, to_scale
 from netdsl.errors import NetdslError, SceneError
 from netdsl.scene.check import suggestion
-from netdsl.scene.schema import setting_text
+from netdsl.scene.schema import read_toml, setting_text
 
 KEYS = ("scene", "settings", "parameters", "observables", "measurements", "data", "gradient",
         "step")
@@ -310,15 +309,6 @@ def _rows(df, where: list[str], ids, end: float, every: float) -> Measurements:
                         tuple(trans), tuple(dist), df)
 
 
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(f"cannot read the calibration file: {err}", file=str(path)) from None
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(f"invalid TOML: {err}", file=str(path)) from None
-
-
 def _observable_ids(base, observables: dict, file: str) -> list[str]:
     """The summary.csv columns of the scene and the tube measures' names (checked)."""
     from netdsl.meshes import builtin_mesh
@@ -347,7 +337,7 @@ def read_calibration(path: str | Path) -> Calibration:
     """Read and check a calibration file (module docstring)."""
     path = Path(path).absolute()
     file = str(path)
-    raw = _read_toml(path)
+    raw = read_toml(path, "calibration file")
     _unknown(raw, KEYS, file, "")
     for key in ("settings", "parameters", "observables", "data"):
         if key in raw and not isinstance(raw[key], dict):

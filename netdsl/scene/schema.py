@@ -658,14 +658,16 @@ def apply_settings(raw: dict, settings: dict[str, str], file: str) -> dict:
     return raw
 
 
-def _read_toml(path: Path) -> dict:
+def read_toml(path: Path, what: str = "scene file") -> dict:
+    """The TOML file at path (``what`` it is, for the messages); a SceneError naming it when
+    it cannot be read, is not UTF-8 or not TOML."""
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError as err:
-        raise SceneError(f"the scene file is not UTF-8 text (byte {err.start}); save it as "
+        raise SceneError(f"the {what} is not UTF-8 text (byte {err.start}); save it as "
                          "UTF-8", file=str(path)) from None
     except OSError as err:
-        raise SceneError(f"cannot read scene file: {err.strerror}", file=str(path)) from None
+        raise SceneError(f"cannot read {what}: {err.strerror}", file=str(path)) from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"invalid TOML: {err}", file=str(path)) from None
 
@@ -684,7 +686,7 @@ def load_scene(path: str | Path, settings: dict[str, str] | None = None) -> Scen
     """Read a scene file, apply the `--set` settings (dotted key or parameter name -> TOML
     text), check every key and rule of SCHEMA and RULES and fill in the defaults."""
     path, settings = Path(path), dict(settings or {})
-    raw = apply_settings(_read_toml(path), settings, str(path))
+    raw = apply_settings(read_toml(path), settings, str(path))
     _check_table_forms(raw, str(path))
     facts = Facts(path, fill(SCHEMA, raw, "", str(path), OPTIONAL_TABLES), settings,
                   given=given_keys(raw))
